@@ -1,0 +1,102 @@
+"""Kinematic trajectories: the keyed local pose of every bone as a function of time (seconds).
+
+The simulation only asks a trajectory for samples at given times, so analytic motions, sampled
+arrays and F-curves (evaluated on the Blender side) all plug in the same way.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+
+@dataclass
+class PoseSamples:
+    """Local poses: ``rotation [T, B, 4]`` (w, x, y, z) and ``location [T, B, 3]``."""
+
+    rotation: np.ndarray
+    location: np.ndarray
+
+
+class Trajectory(Protocol):
+    """Anything that gives the keyed local pose at many times at once."""
+
+    bone_count: int
+
+    def sample(self, times: np.ndarray) -> PoseSamples: ...
+
+
+@dataclass
+class FunctionTrajectory:
+    """A trajectory from a vectorised function ``times -> PoseSamples``."""
+
+    bone_count: int
+    function: Callable[[np.ndarray], PoseSamples]
+
+    def sample(self, times: np.ndarray) -> PoseSamples:
+        samples = self.function(np.asarray(times, dtype=float))
+        return PoseSamples(np.asarray(samples.rotation, float), np.asarray(samples.location, float))
+
+
+@dataclass
+class SampledTrajectory:
+    """Uniform samples ``start + k * step`` interpolated with Catmull-Rom, held at the ends.
+
+    Quaternions are interpolated componentwise in a sign-continuous sequence and renormalised.
+    """
+
+    start: float
+    step: float
+    rotation: np.ndarray
+    location: np.ndarray
+
+    def __post_init__(self) -> None:
+        rot = np.array(self.rotation, dtype=float)
+        for k in range(1, len(rot)):
+            flip = np.sum(rot[k] * rot[k - 1], axis=-1) < 0.0
+            rot[k, flip] *= -1.0
+        self.rotation = rot
+        self.location = np.asarray(self.location, dtype=float)
+
+    @property
+    def bone_count(self) -> int:
+        return self.rotation.shape[1]
+
+    def sample(self, times: np.ndarray) -> PoseSamples:
+        times = np.asarray(times, dtype=float)
+        n = len(self.rotation)
+        x = np.clip((times - self.start) / self.step, 0.0, n - 1.0)
+        i1 = np.minimum(np.floor(x).astype(int), n - 2) if n > 1 else np.zeros_like(x, int)
+        u = (x - i1)[..., None, None]
+        i0, i2, i3 = np.maximum(i1 - 1, 0), np.minimum(i1 + 1, n - 1), np.minimum(i1 + 2, n - 1)
+
+        def spline(v: np.ndarray) -> np.ndarray:
+            p0, p1, p2, p3 = v[i0], v[i1], v[i2], v[i3]
+            return 0.5 * (
+                2.0 * p1
+                + (p2 - p0) * u
+                + (2.0 * p0 - 5.0 * p1 + 4.0 * p2 - p3) * u * u
+                + (3.0 * p1 - p0 - 3.0 * p2 + p3) * u * u * u
+            )
+
+        rot = spline(self.rotation)
+        rot /= np.linalg.norm(rot, axis=-1, keepdims=True)
+        return PoseSamples(rot, spline(self.location))
+
+
+def constant_trajectory(rotation: np.ndarray, location: np.ndarray) -> FunctionTrajectory:
+    """A held pose: ``rotation [B, 4]`` and ``location [B, 3]`` at every time."""
+    rotation = np.asarray(rotation, float)
+    location = np.asarray(location, float)
+
+    def function(times: np.ndarray) -> PoseSamples:
+        shape = times.shape
+        return PoseSamples(
+            np.broadcast_to(rotation, (*shape, *rotation.shape)).copy(),
+            np.broadcast_to(location, (*shape, *location.shape)).copy(),
+        )
+
+    return FunctionTrajectory(rotation.shape[0], function)
