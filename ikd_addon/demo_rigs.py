@@ -38,8 +38,8 @@ _KEY_FRAMES = (2.0, 12.0, 24.0)
 
 
 def punch_arm(
-    frequency: float = 2.5,
-    damping_ratio: float = 0.6,
+    frequency: float = 5.0,
+    damping_ratio: float = 0.5,
     gravity_factor: float = 1.0,
     scale: float = 1.0,
     fps: float = PUNCH_FPS,

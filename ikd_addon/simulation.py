@@ -9,7 +9,8 @@ Physics per dynamic bone (a rigid rod pivoting about its moving head, see docs/p
 
     alpha = -w0^2 theta - 2 zeta w0 (omega - omega*) + 3 / (2 l) * u x (g_f g - a_head)
 
-integrated with substeps set in seconds, implicit in the spring and the damper.
+integrated with substeps set in seconds: symplectic in the spring (no numerical damping, so the
+decay is the animator's damping ratio) and implicit in the damper.
 """
 
 from __future__ import annotations
@@ -110,10 +111,10 @@ class KDSimulator:
         dt = settings.dt
         k = w0 * w0
         c = 2.0 * rig.damping_ratio[dyn] * w0
-        inv = 1.0 / (1.0 + dt * c + dt * dt * k)
+        inv = 1.0 / (1.0 + dt * c)
         self._c_keep = inv
         self._c_theta = dt * k * inv
-        self._c_target = (dt * dt * k + dt * c) * inv
+        self._c_target = dt * c * inv
         self._c_force = dt * inv
         self._c_pivot = 1.5 / np.where(rig.length[dyn] > 0, rig.length[dyn], 1.0)
         g = rig.gravity_in_armature()
@@ -176,20 +177,20 @@ class KDSimulator:
             state = None
         else:
             state = self._simulate(local_q, local_t, flat, inverse, j_count, variants, n, dt)
-        return self._final_pose(local_q, local_t, flat[:, -2], state, times)
+        return self._final_pose(local_q, local_t, flat[:, -1], state, times)
 
     # ---- internals ----
 
     @staticmethod
     def _window_times(times: np.ndarray, n: int, dt: float) -> np.ndarray:
-        """Substep times ``[S, n + 3]`` (one extra on each side for finite differences).
+        """Substep times ``[S, n + 1]``, from the window start to the query time.
 
         Windows that start on the global substep grid share sample times exactly, so samples are
         taken once for all of them.
         """
         if n == 0:
-            return np.stack((times, times, times), axis=1)
-        k = np.arange(-1, n + 2, dtype=float)
+            return times[:, None].copy()
+        k = np.arange(0, n + 1, dtype=float)
         grid = times / dt - n
         start = np.round(grid)
         on_grid = np.abs(grid - start) < 1e-7
@@ -213,24 +214,37 @@ class KDSimulator:
         world_q, world_p = self._kinematic_fk(local_q, local_t, count)
         dyn = self._dyn
         d_count = dyn.size
-        # Neighbour sample of every unique time, per variant, for central differences.
-        prev_idx = np.arange(j_count)
-        next_idx = np.arange(j_count)
-        prev_idx[inverse[:, 1:-1]] = inverse[:, :-2]
-        next_idx[inverse[:, 1:-1]] = inverse[:, 2:]
+        # Finite differences use only samples inside each window: backward differences, and
+        # forward ones at the window start. Neighbours are found per unique time, so a value
+        # never depends on which other windows share the batch.
+        back = np.arange(j_count)
+        fwd = np.arange(j_count)
+        fwd2 = np.arange(j_count)
+        back[inverse[:, 1:]] = inverse[:, :-1]
+        fwd[inverse[:, :-1]] = inverse[:, 1:]
+        if n >= 2:
+            fwd2[inverse[:, :-2]] = inverse[:, 2:]
         offs = (np.arange(variants) * j_count)[:, None]
-        prev_flat = (offs + prev_idx[None, :]).ravel()
-        next_flat = (offs + next_idx[None, :]).ravel()
+        back_flat = (offs + back[None, :]).ravel()
+        fwd_flat = (offs + fwd[None, :]).ravel()
+        fwd2_flat = (offs + fwd2[None, :]).ravel()
+        has_back = back_flat != np.arange(count)
+        has_fwd2 = fwd2_flat != np.arange(count)
+        inv_dt2 = 1.0 / (dt * dt)
 
         frame_q = np.empty((4, count, d_count))
         frame_t = np.zeros((3, count, d_count))
         acc_kin = np.zeros((3, count, d_count))
+        acc_kin_start = np.zeros((3, count, d_count))
         for d, (drv, path) in enumerate(self._drivers):
             b = int(dyn[d])
             if drv < 0:
                 frame_q[:, :, d] = world_q[:, :, b]
                 p = world_p[:, :, b]
-                acc_kin[:, :, d] = (p[:, next_flat] - 2.0 * p + p[:, prev_flat]) / (dt * dt)
+                acc_kin[:, :, d] = np.where(
+                    has_back, (p[:, fwd_flat] - 2.0 * p + p[:, back_flat]) * inv_dt2, 0.0)
+                acc_kin_start[:, :, d] = np.where(
+                    has_fwd2, (p[:, fwd2_flat] - 2.0 * p[:, fwd_flat] + p) * inv_dt2, 0.0)
             else:
                 q = None
                 t = np.zeros((3, count))
@@ -246,8 +260,9 @@ class KDSimulator:
                         q = qmul(q, bone_q)
                 frame_q[:, :, d] = q
                 frame_t[:, :, d] = t
-        frame_w = qlog(qmul_conj(frame_q[:, next_flat], frame_q[:, prev_flat])) / (2.0 * dt)
-        start = flat[:, 1]
+        frame_w = qlog(qmul_conj(frame_q, frame_q[:, back_flat])) / dt
+        start = flat[:, 0]
+        start_next = fwd_flat[start]
         # Initial state: the kinematic pose and angular velocity at the window start.
         q = np.empty((4, len(start), d_count + 1))
         w = np.zeros((3, len(start), d_count + 1))
@@ -256,13 +271,13 @@ class KDSimulator:
         q[:, :, d_count] = np.array([1.0, 0.0, 0.0, 0.0])[:, None]
         for d in range(d_count):
             b = int(dyn[d])
-            q[:, :, d] = world_q[:, start, b]
             wq = world_q[:, :, b]
-            w[:, :, d] = qlog(qmul_conj(wq[:, next_flat[start]], wq[:, prev_flat[start]])) / (
-                2.0 * dt)
+            q[:, :, d] = wq[:, start]
+            w[:, :, d] = qlog(qmul_conj(wq[:, start_next], wq[:, start])) / dt
             p = world_p[:, :, b]
-            acc[:, :, d] = (p[:, next_flat[start]] - 2.0 * p[:, start]
-                            + p[:, prev_flat[start]]) / (dt * dt)
+            if n >= 2:
+                acc[:, :, d] = (p[:, fwd_flat[start_next]] - 2.0 * p[:, start_next]
+                                + p[:, start]) * inv_dt2
         drv_idx = np.array([drv if drv >= 0 else d_count for drv, _ in self._drivers])
         has_driver = drv_idx < d_count
         c_keep, c_theta = self._c_keep, self._c_theta
@@ -270,13 +285,13 @@ class KDSimulator:
         gravity = self._gravity
         inv_dt = 1.0 / dt
         for k in range(n):
-            idx = flat[:, k + 1]
-            idx_next = flat[:, k + 2]
+            idx = flat[:, k]
+            idx_next = flat[:, k + 1]
             fq = q[:, :, drv_idx]
             fw = w[:, :, drv_idx]
             target_q = qmul(fq, frame_q[:, idx])
             target_w = fw + qrot(fq, frame_w[:, idx_next])
-            a_head = acc_kin[:, idx]
+            a_head = acc_kin[:, idx] if k else acc_kin_start[:, idx]
             if has_driver.any():
                 r = qrot(fq, frame_t[:, idx])
                 a_head = (a_head + acc[:, :, drv_idx]

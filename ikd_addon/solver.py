@@ -390,7 +390,7 @@ def _solve_group(group: _Group, settings: SolverSettings,
             lam = lam * 10.0 if lam > 0 else 1e-4
             stalls += 1
             history.append(history[-1])
-            if stalls >= 3 or lam > 1e6:
+            if lam > 1e4:
                 message = "no further progress"
                 break
             continue

@@ -1,0 +1,1175 @@
+"""Numpy model of Blender F-curves (keyframes only: no modifiers, no drivers).
+
+Why: the solver works on whole trajectories in numpy, and the keys it writes back must give the
+trajectory it computed *as Blender evaluates them*. So this module reproduces Blender's own
+``FCurve.evaluate`` (``fcurve_eval_keyframes`` in ``blenkernel/intern/fcurve.cc``), gives curve
+slopes, and builds corrected curves (``with_offset``) that leave the animator's curve untouched
+outside the corrected frame range.
+
+Enumerations are stored as small ints with Blender's own RNA values, so the Blender side can move
+them with ``foreach_get``/``foreach_set``; the name tables below map them to identifiers.
+This module must never import ``bpy`` or ``mathutils``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from itertools import pairwise
+
+import numpy as np
+
+# Blender's RNA enum values (checked against bpy 5.0.1: Keyframe.bl_rna enum_items).
+INTERPOLATIONS: dict[str, int] = {
+    "CONSTANT": 0,
+    "LINEAR": 1,
+    "BEZIER": 2,
+    "BACK": 3,
+    "BOUNCE": 4,
+    "CIRC": 5,
+    "CUBIC": 6,
+    "ELASTIC": 7,
+    "EXPO": 8,
+    "QUAD": 9,
+    "QUART": 10,
+    "QUINT": 11,
+    "SINE": 12,
+}
+EASINGS: dict[str, int] = {"AUTO": 0, "EASE_IN": 1, "EASE_OUT": 2, "EASE_IN_OUT": 3}
+HANDLE_TYPES: dict[str, int] = {"FREE": 0, "AUTO": 1, "VECTOR": 2, "ALIGNED": 3, "AUTO_CLAMPED": 4}
+KEYFRAME_TYPES: dict[str, int] = {
+    "KEYFRAME": 0,
+    "EXTREME": 1,
+    "BREAKDOWN": 2,
+    "JITTER": 3,
+    "MOVING_HOLD": 4,
+    "GENERATED": 5,
+}
+EXTRAPOLATIONS: tuple[str, ...] = ("CONSTANT", "LINEAR")
+
+CONSTANT, LINEAR, BEZIER = 0, 1, 2
+BACK, BOUNCE, CIRC, CUBIC, ELASTIC, EXPO, QUAD, QUART, QUINT, SINE = range(3, 13)
+AUTO, EASE_IN, EASE_OUT, EASE_IN_OUT = 0, 1, 2, 3
+HD_FREE, HD_AUTO, HD_VECTOR, HD_ALIGNED, HD_AUTO_CLAMPED = 0, 1, 2, 3, 4
+
+# Defaults Blender gives a key inserted through the UI / keyframe_points.insert().
+DEFAULT_BACK = 1.70158
+DEFAULT_AMPLITUDE = 0.8
+DEFAULT_PERIOD = 4.1
+
+# Blender's fcurve_eval_keyframes_interpolate: a frame within this of a key returns its value.
+BLENDER_KEY_THRESHOLD = np.float32(0.0001)
+_FLT_EPSILON = float(np.finfo(np.float32).eps)
+# with_offset: frames closer than this to a key are treated as that key (Blender merges keys
+# closer than 1e-4, so anything near that is never a useful separate key).
+KEY_TOLERANCE = 1e-3
+
+# Easing types whose AUTO mode means "ease out" (the others default to "ease in").
+_AUTO_EASE_OUT = (BACK, BOUNCE, ELASTIC)
+
+_NAME_TO_INTERP = INTERPOLATIONS
+_INTERP_TO_NAME = {v: k for k, v in INTERPOLATIONS.items()}
+
+
+def _codes(values: object, table: dict[str, int], n: int, what: str) -> np.ndarray:
+    """Enum values (names, codes, scalar or per key) -> int8 array of Blender codes."""
+    if isinstance(values, str):
+        values = [values] * n
+    arr = np.asarray(values)
+    if arr.ndim == 0:
+        arr = np.full(n, arr.item())
+    if arr.dtype.kind in "US":
+        try:
+            arr = np.array([table[str(v)] for v in arr], dtype=np.int8)
+        except KeyError as exc:
+            known = list(table)
+            raise ValueError(f"unknown {what} {exc.args[0]!r}; expected one of {known}") from None
+    arr = arr.astype(np.int8).reshape(-1)
+    if arr.shape != (n,):
+        raise ValueError(f"{what}: expected {n} values, got {arr.shape[0]}")
+    bad = ~np.isin(arr, list(table.values()))
+    if bad.any():
+        raise ValueError(f"invalid {what} code {int(arr[bad][0])}")
+    return arr
+
+
+def names(codes: np.ndarray, table: dict[str, int]) -> list[str]:
+    """Blender identifiers of a code array: ``names(keys.interpolation, INTERPOLATIONS)``."""
+    inverse = {v: k for k, v in table.items()}
+    return [inverse[int(c)] for c in np.asarray(codes).reshape(-1)]
+
+
+@dataclass(eq=False)
+class FCurveKeys:
+    """One F-curve's keyframes as numpy arrays (the data ``fcurve.keyframe_points`` holds).
+
+    ``co``, ``handle_left``, ``handle_right``: [N, 2] float64 (frame, value), sorted by frame.
+    Enumerations are int8 arrays of Blender codes (see the tables above); the constructor also
+    takes identifiers ('BEZIER', ...) or one value for all keys. ``default_value`` is what a
+    curve without keys evaluates to (an unkeyed channel's static value).
+    """
+
+    co: np.ndarray
+    handle_left: np.ndarray
+    handle_right: np.ndarray
+    interpolation: np.ndarray
+    easing: np.ndarray
+    back: np.ndarray
+    amplitude: np.ndarray
+    period: np.ndarray
+    handle_left_type: np.ndarray
+    handle_right_type: np.ndarray
+    type: np.ndarray
+    extrapolation: str = "CONSTANT"
+    default_value: float = 0.0
+    _validated: bool = field(default=False, repr=False)
+
+    def __post_init__(self) -> None:
+        co = np.array(self.co, dtype=np.float64).reshape(-1, 2)
+        n = co.shape[0]
+        self.co = co
+        for name in ("handle_left", "handle_right"):
+            arr = np.array(getattr(self, name), dtype=np.float64).reshape(-1, 2)
+            if arr.shape != (n, 2):
+                raise ValueError(f"{name}: expected shape ({n}, 2), got {arr.shape}")
+            setattr(self, name, arr)
+        for name in ("back", "amplitude", "period"):
+            arr = np.array(getattr(self, name), dtype=np.float64)
+            arr = np.full(n, float(arr)) if arr.ndim == 0 else arr.reshape(-1)
+            if arr.shape != (n,):
+                raise ValueError(f"{name}: expected {n} values, got {arr.shape[0]}")
+            setattr(self, name, arr)
+        self.interpolation = _codes(self.interpolation, INTERPOLATIONS, n, "interpolation")
+        self.easing = _codes(self.easing, EASINGS, n, "easing")
+        self.handle_left_type = _codes(self.handle_left_type, HANDLE_TYPES, n, "handle type")
+        self.handle_right_type = _codes(self.handle_right_type, HANDLE_TYPES, n, "handle type")
+        self.type = _codes(self.type, KEYFRAME_TYPES, n, "keyframe type")
+        if self.extrapolation not in EXTRAPOLATIONS:
+            raise ValueError(f"extrapolation must be one of {EXTRAPOLATIONS}")
+        self.default_value = float(self.default_value)
+        self._validated = True
+
+    # -- construction -------------------------------------------------------------------------
+
+    @classmethod
+    def empty(cls, value: float = 0.0, extrapolation: str = "CONSTANT") -> FCurveKeys:
+        """A curve without keys that stands for a channel with the constant ``value``."""
+        z2 = np.zeros((0, 2))
+        z = np.zeros(0)
+        return cls(z2, z2, z2, z, z, z, z, z, z, z, z, extrapolation, value)
+
+    constant = empty
+
+    @classmethod
+    def from_points(
+        cls,
+        frames: Sequence[float] | np.ndarray,
+        values: Sequence[float] | np.ndarray,
+        *,
+        handle_left: np.ndarray | None = None,
+        handle_right: np.ndarray | None = None,
+        interpolation: object = "BEZIER",
+        easing: object = "AUTO",
+        back: object = DEFAULT_BACK,
+        amplitude: object = DEFAULT_AMPLITUDE,
+        period: object = DEFAULT_PERIOD,
+        handle_left_type: object = "FREE",
+        handle_right_type: object = "FREE",
+        type: object = "KEYFRAME",
+        extrapolation: str = "CONSTANT",
+        default_value: float = 0.0,
+    ) -> FCurveKeys:
+        """Keys at (frames, values); missing handles are flat at a third of the key spacing."""
+        x = np.asarray(frames, dtype=np.float64).reshape(-1)
+        y = np.asarray(values, dtype=np.float64).reshape(-1)
+        if x.shape != y.shape:
+            raise ValueError("frames and values differ in length")
+        if x.size > 1 and np.any(np.diff(x) <= 0):
+            raise ValueError("frames must be strictly increasing")
+        gap = np.diff(x) / 3.0 if x.size > 1 else np.ones(0)
+        left_gap = np.concatenate(([gap[0] if gap.size else 1.0], gap))
+        right_gap = np.concatenate((gap, [gap[-1] if gap.size else 1.0]))
+        if handle_left is None:
+            handle_left = np.stack((x - left_gap, y), axis=-1)
+        if handle_right is None:
+            handle_right = np.stack((x + right_gap, y), axis=-1)
+        return cls(
+            np.stack((x, y), axis=-1),
+            handle_left,
+            handle_right,
+            interpolation,
+            easing,
+            back,
+            amplitude,
+            period,
+            handle_left_type,
+            handle_right_type,
+            type,
+            extrapolation,
+            default_value,
+        )
+
+    # -- helpers ------------------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        return int(self.co.shape[0])
+
+    @property
+    def frames(self) -> np.ndarray:
+        return self.co[:, 0]
+
+    @property
+    def values(self) -> np.ndarray:
+        return self.co[:, 1]
+
+    def copy(self) -> FCurveKeys:
+        """Deep copy (all arrays copied)."""
+        return FCurveKeys(
+            self.co.copy(),
+            self.handle_left.copy(),
+            self.handle_right.copy(),
+            self.interpolation.copy(),
+            self.easing.copy(),
+            self.back.copy(),
+            self.amplitude.copy(),
+            self.period.copy(),
+            self.handle_left_type.copy(),
+            self.handle_right_type.copy(),
+            self.type.copy(),
+            self.extrapolation,
+            self.default_value,
+        )
+
+    def same_data(self, other: FCurveKeys) -> bool:
+        """True when every key array and the extrapolation are identical (bit for bit)."""
+        arrays = (
+            "co",
+            "handle_left",
+            "handle_right",
+            "interpolation",
+            "easing",
+            "back",
+            "amplitude",
+            "period",
+            "handle_left_type",
+            "handle_right_type",
+            "type",
+        )
+        return self.extrapolation == other.extrapolation and all(
+            np.array_equal(getattr(self, a), getattr(other, a)) for a in arrays
+        )
+
+    def as_float32(self) -> FCurveKeys:
+        """The curve as Blender stores it (floats rounded to float32), for exact comparisons."""
+        out = self.copy()
+        for name in ("co", "handle_left", "handle_right", "back", "amplitude", "period"):
+            setattr(out, name, getattr(out, name).astype(np.float32).astype(np.float64))
+        return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Bezier segment geometry (after Blender's handle correction)
+# ------------------------------------------------------------------------------------------------
+
+
+def _segment_controls(keys: FCurveKeys, seg: np.ndarray) -> np.ndarray:
+    """Control points [k, 4, 2] of segments ``seg`` after ``BKE_fcurve_correct_bezpart``.
+
+    Blender (4.x/5.0) shortens each handle on its own, along its direction, so that its frame
+    extent does not exceed the segment's length; this keeps x(u) monotonic.
+    """
+    p0 = keys.co[seg]
+    p1 = keys.handle_right[seg].copy()
+    p2 = keys.handle_left[seg + 1].copy()
+    p3 = keys.co[seg + 1]
+    h1 = p0 - p1
+    h2 = p3 - p2
+    length = p3[:, 0] - p0[:, 0]
+    len1 = np.abs(h1[:, 0])
+    len2 = np.abs(h2[:, 0])
+    active = (len1 + len2) != 0.0
+    m1 = active & (len1 > length)
+    m2 = active & (len2 > length)
+    if m1.any():
+        fac = length[m1] / len1[m1]
+        p1[m1] = p0[m1] - fac[:, None] * h1[m1]
+    if m2.any():
+        fac = length[m2] / len2[m2]
+        p2[m2] = p3[m2] - fac[:, None] * h2[m2]
+    return np.stack((p0, p1, p2, p3), axis=1)
+
+
+def _bez(c: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Cubic Bernstein polynomial; ``c`` [..., 4] coefficients, ``u`` [...]."""
+    v = 1.0 - u
+    return v * v * v * c[..., 0] + 3.0 * u * v * (v * c[..., 1] + u * c[..., 2]) + u**3 * c[..., 3]
+
+
+def _bez_d1(c: np.ndarray, u: np.ndarray) -> np.ndarray:
+    v = 1.0 - u
+    d0 = c[..., 1] - c[..., 0]
+    d1 = c[..., 2] - c[..., 1]
+    d2 = c[..., 3] - c[..., 2]
+    return 3.0 * (v * v * d0 + 2.0 * u * v * d1 + u * u * d2)
+
+
+def _bez_d2(c: np.ndarray, u: np.ndarray) -> np.ndarray:
+    e0 = c[..., 2] - 2.0 * c[..., 1] + c[..., 0]
+    e1 = c[..., 3] - 2.0 * c[..., 2] + c[..., 1]
+    return 6.0 * ((1.0 - u) * e0 + u * e1)
+
+
+def _bez_d3(c: np.ndarray) -> np.ndarray:
+    return 6.0 * (c[..., 3] - 3.0 * c[..., 2] + 3.0 * c[..., 1] - c[..., 0])
+
+
+def _solve_u(cx: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Parameter u in [0, 1] with x(u) = f, for monotonic segments (safeguarded Newton)."""
+    x0 = cx[:, 0]
+    x3 = cx[:, 3]
+    span = x3 - x0
+    u = np.clip((f - x0) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    lo = np.zeros_like(u)
+    hi = np.ones_like(u)
+    for _ in range(100):
+        r = _bez(cx, u) - f
+        lo = np.where(r <= 0, u, lo)
+        hi = np.where(r >= 0, u, hi)
+        d = _bez_d1(cx, u)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            un = u - r / d
+        bad = ~((un > lo) & (un < hi)) | ~np.isfinite(un)
+        un = np.where(bad, 0.5 * (lo + hi), un)
+        un = np.where(r == 0, u, un)
+        done = np.abs(un - u) <= 1e-15
+        u = un
+        if done.all():
+            break
+    return u
+
+
+def _blender_findzero(f: np.ndarray, cx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Blender's ``findzero``/``solve_cubic`` root order, for non-monotonic (odd) segments.
+
+    Used only when a handle lies on the wrong side of its key (possible through Python without
+    ``fcurve.update()``); then several roots exist and Blender takes the first one it finds.
+    """
+    f32 = np.float32
+    q0, q1, q2, q3 = (cx[:, i].astype(f32) for i in range(4))
+    x = f.astype(f32)
+    c0 = (q0 - x).astype(np.float64)
+    c1 = (f32(3.0) * (q1 - q0)).astype(np.float64)
+    c2 = (f32(3.0) * (q0 - f32(2.0) * q1 + q2)).astype(np.float64)
+    c3 = (q3 - q0 + f32(3.0) * (q1 - q2)).astype(np.float64)
+    small = -1.0e-10
+    out = np.zeros_like(c0)
+    ok = np.zeros(c0.shape, dtype=bool)
+
+    def take(cand: np.ndarray, mask: np.ndarray) -> None:
+        cand32 = cand.astype(f32).astype(np.float64)
+        good = mask & ~ok & (cand32 >= small) & (cand32 <= float(f32(1.000001)))
+        out[good] = cand32[good]
+        ok[good] = True
+
+    def cbrt(d: np.ndarray) -> np.ndarray:
+        return np.cbrt(d)
+
+    with np.errstate(all="ignore"):
+        cubic = c3 != 0.0
+        a = np.where(cubic, c2 / c3, 0.0) / 3.0
+        b = np.where(cubic, c1 / c3, 0.0)
+        c = np.where(cubic, c0 / c3, 0.0)
+        p = b / 3.0 - a * a
+        q = (2 * a * a * a - a * b + c) / 2.0
+        d = q * q + p * p * p
+        m = cubic & (d > 0)
+        t = np.sqrt(np.where(m, d, 0.0))
+        take(cbrt(-q + t) + cbrt(-q - t) - a, m)
+        m = cubic & (d == 0)
+        t = cbrt(-q)
+        take(2 * t - a, m)
+        take(-t - a, m)
+        m = cubic & (d < 0)
+        phi = np.arccos(np.clip(-q / np.sqrt(np.where(m, -(p * p * p), 1.0)), -1, 1))
+        t = np.sqrt(np.where(m, -p, 0.0))
+        pc = np.cos(phi / 3)
+        qs = np.sqrt(3 - 3 * pc * pc)
+        take(2 * t * pc - a, m)
+        take(-t * (pc + qs) - a, m)
+        take(-t * (pc - qs) - a, m)
+        quad = ~cubic & (c2 != 0.0)
+        disc = c1 * c1 - 4 * c2 * c0
+        sq = np.sqrt(np.where(quad & (disc > 0), disc, 0.0))
+        take((-c1 - sq) / (2 * c2), quad & (disc > 0))
+        take((-c1 + sq) / (2 * c2), quad & (disc > 0))
+        take(-c1 / (2 * c2), quad & (disc == 0))
+        lin = ~cubic & (c2 == 0.0) & (c1 != 0.0)
+        take(-c0 / c1, lin)
+        zero = ~cubic & (c2 == 0.0) & (c1 == 0.0) & (c0 == 0.0)
+        take(np.zeros_like(c0), zero)
+    return out, ok
+
+
+def _segment_u(ctrl: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """u for frame f in each (corrected) segment, and whether Blender finds it."""
+    cx = ctrl[:, :, 0]
+    mono = (cx[:, 1] >= cx[:, 0]) & (cx[:, 2] <= cx[:, 3])
+    u = np.zeros(f.shape)
+    ok = np.ones(f.shape, dtype=bool)
+    if mono.any():
+        u[mono] = _solve_u(cx[mono], f[mono])
+    if (~mono).any():
+        u[~mono], ok[~mono] = _blender_findzero(f[~mono], cx[~mono])
+    return u, ok
+
+
+def _flat_segments(keys: FCurveKeys, seg: np.ndarray) -> np.ndarray:
+    """Blender's shortcut: a Bezier segment whose key and handle values agree within FLT_EPSILON
+    evaluates to the first key's value everywhere."""
+    v1 = keys.co[seg, 1]
+    v2 = keys.handle_right[seg, 1]
+    v3 = keys.handle_left[seg + 1, 1]
+    v4 = keys.co[seg + 1, 1]
+    return (
+        (np.abs(v1 - v4) < _FLT_EPSILON)
+        & (np.abs(v2 - v3) < _FLT_EPSILON)
+        & (np.abs(v3 - v4) < _FLT_EPSILON)
+    )
+
+
+# ------------------------------------------------------------------------------------------------
+# Easing (Robert Penner's equations as in blenlib/intern/easing.cc)
+# ------------------------------------------------------------------------------------------------
+
+
+def _elastic_blend(time, change, duration, amplitude, s, f):
+    t = np.abs(s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        f = np.where(amplitude != 0, f * amplitude / np.abs(change), 0.0)
+        near = np.abs(time * duration) < t
+        lam = np.abs(time * duration) / t
+        f = np.where(near, f * lam + (1.0 - lam), f)
+    return np.where(change != 0, f, 1.0)
+
+
+def _elastic(mode, time, begin, change, duration, amplitude, period):
+    """Blender's elastic ease in / out / in-out (``mode`` 1, 2, 3)."""
+    tau = 2.0 * np.pi
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if mode == EASE_IN_OUT:
+            tt = time / (duration / 2.0)
+            end = tt == 2.0
+            tt = tt - 1.0
+            period = np.where(period != 0, period, duration * (0.3 * 1.5))
+        else:
+            tt = time / duration
+            end = tt == 1.0
+            tt = tt - 1.0 if mode == EASE_IN else -tt
+            period = np.where(period != 0, period, duration * 0.3)
+        low = (amplitude == 0) | (amplitude < np.abs(change))
+        s_low = period / 4.0
+        ratio = np.clip(change / np.where(amplitude != 0, amplitude, 1.0), -1.0, 1.0)
+        s = np.where(low, s_low, period / tau * np.arcsin(ratio))
+        f = np.where(low, _elastic_blend(tt, change, duration, amplitude, s_low, 1.0), 1.0)
+        amp = np.where(low, change, amplitude)
+
+        def wave(t):
+            return amp * np.power(2.0, 10.0 * t) * np.sin((t * duration - s) * tau / period)
+
+        if mode == EASE_IN:
+            val = -f * wave(tt) + begin
+        elif mode == EASE_OUT:
+            val = f * wave(tt) + change + begin
+        else:
+            val = np.where(
+                tt < 0, -0.5 * f * wave(tt) + begin, 0.5 * f * wave(-tt) + change + begin
+            )
+    val = np.where(end, begin + change, val)
+    return np.where(time == 0, begin, val)
+
+
+def _bounce_out(t, b, c, d):
+    t = t / d
+    k = 7.5625
+    return np.select(
+        [t < 1 / 2.75, t < 2 / 2.75, t < 2.5 / 2.75],
+        [
+            c * (k * t * t) + b,
+            c * (k * (t - 1.5 / 2.75) ** 2 + 0.75) + b,
+            c * (k * (t - 2.25 / 2.75) ** 2 + 0.9375) + b,
+        ],
+        c * (k * (t - 2.625 / 2.75) ** 2 + 0.984375) + b,
+    )
+
+
+def _bounce_in(t, b, c, d):
+    return c - _bounce_out(d - t, 0.0, c, d) + b
+
+
+_POW_MIN = 0.0009765625
+_POW_SCALE = 1.0 / (1.0 - 0.0009765625)
+
+
+def _expo_in(t, b, c, d):
+    return np.where(t == 0, b, c * (np.power(2.0, 10 * (t / d - 1)) - _POW_MIN) * _POW_SCALE + b)
+
+
+def _expo_out(t, b, c, d):
+    return np.where(t == 0, b, c * (1 - (np.power(2.0, -10 * t / d) - _POW_MIN) * _POW_SCALE) + b)
+
+
+def _ease(ipo: int, mode: int, t, b, c, d, back, amp, per):
+    """One easing interpolation (type ``ipo``, resolved mode 1/2/3) evaluated on arrays."""
+    if ipo == BACK:
+        s = back
+        if mode == EASE_IN:
+            x = t / d
+            return c * x * x * ((s + 1) * x - s) + b
+        if mode == EASE_OUT:
+            x = t / d - 1
+            return c * (x * x * ((s + 1) * x + s) + 1) + b
+        s = s * 1.525
+        x = t / (d / 2)
+        y = x - 2.0
+        return np.where(
+            x < 1,
+            c / 2 * (x * x * ((s + 1) * x - s)) + b,
+            c / 2 * (y * y * ((s + 1) * y + s) + 2) + b,
+        )
+    if ipo == BOUNCE:
+        if mode == EASE_IN:
+            return _bounce_in(t, b, c, d)
+        if mode == EASE_OUT:
+            return _bounce_out(t, b, c, d)
+        return np.where(
+            t < d / 2,
+            _bounce_in(t * 2, 0.0, c, d) * 0.5 + b,
+            _bounce_out(t * 2 - d, 0.0, c, d) * 0.5 + c * 0.5 + b,
+        )
+    if ipo == CIRC:
+        with np.errstate(invalid="ignore"):
+            if mode == EASE_IN:
+                x = t / d
+                return -c * (np.sqrt(1 - x * x) - 1) + b
+            if mode == EASE_OUT:
+                x = t / d - 1
+                return c * np.sqrt(1 - x * x) + b
+            x = t / (d / 2)
+            y = x - 2.0
+            return np.where(
+                x < 1, -c / 2 * (np.sqrt(1 - x * x) - 1) + b, c / 2 * (np.sqrt(1 - y * y) + 1) + b
+            )
+    if ipo in (CUBIC, QUART, QUINT):
+        power = {CUBIC: 3, QUART: 4, QUINT: 5}[ipo]
+        sign = -1.0 if ipo == QUART else 1.0  # quart "out" is 1 - (t-1)^4, the others 1 + (t-1)^n
+        if mode == EASE_IN:
+            return c * (t / d) ** power + b
+        if mode == EASE_OUT:
+            return c * (sign * (t / d - 1) ** power + 1) + b
+        x = t / (d / 2)
+        return np.where(
+            x < 1, c / 2 * x**power + b, c / 2 * (sign * (x - 2) ** power + 2) + b
+        )
+    if ipo == ELASTIC:
+        return _elastic(mode, t, b, c, d, amp, per)
+    if ipo == EXPO:
+        if mode == EASE_IN:
+            return _expo_in(t, b, c, d)
+        if mode == EASE_OUT:
+            return _expo_out(t, b, c, d)
+        dh = d / 2.0
+        ch = c / 2.0
+        return np.where(t <= dh, _expo_in(t, b, ch, dh), _expo_out(t - dh, b + ch, ch, dh))
+    if ipo == QUAD:
+        x = t / d
+        if mode == EASE_IN:
+            return c * x * x + b
+        if mode == EASE_OUT:
+            return -c * x * (x - 2) + b
+        x = t / (d / 2)
+        y = x - 1.0
+        return np.where(x < 1, c / 2 * x * x + b, -c / 2 * (y * (y - 2) - 1) + b)
+    if ipo == SINE:
+        if mode == EASE_IN:
+            return -c * np.cos(t / d * (np.pi / 2)) + c + b
+        if mode == EASE_OUT:
+            return c * np.sin(t / d * (np.pi / 2)) + b
+        return -c / 2 * (np.cos(np.pi * t / d) - 1) + b
+    raise ValueError(f"not an easing interpolation: {ipo}")
+
+
+def _resolve_easing(ipo: np.ndarray, easing: np.ndarray) -> np.ndarray:
+    """Blender's AUTO easing: ease out for Back/Bounce/Elastic, ease in for the others."""
+    auto = np.where(np.isin(ipo, _AUTO_EASE_OUT), EASE_OUT, EASE_IN)
+    return np.where(easing == AUTO, auto, easing)
+
+
+def _eval_easing(keys: FCurveKeys, seg: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Easing interpolation of segments ``seg`` at frames ``f`` (inside each segment)."""
+    out = np.empty(f.shape)
+    ipo = keys.interpolation[seg]
+    mode = _resolve_easing(ipo, keys.easing[seg])
+    b = keys.co[seg, 1]
+    c = keys.co[seg + 1, 1] - b
+    d = keys.co[seg + 1, 0] - keys.co[seg, 0]
+    t = f - keys.co[seg, 0]
+    for kind in np.unique(ipo):
+        for m in (EASE_IN, EASE_OUT, EASE_IN_OUT):
+            sel = (ipo == kind) & (mode == m)
+            if sel.any():
+                out[sel] = _ease(
+                    int(kind),
+                    m,
+                    t[sel],
+                    b[sel],
+                    c[sel],
+                    d[sel],
+                    keys.back[seg][sel],
+                    keys.amplitude[seg][sel],
+                    keys.period[seg][sel],
+                )
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Evaluation
+# ------------------------------------------------------------------------------------------------
+
+
+def _extrapolation_slope(keys: FCurveKeys, end: int) -> float:
+    """Slope Blender extends the curve with beyond key ``end`` (0 or -1)."""
+    n = len(keys)
+    e = end % n
+    ipo = int(keys.interpolation[e])
+    if keys.extrapolation == "CONSTANT" or ipo == CONSTANT:
+        return 0.0
+    x, y = keys.co[e]
+    if ipo == LINEAR:
+        if n == 1:
+            return 0.0
+        nb = e + 1 if end == 0 else e - 1
+        fac = keys.co[nb, 0] - x
+        return 0.0 if fac == 0.0 else float((keys.co[nb, 1] - y) / fac)
+    # Any other type (Bezier and the easings): the direction of the outer handle.
+    hx, hy = keys.handle_left[e] if end == 0 else keys.handle_right[e]
+    fac = x - hx
+    return 0.0 if fac == 0.0 else float((y - hy) / fac)
+
+
+def evaluate(
+    keys: FCurveKeys,
+    frames: np.ndarray | Sequence[float] | float,
+    *,
+    default: float | None = None,
+    snap: bool = True,
+) -> np.ndarray:
+    """Value of the curve at ``frames`` as Blender's ``FCurve.evaluate`` computes it.
+
+    Vectorised over frames (any shape). Without keys returns ``default`` (or the curve's
+    ``default_value``). ``snap`` reproduces Blender's rule that a frame within 1e-4 of a key
+    returns that key's value exactly; turn it off to get the mathematically continuous curve.
+    """
+    f_in = np.asarray(frames, dtype=np.float64)
+    f = f_in.reshape(-1)
+    n = len(keys)
+    if n == 0:
+        value = keys.default_value if default is None else float(default)
+        return np.full(f_in.shape, value)
+    x = keys.co[:, 0]
+    y = keys.co[:, 1]
+    out = np.empty(f.shape)
+    before = f <= x[0]
+    after = ~before & (f >= x[-1])
+    inside = ~(before | after)
+    if before.any():
+        out[before] = y[0] - _extrapolation_slope(keys, 0) * (x[0] - f[before])
+    if after.any():
+        out[after] = y[-1] - _extrapolation_slope(keys, -1) * (x[-1] - f[after])
+    if inside.any():
+        idx = np.flatnonzero(inside)
+        fi = f[idx]
+        seg = np.clip(np.searchsorted(x, fi, side="right") - 1, 0, n - 2)
+        if snap:
+            f32 = fi.astype(np.float32)
+            near_l = np.abs(f32 - x[seg].astype(np.float32)) <= BLENDER_KEY_THRESHOLD
+            near_r = np.abs(x[seg + 1].astype(np.float32) - f32) <= BLENDER_KEY_THRESHOLD
+            out[idx[near_r]] = y[seg[near_r] + 1]
+            out[idx[near_l]] = y[seg[near_l]]
+            keep = ~(near_l | near_r)
+            idx, fi, seg = idx[keep], fi[keep], seg[keep]
+        out[idx] = _eval_segments(keys, seg, fi)
+    return out.reshape(f_in.shape)
+
+
+def _eval_segments(keys: FCurveKeys, seg: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Interpolate inside segments ``seg`` (frames strictly between their keys)."""
+    out = np.empty(f.shape)
+    ipo = keys.interpolation[seg]
+    x0 = keys.co[seg, 0]
+    y0 = keys.co[seg, 1]
+    dur = keys.co[seg + 1, 0] - x0
+    const = (ipo == CONSTANT) | (dur == 0)
+    out[const] = y0[const]
+    lin = ~const & (ipo == LINEAR)
+    if lin.any():
+        change = keys.co[seg[lin] + 1, 1] - y0[lin]
+        out[lin] = change * (f[lin] - x0[lin]) / dur[lin] + y0[lin]
+    bez = ~const & (ipo == BEZIER)
+    if bez.any():
+        sb = seg[bez]
+        vals = np.empty(sb.shape)
+        flat = _flat_segments(keys, sb)
+        vals[flat] = keys.co[sb[flat], 1]
+        curved = ~flat
+        if curved.any():
+            ctrl = _segment_controls(keys, sb[curved])
+            u, ok = _segment_u(ctrl, f[bez][curved])
+            vals[curved] = np.where(ok, _bez(ctrl[:, :, 1], u), 0.0)
+        out[bez] = vals
+    ease = ~const & ~lin & ~bez
+    if ease.any():
+        out[ease] = _eval_easing(keys, seg[ease], f[ease])
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Slopes
+# ------------------------------------------------------------------------------------------------
+
+
+def _bezier_slope(ctrl: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """dy/dx of Bezier segments at u; at a zero-length handle, the limit (next derivative)."""
+    cx = ctrl[:, :, 0]
+    cy = ctrl[:, :, 1]
+    dx = _bez_d1(cx, u)
+    dy = _bez_d1(cy, u)
+    scale = np.maximum(np.abs(cx[:, 3] - cx[:, 0]), 1e-300)
+    tiny = np.abs(dx) <= 1e-12 * scale
+    if tiny.any():
+        dx2 = _bez_d2(cx, u)
+        dy2 = _bez_d2(cy, u)
+        use2 = tiny & (np.abs(dx2) > 1e-12 * scale)
+        dx = np.where(use2, dx2, dx)
+        dy = np.where(use2, dy2, dy)
+        use3 = tiny & ~use2
+        if use3.any():
+            dx = np.where(use3, _bez_d3(cx), dx)
+            dy = np.where(use3, _bez_d3(cy), dy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = dy / dx
+    return np.where(np.isfinite(s), s, 0.0)
+
+
+def slope(
+    keys: FCurveKeys, frames: np.ndarray | Sequence[float] | float, side: str = "right"
+) -> np.ndarray:
+    """Derivative dvalue/dframe of the evaluated curve, one-sided at keys.
+
+    ``side='right'`` is the slope just after each frame, ``'left'`` just before (they differ at
+    keys with broken handles or changing interpolation). Continuous curve (no 1e-4 key snap).
+    """
+    if side not in ("left", "right"):
+        raise ValueError("side must be 'left' or 'right'")
+    f_in = np.asarray(frames, dtype=np.float64)
+    f = f_in.reshape(-1)
+    n = len(keys)
+    out = np.zeros(f.shape)
+    if n == 0:
+        return out.reshape(f_in.shape)
+    x = keys.co[:, 0]
+    if side == "right":
+        before = f < x[0]
+        after = f >= x[-1]
+    else:
+        before = f <= x[0]
+        after = f > x[-1]
+    out[before] = _extrapolation_slope(keys, 0)
+    out[after] = _extrapolation_slope(keys, -1)
+    inside = ~(before | after)
+    if inside.any() and n > 1:
+        fi = f[inside]
+        search = "right" if side == "right" else "left"
+        seg = np.clip(np.searchsorted(x, fi, side=search) - 1, 0, n - 2)
+        out[inside] = _segment_slopes(keys, seg, fi)
+    return out.reshape(f_in.shape)
+
+
+def _segment_slopes(keys: FCurveKeys, seg: np.ndarray, f: np.ndarray) -> np.ndarray:
+    out = np.zeros(f.shape)
+    ipo = keys.interpolation[seg]
+    x0 = keys.co[seg, 0]
+    x1 = keys.co[seg + 1, 0]
+    dur = x1 - x0
+    const = (ipo == CONSTANT) | (dur == 0)
+    lin = ~const & (ipo == LINEAR)
+    out[lin] = (keys.co[seg[lin] + 1, 1] - keys.co[seg[lin], 1]) / dur[lin]
+    bez = ~const & (ipo == BEZIER)
+    if bez.any():
+        sb = seg[bez]
+        vals = np.zeros(sb.shape)
+        curved = ~_flat_segments(keys, sb)
+        if curved.any():
+            ctrl = _segment_controls(keys, sb[curved])
+            u, _ = _segment_u(ctrl, f[bez][curved])
+            vals[curved] = _bezier_slope(ctrl, u)
+        out[bez] = vals
+    ease = ~const & ~lin & ~bez
+    if ease.any():
+        se = seg[ease]
+        fe = f[ease]
+        h = 1e-5 * dur[ease]
+        lo = np.maximum(fe - h, x0[ease])
+        hi = np.minimum(fe + h, x1[ease])
+        out[ease] = (_eval_easing(keys, se, hi) - _eval_easing(keys, se, lo)) / (hi - lo)
+    return out
+
+
+# ------------------------------------------------------------------------------------------------
+# Corrections: original curve + a smooth bump, exact outside the bump
+# ------------------------------------------------------------------------------------------------
+
+
+def _interp_label(code: int) -> str:
+    return _INTERP_TO_NAME.get(int(code), str(code)).replace("_", " ").title()
+
+
+@dataclass
+class _Piece:
+    """Where a frame interval sits on the original curve: one Bezier segment or a line."""
+
+    kind: str  # "bezier" | "line"
+    seg: int = -1  # Bezier: original segment index
+    ctrl: np.ndarray | None = None  # Bezier: corrected control points [4, 2]
+    x0: float = 0.0  # line: a point and the slope
+    y0: float = 0.0
+    m: float = 0.0
+
+
+def _piece_at(keys: FCurveKeys, a: float, b: float) -> _Piece:
+    """The original-curve piece containing the frame interval [a, b] (no key strictly inside)."""
+    n = len(keys)
+    if n == 0:
+        return _Piece("line", x0=a, y0=keys.default_value, m=0.0)
+    x = keys.co[:, 0]
+    mid = 0.5 * (a + b)
+    if mid < x[0]:
+        return _Piece("line", x0=x[0], y0=keys.co[0, 1], m=_extrapolation_slope(keys, 0))
+    if mid > x[-1]:
+        return _Piece("line", x0=x[-1], y0=keys.co[-1, 1], m=_extrapolation_slope(keys, -1))
+    s = int(np.clip(np.searchsorted(x, mid, side="right") - 1, 0, n - 2))
+    ipo = int(keys.interpolation[s])
+    y0 = keys.co[s, 1]
+    if ipo == LINEAR:
+        return _Piece("line", x0=x[s], y0=y0, m=float((keys.co[s + 1, 1] - y0) / (x[s + 1] - x[s])))
+    if ipo == BEZIER and _flat_segments(keys, np.array([s]))[0]:
+        return _Piece("line", seg=s, x0=x[s], y0=y0, m=0.0)
+    if ipo == BEZIER:
+        return _Piece("bezier", seg=s, ctrl=_segment_controls(keys, np.array([s]))[0])
+    raise AssertionError("unsupported piece reached after validation")  # pragma: no cover
+
+
+def _piece_point(keys: FCurveKeys, piece: _Piece, frame: float) -> tuple[float, float]:
+    """(u, value) of ``frame`` on the piece; u is the Bezier parameter (0 for lines)."""
+    if piece.kind == "line":
+        return 0.0, piece.y0 + piece.m * (frame - piece.x0)
+    ctrl = piece.ctrl
+    assert ctrl is not None
+    if frame == ctrl[0, 0]:
+        return 0.0, float(ctrl[0, 1])
+    if frame == ctrl[3, 0]:
+        return 1.0, float(ctrl[3, 1])
+    u = float(_solve_u(ctrl[None, :, 0], np.array([frame]))[0])
+    return u, float(_bez(ctrl[None, :, 1], np.array([u]))[0])
+
+
+def _check_supported(keys: FCurveKeys, f0: float, f1: float, label: str) -> None:
+    """Raise (animator-facing) when a segment overlapping (f0, f1) cannot be corrected."""
+    n = len(keys)
+    x = keys.co[:, 0]
+    for i in range(n - 1):
+        if not (x[i] < f1 and x[i + 1] > f0):
+            continue
+        ipo = int(keys.interpolation[i])
+        if x[i + 1] <= x[i]:
+            raise ValueError(
+                f"Keys on {label} at frame {x[i]:g} share a frame; "
+                "IKD needs one key per frame there"
+            )
+        if ipo not in (BEZIER, LINEAR):
+            raise ValueError(
+                f"Keys on {label} between frames {x[i]:g} and {x[i + 1]:g} use "
+                f"{_interp_label(ipo)} interpolation; IKD needs Bezier or Linear keys there"
+            )
+
+
+def _snap_to_key(x: np.ndarray, frame: float) -> float:
+    if x.size:
+        j = int(np.argmin(np.abs(x - frame)))
+        if abs(x[j] - frame) <= KEY_TOLERANCE:
+            return float(x[j])
+    return frame
+
+
+def _clean_key_frames(
+    key_frames: np.ndarray | Sequence[float], f0: float, f1: float, existing: np.ndarray
+) -> np.ndarray:
+    kf = np.unique(np.asarray(key_frames, dtype=np.float64).reshape(-1))
+    kf = kf[np.isfinite(kf) & (kf > f0 + KEY_TOLERANCE) & (kf < f1 - KEY_TOLERANCE)]
+    if existing.size and kf.size:
+        dist = np.abs(kf[:, None] - existing[None, :]).min(axis=1)
+        kf = kf[dist > KEY_TOLERANCE]
+    if kf.size > 1:
+        keep = np.concatenate(([True], np.diff(kf) > KEY_TOLERANCE))
+        kf = kf[keep]
+    return kf
+
+
+def with_offset(
+    keys: FCurveKeys,
+    f0: float,
+    f1: float,
+    offset: Callable[[np.ndarray], np.ndarray],
+    offset_slope: Callable[[np.ndarray], np.ndarray],
+    key_frames: np.ndarray | Sequence[float],
+    *,
+    label: str = "this channel",
+    new_key_type: str = "GENERATED",
+    handles: str = "exact",
+) -> FCurveKeys:
+    """A new curve evaluating to ``original + offset`` on [f0, f1] and to the original elsewhere.
+
+    ``offset(frames)`` is the correction delta (0 with zero slope at and beyond f0, f1) and
+    ``offset_slope(frames)`` its derivative. The animator's keys all stay at their frames; keys
+    are added at ``key_frames`` inside (f0, f1) (frames near an existing key or outside are
+    skipped) and at f0, f1 unless a key is already there. Boundary segments are split exactly
+    (de Casteljau) so the curve outside [f0, f1] is unchanged; in rare segments with extreme
+    handles a further exact split key is added outside to keep Blender from re-clamping handles.
+
+    Inside, each key gets value original+delta and FREE handles whose slopes are the one-sided
+    original slope plus delta'. ``handles='exact'`` places them on the exact sub-division of the
+    original segment (the original shape is kept exactly, only delta is approximated);
+    ``'thirds'`` puts them at a third of the key spacing (plain Hermite of original+delta).
+
+    Raises ``ValueError`` (message meant for the animator) when a segment overlapping (f0, f1)
+    is Constant or an easing type. The input is not modified.
+    """
+    if handles not in ("exact", "thirds"):
+        raise ValueError("handles must be 'exact' or 'thirds'")
+    f0 = float(f0)
+    f1 = float(f1)
+    if not (np.isfinite(f0) and np.isfinite(f1) and f0 < f1):
+        raise ValueError(f"invalid correction range {f0!r}..{f1!r}")
+    n = len(keys)
+    x = keys.co[:, 0]
+    f0 = _snap_to_key(x, f0)
+    f1 = _snap_to_key(x, f1)
+    if not f0 < f1:
+        raise ValueError(f"correction range {f0:g}..{f1:g} is shorter than {KEY_TOLERANCE} frames")
+    _check_supported(keys, f0, f1, label)
+    new_type = KEYFRAME_TYPES[new_key_type]
+
+    # Modified region [lo_key, hi_key]: from the last original key at/before f0 to the first
+    # at/after f1 (or f0/f1 themselves beyond the ends or without keys).
+    i_lo = int(np.searchsorted(x, f0, side="right") - 1) if n else -1
+    i_hi = int(np.searchsorted(x, f1, side="left")) if n else 0
+    region_lo = x[i_lo] if i_lo >= 0 else f0
+    region_hi = x[i_hi] if i_hi < n else f1
+
+    inner_orig = x[(x > f0) & (x < f1)] if n else np.zeros(0)
+    kf = _clean_key_frames(key_frames, f0, f1, x)
+    nodes = np.unique(
+        np.concatenate(([region_lo, f0, f1, region_hi], inner_orig, kf)).astype(np.float64)
+    )
+
+    # Split pieces whose exact sub-curve would have a handle longer than the piece: Blender
+    # would shorten it at evaluation time and the sub-curve would no longer match.
+    for _ in range(40):
+        extra = []
+        for a, b in pairwise(nodes):
+            piece = _piece_at(keys, a, b)
+            if piece.kind != "bezier":
+                continue
+            ua, _ = _piece_point(keys, piece, a)
+            ub, _ = _piece_point(keys, piece, b)
+            q = _sub_controls(piece.ctrl, ua, ub)
+            length = q[3, 0] - q[0, 0]
+            if (q[1, 0] - q[0, 0]) > length * (1 + 1e-7) or (q[3, 0] - q[2, 0]) > length * (
+                1 + 1e-7
+            ):
+                um = 0.5 * (ua + ub)
+                extra.append(float(_bez(piece.ctrl[None, :, 0], np.array([um]))[0]))
+        if not extra:
+            break
+        nodes = np.unique(np.concatenate((nodes, extra)))
+
+    m = nodes.size
+    orig_index = np.full(m, -1)
+    if n:
+        pos = np.searchsorted(x, nodes)
+        hit = (pos < n) & (x[np.minimum(pos, n - 1)] == nodes)
+        orig_index[hit] = pos[hit]
+    inner_node = (nodes >= f0) & (nodes <= f1)
+
+    # Original value at every node and the original control points of every interval.
+    values = np.empty(m)
+    q1 = np.empty((m - 1, 2))  # right handle of node j for interval j
+    q2 = np.empty((m - 1, 2))  # left handle of node j+1 for interval j
+    kinds: list[str] = []
+    slope_r = np.zeros(m)  # one-sided original slopes at nodes (for 'thirds')
+    slope_l = np.zeros(m)
+    for j in range(m - 1):
+        a, b = nodes[j], nodes[j + 1]
+        piece = _piece_at(keys, a, b)
+        kinds.append(piece.kind)
+        ua, va = _piece_point(keys, piece, a)
+        ub, vb = _piece_point(keys, piece, b)
+        if orig_index[j] >= 0:
+            va = float(keys.co[orig_index[j], 1])
+        if orig_index[j + 1] >= 0:
+            vb = float(keys.co[orig_index[j + 1], 1])
+        values[j] = va
+        values[j + 1] = vb
+        if piece.kind == "bezier":
+            q = _sub_controls(piece.ctrl, ua, ub)
+            q1[j], q2[j] = q[1], q[2]
+            slope_r[j] = _bezier_slope(piece.ctrl[None], np.array([ua]))[0]
+            slope_l[j + 1] = _bezier_slope(piece.ctrl[None], np.array([ub]))[0]
+        else:
+            third = (b - a) / 3.0
+            q1[j] = (a + third, va + piece.m * third)
+            q2[j] = (b - third, vb - piece.m * third)
+            slope_r[j] = slope_l[j + 1] = piece.m
+
+    # The correction: delta at inner nodes (exactly 0 at the range ends), delta' everywhere.
+    delta = np.zeros(m)
+    dslope = np.zeros(m)
+    strict = (nodes > f0) & (nodes < f1)
+    if strict.any():
+        delta[strict] = np.asarray(offset(nodes[strict]), dtype=np.float64).reshape(-1)
+    if inner_node.any():
+        dslope[inner_node] = np.asarray(
+            offset_slope(nodes[inner_node]), dtype=np.float64
+        ).reshape(-1)
+    inner_iv = (nodes[:-1] >= f0) & (nodes[1:] <= f1)
+    for j in np.flatnonzero(inner_iv):
+        a, b = nodes[j], nodes[j + 1]
+        if handles == "thirds":
+            third = (b - a) / 3.0
+            q1[j] = (a + third, values[j] + third * slope_r[j])
+            q2[j] = (b - third, values[j + 1] - third * slope_l[j + 1])
+        q1[j, 1] += delta[j] + dslope[j] * (q1[j, 0] - a)
+        q2[j, 1] += delta[j + 1] + dslope[j + 1] * (q2[j, 0] - b)
+    values = values + delta
+
+    # Assemble the region's keys.
+    co = np.stack((nodes, values), axis=-1)
+    hl = np.empty((m, 2))
+    hr = np.empty((m, 2))
+    hl[1:] = q2
+    hr[:-1] = q1
+    ipo = np.full(m, BEZIER, dtype=np.int8)
+    easing = np.zeros(m, dtype=np.int8)
+    back = np.full(m, DEFAULT_BACK)
+    amplitude = np.full(m, DEFAULT_AMPLITUDE)
+    period = np.full(m, DEFAULT_PERIOD)
+    hlt = np.full(m, HD_FREE, dtype=np.int8)
+    hrt = np.full(m, HD_FREE, dtype=np.int8)
+    ktype = np.full(m, new_type, dtype=np.int8)
+    for j in range(m):
+        k = orig_index[j]
+        if k >= 0:
+            easing[j] = keys.easing[k]
+            back[j] = keys.back[k]
+            amplitude[j] = keys.amplitude[k]
+            period[j] = keys.period[k]
+            ktype[j] = keys.type[k]
+            ipo[j] = keys.interpolation[k]
+    # Interpolation of each interval: Bezier inside; outside keep lines as lines.
+    for j in range(m - 1):
+        if inner_iv[j]:
+            ipo[j] = BEZIER
+        elif kinds[j] == "line":
+            ipo[j] = LINEAR
+        else:
+            ipo[j] = BEZIER
+    # The region's outer ends keep their original outer handle (and the last key's
+    # interpolation, which governs the segment after it); new end keys extend the line.
+    first, last = 0, m - 1
+    k = orig_index[first]
+    if k >= 0:
+        hl[first] = keys.handle_left[k]
+        hlt[first] = _stable_outer_type(keys.handle_left_type[k])
+    else:  # new first key of the curve (f0 before the first key, or no keys)
+        third = (nodes[1] - nodes[0]) / 3.0
+        m0 = _piece_at(keys, nodes[0] - 1.0, nodes[0]).m
+        hl[first] = (nodes[0] - third, values[0] - m0 * third)
+    k = orig_index[last]
+    if k >= 0:
+        hr[last] = keys.handle_right[k]
+        hrt[last] = _stable_outer_type(keys.handle_right_type[k])
+        ipo[last] = keys.interpolation[k]
+    else:  # new last key of the curve
+        third = (nodes[-1] - nodes[-2]) / 3.0
+        m1 = _piece_at(keys, nodes[-1], nodes[-1] + 1.0).m
+        hr[last] = (nodes[-1] + third, values[-1] + m1 * third)
+        ipo[last] = BEZIER
+    # A line piece outside the range keeps the original key's handle on that side (it does
+    # not affect a Linear segment) rather than an invented one.
+    for j in range(m - 1):
+        if inner_iv[j] or kinds[j] != "line":
+            continue
+        if orig_index[j] >= 0:
+            hr[j] = keys.handle_right[orig_index[j]]
+        if orig_index[j + 1] >= 0:
+            hl[j + 1] = keys.handle_left[orig_index[j + 1]]
+
+    region = FCurveKeys(
+        co, hl, hr, ipo, easing, back, amplitude, period, hlt, hrt, ktype,
+        keys.extrapolation if n else "CONSTANT", keys.default_value,
+    )  # fmt: skip
+    if n == 0:
+        return region
+    keep_before = np.arange(n) < max(i_lo, 0) if i_lo >= 0 else np.zeros(n, dtype=bool)
+    keep_after = np.arange(n) > i_hi if i_hi < n else np.zeros(n, dtype=bool)
+    return _concat(keys, keep_before, region, keep_after)
+
+
+def _stable_outer_type(code: int) -> int:
+    """Auto handles depend on the neighbouring keys, which a correction changes; ALIGNED next
+    to a FREE handle is never recalculated by Blender, so the outside curve stays put."""
+    return HD_ALIGNED if int(code) in (HD_AUTO, HD_AUTO_CLAMPED) else int(code)
+
+
+def _sub_controls(ctrl: np.ndarray, ua: float, ub: float) -> np.ndarray:
+    """Control points of the piece of a cubic Bezier between parameters ua < ub (exact)."""
+    ua_ = np.array([ua])
+    ub_ = np.array([ub])
+    du = ub - ua
+
+    def point(u: np.ndarray) -> np.ndarray:
+        return np.array([_bez(ctrl[None, :, 0], u)[0], _bez(ctrl[None, :, 1], u)[0]])
+
+    def deriv(u: np.ndarray) -> np.ndarray:
+        return np.array([_bez_d1(ctrl[None, :, 0], u)[0], _bez_d1(ctrl[None, :, 1], u)[0]])
+
+    p_a = ctrl[0].copy() if ua == 0.0 else point(ua_)
+    p_b = ctrl[3].copy() if ub == 1.0 else point(ub_)
+    q1 = p_a + du / 3.0 * deriv(ua_)
+    q2 = p_b - du / 3.0 * deriv(ub_)
+    if ua == 0.0 and ub == 1.0:
+        q1, q2 = ctrl[1].copy(), ctrl[2].copy()
+    return np.stack((p_a, q1, q2, p_b))
+
+
+def _concat(
+    keys: FCurveKeys, before: np.ndarray, region: FCurveKeys, after: np.ndarray
+) -> FCurveKeys:
+    def cat(name: str) -> np.ndarray:
+        src = getattr(keys, name)
+        return np.concatenate((src[before], getattr(region, name), src[after]))
+
+    return FCurveKeys(
+        cat("co"), cat("handle_left"), cat("handle_right"), cat("interpolation"), cat("easing"),
+        cat("back"), cat("amplitude"), cat("period"), cat("handle_left_type"),
+        cat("handle_right_type"), cat("type"), keys.extrapolation, keys.default_value,
+    )  # fmt: skip
