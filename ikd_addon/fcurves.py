@@ -371,8 +371,9 @@ def _blender_findzero(f: np.ndarray, cx: np.ndarray) -> tuple[np.ndarray, np.nda
         out[good] = cand32[good]
         ok[good] = True
 
-    def cbrt(d: np.ndarray) -> np.ndarray:
-        return np.cbrt(d)
+    def cbrt(d: np.ndarray) -> np.ndarray:  # Blender's sqrt3d
+        mag = np.exp(np.log(np.where(d == 0, 1.0, np.abs(d))) / 3.0)
+        return np.where(d == 0, 0.0, np.where(d < 0, -mag, mag))
 
     with np.errstate(all="ignore"):
         cubic = c3 != 0.0
@@ -408,6 +409,38 @@ def _blender_findzero(f: np.ndarray, cx: np.ndarray) -> tuple[np.ndarray, np.nda
         zero = ~cubic & (c2 == 0.0) & (c1 == 0.0) & (c0 == 0.0)
         take(np.zeros_like(c0), zero)
     return out, ok
+
+
+def _bezier_float32(keys: FCurveKeys, seg: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """Bezier segments the way Blender computes them: float32 handle correction, ``findzero``
+    on float32 coefficients with a double-precision cubic solve, float32 ``berekeny``."""
+    f32 = np.float32
+    p0 = keys.co[seg].astype(f32)
+    p1 = keys.handle_right[seg].astype(f32)
+    p2 = keys.handle_left[seg + 1].astype(f32)
+    p3 = keys.co[seg + 1].astype(f32)
+    h1 = p0 - p1
+    h2 = p3 - p2
+    length = p3[:, 0] - p0[:, 0]
+    len1 = np.abs(h1[:, 0])
+    len2 = np.abs(h2[:, 0])
+    active = (len1 + len2) != 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m1 = active & (len1 > length)
+        fac = (length / len1)[:, None]
+        p1 = np.where(m1[:, None], p0 - fac * h1, p1)
+        m2 = active & (len2 > length)
+        fac = (length / len2)[:, None]
+        p2 = np.where(m2[:, None], p3 - fac * h2, p2)
+    cx = np.stack((p0[:, 0], p1[:, 0], p2[:, 0], p3[:, 0]), axis=1).astype(np.float64)
+    u, ok = _blender_findzero(f, cx)
+    t = u.astype(f32)
+    c0 = p0[:, 1]
+    c1 = f32(3.0) * (p1[:, 1] - p0[:, 1])
+    c2 = f32(3.0) * (p0[:, 1] - f32(2.0) * p1[:, 1] + p2[:, 1])
+    c3 = p3[:, 1] - p0[:, 1] + f32(3.0) * (p1[:, 1] - p2[:, 1])
+    y = c0 + t * c1 + t * t * c2 + t * t * t * c3
+    return np.where(ok, y.astype(np.float64), 0.0)
 
 
 def _segment_u(ctrl: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -662,15 +695,22 @@ def evaluate(
     *,
     default: float | None = None,
     snap: bool = True,
+    float32: bool = False,
 ) -> np.ndarray:
     """Value of the curve at ``frames`` as Blender's ``FCurve.evaluate`` computes it.
 
     Vectorised over frames (any shape). Without keys returns ``default`` (or the curve's
     ``default_value``). ``snap`` reproduces Blender's rule that a frame within 1e-4 of a key
     returns that key's value exactly; turn it off to get the mathematically continuous curve.
+    By default the curve is evaluated in float64 (the exact curve of the stored keys).
+    ``float32=True`` mimics Blender's single-precision Bezier root solve instead; Blender's own
+    result differs from the exact one by about eps32 * |dy/du| / x'(u), noticeable only where a
+    segment end is steep, and this mode reproduces that too (used to validate the model).
     """
     f_in = np.asarray(frames, dtype=np.float64)
     f = f_in.reshape(-1)
+    if float32:
+        f = f.astype(np.float32).astype(np.float64)
     n = len(keys)
     if n == 0:
         value = keys.default_value if default is None else float(default)
@@ -697,11 +737,13 @@ def evaluate(
             out[idx[near_l]] = y[seg[near_l]]
             keep = ~(near_l | near_r)
             idx, fi, seg = idx[keep], fi[keep], seg[keep]
-        out[idx] = _eval_segments(keys, seg, fi)
+        out[idx] = _eval_segments(keys, seg, fi, float32)
     return out.reshape(f_in.shape)
 
 
-def _eval_segments(keys: FCurveKeys, seg: np.ndarray, f: np.ndarray) -> np.ndarray:
+def _eval_segments(
+    keys: FCurveKeys, seg: np.ndarray, f: np.ndarray, float32: bool = False
+) -> np.ndarray:
     """Interpolate inside segments ``seg`` (frames strictly between their keys)."""
     out = np.empty(f.shape)
     ipo = keys.interpolation[seg]
@@ -721,7 +763,9 @@ def _eval_segments(keys: FCurveKeys, seg: np.ndarray, f: np.ndarray) -> np.ndarr
         flat = _flat_segments(keys, sb)
         vals[flat] = keys.co[sb[flat], 1]
         curved = ~flat
-        if curved.any():
+        if curved.any() and float32:
+            vals[curved] = _bezier_float32(keys, sb[curved], f[bez][curved])
+        elif curved.any():
             ctrl = _segment_controls(keys, sb[curved])
             u, ok = _segment_u(ctrl, f[bez][curved])
             vals[curved] = np.where(ok, _bez(ctrl[:, :, 1], u), 0.0)
@@ -981,27 +1025,7 @@ def with_offset(
         np.concatenate(([region_lo, f0, f1, region_hi], inner_orig, kf)).astype(np.float64)
     )
 
-    # Split pieces whose exact sub-curve would have a handle longer than the piece: Blender
-    # would shorten it at evaluation time and the sub-curve would no longer match.
-    for _ in range(40):
-        extra = []
-        for a, b in pairwise(nodes):
-            piece = _piece_at(keys, a, b)
-            if piece.kind != "bezier":
-                continue
-            ua, _ = _piece_point(keys, piece, a)
-            ub, _ = _piece_point(keys, piece, b)
-            q = _sub_controls(piece.ctrl, ua, ub)
-            length = q[3, 0] - q[0, 0]
-            if (q[1, 0] - q[0, 0]) > length * (1 + 1e-7) or (q[3, 0] - q[2, 0]) > length * (
-                1 + 1e-7
-            ):
-                um = 0.5 * (ua + ub)
-                extra.append(float(_bez(piece.ctrl[None, :, 0], np.array([um]))[0]))
-        if not extra:
-            break
-        nodes = np.unique(np.concatenate((nodes, extra)))
-
+    nodes = _add_vertex_nodes(keys, nodes, protected=np.concatenate(([f0, f1], x)))
     m = nodes.size
     orig_index = np.full(m, -1)
     if n:
@@ -1131,7 +1155,88 @@ def with_offset(
         return region
     keep_before = np.arange(n) < max(i_lo, 0) if i_lo >= 0 else np.zeros(n, dtype=bool)
     keep_after = np.arange(n) > i_hi if i_hi < n else np.zeros(n, dtype=bool)
-    return _concat(keys, keep_before, region, keep_after)
+    out = _concat(keys, keep_before, region, keep_after)
+    _keep_extrapolation(keys, out)
+    return out
+
+
+def _keep_extrapolation(orig: FCurveKeys, new: FCurveKeys) -> None:
+    """Make ``new`` extend beyond its end keys with the original slopes (in place).
+
+    Blender extrapolates along the end key's outer handle, or towards its neighbour key when
+    the end key is Linear; a correction can change that neighbour or the key's interpolation.
+    The first key's interpolation governs its segment, so there the outer handle is re-aimed;
+    the last key's interpolation only drives extrapolation, so it becomes Bezier if needed.
+    """
+    if new.extrapolation != "LINEAR" or len(new) == 0:
+        return
+    for end in (0, -1):
+        want = _extrapolation_slope(orig, end)
+        have = _extrapolation_slope(new, end)
+        if abs(have - want) <= 1e-12 * max(1.0, abs(want)):
+            continue
+        x, y = new.co[end]
+        if end == 0:
+            if new.interpolation[0] in (CONSTANT, LINEAR):
+                continue  # slope fixed by the first segment itself (unchanged by construction)
+            reach = x - new.handle_left[0, 0]
+            if not reach > 0:
+                reach = (new.co[1, 0] - x) / 3.0 if len(new) > 1 else 1.0
+            new.handle_left[0] = (x - reach, y - want * reach)
+            new.handle_left_type[0] = HD_FREE
+        else:
+            reach = new.handle_right[-1, 0] - x
+            if not reach > 0:
+                reach = (x - new.co[-2, 0]) / 3.0 if len(new) > 1 else 1.0
+            new.interpolation[-1] = BEZIER
+            new.handle_right[-1] = (x + reach, y + want * reach)
+            new.handle_right_type[-1] = HD_FREE
+
+
+def _violates_clamp(q: np.ndarray) -> bool:
+    """Would Blender shorten a handle of this sub-curve (handle longer than the piece)?"""
+    length = q[3, 0] - q[0, 0]
+    tol = length * 1e-7
+    return bool((q[1, 0] - q[0, 0]) > length + tol or (q[3, 0] - q[2, 0]) > length + tol)
+
+
+def _add_vertex_nodes(keys: FCurveKeys, nodes: np.ndarray, protected: np.ndarray) -> np.ndarray:
+    """Add a node where x'(u) of a segment is minimal when a piece around it would be clamped.
+
+    A sub-curve of a Blender segment keeps its handles within its own length unless it contains
+    the minimum of x'(u) (a convex quadratic); splitting there makes every piece safe. This
+    only happens for segments with very long handles. A node already within KEY_TOLERANCE of
+    that frame is moved onto it unless it is an original key or a range end.
+    """
+    extra: list[float] = []
+    drop: list[float] = []
+    for a, b in pairwise(nodes):
+        piece = _piece_at(keys, a, b)
+        if piece.kind != "bezier":
+            continue
+        ctrl = piece.ctrl
+        assert ctrl is not None
+        ua, _ = _piece_point(keys, piece, a)
+        ub, _ = _piece_point(keys, piece, b)
+        if not _violates_clamp(_sub_controls(ctrl, ua, ub)):
+            continue
+        d0, d1, d2 = np.diff(ctrl[:, 0])
+        curv = d0 - 2.0 * d1 + d2
+        if curv <= 0:
+            continue
+        um = (d0 - d1) / curv
+        if not ua < um < ub:
+            continue
+        xm = float(_bez(ctrl[None, :, 0], np.array([um]))[0])
+        near = nodes[np.abs(nodes - xm) <= KEY_TOLERANCE]
+        if near.size and np.isin(near, protected).any():
+            continue
+        drop.extend(near.tolist())
+        extra.append(xm)
+    if not extra:
+        return nodes
+    kept = nodes[~np.isin(nodes, drop)]
+    return np.unique(np.concatenate((kept, extra)))
 
 
 def _stable_outer_type(code: int) -> int:

@@ -72,6 +72,7 @@ class SolveReport:
     correction: Correction
     message: str = ""
     jacobians: list[tuple[list[int], np.ndarray]] = field(default_factory=list, repr=False)
+    targets: list[np.ndarray] = field(default_factory=list, repr=False)
 
     def summary(self) -> str:
         worst = max((r.error for r in self.results), default=0.0)
@@ -314,7 +315,77 @@ def solve(
         correction=correction,
         message=message,
         jacobians=jacobians,
+        targets=targets,
     )
+
+
+def constraint_errors(sim: KDSimulator, trajectory: Trajectory, constraints: list[Constraint],
+                      targets: list[np.ndarray], settings: SolverSettings | None = None
+                      ) -> np.ndarray:
+    """Each constraint's error (its own units) on a trajectory, in one batched evaluation."""
+    settings = settings or SolverSettings()
+    chains = [(sim.rig.index(c.bone),) for c in constraints]
+    group = _Group(sim, trajectory, constraints, targets, chains, settings)
+    return group.errors(group.residuals(np.zeros((1, group.unknowns.size))))[0]
+
+
+def refine(
+    sim: KDSimulator,
+    report: SolveReport,
+    realize: Callable[[Correction], Trajectory],
+    settings: SolverSettings | None = None,
+    steps: int = 3,
+) -> tuple[Correction, np.ndarray]:
+    """Correct for how the correction is stored (keys on frames instead of the exact bells).
+
+    ``realize`` turns a correction into the trajectory that will actually play (for example,
+    keys written and read back). Gauss-Newton steps with the solve's Jacobians close the gap;
+    a step is kept only if it lowers the worst error. Returns the correction and its errors.
+    """
+    settings = settings or SolverSettings()
+    constraints = [r.constraint for r in report.results]
+    correction = Correction([BellTerm(t.bell, t.bones, t.amplitude.copy())
+                             for t in report.correction.terms])
+    errors = constraint_errors(sim, realize(correction), constraints, report.targets, settings)
+    tol = np.array([settings.tolerance(c.kind) for c in constraints])
+    for _ in range(steps):
+        if np.all(errors <= tol):
+            break
+        trial = Correction([BellTerm(t.bell, t.bones, t.amplitude.copy())
+                            for t in correction.terms])
+        realized = realize(correction)
+        term_index = 0
+        for members, jac in report.jacobians:
+            terms = trial.terms[term_index:term_index + len(members)]
+            term_index += len(members)
+            if jac.size == 0:
+                continue
+            group_cons = [constraints[i] for i in members]
+            raw = np.array([
+                _raw_residual(sim, realized, constraints[i], report.targets[i], settings)
+                for i in members
+            ])
+            scales = np.array([1.0 / settings.tolerance(c.kind) for c in group_cons])
+            res = (raw * scales[:, None]).ravel()
+            step = _damped_step(jac, res, 0.0)
+            off = 0
+            for term in terms:
+                size = term.amplitude.size
+                term.amplitude = term.amplitude + step[off:off + size].reshape(
+                    term.amplitude.shape)
+                off += size
+        trial_errors = constraint_errors(sim, realize(trial), constraints, report.targets,
+                                         settings)
+        if np.max(trial_errors / tol) >= np.max(errors / tol):
+            break
+        correction, errors = trial, trial_errors
+    return correction, errors
+
+
+def _raw_residual(sim: KDSimulator, trajectory: Trajectory, con: Constraint, target: np.ndarray,
+                  settings: SolverSettings) -> np.ndarray:
+    group = _Group(sim, trajectory, [con], [target], [(sim.rig.index(con.bone),)], settings)
+    return group.residuals(np.zeros((1, group.unknowns.size)))[0, 0]
 
 
 def _damped_step(jac: np.ndarray, res: np.ndarray, lam: float) -> np.ndarray:

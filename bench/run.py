@@ -1,0 +1,135 @@
+"""IKD benchmark: run with ``make bench``. Prints the tables of DESIGN.md section 8.
+
+Core tables (numpy only): the paper's convergence table, the target grid, solve time per width,
+KD evaluation time. With ``--blender`` (the default when bpy imports) it adds the Blender-side
+timings from bench/blender_bench.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from ikd_addon.constraints import Constraint  # noqa: E402
+from ikd_addon.demo_rigs import chain_rig, punch_arm  # noqa: E402
+from ikd_addon.simulation import KDSettings, KDSimulator  # noqa: E402
+from ikd_addon.solver import SolverSettings, solve  # noqa: E402
+
+FPS = 24.0
+WIDTHS = (4, 8, 12, 16, 20, 24)
+TOLERANCE = 1e-5  # metres: 1e-3 cm
+
+
+def best_of(count: int, function) -> tuple[float, object]:
+    """Fastest wall time of ``count`` runs and the last result."""
+    best, result = float("inf"), None
+    for _ in range(count):
+        start = time.perf_counter()
+        result = function()
+        best = min(best, time.perf_counter() - start)
+    return best, result
+
+
+def punch_setup():
+    scene = punch_arm()
+    sim = KDSimulator(scene.rig, KDSettings(5.0 / FPS))
+    return scene, sim
+
+
+def convergence_table() -> None:
+    scene, sim = punch_setup()
+    print("\n## Punch convergence (3-bone arm, one LOCATION constraint, error in cm)")
+    print(f"{'damping':>8} {'width':>5} {'iters':>5} {'status':>11}  error per iteration (cm)")
+    for damping in (1.0, 0.8):
+        settings = SolverSettings(tolerance_location=TOLERANCE, step_damping=damping,
+                                  max_iterations=12)
+        for width in WIDTHS:
+            con = Constraint("Hand", "LOCATION", scene.contact_time, width / FPS, chain_length=2)
+            report = solve(sim, scene.trajectory, [con], settings)
+            errors = " ".join(f"{e * 100:.1e}" for e in report.error_history)
+            print(f"{damping:>8.1f} {width:>5} {report.iterations:>5} {report.status:>11}  "
+                  f"{errors}")
+
+
+def target_grid() -> None:
+    scene, sim = punch_setup()
+    kin = KDSimulator(scene.rig, KDSettings(0.0))
+    contact = scene.rig.to_world(kin.evaluate(scene.trajectory, [scene.contact_time]).tail[0, 2])
+    settings = SolverSettings(tolerance_location=TOLERANCE, max_iterations=6)
+    offsets = np.array([-0.15, -0.1, -0.05, 0.0, 0.05, 0.1, 0.15])
+    print("\n## Target grid: error (cm) after at most 6 iterations, width 8 frames;"
+          " targets offset in x (columns) and z (rows) from the keyed contact point;"
+          " '*' = not met (UNREACHABLE)")
+    print(f"{'dz/dx':>8} " + " ".join(f"{dx * 100:>+9.0f}" for dx in offsets))
+    worst_reachable = 0.0
+    for dz in offsets[::-1]:
+        cells = []
+        for dx in offsets:
+            target = contact + np.array([dx, 0.0, dz])
+            con = Constraint("Hand", "LOCATION", scene.contact_time, 8 / FPS, chain_length=2,
+                             target=target)
+            report = solve(sim, scene.trajectory, [con], settings)
+            error = report.results[0].error
+            if report.status == "CONVERGED":
+                worst_reachable = max(worst_reachable, error)
+                cells.append(f"{error * 100:>9.1e}")
+            else:
+                cells.append(f"{error * 100:>8.1e}*")
+        print(f"{dz * 100:>+8.0f} " + " ".join(cells))
+    print(f"worst converged error: {worst_reachable * 100:.1e} cm")
+
+
+def solve_times() -> None:
+    scene, sim = punch_setup()
+    settings = SolverSettings(tolerance_location=TOLERANCE)
+    print("\n## Punch solve time (best of 5)")
+    print(f"{'width':>5} {'ms':>8} {'iters':>5} {'window sims':>11}")
+    for width in WIDTHS:
+        con = Constraint("Hand", "LOCATION", scene.contact_time, width / FPS, chain_length=2)
+        seconds, report = best_of(5, lambda c=con: solve(sim, scene.trajectory, [c], settings))
+        print(f"{width:>5} {seconds * 1e3:>8.1f} {report.iterations:>5} "
+              f"{report.window_simulations:>11}")
+
+
+def evaluation_time() -> None:
+    rig, trajectory = chain_rig(10, 10)
+    window = 8.0 / FPS
+    sim = KDSimulator(rig, KDSettings(window))
+    times = np.arange(250) / FPS
+    seconds, _ = best_of(3, lambda: sim.evaluate(trajectory, times))
+    one, _ = best_of(5, lambda: sim.evaluate(trajectory, times[100:101]))
+    print("\n## KD evaluation, 100 dynamic bones (10 chains x 10), window 8 frames, 240 Hz")
+    print(f"{'what':<34} {'ms':>8}")
+    print(f"{'250 frames in one batch (bake)':<34} {seconds * 1e3:>8.1f}")
+    print(f"{'one frame, uncached':<34} {one * 1e3:>8.1f}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--core-only", action="store_true", help="skip the Blender timings")
+    args = parser.parse_args()
+    print("# IKD benchmark")
+    convergence_table()
+    target_grid()
+    solve_times()
+    evaluation_time()
+    if not args.core_only:
+        try:
+            import bpy  # noqa: F401
+        except ImportError:
+            print("\n(bpy not importable: Blender timings skipped)")
+            return
+        from bench import blender_bench
+
+        blender_bench.main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,89 @@
+"""Finding an armature's F-curves across Blender versions.
+
+Blender 4.4+ keeps F-curves in a channelbag per action slot (``Action.fcurves`` is gone in 5.0);
+4.2 and 4.3 only have ``action.fcurves``. Everything else in the extension goes through here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import bpy
+
+from ..ikd_addon import rotation_modes
+
+
+def _slot_for(action: bpy.types.Action, obj: bpy.types.Object):
+    """The slot ``obj`` uses in ``action`` (matched by identifier for copies of the action)."""
+    anim = obj.animation_data
+    slot = getattr(anim, "action_slot", None) if anim else None
+    slots = getattr(action, "slots", None)
+    if slots is None:
+        return None
+    if slot is not None:
+        for candidate in slots:
+            if candidate.identifier == slot.identifier:
+                return candidate
+    return slots[0] if len(slots) else None
+
+
+def fcurve_collection(action: bpy.types.Action, obj: bpy.types.Object, create: bool = False):
+    """The F-curve collection of ``obj``'s slot in ``action`` (or None if there is none)."""
+    if hasattr(action, "layers") and not hasattr(action, "fcurves"):
+        from bpy_extras import anim_utils
+
+        slot = _slot_for(action, obj)
+        if slot is None:
+            if not create:
+                return None
+            slot = action.slots.new(id_type="OBJECT", name=obj.name)
+        if create:
+            bag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
+        else:
+            bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+        return bag.fcurves if bag is not None else None
+    return action.fcurves
+
+
+def find_fcurve(action: bpy.types.Action, obj: bpy.types.Object, data_path: str,
+                index: int):
+    curves = fcurve_collection(action, obj)
+    if curves is None:
+        return None
+    return curves.find(data_path, index=index)
+
+
+def bone_path(bone: str, prop: str) -> str:
+    return f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One animatable scalar of a pose bone."""
+
+    bone: str
+    prop: str
+    index: int
+
+    @property
+    def data_path(self) -> str:
+        return bone_path(self.bone, self.prop)
+
+
+def rotation_channels(pose_bone: bpy.types.PoseBone) -> list[Channel]:
+    mode = pose_bone.rotation_mode
+    prop = rotation_modes.data_path(mode)
+    return [Channel(pose_bone.name, prop, i) for i in range(rotation_modes.channel_count(mode))]
+
+
+def location_channels(pose_bone: bpy.types.PoseBone) -> list[Channel]:
+    return [Channel(pose_bone.name, "location", i) for i in range(3)]
+
+
+def current_value(pose_bone: bpy.types.PoseBone, channel: Channel) -> float:
+    return float(getattr(pose_bone, channel.prop)[channel.index])
+
+
+def action_editable(action: bpy.types.Action) -> bool:
+    """False for linked (library) actions that cannot be written."""
+    return action.library is None and not getattr(action, "override_library", None)

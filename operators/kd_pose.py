@@ -1,0 +1,42 @@
+"""The KD pose of an armature's dynamic bones over frames: shared by bake and live preview,
+so both show exactly the same numbers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..ikd_addon import rotation_modes
+from .scene_data import ActionTrajectory, read_trajectory
+from .solving import animated_action, simulator
+
+
+@dataclass
+class KDFrames:
+    """Rotation channel values per dynamic bone per frame, in each bone's rotation mode."""
+
+    frames: np.ndarray
+    bones: list[str]
+    modes: list[str]
+    values: list[np.ndarray]  # per bone [F, n]
+
+
+def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
+              trajectory: ActionTrajectory | None = None) -> KDFrames:
+    """KD local rotations of the dynamic bones at ``frames`` as channel values."""
+    action = animated_action(obj)
+    trajectory = trajectory or read_trajectory(obj, action)
+    sim = simulator(obj, trajectory)
+    frames = np.asarray(frames, float)
+    pose = sim.evaluate(trajectory, frames / trajectory.fps)
+    bones, modes, values = [], [], []
+    for b in np.flatnonzero(sim.rig.dynamic):
+        curves = trajectory.bones[b]
+        reference = trajectory.channel_values(int(b), frames)
+        values.append(rotation_modes.quaternion_to_channels(
+            curves.mode, pose.local_rotation[:, b], reference))
+        bones.append(curves.name)
+        modes.append(curves.mode)
+    return KDFrames(frames, bones, modes, values)

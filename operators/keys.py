@@ -1,0 +1,174 @@
+"""Writing IKD corrections into an action, and putting the animator's keys back.
+
+The first solve keeps a copy of the untouched action (fake user, ``Action.ikd.original``);
+every solve starts from it, so re-solving replaces the previous correction and ``ikd.clear``
+restores the animator's keys bit for bit. Corrections are written as keys inside each bell's
+support only: outside it the curves are the original ones, and the animator's own keys are
+never moved or deleted.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import bpy
+import numpy as np
+
+from ..ikd_addon import rotation_modes
+from ..ikd_addon.correction import Correction
+from ..ikd_addon.fcurves import FCurveKeys, with_offset
+from ..ikd_addon.rotations import quat_from_rotvec, quat_multiply
+from . import channels
+from .fcurve_io import read_keys, write_keys
+from .scene_data import ActionTrajectory, IKDError
+
+ORIGINAL_SUFFIX = ".IKD_original"
+_SLOPE_STEP = 1e-3  # frames
+
+
+def merged_intervals(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    out: list[list[float]] = []
+    for start, end in sorted(intervals):
+        if out and start <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], end)
+        else:
+            out.append([start, end])
+    return [(a, b) for a, b in out]
+
+
+def corrected_keys(trajectory: ActionTrajectory, correction: Correction
+                   ) -> dict[tuple[str, int], FCurveKeys]:
+    """New keys for every rotation channel the correction touches, keyed by (path, index)."""
+    fps = trajectory.fps
+    count = trajectory.bone_count
+    out: dict[tuple[str, int], FCurveKeys] = {}
+    for bone in correction.bones:
+        curves = trajectory.bones[bone]
+        mode = curves.mode
+
+        def channel_values(frames: np.ndarray, b: int = bone, m: str = mode) -> np.ndarray:
+            original = trajectory.channel_values(b, frames)
+            rv = correction.rotvec(frames / fps, count)[..., b, :]
+            q = quat_multiply(rotation_modes.channels_to_quaternion(m, original),
+                              quat_from_rotvec(rv))
+            return rotation_modes.quaternion_to_channels(m, q, original) - original
+
+        spans = merged_intervals([(a * fps, b * fps) for a, b in correction.bone_support(bone)])
+        for i, curve in enumerate(curves.rotation):
+            keys = curve.keys
+            for start, end in spans:
+                f0, f1 = math.floor(start), math.ceil(end)
+                existing = set(np.round(keys.co[:, 0], 6)) if len(keys) else set()
+                frames = np.array([f for f in range(f0 + 1, f1) if round(f, 6) not in existing],
+                                  float)
+
+                def offset(x: np.ndarray, k: int = i) -> np.ndarray:
+                    return channel_values(np.asarray(x, float))[..., k]
+
+                def offset_slope(x: np.ndarray, k: int = i) -> np.ndarray:
+                    x = np.asarray(x, float)
+                    return (channel_values(x + _SLOPE_STEP)[..., k]
+                            - channel_values(x - _SLOPE_STEP)[..., k]) / (2 * _SLOPE_STEP)
+
+                label = f"'{curves.name}' {curve.channel.prop}[{i}]"
+                try:
+                    keys = with_offset(keys, f0, f1, offset, offset_slope, frames, label=label)
+                except ValueError as exc:
+                    raise IKDError(str(exc)) from None
+            out[(curve.channel.data_path, curve.channel.index)] = keys
+    return out
+
+
+def written_channels(action: bpy.types.Action) -> list[tuple[str, int, bool]]:
+    return [tuple(x) for x in json.loads(action.ikd.written or "[]")]
+
+
+def ensure_original(action: bpy.types.Action) -> bpy.types.Action:
+    """The untouched copy of ``action``, made on the first solve."""
+    original = action.ikd.original
+    if original is None:
+        original = action.copy()
+        original.name = action.name + ORIGINAL_SUFFIX
+        original.use_fake_user = True
+        original.ikd.original = None
+        original.ikd.written = "[]"
+        action.ikd.original = original
+    return original
+
+
+def restore(action: bpy.types.Action, obj: bpy.types.Object) -> int:
+    """Put the animator's keys back on every channel IKD wrote. Returns channels restored."""
+    original = action.ikd.original
+    if original is None:
+        return 0
+    curves = channels.fcurve_collection(action, obj)
+    count = 0
+    for path, index, created in written_channels(action):
+        fcurve = curves.find(path, index=index) if curves is not None else None
+        if fcurve is None:
+            continue
+        source = channels.find_fcurve(original, obj, path, index)
+        if created or source is None:
+            curves.remove(fcurve)
+        else:
+            write_keys(fcurve, read_keys(source))
+        count += 1
+    action.ikd.written = "[]"
+    return count
+
+
+def clear(action: bpy.types.Action, obj: bpy.types.Object) -> int:
+    """Remove every IKD correction and the kept copy: the keys are the animator's again."""
+    count = restore(action, obj)
+    original = action.ikd.original
+    if original is not None:
+        action.ikd.original = None
+        bpy.data.actions.remove(original)
+    return count
+
+
+def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
+                     new_keys: dict[tuple[str, int], FCurveKeys]) -> None:
+    """Replace the previous correction with ``new_keys``; on any failure nothing changes."""
+    if not channels.action_editable(action):
+        raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
+    ensure_original(action)
+    snapshot = _snapshot(action, obj)
+    try:
+        restore(action, obj)
+        curves = channels.fcurve_collection(action, obj, create=True)
+        written = []
+        for (path, index), keys in new_keys.items():
+            fcurve = curves.find(path, index=index)
+            created = fcurve is None
+            if created:
+                group = path.split('"')[1] if '"' in path else ""
+                fcurve = curves.new(path, index=index, group_name=group)
+            write_keys(fcurve, keys)
+            written.append((path, index, created))
+        action.ikd.written = json.dumps(written)
+    except Exception:
+        _restore_snapshot(action, obj, snapshot)
+        raise
+
+
+def _snapshot(action: bpy.types.Action, obj: bpy.types.Object) -> dict:
+    curves = channels.fcurve_collection(action, obj)
+    data = {}
+    if curves is not None:
+        for fc in curves:
+            data[(fc.data_path, fc.array_index)] = read_keys(fc)
+    return {"curves": data, "written": action.ikd.written}
+
+
+def _restore_snapshot(action: bpy.types.Action, obj: bpy.types.Object, snapshot: dict) -> None:
+    curves = channels.fcurve_collection(action, obj, create=True)
+    for fc in list(curves):
+        key = (fc.data_path, fc.array_index)
+        if key not in snapshot["curves"]:
+            curves.remove(fc)
+    for (path, index), keys in snapshot["curves"].items():
+        fc = curves.find(path, index=index) or curves.new(path, index=index)
+        write_keys(fc, keys)
+    action.ikd.written = snapshot["written"]

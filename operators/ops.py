@@ -1,0 +1,155 @@
+"""The IKD operators: thin wrappers that check the context, call one module, and report."""
+
+from __future__ import annotations
+
+import logging
+
+import bpy
+from bpy.props import BoolProperty, StringProperty
+
+from . import preview
+from .baking import bake_armature
+from .scene_data import IKDError
+from .solving import active_armature, clear_armature, solve_armature
+
+log = logging.getLogger(__name__)
+
+
+class _ArmatureOperator:
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        obj = context.active_object
+        return obj is not None and obj.type == "ARMATURE"
+
+
+class IKD_OT_solve(_ArmatureOperator, bpy.types.Operator):
+    """Correct the keys so the dynamic motion hits every enabled IKD target"""
+
+    bl_idname = "ikd.solve"
+    bl_label = "Solve IKD"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            outcome = solve_armature(active_armature(context), context)
+        except IKDError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        preview.invalidate()
+        level = "INFO" if outcome.report.status == "CONVERGED" else "WARNING"
+        self.report({level}, outcome.summary())
+        return {"FINISHED"}
+
+
+class IKD_OT_clear(_ArmatureOperator, bpy.types.Operator):
+    """Remove every IKD correction: the action's keys are exactly the animator's again"""
+
+    bl_idname = "ikd.clear"
+    bl_label = "Clear IKD"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            count = clear_armature(active_armature(context))
+        except IKDError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        preview.invalidate()
+        self.report({"INFO"}, f"IKD corrections removed from {count} channel(s)")
+        return {"FINISHED"}
+
+
+class IKD_OT_bake(_ArmatureOperator, bpy.types.Operator):
+    """Write the dynamic motion into a new action, one key per frame (the source is kept)"""
+
+    bl_idname = "ikd.bake"
+    bl_label = "Bake KD"
+    bl_options = {"REGISTER", "UNDO"}
+
+    action_name: StringProperty(name="Action Name",
+                                description="Name of the new action (empty: <action>.KD)")
+    assign: BoolProperty(name="Assign", description="Play the baked action on the armature",
+                         default=False)
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            obj = active_armature(context)
+            baked = bake_armature(obj, context.scene, self.action_name, self.assign)
+        except IKDError as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        scene = context.scene
+        self.report({"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-"
+                              f"{scene.frame_end})")
+        return {"FINISHED"}
+
+
+class IKD_OT_constraint_add(_ArmatureOperator, bpy.types.Operator):
+    """Add a target for the active bone at the current frame (a selected Empty is the target)"""
+
+    bl_idname = "ikd.constraint_add"
+    bl_label = "Add IKD Constraint"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        obj = context.active_object
+        bone = context.active_pose_bone or (obj.data.bones.active and
+                                            obj.pose.bones.get(obj.data.bones.active.name))
+        if bone is None:
+            self.report({"ERROR"}, "Make a bone active first")
+            return {"CANCELLED"}
+        frame = context.scene.frame_current
+        item = obj.ikd.constraints.add()
+        item.bone = bone.name
+        item.frame = frame
+        item.name = f"{bone.name} @ {frame}"
+        empties = [o for o in context.selected_objects if o.type == "EMPTY"]
+        if empties:
+            item.target = empties[0]
+        obj.ikd.active_constraint_index = len(obj.ikd.constraints) - 1
+        return {"FINISHED"}
+
+
+class IKD_OT_constraint_remove(_ArmatureOperator, bpy.types.Operator):
+    """Remove the active IKD constraint (its correction goes at the next Solve or Clear)"""
+
+    bl_idname = "ikd.constraint_remove"
+    bl_label = "Remove IKD Constraint"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        settings = context.active_object.ikd
+        index = settings.active_constraint_index
+        if not 0 <= index < len(settings.constraints):
+            self.report({"ERROR"}, "No constraint selected")
+            return {"CANCELLED"}
+        settings.constraints.remove(index)
+        settings.active_constraint_index = max(0, min(index, len(settings.constraints) - 1))
+        return {"FINISHED"}
+
+
+class IKD_OT_apply_dynamics(_ArmatureOperator, bpy.types.Operator):
+    """Copy the active bone's dynamics settings to every selected bone"""
+
+    bl_idname = "ikd.apply_dynamics"
+    bl_label = "Apply to Selected"
+    bl_options = {"REGISTER", "UNDO"}
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        source = context.active_pose_bone
+        if source is None:
+            self.report({"ERROR"}, "Make a bone active first")
+            return {"CANCELLED"}
+        count = 0
+        for pb in context.selected_pose_bones or []:
+            if pb != source:
+                for name in ("dynamic", "frequency", "damping_ratio", "gravity_factor"):
+                    setattr(pb.ikd, name, getattr(source.ikd, name))
+                count += 1
+        self.report({"INFO"}, f"Dynamics copied to {count} bone(s)")
+        return {"FINISHED"}
+
+
+classes = (IKD_OT_solve, IKD_OT_clear, IKD_OT_bake, IKD_OT_constraint_add,
+           IKD_OT_constraint_remove, IKD_OT_apply_dynamics)
+register, unregister = bpy.utils.register_classes_factory(classes)

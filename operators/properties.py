@@ -1,0 +1,179 @@
+"""IKD settings stored in the .blend: ``Object.ikd``, ``PoseBone.ikd``, ``Action.ikd``.
+
+The names are a contract other scripts rely on (DESIGN.md section 5); tooltips speak the
+animator's language.
+"""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import (
+    BoolProperty,
+    CollectionProperty,
+    EnumProperty,
+    FloatProperty,
+    FloatVectorProperty,
+    IntProperty,
+    PointerProperty,
+    StringProperty,
+)
+
+from . import preview
+
+KIND_ITEMS = (
+    ("POSE", "Pose", "The dynamic bone reaches its keyed rotation at this frame (money shot)"),
+    ("LOCATION", "Location", "The bone's tip reaches the target position at this frame"),
+    ("VELOCITY", "Velocity", "The bone's tip moves with the target velocity (default: stops)"),
+)
+SHAPE_ITEMS = (
+    ("POLY", "Smooth", "Polynomial bell (1 - s^2)^3: smooth and compact"),
+    ("GAUSS", "Gaussian", "Gaussian bell truncated at the width: a softer shoulder"),
+)
+STATUS_ITEMS = (
+    ("NONE", "Not Solved", "Not solved yet"),
+    ("CONVERGED", "Converged", "The target is met within the tolerance"),
+    ("UNREACHABLE", "Unreachable", "The closest approach is kept; the target cannot be met"),
+    ("FAILED", "Failed", "The solve failed; the keys were left untouched"),
+)
+
+
+def _settings_changed(self, context) -> None:
+    preview.invalidate()
+
+
+def _preview_toggled(self, context) -> None:
+    preview.on_toggle(self.id_data)
+
+
+class IKD_PG_bone(bpy.types.PropertyGroup):
+    """Per pose bone dynamics."""
+
+    dynamic: BoolProperty(
+        name="Dynamic",
+        description="Give this bone secondary motion: it lags, follows through and settles",
+        default=False,
+        update=_settings_changed,
+    )
+    frequency: FloatProperty(
+        name="Frequency",
+        description="How fast the bone springs back to its keyed pose (cycles per second)."
+        " Lower is looser",
+        default=3.0, min=0.01, soft_max=20.0, unit="NONE", update=_settings_changed,
+    )
+    damping_ratio: FloatProperty(
+        name="Damping",
+        description="How quickly the wobble dies out: 0 rings forever, 1 settles without"
+        " overshoot",
+        default=0.5, min=0.0, soft_max=2.0, update=_settings_changed,
+    )
+    gravity_factor: FloatProperty(
+        name="Gravity",
+        description="How much gravity pulls the bone down (0 = weightless)",
+        default=1.0, soft_min=0.0, soft_max=2.0, update=_settings_changed,
+    )
+
+
+class IKD_PG_constraint(bpy.types.PropertyGroup):
+    """One IKD constraint and its last result."""
+
+    name: StringProperty(name="Name", default="Constraint")
+    enabled: BoolProperty(name="Enabled", description="Solve this constraint", default=True)
+    bone: StringProperty(name="Bone", description="The bone that must hit the target")
+    kind: EnumProperty(name="Kind", items=KIND_ITEMS, default="LOCATION")
+    frame: FloatProperty(name="Frame", description="The frame where the target must be met")
+    width: FloatProperty(
+        name="Width",
+        description="How many frames before the target the correction starts easing in",
+        default=8.0, min=0.001, soft_min=1.0, soft_max=48.0,
+    )
+    width_after: FloatProperty(
+        name="Width After",
+        description="How many frames the correction takes to release after the target"
+        " (0 = same as Width)",
+        default=0.0, min=0.0, soft_max=48.0,
+    )
+    shape: EnumProperty(name="Shape", items=SHAPE_ITEMS, default="POLY")
+    chain_length: IntProperty(
+        name="Chain",
+        description="How many keyed parent bones may be adjusted too (0 = only this bone)",
+        default=2, min=0, soft_max=8,
+    )
+    target: PointerProperty(
+        name="Target", type=bpy.types.Object,
+        description="Object whose position is the target (empty: stored location or the keyed"
+        " position)",
+    )
+    use_target_location: BoolProperty(
+        name="Use Stored Location",
+        description="Use the stored location below instead of where the keys put the tip",
+        default=False,
+    )
+    target_location: FloatVectorProperty(name="Target Location", size=3, subtype="TRANSLATION")
+    target_velocity: FloatVectorProperty(name="Target Velocity", size=3, subtype="VELOCITY")
+    status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE")
+    error: FloatProperty(name="Error", description="Distance to the target after the last"
+                         " solve (m, rad or m/s)", default=0.0)
+    iterations: IntProperty(name="Iterations", default=0)
+
+
+class IKD_PG_settings(bpy.types.PropertyGroup):
+    """Per armature object settings and constraints."""
+
+    window: IntProperty(
+        name="Window",
+        description="How many frames of the past each frame's dynamics looks at. Keep it at"
+        " least 3 / (damping x 2 pi x frequency) seconds, or an echo of sudden key changes can"
+        " show one window later",
+        default=8, min=0, soft_max=96, update=_settings_changed,
+    )
+    substep_hz: FloatProperty(
+        name="Substeps",
+        description="Simulation steps per second (stiffer bones need more)",
+        default=240.0, min=1.0, soft_max=2000.0, update=_settings_changed,
+    )
+    tolerance: FloatProperty(
+        name="Tolerance",
+        description="How close is close enough (metres for location, radians for pose; ten"
+        " times this in m/s for velocity)",
+        default=1e-4, min=1e-9, soft_max=0.01, precision=6,
+    )
+    max_iterations: IntProperty(name="Max Iterations", default=10, min=1, soft_max=50)
+    step_damping: FloatProperty(
+        name="Step Damping",
+        description="Fraction of each solver step taken (1 = full steps with line search;"
+        " the IKD paper used 0.8)",
+        default=1.0, min=0.05, max=1.0,
+    )
+    live_preview: BoolProperty(
+        name="Live Preview",
+        description="Show the dynamic motion in the viewport at every frame, however you get"
+        " there (nothing is written into the action)",
+        default=False, update=_preview_toggled,
+    )
+    constraints: CollectionProperty(type=IKD_PG_constraint)
+    active_constraint_index: IntProperty(name="Active Constraint", default=0)
+
+
+class IKD_PG_action(bpy.types.PropertyGroup):
+    """Bookkeeping on a corrected action: the animator's untouched keys and what IKD wrote."""
+
+    original: PointerProperty(type=bpy.types.Action, name="Original Keys")
+    written: StringProperty(name="Written Channels", default="[]")
+
+
+classes = (IKD_PG_bone, IKD_PG_constraint, IKD_PG_settings, IKD_PG_action)
+_register, _unregister = bpy.utils.register_classes_factory(classes)
+
+
+def register() -> None:
+    _register()
+    bpy.types.Object.ikd = PointerProperty(type=IKD_PG_settings)
+    bpy.types.PoseBone.ikd = PointerProperty(type=IKD_PG_bone)
+    bpy.types.Action.ikd = PointerProperty(type=IKD_PG_action)
+
+
+def unregister() -> None:
+    del bpy.types.Action.ikd
+    del bpy.types.PoseBone.ikd
+    del bpy.types.Object.ikd
+    _unregister()

@@ -1,0 +1,166 @@
+"""``ikd.solve`` and friends, Blender side: checks, core calls, keys written, results filled.
+
+Everything is computed from the animator's original keys before anything is written, so a
+failed or refused solve leaves the file as it was.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ..ikd_addon.constraints import Constraint, ConstraintError
+from ..ikd_addon.rig import RigError
+from ..ikd_addon.simulation import KDSettings, KDSimulator
+from ..ikd_addon.solver import SolveReport, SolverSettings, constraint_errors, refine, solve
+from . import channels, keys
+from .scene_data import (
+    ActionTrajectory,
+    IKDError,
+    build_rig,
+    read_trajectory,
+)
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class SolveOutcome:
+    """What a solve did, for the operator's report and the batch JSON."""
+
+    report: SolveReport
+    errors: np.ndarray
+    reread_errors: np.ndarray
+    seconds: float
+    channels_written: int
+
+    def summary(self) -> str:
+        worst = float(np.max(self.reread_errors)) if self.reread_errors.size else 0.0
+        return (f"IKD {self.report.status.lower()}: {len(self.errors)} constraint(s), "
+                f"{self.report.iterations} iteration(s), max error {worst * 1e3:.4f} mm "
+                f"(re-read from the keys), {self.seconds * 1e3:.0f} ms")
+
+
+def active_armature(context: bpy.types.Context) -> bpy.types.Object:
+    obj = context.active_object
+    if obj is None or obj.type != "ARMATURE":
+        raise IKDError("Select an armature (the active object is not one)")
+    return obj
+
+
+def animated_action(obj: bpy.types.Object) -> bpy.types.Action:
+    anim = obj.animation_data
+    if anim is None or anim.action is None:
+        raise IKDError(f"'{obj.name}' has no action to work on")
+    return anim.action
+
+
+def solver_settings(obj: bpy.types.Object) -> SolverSettings:
+    s = obj.ikd
+    return SolverSettings(tolerance_location=s.tolerance, tolerance_rotation=s.tolerance,
+                          tolerance_velocity=10.0 * s.tolerance,
+                          max_iterations=s.max_iterations, step_damping=s.step_damping)
+
+
+def simulator(obj: bpy.types.Object, trajectory: ActionTrajectory) -> KDSimulator:
+    fps = trajectory.fps
+    try:
+        return KDSimulator(build_rig(obj, trajectory),
+                           KDSettings(obj.ikd.window / fps, obj.ikd.substep_hz))
+    except RigError as exc:
+        raise IKDError(str(exc)) from None
+
+
+def core_constraints(obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.types.Action,
+                     fps: float) -> tuple[list, list[Constraint]]:
+    """The enabled constraints as core constraints, with every input checked."""
+    items = [c for c in obj.ikd.constraints if c.enabled]
+    if not items:
+        raise IKDError(f"'{obj.name}' has no enabled IKD constraint")
+    start, end = action.frame_range
+    out = []
+    for item in items:
+        label = item.name or item.bone
+        if item.bone not in obj.pose.bones:
+            raise IKDError(f"Constraint '{label}': bone '{item.bone}' is not in '{obj.name}'")
+        if not (item.width > 0.0):
+            raise IKDError(f"Constraint '{label}': the width must be greater than 0")
+        if not (start - 1e-6 <= item.frame <= end + 1e-6):
+            raise IKDError(f"Constraint '{label}': frame {item.frame:g} is outside the action"
+                           f" ({start:g} to {end:g})")
+        target = None
+        if item.kind == "LOCATION":
+            if item.target is not None:
+                if item.target.name not in scene.objects or item.target.users == 0:
+                    raise IKDError(f"Constraint '{label}': target '{item.target.name}' was"
+                                   " deleted from the scene")
+                target = np.array(item.target.matrix_world.translation, float)
+            elif item.use_target_location:
+                target = np.array(item.target_location, float)
+        elif item.kind == "VELOCITY":
+            target = np.array(item.target_velocity, float)
+        out.append(Constraint(
+            bone=item.bone, kind=item.kind, time=item.frame / fps, width=item.width / fps,
+            width_after=item.width_after / fps, shape=item.shape,
+            chain_length=item.chain_length, target=target, velocity_step=1.0 / fps,
+            name=item.name,
+        ))
+    return items, out
+
+
+def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
+    """Solve every enabled constraint of ``obj`` and write the correction into its action."""
+    started = time.perf_counter()
+    scene = context.scene
+    action = animated_action(obj)
+    if not channels.action_editable(action):
+        raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
+    base_action = action.ikd.original or action
+    trajectory = read_trajectory(obj, base_action)
+    fps = trajectory.fps
+    items, cons = core_constraints(obj, scene, base_action, fps)
+    sim = simulator(obj, trajectory)
+    settings = solver_settings(obj)
+    try:
+        report = solve(sim, trajectory, cons, settings)
+    except (ConstraintError, RigError) as exc:
+        raise IKDError(str(exc)) from None
+    if report.status == "FAILED":
+        _fill(items, report, np.array([r.error for r in report.results]))
+        raise IKDError(f"IKD solve failed: {report.message}; the keys were left untouched")
+
+    def realize(correction):
+        return trajectory.with_keys(keys.corrected_keys(trajectory, correction))
+
+    correction, errors = refine(sim, report, realize, settings)
+    new_keys = keys.corrected_keys(trajectory, correction)
+    keys.write_correction(action, obj, new_keys)
+    reread = read_trajectory(obj, action, use_blender=True)
+    reread_errors = constraint_errors(sim, reread, cons, report.targets, settings)
+    report.correction = correction
+    _fill(items, report, reread_errors)
+    return SolveOutcome(report, errors, reread_errors, time.perf_counter() - started,
+                        len(new_keys))
+
+
+def _fill(items: list, report: SolveReport, errors: np.ndarray) -> None:
+    for item, result, error in zip(items, report.results, errors, strict=True):
+        item.status = result.status
+        item.error = float(error)
+        item.iterations = result.iterations
+
+
+def clear_armature(obj: bpy.types.Object) -> int:
+    action = animated_action(obj)
+    if not channels.action_editable(action):
+        raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
+    count = keys.clear(action, obj)
+    for item in obj.ikd.constraints:
+        item.status = "NONE"
+        item.error = 0.0
+        item.iterations = 0
+    return count

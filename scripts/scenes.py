@@ -1,0 +1,85 @@
+"""Procedural Blender scenes used by the demo, the benchmark and the tests (needs bpy)."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from ikd_addon.demo_rigs import punch_arm
+
+PUNCH_KEY_FRAMES = (0, 2, 12, 14, 24, 36)
+PUNCH_BONES = (("UpperArm", 0.30), ("Forearm", 0.28), ("Hand", 0.09))
+
+
+def empty_scene() -> bpy.types.Scene:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.fps = 24
+    scene.render.fps_base = 1.0
+    return scene
+
+
+def add_armature(name: str, bones: list[tuple[str, str | None, tuple, tuple]]
+                 ) -> bpy.types.Object:
+    """Armature from (name, parent, head, tail) tuples, created through edit bones."""
+    data = bpy.data.armatures.new(name)
+    obj = bpy.data.objects.new(name, data)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    bpy.ops.object.mode_set(mode="EDIT")
+    for bone_name, parent, head, tail in bones:
+        eb = data.edit_bones.new(bone_name)
+        eb.head, eb.tail = head, tail
+        eb.roll = 0.0
+        if parent:
+            eb.parent = data.edit_bones[parent]
+            eb.use_connect = tuple(data.edit_bones[parent].tail) == tuple(head)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    return obj
+
+
+def punch_scene(frequency: float = 5.0, damping: float = 0.5, window: int = 5
+                ) -> bpy.types.Object:
+    """The 3-bone punch of ``ikd_addon.demo_rigs`` keyed on a few key poses, all bones dynamic."""
+    scene = empty_scene()
+    heads = [(0.0, 0.0, 1.4)]
+    y = 0.0
+    for _, length in PUNCH_BONES:
+        y += length
+        heads.append((0.0, y, 1.4))
+    spec = [(name, PUNCH_BONES[i - 1][0] if i else None, heads[i], heads[i + 1])
+            for i, (name, _) in enumerate(PUNCH_BONES)]
+    obj = add_armature("PunchRig", spec)
+    motion = punch_arm().trajectory
+    frames = np.array(PUNCH_KEY_FRAMES, float)
+    poses = motion.sample(frames / 24.0).rotation
+    for pb in obj.pose.bones:
+        pb.rotation_mode = "QUATERNION"
+    for k, frame in enumerate(PUNCH_KEY_FRAMES):
+        for b, (name, _) in enumerate(PUNCH_BONES):
+            pb = obj.pose.bones[name]
+            pb.rotation_quaternion = poses[k, b]
+            pb.keyframe_insert("rotation_quaternion", frame=frame, group=name)
+    for pb in obj.pose.bones:
+        pb.ikd.dynamic = True
+        pb.ikd.frequency = frequency
+        pb.ikd.damping_ratio = damping
+        pb.ikd.gravity_factor = 1.0
+    obj.ikd.window = window
+    scene.frame_start, scene.frame_end = 0, 36
+    scene.frame_set(0)
+    return obj
+
+
+def add_empty(name: str, location) -> bpy.types.Object:  # noqa: ANN001
+    empty = bpy.data.objects.new(name, None)
+    empty.location = location
+    bpy.context.scene.collection.objects.link(empty)
+    return empty
+
+
+def world_tail(obj: bpy.types.Object, bone: str) -> np.ndarray:
+    """The bone's tail in world space as Blender evaluates it now."""
+    bpy.context.view_layer.update()
+    return np.array(obj.matrix_world @ obj.pose.bones[bone].tail)

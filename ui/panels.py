@@ -1,0 +1,123 @@
+"""The IKD tab of the 3D viewport sidebar."""
+
+from __future__ import annotations
+
+import bpy
+
+
+def _armature(context: bpy.types.Context) -> bpy.types.Object | None:
+    obj = context.active_object
+    return obj if obj is not None and obj.type == "ARMATURE" else None
+
+
+class IKD_UL_constraints(bpy.types.UIList):
+    """One row per constraint: enabled, name, kind, frame, last result."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname,
+                  index=0):
+        row = layout.row(align=True)
+        row.prop(item, "enabled", text="")
+        row.prop(item, "name", text="", emboss=False)
+        row.label(text=item.kind.title())
+        row.label(text=f"{item.frame:g}")
+        status_icon = {"CONVERGED": "CHECKMARK", "UNREACHABLE": "ERROR", "FAILED": "CANCEL"}
+        row.label(text="", icon=status_icon.get(item.status, "DOT"))
+
+
+class _IKDPanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "IKD"
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        return _armature(context) is not None
+
+
+class IKD_PT_main(_IKDPanel, bpy.types.Panel):
+    bl_label = "Inverse Kinodynamics"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        settings = _armature(context).ikd
+        layout = self.layout
+        layout.prop(settings, "live_preview", toggle=True, icon="PLAY")
+        row = layout.row(align=True)
+        row.operator("ikd.solve", icon="CON_KINEMATIC")
+        row.operator("ikd.clear", icon="X")
+        layout.operator("ikd.bake", icon="ACTION")
+
+
+class IKD_PT_dynamics(_IKDPanel, bpy.types.Panel):
+    bl_label = "Bone Dynamics"
+    bl_parent_id = "IKD_PT_main"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        layout = self.layout
+        pb = context.active_pose_bone
+        if pb is None:
+            layout.label(text="Select a bone in Pose Mode")
+            return
+        layout.label(text=pb.name, icon="BONE_DATA")
+        layout.prop(pb.ikd, "dynamic")
+        col = layout.column(align=True)
+        col.active = pb.ikd.dynamic
+        col.prop(pb.ikd, "frequency")
+        col.prop(pb.ikd, "damping_ratio")
+        col.prop(pb.ikd, "gravity_factor")
+        layout.operator("ikd.apply_dynamics")
+
+
+class IKD_PT_solver(_IKDPanel, bpy.types.Panel):
+    bl_label = "Window and Solver"
+    bl_parent_id = "IKD_PT_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context: bpy.types.Context) -> None:
+        settings = _armature(context).ikd
+        col = self.layout.column()
+        for name in ("window", "substep_hz", "tolerance", "max_iterations", "step_damping"):
+            col.prop(settings, name)
+
+
+class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
+    bl_label = "Constraints"
+    bl_parent_id = "IKD_PT_main"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        settings = _armature(context).ikd
+        layout = self.layout
+        row = layout.row()
+        row.template_list("IKD_UL_constraints", "", settings, "constraints", settings,
+                          "active_constraint_index", rows=3)
+        col = row.column(align=True)
+        col.operator("ikd.constraint_add", icon="ADD", text="")
+        col.operator("ikd.constraint_remove", icon="REMOVE", text="")
+        index = settings.active_constraint_index
+        if not 0 <= index < len(settings.constraints):
+            return
+        item = settings.constraints[index]
+        col = layout.column()
+        col.prop_search(item, "bone", _armature(context).pose, "bones")
+        col.prop(item, "kind")
+        col.prop(item, "frame")
+        if item.kind == "LOCATION":
+            col.prop(item, "target")
+            if item.target is None:
+                col.prop(item, "use_target_location")
+                if item.use_target_location:
+                    col.prop(item, "target_location")
+        elif item.kind == "VELOCITY":
+            col.prop(item, "target_velocity")
+        col.prop(item, "width")
+        col.prop(item, "width_after")
+        col.prop(item, "shape")
+        col.prop(item, "chain_length")
+        box = layout.box()
+        box.label(text=f"Last result: {item.status.title()}")
+        if item.status != "NONE":
+            unit = {"LOCATION": "mm", "POSE": "mrad", "VELOCITY": "mm/s"}[item.kind]
+            box.label(text=f"Error {item.error * 1e3:.4f} {unit}, {item.iterations} iterations")
+
+
+classes = (IKD_UL_constraints, IKD_PT_main, IKD_PT_dynamics, IKD_PT_solver, IKD_PT_constraints)
+register, unregister = bpy.utils.register_classes_factory(classes)
