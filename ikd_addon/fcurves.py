@@ -978,27 +978,25 @@ def with_offset(
     *,
     label: str = "this channel",
     new_key_type: str = "GENERATED",
-    handles: str = "exact",
 ) -> FCurveKeys:
     """A new curve evaluating to ``original + offset`` on [f0, f1] and to the original elsewhere.
 
     ``offset(frames)`` is the correction delta (0 with zero slope at and beyond f0, f1) and
     ``offset_slope(frames)`` its derivative. The animator's keys all stay at their frames; keys
     are added at ``key_frames`` inside (f0, f1) (frames near an existing key or outside are
-    skipped) and at f0, f1 unless a key is already there. Boundary segments are split exactly
-    (de Casteljau) so the curve outside [f0, f1] is unchanged; in rare segments with extreme
-    handles a further exact split key is added outside to keep Blender from re-clamping handles.
+    skipped) and at f0, f1 unless a key is already there (f0/f1 within KEY_TOLERANCE of a key
+    snap to it). Boundary segments are split exactly (de Casteljau) so the curve outside
+    [f0, f1] is unchanged; for segments with extreme handles one more exact split key may be
+    added where x'(u) is smallest, so that Blender never re-clamps a handle.
 
     Inside, each key gets value original+delta and FREE handles whose slopes are the one-sided
-    original slope plus delta'. ``handles='exact'`` places them on the exact sub-division of the
-    original segment (the original shape is kept exactly, only delta is approximated);
-    ``'thirds'`` puts them at a third of the key spacing (plain Hermite of original+delta).
+    original slope plus delta'. The handles lie on the exact subdivision of the original
+    segment, so the original shape is kept exactly and only delta is approximated (a cubic
+    Hermite per key interval: exact at the keys, error about h^4/384 * max|delta''''| between).
 
     Raises ``ValueError`` (message meant for the animator) when a segment overlapping (f0, f1)
     is Constant or an easing type. The input is not modified.
     """
-    if handles not in ("exact", "thirds"):
-        raise ValueError("handles must be 'exact' or 'thirds'")
     f0 = float(f0)
     f1 = float(f1)
     if not (np.isfinite(f0) and np.isfinite(f1) and f0 < f1):
@@ -1012,149 +1010,129 @@ def with_offset(
     _check_supported(keys, f0, f1, label)
     new_type = KEYFRAME_TYPES[new_key_type]
 
-    # Modified region [lo_key, hi_key]: from the last original key at/before f0 to the first
-    # at/after f1 (or f0/f1 themselves beyond the ends or without keys).
+    # The modified region runs from the last original key at/before f0 to the first at/after
+    # f1 (or from f0 / to f1 beyond the curve's ends or without keys). Keys outside it are
+    # copied unchanged; the region's end keys keep their outer handle.
     i_lo = int(np.searchsorted(x, f0, side="right") - 1) if n else -1
     i_hi = int(np.searchsorted(x, f1, side="left")) if n else 0
     region_lo = x[i_lo] if i_lo >= 0 else f0
     region_hi = x[i_hi] if i_hi < n else f1
-
-    inner_orig = x[(x > f0) & (x < f1)] if n else np.zeros(0)
+    inner_orig = x[(x > f0) & (x < f1)]
     kf = _clean_key_frames(key_frames, f0, f1, x)
-    nodes = np.unique(
-        np.concatenate(([region_lo, f0, f1, region_hi], inner_orig, kf)).astype(np.float64)
-    )
-
+    nodes = np.unique(np.concatenate(([region_lo, f0, f1, region_hi], inner_orig, kf)))
     nodes = _add_vertex_nodes(keys, nodes, protected=np.concatenate(([f0, f1], x)))
     m = nodes.size
     orig_index = np.full(m, -1)
     if n:
-        pos = np.searchsorted(x, nodes)
-        hit = (pos < n) & (x[np.minimum(pos, n - 1)] == nodes)
+        pos = np.minimum(np.searchsorted(x, nodes), n - 1)
+        hit = x[pos] == nodes
         orig_index[hit] = pos[hit]
-    inner_node = (nodes >= f0) & (nodes <= f1)
 
-    # Original value at every node and the original control points of every interval.
+    # Original value at every node, and each node interval as an exact piece of the original:
+    # a Bezier sub-curve, or a line (Linear segment, extrapolation, flat or unkeyed curve).
     values = np.empty(m)
-    q1 = np.empty((m - 1, 2))  # right handle of node j for interval j
-    q2 = np.empty((m - 1, 2))  # left handle of node j+1 for interval j
-    kinds: list[str] = []
-    slope_r = np.zeros(m)  # one-sided original slopes at nodes (for 'thirds')
-    slope_l = np.zeros(m)
+    q1 = np.empty((m - 1, 2))  # right handle of node j (interval j)
+    q2 = np.empty((m - 1, 2))  # left handle of node j+1 (interval j)
+    is_line = np.zeros(m - 1, dtype=bool)
     for j in range(m - 1):
         a, b = nodes[j], nodes[j + 1]
         piece = _piece_at(keys, a, b)
-        kinds.append(piece.kind)
         ua, va = _piece_point(keys, piece, a)
         ub, vb = _piece_point(keys, piece, b)
         if orig_index[j] >= 0:
             va = float(keys.co[orig_index[j], 1])
         if orig_index[j + 1] >= 0:
             vb = float(keys.co[orig_index[j + 1], 1])
-        values[j] = va
-        values[j + 1] = vb
+        values[j], values[j + 1] = va, vb
         if piece.kind == "bezier":
+            assert piece.ctrl is not None
             q = _sub_controls(piece.ctrl, ua, ub)
             q1[j], q2[j] = q[1], q[2]
-            slope_r[j] = _bezier_slope(piece.ctrl[None], np.array([ua]))[0]
-            slope_l[j + 1] = _bezier_slope(piece.ctrl[None], np.array([ub]))[0]
         else:
+            is_line[j] = True
             third = (b - a) / 3.0
             q1[j] = (a + third, va + piece.m * third)
             q2[j] = (b - third, vb - piece.m * third)
-            slope_r[j] = slope_l[j + 1] = piece.m
 
-    # The correction: delta at inner nodes (exactly 0 at the range ends), delta' everywhere.
+    # Add the correction inside [f0, f1]: delta on the values (exactly 0 at f0 and f1), and
+    # delta' * handle length on the handles, i.e. Hermite data for delta on the same curve.
+    inner_iv = (nodes[:-1] >= f0) & (nodes[1:] <= f1)
     delta = np.zeros(m)
     dslope = np.zeros(m)
     strict = (nodes > f0) & (nodes < f1)
+    inner_node = (nodes >= f0) & (nodes <= f1)
     if strict.any():
         delta[strict] = np.asarray(offset(nodes[strict]), dtype=np.float64).reshape(-1)
     if inner_node.any():
         dslope[inner_node] = np.asarray(
             offset_slope(nodes[inner_node]), dtype=np.float64
         ).reshape(-1)
-    inner_iv = (nodes[:-1] >= f0) & (nodes[1:] <= f1)
-    for j in np.flatnonzero(inner_iv):
-        a, b = nodes[j], nodes[j + 1]
-        if handles == "thirds":
-            third = (b - a) / 3.0
-            q1[j] = (a + third, values[j] + third * slope_r[j])
-            q2[j] = (b - third, values[j + 1] - third * slope_l[j + 1])
-        q1[j, 1] += delta[j] + dslope[j] * (q1[j, 0] - a)
-        q2[j, 1] += delta[j + 1] + dslope[j + 1] * (q2[j, 0] - b)
+    jj = np.flatnonzero(inner_iv)
+    q1[jj, 1] += delta[jj] + dslope[jj] * (q1[jj, 0] - nodes[jj])
+    q2[jj, 1] += delta[jj + 1] + dslope[jj + 1] * (q2[jj, 0] - nodes[jj + 1])
     values = values + delta
 
-    # Assemble the region's keys.
-    co = np.stack((nodes, values), axis=-1)
+    # Key attributes: originals keep theirs, new keys get Blender's defaults. Every interval
+    # inside is Bezier; outside, Bezier pieces stay Bezier and line pieces become Linear.
     hl = np.empty((m, 2))
     hr = np.empty((m, 2))
     hl[1:] = q2
     hr[:-1] = q1
     ipo = np.full(m, BEZIER, dtype=np.int8)
+    ipo[:-1] = np.where(~inner_iv & is_line, LINEAR, BEZIER)
     easing = np.zeros(m, dtype=np.int8)
     back = np.full(m, DEFAULT_BACK)
     amplitude = np.full(m, DEFAULT_AMPLITUDE)
     period = np.full(m, DEFAULT_PERIOD)
+    ktype = np.full(m, new_type, dtype=np.int8)
+    is_orig = orig_index >= 0
+    src = orig_index[is_orig]
+    easing[is_orig] = keys.easing[src]
+    back[is_orig] = keys.back[src]
+    amplitude[is_orig] = keys.amplitude[src]
+    period[is_orig] = keys.period[src]
+    ktype[is_orig] = keys.type[src]
+    # All handles we place are FREE, which Blender never recalculates.
     hlt = np.full(m, HD_FREE, dtype=np.int8)
     hrt = np.full(m, HD_FREE, dtype=np.int8)
-    ktype = np.full(m, new_type, dtype=np.int8)
-    for j in range(m):
-        k = orig_index[j]
-        if k >= 0:
-            easing[j] = keys.easing[k]
-            back[j] = keys.back[k]
-            amplitude[j] = keys.amplitude[k]
-            period[j] = keys.period[k]
-            ktype[j] = keys.type[k]
-            ipo[j] = keys.interpolation[k]
-    # Interpolation of each interval: Bezier inside; outside keep lines as lines.
-    for j in range(m - 1):
-        if inner_iv[j]:
-            ipo[j] = BEZIER
-        elif kinds[j] == "line":
-            ipo[j] = LINEAR
-        else:
-            ipo[j] = BEZIER
-    # The region's outer ends keep their original outer handle (and the last key's
-    # interpolation, which governs the segment after it); new end keys extend the line.
-    first, last = 0, m - 1
-    k = orig_index[first]
-    if k >= 0:
-        hl[first] = keys.handle_left[k]
-        hlt[first] = _stable_outer_type(keys.handle_left_type[k])
-    else:  # new first key of the curve (f0 before the first key, or no keys)
-        third = (nodes[1] - nodes[0]) / 3.0
-        m0 = _piece_at(keys, nodes[0] - 1.0, nodes[0]).m
-        hl[first] = (nodes[0] - third, values[0] - m0 * third)
-    k = orig_index[last]
-    if k >= 0:
-        hr[last] = keys.handle_right[k]
-        hrt[last] = _stable_outer_type(keys.handle_right_type[k])
-        ipo[last] = keys.interpolation[k]
-    else:  # new last key of the curve
-        third = (nodes[-1] - nodes[-2]) / 3.0
-        m1 = _piece_at(keys, nodes[-1], nodes[-1] + 1.0).m
-        hr[last] = (nodes[-1] + third, values[-1] + m1 * third)
-        ipo[last] = BEZIER
-    # A line piece outside the range keeps the original key's handle on that side (it does
-    # not affect a Linear segment) rather than an invented one.
-    for j in range(m - 1):
-        if inner_iv[j] or kinds[j] != "line":
-            continue
+
+    # A Linear piece outside keeps the original key's (unused) handle on that side.
+    for j in np.flatnonzero(~inner_iv & is_line):
         if orig_index[j] >= 0:
             hr[j] = keys.handle_right[orig_index[j]]
         if orig_index[j + 1] >= 0:
             hl[j + 1] = keys.handle_left[orig_index[j + 1]]
+    # The region's first key: an original keeps its outer handle; a new first key of the
+    # curve gets one along the original extrapolation.
+    k = orig_index[0]
+    if k >= 0:
+        hl[0] = keys.handle_left[k]
+        hlt[0] = _stable_outer_type(keys.handle_left_type[k])
+    else:
+        third = (nodes[1] - nodes[0]) / 3.0
+        slope0 = _piece_at(keys, nodes[0] - 1.0, nodes[0]).m
+        hl[0] = (nodes[0] - third, values[0] - slope0 * third)
+    # The region's last key: an original keeps its outer handle and its interpolation (which
+    # governs the segment after it); a new last key extends the original extrapolation.
+    k = orig_index[-1]
+    if k >= 0:
+        hr[-1] = keys.handle_right[k]
+        hrt[-1] = _stable_outer_type(keys.handle_right_type[k])
+        ipo[-1] = keys.interpolation[k]
+    else:
+        third = (nodes[-1] - nodes[-2]) / 3.0
+        slope1 = _piece_at(keys, nodes[-1], nodes[-1] + 1.0).m
+        hr[-1] = (nodes[-1] + third, values[-1] + slope1 * third)
 
     region = FCurveKeys(
-        co, hl, hr, ipo, easing, back, amplitude, period, hlt, hrt, ktype,
-        keys.extrapolation if n else "CONSTANT", keys.default_value,
+        np.stack((nodes, values), axis=-1), hl, hr, ipo, easing, back, amplitude, period,
+        hlt, hrt, ktype, keys.extrapolation if n else "CONSTANT", keys.default_value,
     )  # fmt: skip
     if n == 0:
         return region
-    keep_before = np.arange(n) < max(i_lo, 0) if i_lo >= 0 else np.zeros(n, dtype=bool)
-    keep_after = np.arange(n) > i_hi if i_hi < n else np.zeros(n, dtype=bool)
+    index = np.arange(n)
+    keep_before = index < i_lo
+    keep_after = index > i_hi
     out = _concat(keys, keep_before, region, keep_after)
     _keep_extrapolation(keys, out)
     return out

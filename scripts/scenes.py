@@ -72,7 +72,7 @@ def punch_scene(frequency: float = 5.0, damping: float = 0.5, window: int = 5
     return obj
 
 
-def add_empty(name: str, location) -> bpy.types.Object:  # noqa: ANN001
+def add_empty(name: str, location) -> bpy.types.Object:
     empty = bpy.data.objects.new(name, None)
     empty.location = location
     bpy.context.scene.collection.objects.link(empty)

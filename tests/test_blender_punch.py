@@ -1,0 +1,212 @@
+"""Tier 2: the extension in real Blender (bpy module) on a procedural punch armature."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+import pytest
+
+from scripts.scenes import add_empty, punch_scene, world_tail
+
+pytestmark = pytest.mark.blender
+
+CONTACT = 12
+
+
+def all_keys(action: bpy.types.Action, obj: bpy.types.Object) -> dict:
+    """Every key of every F-curve of the object's slot, as exact float32 data."""
+    from ikd.operators import channels
+
+    out = {}
+    for fc in channels.fcurve_collection(action, obj) or []:
+        n = len(fc.keyframe_points)
+        data = []
+        for attr, width in (("co", 2), ("handle_left", 2), ("handle_right", 2)):
+            buf = np.empty(n * width, np.float32)
+            fc.keyframe_points.foreach_get(attr, buf)
+            data.append(buf.tobytes())
+        for attr in ("interpolation", "handle_left_type", "handle_right_type", "easing"):
+            buf = np.empty(n, np.int32)
+            fc.keyframe_points.foreach_get(attr, buf)
+            data.append(buf.tobytes())
+        out[(fc.data_path, fc.array_index)] = (tuple(data), fc.extrapolation)
+    return out
+
+
+def add_constraint(obj, target=None, width=8.0, kind="LOCATION", bone="Hand", frame=CONTACT,
+                   chain=2):
+    item = obj.ikd.constraints.add()
+    item.name = f"{bone} {kind}"
+    item.bone, item.kind, item.frame, item.width, item.chain_length = (bone, kind, frame, width,
+                                                                       chain)
+    item.target = target
+    return item
+
+
+@pytest.fixture
+def punch(ikd):
+    obj = punch_scene()
+    scene = bpy.context.scene
+    scene.frame_set(CONTACT)
+    keyed = world_tail(obj, "Hand")
+    target = add_empty("Target", keyed + np.array([0.02, -0.01, -0.03]))
+    bpy.context.view_layer.objects.active = obj
+    return obj, target, keyed
+
+
+def baked_tail(obj, frame: int) -> np.ndarray:
+    """Bake, assign the baked action, and read the hand tail at ``frame`` through Blender."""
+    source = obj.animation_data.action
+    assert bpy.ops.ikd.bake() == {"FINISHED"}
+    baked = bpy.data.actions[source.name + ".KD"]
+    obj.animation_data.action = baked
+    bpy.context.scene.frame_set(frame)
+    tail = world_tail(obj, "Hand")
+    obj.animation_data.action = source
+    return tail
+
+
+def test_solve_then_bake_hits_the_target(punch):
+    obj, target, _ = punch
+    add_constraint(obj, target)
+    target_pos = np.array(target.location)
+    unsolved = baked_tail(obj, CONTACT)
+    assert np.linalg.norm(unsolved - target_pos) > 0.01, "the dynamics must be visible"
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    item = obj.ikd.constraints[0]
+    assert item.status == "CONVERGED"
+    assert item.error < 1e-4
+    assert 1 <= item.iterations <= 10
+    solved = baked_tail(obj, CONTACT)
+    assert np.linalg.norm(solved - target_pos) < 1e-4
+
+
+def test_clear_restores_every_key_bit_for_bit(punch):
+    obj, target, _ = punch
+    action = obj.animation_data.action
+    before = all_keys(action, obj)
+    add_constraint(obj, target)
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    assert all_keys(action, obj) != before
+    assert bpy.ops.ikd.clear() == {"FINISHED"}
+    assert all_keys(action, obj) == before
+    assert action.ikd.original is None
+    assert not any(a.name.endswith(".IKD_original") for a in bpy.data.actions)
+
+
+def test_resolving_replaces_the_previous_correction(punch):
+    obj, target, _ = punch
+    action = obj.animation_data.action
+    item = add_constraint(obj, target, width=8.0)
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    item.width = 12.0
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    twice = all_keys(action, obj)
+    assert bpy.ops.ikd.clear() == {"FINISHED"}
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    assert all_keys(action, obj) == twice, "the width-8 correction must not pile up"
+    assert np.linalg.norm(baked_tail(obj, CONTACT) - np.array(target.location)) < 1e-4
+
+
+def test_animator_keys_stay_where_they_were(punch):
+    obj, target, _ = punch
+    action = obj.animation_data.action
+    from ikd.operators import channels
+
+    frames_before = {(fc.data_path, fc.array_index): [k.co[0] for k in fc.keyframe_points]
+                     for fc in channels.fcurve_collection(action, obj)}
+    add_constraint(obj, target)
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    for fc in channels.fcurve_collection(action, obj):
+        frames = [k.co[0] for k in fc.keyframe_points]
+        old = frames_before.get((fc.data_path, fc.array_index), [])
+        assert set(old) <= set(frames), "an animator key was moved or deleted"
+        for frame in old:
+            if not 4 <= frame <= 20:  # outside the bell every key keeps its value
+                original = channels.find_fcurve(action.ikd.original, obj, fc.data_path,
+                                                fc.array_index)
+                assert fc.evaluate(frame) == original.evaluate(frame)
+
+
+def test_live_preview_is_history_free_and_equals_the_bake(punch):
+    obj, target, _ = punch
+    add_constraint(obj, target)
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    scene = bpy.context.scene
+    keyed = {}
+    scene.frame_set(20)
+    for pb in obj.pose.bones:
+        keyed[pb.name] = tuple(pb.rotation_quaternion)
+    obj.ikd.live_preview = True
+    try:
+        scene.frame_set(20)  # jump straight there
+        jumped = {pb.name: tuple(pb.rotation_quaternion) for pb in obj.pose.bones}
+        jumped_tail = world_tail(obj, "Hand")
+        for frame in range(1, 21):  # play 1..20
+            scene.frame_set(frame)
+        played = {pb.name: tuple(pb.rotation_quaternion) for pb in obj.pose.bones}
+        for frame in range(36, 19, -1):  # and backwards
+            scene.frame_set(frame)
+        backwards = {pb.name: tuple(pb.rotation_quaternion) for pb in obj.pose.bones}
+        assert jumped == played == backwards
+        assert jumped != keyed, "the preview must show the dynamics"
+        source = obj.animation_data.action
+        assert bpy.ops.ikd.bake() == {"FINISHED"}
+        baked = bpy.data.actions[source.name + ".KD"]
+        from ikd.operators import channels
+
+        for pb in obj.pose.bones:
+            values = tuple(
+                channels.find_fcurve(baked, obj, pb.path_from_id("rotation_quaternion"),
+                                     i).evaluate(20) for i in range(4))
+            np.testing.assert_allclose(values, jumped[pb.name], atol=1e-7)
+    finally:
+        obj.ikd.live_preview = False
+    scene.frame_set(20)
+    assert {pb.name: tuple(pb.rotation_quaternion) for pb in obj.pose.bones} == keyed
+    assert np.linalg.norm(world_tail(obj, "Hand") - jumped_tail) > 1e-4
+
+
+def test_preview_never_writes_into_the_action(punch):
+    obj, target, _ = punch
+    action = obj.animation_data.action
+    before = all_keys(action, obj)
+    obj.ikd.live_preview = True
+    for frame in (3, 12, 30):
+        bpy.context.scene.frame_set(frame)
+    obj.ikd.live_preview = False
+    assert all_keys(action, obj) == before
+
+
+def test_preview_follows_key_and_setting_edits(punch):
+    obj, target, _ = punch
+    scene = bpy.context.scene
+    obj.ikd.live_preview = True
+    try:
+        scene.frame_set(CONTACT)
+        first = tuple(obj.pose.bones["Hand"].rotation_quaternion)
+        obj.pose.bones["Hand"].ikd.frequency = 2.0
+        scene.frame_set(CONTACT)
+        looser = tuple(obj.pose.bones["Hand"].rotation_quaternion)
+        assert looser != first
+        add_constraint(obj, target)
+        assert bpy.ops.ikd.solve() == {"FINISHED"}
+        scene.frame_set(CONTACT)
+        solved = tuple(obj.pose.bones["Hand"].rotation_quaternion)
+        assert solved != looser
+    finally:
+        obj.ikd.live_preview = False
+
+
+def test_constraint_add_uses_active_bone_frame_and_selected_empty(punch):
+    obj, target, _ = punch
+    scene = bpy.context.scene
+    scene.frame_set(10)
+    obj.data.bones.active = obj.data.bones["Forearm"]
+    target.select_set(True)
+    obj.select_set(True)
+    assert bpy.ops.ikd.constraint_add() == {"FINISHED"}
+    item = obj.ikd.constraints[-1]
+    assert (item.bone, item.frame, item.target) == ("Forearm", 10.0, target)
+    assert bpy.ops.ikd.constraint_remove() == {"FINISHED"}
+    assert len(obj.ikd.constraints) == 0
