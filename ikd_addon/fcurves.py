@@ -14,8 +14,7 @@ This module must never import ``bpy`` or ``mathutils``.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
-from itertools import pairwise
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -122,7 +121,6 @@ class FCurveKeys:
     type: np.ndarray
     extrapolation: str = "CONSTANT"
     default_value: float = 0.0
-    _validated: bool = field(default=False, repr=False)
 
     def __post_init__(self) -> None:
         co = np.array(self.co, dtype=np.float64).reshape(-1, 2)
@@ -147,7 +145,6 @@ class FCurveKeys:
         if self.extrapolation not in EXTRAPOLATIONS:
             raise ValueError(f"extrapolation must be one of {EXTRAPOLATIONS}")
         self.default_value = float(self.default_value)
-        self._validated = True
 
     # -- construction -------------------------------------------------------------------------
 
@@ -878,66 +875,143 @@ def _interp_label(code: int) -> str:
 
 
 @dataclass
-class _Piece:
-    """Where a frame interval sits on the original curve: one Bezier segment or a line."""
+class _Pieces:
+    """Each node interval [nodes[j], nodes[j+1]] as an exact piece of the original curve.
 
-    kind: str  # "bezier" | "line"
-    seg: int = -1  # Bezier: original segment index
-    ctrl: np.ndarray | None = None  # Bezier: corrected control points [4, 2]
-    x0: float = 0.0  # line: a point and the slope
-    y0: float = 0.0
-    m: float = 0.0
+    A piece is a Bezier sub-curve of one original segment or a line (Linear segment,
+    extrapolation, flat Bezier segment, unkeyed curve). ``q0..q3`` are its control points:
+    for lines, handles at a third of the interval along the line.
+    """
+
+    is_line: np.ndarray  # [m-1] bool
+    q0: np.ndarray  # [m-1, 2]
+    q1: np.ndarray
+    q2: np.ndarray
+    q3: np.ndarray
+    seg: np.ndarray  # [m-1] original segment index (-1 / n-1: before / after the keys)
+    ctrl: np.ndarray  # [m-1, 4, 2] corrected original controls (Bezier pieces only)
+    ua: np.ndarray  # [m-1] parameter range on the original segment (Bezier pieces only)
+    ub: np.ndarray
 
 
-def _piece_at(keys: FCurveKeys, a: float, b: float) -> _Piece:
-    """The original-curve piece containing the frame interval [a, b] (no key strictly inside)."""
+def _pieces(keys: FCurveKeys, nodes: np.ndarray) -> _Pieces:
+    """Vectorised: locate every node interval on the original curve and subdivide exactly."""
     n = len(keys)
-    if n == 0:
-        return _Piece("line", x0=a, y0=keys.default_value, m=0.0)
+    a = nodes[:-1]
+    b = nodes[1:]
+    k = a.size
     x = keys.co[:, 0]
-    mid = 0.5 * (a + b)
-    if mid < x[0]:
-        return _Piece("line", x0=x[0], y0=keys.co[0, 1], m=_extrapolation_slope(keys, 0))
-    if mid > x[-1]:
-        return _Piece("line", x0=x[-1], y0=keys.co[-1, 1], m=_extrapolation_slope(keys, -1))
-    s = int(np.clip(np.searchsorted(x, mid, side="right") - 1, 0, n - 2))
-    ipo = int(keys.interpolation[s])
-    y0 = keys.co[s, 1]
-    if ipo == LINEAR:
-        return _Piece("line", x0=x[s], y0=y0, m=float((keys.co[s + 1, 1] - y0) / (x[s + 1] - x[s])))
-    if ipo == BEZIER and _flat_segments(keys, np.array([s]))[0]:
-        return _Piece("line", seg=s, x0=x[s], y0=y0, m=0.0)
-    if ipo == BEZIER:
-        return _Piece("bezier", seg=s, ctrl=_segment_controls(keys, np.array([s]))[0])
-    raise AssertionError("unsupported piece reached after validation")  # pragma: no cover
+    y = keys.co[:, 1]
+    seg = np.full(k, -1)
+    line_x0 = np.zeros(k)
+    line_y0 = np.full(k, keys.default_value)
+    line_m = np.zeros(k)
+    is_line = np.ones(k, dtype=bool)
+    ctrl = np.zeros((k, 4, 2))
+    ua = np.zeros(k)
+    ub = np.ones(k)
+    if n:
+        mid = 0.5 * (a + b)
+        seg = np.searchsorted(x, mid, side="right") - 1  # -1 before, n-1 after the keys
+        before = seg < 0
+        after = seg >= n - 1
+        line_x0[before], line_y0[before] = x[0], y[0]
+        line_m[before] = _extrapolation_slope(keys, 0)
+        line_x0[after], line_y0[after] = x[-1], y[-1]
+        line_m[after] = _extrapolation_slope(keys, -1)
+        inside = ~before & ~after
+        si = seg[inside]
+        ipo = keys.interpolation[si]
+        line_x0[inside], line_y0[inside] = x[si], y[si]
+        lin = ipo == LINEAR
+        slopes = np.zeros(si.size)
+        slopes[lin] = (y[si[lin] + 1] - y[si[lin]]) / (x[si[lin] + 1] - x[si[lin]])
+        line_m[inside] = slopes
+        bez = ipo == BEZIER
+        bez[bez] = ~_flat_segments(keys, si[bez])
+        is_line[np.flatnonzero(inside)[bez]] = False
+    q0 = np.stack((a, line_y0 + line_m * (a - line_x0)), axis=-1)
+    q3 = np.stack((b, line_y0 + line_m * (b - line_x0)), axis=-1)
+    third = (b - a) / 3.0
+    q1 = q0 + np.stack((third, line_m * third), axis=-1)
+    q2 = q3 - np.stack((third, line_m * third), axis=-1)
+    bz = np.flatnonzero(~is_line)
+    if bz.size:
+        c = _segment_controls(keys, seg[bz])
+        ctrl[bz] = c
+        at_start = a[bz] == x[seg[bz]]
+        at_end = b[bz] == x[seg[bz] + 1]
+        uu = _solve_u(np.concatenate((c[:, :, 0], c[:, :, 0])), np.concatenate((a[bz], b[bz])))
+        ua_b = np.where(at_start, 0.0, uu[: bz.size])
+        ub_b = np.where(at_end, 1.0, uu[bz.size :])
+        ua[bz], ub[bz] = ua_b, ub_b
+        pa = np.stack([_bez(c[:, :, i], ua_b) for i in (0, 1)], axis=-1)
+        pb = np.stack([_bez(c[:, :, i], ub_b) for i in (0, 1)], axis=-1)
+        pa[at_start] = c[at_start, 0]
+        pb[at_end] = c[at_end, 3]
+        pa[:, 0], pb[:, 0] = a[bz], b[bz]  # exact frames (the solve is exact to ~1e-16)
+        da = np.stack([_bez_d1(c[:, :, i], ua_b) for i in (0, 1)], axis=-1)
+        db = np.stack([_bez_d1(c[:, :, i], ub_b) for i in (0, 1)], axis=-1)
+        du = (ub_b - ua_b)[:, None]
+        q0[bz], q3[bz] = pa, pb
+        q1[bz] = pa + du / 3.0 * da
+        q2[bz] = pb - du / 3.0 * db
+        whole = at_start & at_end
+        q1[bz[whole]] = c[whole, 1]
+        q2[bz[whole]] = c[whole, 2]
+    return _Pieces(is_line, q0, q1, q2, q3, seg, ctrl, ua, ub)
 
 
-def _piece_point(keys: FCurveKeys, piece: _Piece, frame: float) -> tuple[float, float]:
-    """(u, value) of ``frame`` on the piece; u is the Bezier parameter (0 for lines)."""
-    if piece.kind == "line":
-        return 0.0, piece.y0 + piece.m * (frame - piece.x0)
-    ctrl = piece.ctrl
-    assert ctrl is not None
-    if frame == ctrl[0, 0]:
-        return 0.0, float(ctrl[0, 1])
-    if frame == ctrl[3, 0]:
-        return 1.0, float(ctrl[3, 1])
-    u = float(_solve_u(ctrl[None, :, 0], np.array([frame]))[0])
-    return u, float(_bez(ctrl[None, :, 1], np.array([u]))[0])
+def _violates_clamp(p: _Pieces) -> np.ndarray:
+    """Pieces whose handles Blender would shorten (a handle longer than the piece)."""
+    length = p.q3[:, 0] - p.q0[:, 0]
+    tol = length * (1.0 + 1e-7)
+    return ~p.is_line & (((p.q1[:, 0] - p.q0[:, 0]) > tol) | ((p.q3[:, 0] - p.q2[:, 0]) > tol))
+
+
+def _add_vertex_nodes(keys: FCurveKeys, nodes: np.ndarray, protected: np.ndarray) -> np.ndarray:
+    """Add a node where x'(u) of a segment is smallest when a piece around it would be clamped.
+
+    A sub-curve of a Blender segment keeps its handles within its own length unless it contains
+    the minimum of x'(u) (a convex quadratic): then its x'(u) Bernstein coefficients are all
+    non-negative. So splitting there makes every piece safe. This happens only in segments
+    with very long handles. A new node within KEY_TOLERANCE of that frame is moved onto it
+    (original keys and the range ends are never moved; then the split is skipped).
+    """
+    p = _pieces(keys, nodes)
+    bad = np.flatnonzero(_violates_clamp(p))
+    if not bad.size:
+        return nodes
+    extra: list[float] = []
+    drop: list[float] = []
+    for j in bad:
+        c = p.ctrl[j]
+        d0, d1, d2 = np.diff(c[:, 0])
+        curv = d0 - 2.0 * d1 + d2
+        if curv <= 0:
+            continue
+        um = (d0 - d1) / curv
+        if not p.ua[j] < um < p.ub[j]:
+            continue
+        xm = float(_bez(c[None, :, 0], np.array([um]))[0])
+        near = nodes[np.abs(nodes - xm) <= KEY_TOLERANCE]
+        if near.size and np.isin(near, protected).any():
+            continue
+        drop.extend(near.tolist())
+        extra.append(xm)
+    if not extra:
+        return nodes
+    return np.unique(np.concatenate((nodes[~np.isin(nodes, drop)], extra)))
 
 
 def _check_supported(keys: FCurveKeys, f0: float, f1: float, label: str) -> None:
     """Raise (animator-facing) when a segment overlapping (f0, f1) cannot be corrected."""
-    n = len(keys)
     x = keys.co[:, 0]
-    for i in range(n - 1):
-        if not (x[i] < f1 and x[i + 1] > f0):
-            continue
+    for i in np.flatnonzero((x[:-1] < f1) & (x[1:] > f0)):
         ipo = int(keys.interpolation[i])
         if x[i + 1] <= x[i]:
             raise ValueError(
-                f"Keys on {label} at frame {x[i]:g} share a frame; "
-                "IKD needs one key per frame there"
+                f"Keys on {label} at frame {x[i]:g} share a frame; IKD needs one key per frame"
             )
         if ipo not in (BEZIER, LINEAR):
             raise ValueError(
@@ -957,14 +1031,14 @@ def _snap_to_key(x: np.ndarray, frame: float) -> float:
 def _clean_key_frames(
     key_frames: np.ndarray | Sequence[float], f0: float, f1: float, existing: np.ndarray
 ) -> np.ndarray:
+    """Requested key frames strictly inside (f0, f1), away from existing keys and each other."""
     kf = np.unique(np.asarray(key_frames, dtype=np.float64).reshape(-1))
     kf = kf[np.isfinite(kf) & (kf > f0 + KEY_TOLERANCE) & (kf < f1 - KEY_TOLERANCE)]
     if existing.size and kf.size:
         dist = np.abs(kf[:, None] - existing[None, :]).min(axis=1)
         kf = kf[dist > KEY_TOLERANCE]
     if kf.size > 1:
-        keep = np.concatenate(([True], np.diff(kf) > KEY_TOLERANCE))
-        kf = kf[keep]
+        kf = kf[np.concatenate(([True], np.diff(kf) > KEY_TOLERANCE))]
     return kf
 
 
@@ -976,6 +1050,7 @@ def with_offset(
     offset_slope: Callable[[np.ndarray], np.ndarray],
     key_frames: np.ndarray | Sequence[float],
     *,
+    tolerance: float | None = None,
     label: str = "this channel",
     new_key_type: str = "GENERATED",
 ) -> FCurveKeys:
@@ -993,6 +1068,7 @@ def with_offset(
     original slope plus delta'. The handles lie on the exact subdivision of the original
     segment, so the original shape is kept exactly and only delta is approximated (a cubic
     Hermite per key interval: exact at the keys, error about h^4/384 * max|delta''''| between).
+    With ``tolerance``, intervals whose sampled error exceeds it are halved (up to 8 times).
 
     Raises ``ValueError`` (message meant for the animator) when a segment overlapping (f0, f1)
     is Constant or an easing type. The input is not modified.
@@ -1001,7 +1077,6 @@ def with_offset(
     f1 = float(f1)
     if not (np.isfinite(f0) and np.isfinite(f1) and f0 < f1):
         raise ValueError(f"invalid correction range {f0!r}..{f1!r}")
-    n = len(keys)
     x = keys.co[:, 0]
     f0 = _snap_to_key(x, f0)
     f1 = _snap_to_key(x, f1)
@@ -1009,7 +1084,40 @@ def with_offset(
         raise ValueError(f"correction range {f0:g}..{f1:g} is shorter than {KEY_TOLERANCE} frames")
     _check_supported(keys, f0, f1, label)
     new_type = KEYFRAME_TYPES[new_key_type]
+    kf = _clean_key_frames(key_frames, f0, f1, x)
+    out = _build_offset(keys, f0, f1, offset, offset_slope, kf, new_type)
+    if tolerance is None:
+        return out
+    fractions = np.array([0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875])
+    for _ in range(8):
+        nodes = out.co[:, 0]
+        nodes = nodes[(nodes >= f0) & (nodes <= f1)]
+        a, b = nodes[:-1], nodes[1:]
+        samples = a[:, None] + (b - a)[:, None] * fractions[None, :]
+        want = evaluate(keys, samples, snap=False) + np.asarray(offset(samples)).reshape(
+            samples.shape
+        )
+        err = np.abs(evaluate(out, samples, snap=False) - want).max(axis=1)
+        split = (err > tolerance) & ((b - a) > 4 * KEY_TOLERANCE)
+        if not split.any():
+            break
+        kf = np.union1d(kf, 0.5 * (a[split] + b[split]))
+        out = _build_offset(keys, f0, f1, offset, offset_slope, kf, new_type)
+    return out
 
+
+def _build_offset(
+    keys: FCurveKeys,
+    f0: float,
+    f1: float,
+    offset: Callable[[np.ndarray], np.ndarray],
+    offset_slope: Callable[[np.ndarray], np.ndarray],
+    kf: np.ndarray,
+    new_type: int,
+) -> FCurveKeys:
+    """``with_offset`` for validated inputs and cleaned key frames ``kf``."""
+    n = len(keys)
+    x = keys.co[:, 0]
     # The modified region runs from the last original key at/before f0 to the first at/after
     # f1 (or from f0 / to f1 beyond the curve's ends or without keys). Keys outside it are
     # copied unchanged; the region's end keys keep their outer handle.
@@ -1018,7 +1126,6 @@ def with_offset(
     region_lo = x[i_lo] if i_lo >= 0 else f0
     region_hi = x[i_hi] if i_hi < n else f1
     inner_orig = x[(x > f0) & (x < f1)]
-    kf = _clean_key_frames(key_frames, f0, f1, x)
     nodes = np.unique(np.concatenate(([region_lo, f0, f1, region_hi], inner_orig, kf)))
     nodes = _add_vertex_nodes(keys, nodes, protected=np.concatenate(([f0, f1], x)))
     m = nodes.size
@@ -1027,32 +1134,14 @@ def with_offset(
         pos = np.minimum(np.searchsorted(x, nodes), n - 1)
         hit = x[pos] == nodes
         orig_index[hit] = pos[hit]
+    is_orig = orig_index >= 0
 
-    # Original value at every node, and each node interval as an exact piece of the original:
-    # a Bezier sub-curve, or a line (Linear segment, extrapolation, flat or unkeyed curve).
-    values = np.empty(m)
-    q1 = np.empty((m - 1, 2))  # right handle of node j (interval j)
-    q2 = np.empty((m - 1, 2))  # left handle of node j+1 (interval j)
-    is_line = np.zeros(m - 1, dtype=bool)
-    for j in range(m - 1):
-        a, b = nodes[j], nodes[j + 1]
-        piece = _piece_at(keys, a, b)
-        ua, va = _piece_point(keys, piece, a)
-        ub, vb = _piece_point(keys, piece, b)
-        if orig_index[j] >= 0:
-            va = float(keys.co[orig_index[j], 1])
-        if orig_index[j + 1] >= 0:
-            vb = float(keys.co[orig_index[j + 1], 1])
-        values[j], values[j + 1] = va, vb
-        if piece.kind == "bezier":
-            assert piece.ctrl is not None
-            q = _sub_controls(piece.ctrl, ua, ub)
-            q1[j], q2[j] = q[1], q[2]
-        else:
-            is_line[j] = True
-            third = (b - a) / 3.0
-            q1[j] = (a + third, va + piece.m * third)
-            q2[j] = (b - third, vb - piece.m * third)
+    # Original value at every node and the exact original piece of every interval.
+    p = _pieces(keys, nodes)
+    values = np.concatenate((p.q0[:, 1], p.q3[-1:, 1]))
+    values[is_orig] = keys.co[orig_index[is_orig], 1]
+    q1 = p.q1.copy()
+    q2 = p.q2.copy()
 
     # Add the correction inside [f0, f1]: delta on the values (exactly 0 at f0 and f1), and
     # delta' * handle length on the handles, i.e. Hermite data for delta on the same curve.
@@ -1079,25 +1168,24 @@ def with_offset(
     hl[1:] = q2
     hr[:-1] = q1
     ipo = np.full(m, BEZIER, dtype=np.int8)
-    ipo[:-1] = np.where(~inner_iv & is_line, LINEAR, BEZIER)
-    easing = np.zeros(m, dtype=np.int8)
-    back = np.full(m, DEFAULT_BACK)
-    amplitude = np.full(m, DEFAULT_AMPLITUDE)
-    period = np.full(m, DEFAULT_PERIOD)
-    ktype = np.full(m, new_type, dtype=np.int8)
-    is_orig = orig_index >= 0
+    ipo[:-1] = np.where(~inner_iv & p.is_line, LINEAR, BEZIER)
     src = orig_index[is_orig]
+    easing = np.zeros(m, dtype=np.int8)
     easing[is_orig] = keys.easing[src]
+    back = np.full(m, DEFAULT_BACK)
     back[is_orig] = keys.back[src]
+    amplitude = np.full(m, DEFAULT_AMPLITUDE)
     amplitude[is_orig] = keys.amplitude[src]
+    period = np.full(m, DEFAULT_PERIOD)
     period[is_orig] = keys.period[src]
+    ktype = np.full(m, new_type, dtype=np.int8)
     ktype[is_orig] = keys.type[src]
-    # All handles we place are FREE, which Blender never recalculates.
+    # All handles placed here are FREE, which Blender never recalculates.
     hlt = np.full(m, HD_FREE, dtype=np.int8)
     hrt = np.full(m, HD_FREE, dtype=np.int8)
 
     # A Linear piece outside keeps the original key's (unused) handle on that side.
-    for j in np.flatnonzero(~inner_iv & is_line):
+    for j in np.flatnonzero(~inner_iv & p.is_line):
         if orig_index[j] >= 0:
             hr[j] = keys.handle_right[orig_index[j]]
         if orig_index[j + 1] >= 0:
@@ -1110,7 +1198,7 @@ def with_offset(
         hlt[0] = _stable_outer_type(keys.handle_left_type[k])
     else:
         third = (nodes[1] - nodes[0]) / 3.0
-        slope0 = _piece_at(keys, nodes[0] - 1.0, nodes[0]).m
+        slope0 = _extrapolation_slope(keys, 0) if n else 0.0
         hl[0] = (nodes[0] - third, values[0] - slope0 * third)
     # The region's last key: an original keeps its outer handle and its interpolation (which
     # governs the segment after it); a new last key extends the original extrapolation.
@@ -1121,7 +1209,7 @@ def with_offset(
         ipo[-1] = keys.interpolation[k]
     else:
         third = (nodes[-1] - nodes[-2]) / 3.0
-        slope1 = _piece_at(keys, nodes[-1], nodes[-1] + 1.0).m
+        slope1 = _extrapolation_slope(keys, -1) if n else 0.0
         hr[-1] = (nodes[-1] + third, values[-1] + slope1 * third)
 
     region = FCurveKeys(
@@ -1131,9 +1219,7 @@ def with_offset(
     if n == 0:
         return region
     index = np.arange(n)
-    keep_before = index < i_lo
-    keep_after = index > i_hi
-    out = _concat(keys, keep_before, region, keep_after)
+    out = _concat(keys, index < i_lo, region, index > i_hi)
     _keep_extrapolation(keys, out)
     return out
 
@@ -1171,77 +1257,10 @@ def _keep_extrapolation(orig: FCurveKeys, new: FCurveKeys) -> None:
             new.handle_right_type[-1] = HD_FREE
 
 
-def _violates_clamp(q: np.ndarray) -> bool:
-    """Would Blender shorten a handle of this sub-curve (handle longer than the piece)?"""
-    length = q[3, 0] - q[0, 0]
-    tol = length * 1e-7
-    return bool((q[1, 0] - q[0, 0]) > length + tol or (q[3, 0] - q[2, 0]) > length + tol)
-
-
-def _add_vertex_nodes(keys: FCurveKeys, nodes: np.ndarray, protected: np.ndarray) -> np.ndarray:
-    """Add a node where x'(u) of a segment is minimal when a piece around it would be clamped.
-
-    A sub-curve of a Blender segment keeps its handles within its own length unless it contains
-    the minimum of x'(u) (a convex quadratic); splitting there makes every piece safe. This
-    only happens for segments with very long handles. A node already within KEY_TOLERANCE of
-    that frame is moved onto it unless it is an original key or a range end.
-    """
-    extra: list[float] = []
-    drop: list[float] = []
-    for a, b in pairwise(nodes):
-        piece = _piece_at(keys, a, b)
-        if piece.kind != "bezier":
-            continue
-        ctrl = piece.ctrl
-        assert ctrl is not None
-        ua, _ = _piece_point(keys, piece, a)
-        ub, _ = _piece_point(keys, piece, b)
-        if not _violates_clamp(_sub_controls(ctrl, ua, ub)):
-            continue
-        d0, d1, d2 = np.diff(ctrl[:, 0])
-        curv = d0 - 2.0 * d1 + d2
-        if curv <= 0:
-            continue
-        um = (d0 - d1) / curv
-        if not ua < um < ub:
-            continue
-        xm = float(_bez(ctrl[None, :, 0], np.array([um]))[0])
-        near = nodes[np.abs(nodes - xm) <= KEY_TOLERANCE]
-        if near.size and np.isin(near, protected).any():
-            continue
-        drop.extend(near.tolist())
-        extra.append(xm)
-    if not extra:
-        return nodes
-    kept = nodes[~np.isin(nodes, drop)]
-    return np.unique(np.concatenate((kept, extra)))
-
-
 def _stable_outer_type(code: int) -> int:
     """Auto handles depend on the neighbouring keys, which a correction changes; ALIGNED next
     to a FREE handle is never recalculated by Blender, so the outside curve stays put."""
     return HD_ALIGNED if int(code) in (HD_AUTO, HD_AUTO_CLAMPED) else int(code)
-
-
-def _sub_controls(ctrl: np.ndarray, ua: float, ub: float) -> np.ndarray:
-    """Control points of the piece of a cubic Bezier between parameters ua < ub (exact)."""
-    ua_ = np.array([ua])
-    ub_ = np.array([ub])
-    du = ub - ua
-
-    def point(u: np.ndarray) -> np.ndarray:
-        return np.array([_bez(ctrl[None, :, 0], u)[0], _bez(ctrl[None, :, 1], u)[0]])
-
-    def deriv(u: np.ndarray) -> np.ndarray:
-        return np.array([_bez_d1(ctrl[None, :, 0], u)[0], _bez_d1(ctrl[None, :, 1], u)[0]])
-
-    p_a = ctrl[0].copy() if ua == 0.0 else point(ua_)
-    p_b = ctrl[3].copy() if ub == 1.0 else point(ub_)
-    q1 = p_a + du / 3.0 * deriv(ua_)
-    q2 = p_b - du / 3.0 * deriv(ub_)
-    if ua == 0.0 and ub == 1.0:
-        q1, q2 = ctrl[1].copy(), ctrl[2].copy()
-    return np.stack((p_a, q1, q2, p_b))
 
 
 def _concat(

@@ -39,10 +39,14 @@ def add_armature(name: str, bones: list[tuple[str, str | None, tuple, tuple]]
     return obj
 
 
-def punch_scene(frequency: float = 5.0, damping: float = 0.5, window: int = 5
-                ) -> bpy.types.Object:
-    """The 3-bone punch of ``ikd_addon.demo_rigs`` keyed on a few key poses, all bones dynamic."""
-    scene = empty_scene()
+def punch_scene(frequency: float = 5.0, damping: float = 0.5, window: int = 5,
+                reset: bool = True) -> bpy.types.Object:
+    """The 3-bone punch of ``ikd_addon.demo_rigs`` keyed on a few key poses, all bones dynamic.
+
+    ``reset`` starts from an empty factory scene (which also disables extensions).
+    """
+    scene = empty_scene() if reset else bpy.context.scene
+    scene.render.fps, scene.render.fps_base = 24, 1.0
     heads = [(0.0, 0.0, 1.4)]
     y = 0.0
     for _, length in PUNCH_BONES:

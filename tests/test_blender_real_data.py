@@ -1,0 +1,80 @@
+"""Tier 2 on motion nobody on the team keyed: the CC0 glTF robot's Punch and a CMU walk."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+from scripts.scenes import world_tail
+
+pytestmark = pytest.mark.blender
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+
+
+def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: float,
+                    window: int, width: float) -> None:
+    """Mark ``chain`` dynamic, constrain ``bone``'s tail to its keyed position, solve, bake,
+    and check the baked motion through Blender's own evaluation."""
+    scene = bpy.context.scene
+    scene.frame_set(frame)
+    keyed = world_tail(obj, bone)
+    for name in chain:
+        pb = obj.pose.bones[name]
+        pb.ikd.dynamic = True
+        pb.ikd.frequency = frequency
+        pb.ikd.damping_ratio = 0.5
+        pb.ikd.gravity_factor = 0.0
+    obj.ikd.window = window
+    bpy.context.view_layer.objects.active = obj
+    source = obj.animation_data.action
+    slot = obj.animation_data.action_slot
+    assert bpy.ops.ikd.bake() == {"FINISHED"}
+    obj.animation_data.action = bpy.data.actions[source.name + ".KD"]
+    scene.frame_set(frame)
+    miss = np.linalg.norm(world_tail(obj, bone) - keyed)
+    obj.animation_data.action = source
+    obj.animation_data.action_slot = slot
+    scale = obj.matrix_world.to_scale()[0]
+    assert miss > 1e-3 * scale, "the dynamics must move the hand visibly"
+    item = obj.ikd.constraints.add()
+    item.bone, item.frame, item.width, item.chain_length = bone, float(frame), width, 2
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    assert item.status == "CONVERGED"
+    assert bpy.ops.ikd.bake() == {"FINISHED"}
+    obj.animation_data.action = bpy.data.actions[source.name + ".KD"]
+    obj.animation_data.action_slot = obj.animation_data.action.slots[0] if hasattr(
+        obj.animation_data.action, "slots") else None
+    scene.frame_set(frame)
+    assert np.linalg.norm(world_tail(obj, bone) - keyed) < 1e-4 * max(1.0, miss * 10)
+    assert np.linalg.norm(world_tail(obj, bone) - keyed) < 1e-4
+
+
+def test_gltf_robot_punch(ikd):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=str(DATA / "RobotExpressive.glb"))
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    punch = bpy.data.actions["Punch"]
+    slot = obj.animation_data.action_slot
+    obj.animation_data.action = punch
+    obj.animation_data.action_slot = next(s for s in punch.slots
+                                          if s.identifier == slot.identifier)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = (int(f) for f in punch.frame_range)
+    solve_and_check(obj, "Palm2.R", 10, ["UpperArm.R", "LowerArm.R", "Palm2.R"],
+                    frequency=4.0, window=8, width=6.0)
+
+
+def test_cmu_walk(ikd):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_anim.bvh(filepath=str(DATA / "cmu_131_01.bvh"), rotate_mode="NATIVE",
+                            update_scene_fps=True, update_scene_duration=True,
+                            global_scale=0.056444)
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 200, 420
+    solve_and_check(obj, "rhand", 320, ["RightShoulder", "RightElbow", "RightWrist", "rhand"],
+                    frequency=3.0, window=40, width=24.0)
