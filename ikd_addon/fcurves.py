@@ -597,9 +597,7 @@ def _ease(ipo: int, mode: int, t, b, c, d, back, amp, per):
         if mode == EASE_OUT:
             return c * (sign * (t / d - 1) ** power + 1) + b
         x = t / (d / 2)
-        return np.where(
-            x < 1, c / 2 * x**power + b, c / 2 * (sign * (x - 2) ** power + 2) + b
-        )
+        return np.where(x < 1, c / 2 * x**power + b, c / 2 * (sign * (x - 2) ** power + 2) + b)
     if ipo == ELASTIC:
         return _elastic(mode, t, b, c, d, amp, per)
     if ipo == EXPO:
@@ -1067,7 +1065,7 @@ def with_offset(
     Inside, each key gets value original+delta and FREE handles whose slopes are the one-sided
     original slope plus delta'. The handles lie on the exact subdivision of the original
     segment, so the original shape is kept exactly and only delta is approximated (a cubic
-    Hermite per key interval: exact at the keys, error about h^4/384 * max|delta''''| between).
+    Hermite per key interval: exact at the keys, error about h^4/384 * max|delta^(4)| between).
     With ``tolerance``, intervals whose sampled error exceeds it are halved (up to 8 times).
 
     Raises ``ValueError`` (message meant for the animator) when a segment overlapping (f0, f1)
@@ -1153,9 +1151,9 @@ def _build_offset(
     if strict.any():
         delta[strict] = np.asarray(offset(nodes[strict]), dtype=np.float64).reshape(-1)
     if inner_node.any():
-        dslope[inner_node] = np.asarray(
-            offset_slope(nodes[inner_node]), dtype=np.float64
-        ).reshape(-1)
+        dslope[inner_node] = np.asarray(offset_slope(nodes[inner_node]), dtype=np.float64).reshape(
+            -1
+        )
     jj = np.flatnonzero(inner_iv)
     q1[jj, 1] += delta[jj] + dslope[jj] * (q1[jj, 0] - nodes[jj])
     q2[jj, 1] += delta[jj + 1] + dslope[jj + 1] * (q2[jj, 0] - nodes[jj + 1])
@@ -1167,8 +1165,11 @@ def _build_offset(
     hr = np.empty((m, 2))
     hl[1:] = q2
     hr[:-1] = q1
+    # Exception: the line after a single key stays Bezier (handle along the line), because a
+    # Linear single key would also change the extrapolation before it.
+    outer_linear = ~inner_iv & p.is_line & ~((n == 1) & (orig_index[:-1] == 0))
     ipo = np.full(m, BEZIER, dtype=np.int8)
-    ipo[:-1] = np.where(~inner_iv & p.is_line, LINEAR, BEZIER)
+    ipo[:-1] = np.where(outer_linear, LINEAR, BEZIER)
     src = orig_index[is_orig]
     easing = np.zeros(m, dtype=np.int8)
     easing[is_orig] = keys.easing[src]
@@ -1185,7 +1186,7 @@ def _build_offset(
     hrt = np.full(m, HD_FREE, dtype=np.int8)
 
     # A Linear piece outside keeps the original key's (unused) handle on that side.
-    for j in np.flatnonzero(~inner_iv & p.is_line):
+    for j in np.flatnonzero(outer_linear):
         if orig_index[j] >= 0:
             hr[j] = keys.handle_right[orig_index[j]]
         if orig_index[j + 1] >= 0:

@@ -42,9 +42,13 @@ class Rig:
     world_translation: np.ndarray = field(default_factory=lambda: np.zeros(3))
     world_scale: float = 1.0
     gravity: np.ndarray = field(default_factory=lambda: np.array(STANDARD_GRAVITY))
+    rod_length: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.names)
+        if self.rod_length is None:
+            self.rod_length = self.length
+        self.rod_length = np.asarray(self.rod_length, dtype=float).reshape(n)
         self.parents = np.asarray(self.parents, dtype=int).reshape(n)
         self.rest_rotation = np.asarray(self.rest_rotation, dtype=float).reshape(n, 4)
         self.rest_offset = np.asarray(self.rest_offset, dtype=float).reshape(n, 3)
@@ -78,7 +82,8 @@ class Rig:
         for i, p in enumerate(self.parents):
             if p >= i:
                 raise RigError("Bones must be ordered parents first")
-        arrays = (self.rest_rotation, self.rest_offset, self.length, self.frequency,
+        arrays = (self.rest_rotation, self.rest_offset, self.length, self.rod_length,
+                  self.frequency,
                   self.damping_ratio, self.gravity_factor, self.world_rotation,
                   self.world_translation, self.gravity)
         if not all(np.all(np.isfinite(a)) for a in arrays) or not np.isfinite(self.world_scale):
@@ -86,8 +91,8 @@ class Rig:
         if self.world_scale <= 0.0:
             raise RigError("The armature's world scale must be positive")
         dyn = self.dynamic
-        if np.any(self.length[dyn] <= 0.0):
-            bad = self.names[int(np.flatnonzero(dyn & (self.length <= 0.0))[0])]
+        if np.any(self.rod_length[dyn] <= 0.0):
+            bad = self.names[int(np.flatnonzero(dyn & (self.rod_length <= 0.0))[0])]
             raise RigError(f"Dynamic bone '{bad}' has zero length")
         if np.any(self.frequency[dyn] <= 0.0):
             bad = self.names[int(np.flatnonzero(dyn & (self.frequency <= 0.0))[0])]

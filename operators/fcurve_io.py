@@ -17,7 +17,7 @@ _FLOAT1 = ("back", "amplitude", "period")
 _ENUMS = ("interpolation", "easing", "handle_left_type", "handle_right_type", "type")
 
 
-def read_keys(fcurve, default_value: float = 0.0) -> FCurveKeys:  # noqa: ANN001 - bpy.types.FCurve
+def read_keys(fcurve, default_value: float = 0.0) -> FCurveKeys:
     """The curve's keyframes as an ``FCurveKeys`` (values exactly as Blender stores them).
 
     ``default_value`` is what the model returns for a curve without keys (Blender then leaves
@@ -55,7 +55,7 @@ def read_keys(fcurve, default_value: float = 0.0) -> FCurveKeys:  # noqa: ANN001
     )
 
 
-def write_keys(fcurve, keys: FCurveKeys) -> None:  # noqa: ANN001 - bpy.types.FCurve
+def write_keys(fcurve, keys: FCurveKeys) -> None:
     """Replace the curve's keyframes with exactly ``keys`` (and set its extrapolation).
 
     Floats are rounded to float32 as Blender stores them; reading back gives identical data.
@@ -70,7 +70,9 @@ def write_keys(fcurve, keys: FCurveKeys) -> None:  # noqa: ANN001 - bpy.types.FC
             kp.add(n)
     if n:
         for name in _FLOAT2:
-            kp.foreach_set(name, np.ascontiguousarray(getattr(keys, name), dtype=np.float32).ravel())
+            kp.foreach_set(
+                name, np.ascontiguousarray(getattr(keys, name), dtype=np.float32).ravel()
+            )
         for name in _FLOAT1:
             kp.foreach_set(name, np.ascontiguousarray(getattr(keys, name), dtype=np.float32))
         for name in _ENUMS:

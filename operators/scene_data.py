@@ -155,6 +155,7 @@ def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory) -> Rig:
     scene = bpy.context.scene
     gravity = np.array(scene.gravity) if scene.use_gravity else np.zeros(3)
     return Rig.from_rest_matrices(
+        rod_length=[rod_length(b) for b in bones],
         names=[b.name for b in bones],
         parents=[index[b.parent.name] if b.parent else -1 for b in bones],
         rest_matrices=np.array([np.array(b.matrix_local) for b in bones]),
@@ -169,6 +170,13 @@ def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory) -> Rig:
         world_scale=float(sum(scale) / 3.0),
         gravity=gravity,
     )
+
+
+def rod_length(bone: bpy.types.Bone) -> float:
+    """The swinging length of a bone: to its tail, or to its farthest child's head if longer."""
+    head = bone.head_local
+    reach = [(child.head_local - head).length for child in bone.children]
+    return max([bone.length, *reach])
 
 
 def window_seconds(obj: bpy.types.Object, fps: float) -> float:

@@ -82,8 +82,9 @@ def core_constraints(obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.
     if not items:
         raise IKDError(f"'{obj.name}' has no enabled IKD constraint")
     start, end = action.frame_range
+    positions = target_positions(scene, items)
     out = []
-    for item in items:
+    for k, item in enumerate(items):
         label = item.name or item.bone
         if item.bone not in obj.pose.bones:
             raise IKDError(f"Constraint '{label}': bone '{item.bone}' is not in '{obj.name}'")
@@ -98,7 +99,7 @@ def core_constraints(obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.
                 if item.target.name not in scene.objects or item.target.users == 0:
                     raise IKDError(f"Constraint '{label}': target '{item.target.name}' was"
                                    " deleted from the scene")
-                target = np.array(item.target.matrix_world.translation, float)
+                target = positions[k]
             elif item.use_target_location:
                 target = np.array(item.target_location, float)
         elif item.kind == "VELOCITY":
@@ -110,6 +111,28 @@ def core_constraints(obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.
             name=item.name,
         ))
     return items, out
+
+
+def target_positions(scene: bpy.types.Scene, items: list) -> dict:
+    """World positions of target objects at their constraint frames (targets may move).
+
+    Evaluated by visiting each frame; the scene's current frame is put back afterwards.
+    """
+    out: dict[int, np.ndarray] = {}
+    with_target = [k for k, i in enumerate(items) if i.kind == "LOCATION"
+                   and i.target is not None and i.target.name in scene.objects]
+    if not with_target:
+        return out
+    frame, subframe = scene.frame_current, scene.frame_subframe
+    try:
+        for k in with_target:
+            item = items[k]
+            whole = int(np.floor(item.frame))
+            scene.frame_set(whole, subframe=float(item.frame - whole))
+            out[k] = np.array(item.target.matrix_world.translation, float)
+    finally:
+        scene.frame_set(frame, subframe=subframe)
+    return out
 
 
 def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:

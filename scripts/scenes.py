@@ -87,3 +87,16 @@ def world_tail(obj: bpy.types.Object, bone: str) -> np.ndarray:
     """The bone's tail in world space as Blender evaluates it now."""
     bpy.context.view_layer.update()
     return np.array(obj.matrix_world @ obj.pose.bones[bone].tail)
+
+
+def assign_action(obj: bpy.types.Object, action: bpy.types.Action) -> None:
+    """Play ``action`` on ``obj``, keeping the slot of the same identifier (Blender 4.4+)."""
+    anim = obj.animation_data
+    slot = getattr(anim, "action_slot", None)
+    identifier = slot.identifier if slot is not None else None
+    anim.action = action
+    if identifier is not None and hasattr(action, "slots"):
+        for candidate in action.slots:
+            if candidate.identifier == identifier:
+                anim.action_slot = candidate
+                break

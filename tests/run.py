@@ -33,8 +33,9 @@ def main() -> int:
 if __name__ == "__main__":
     code = main()
     sys.stdout.flush()
-    if "bpy" in sys.modules and Path(sys.executable).name.startswith("blender"):
-        import os
+    bpy_module = sys.modules.get("bpy")
+    if bpy_module is not None and bpy_module.app.binary_path:
+        import os  # inside a Blender binary: leave with the code, not Blender's own
 
         os._exit(code)
     sys.exit(code)

@@ -8,7 +8,7 @@ import bpy
 import numpy as np
 import pytest
 
-from scripts.scenes import world_tail
+from scripts.scenes import assign_action, world_tail
 
 pytestmark = pytest.mark.blender
 
@@ -31,13 +31,11 @@ def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: flo
     obj.ikd.window = window
     bpy.context.view_layer.objects.active = obj
     source = obj.animation_data.action
-    slot = obj.animation_data.action_slot
     assert bpy.ops.ikd.bake() == {"FINISHED"}
-    obj.animation_data.action = bpy.data.actions[source.name + ".KD"]
+    assign_action(obj, bpy.data.actions[source.name + ".KD"])
     scene.frame_set(frame)
     miss = np.linalg.norm(world_tail(obj, bone) - keyed)
-    obj.animation_data.action = source
-    obj.animation_data.action_slot = slot
+    assign_action(obj, source)
     scale = obj.matrix_world.to_scale()[0]
     assert miss > 1e-3 * scale, "the dynamics must move the hand visibly"
     item = obj.ikd.constraints.add()
@@ -45,9 +43,7 @@ def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: flo
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     assert item.status == "CONVERGED"
     assert bpy.ops.ikd.bake() == {"FINISHED"}
-    obj.animation_data.action = bpy.data.actions[source.name + ".KD"]
-    obj.animation_data.action_slot = obj.animation_data.action.slots[0] if hasattr(
-        obj.animation_data.action, "slots") else None
+    assign_action(obj, bpy.data.actions[source.name + ".KD"])
     scene.frame_set(frame)
     assert np.linalg.norm(world_tail(obj, bone) - keyed) < 1e-4 * max(1.0, miss * 10)
     assert np.linalg.norm(world_tail(obj, bone) - keyed) < 1e-4
@@ -58,10 +54,7 @@ def test_gltf_robot_punch(ikd):
     bpy.ops.import_scene.gltf(filepath=str(DATA / "RobotExpressive.glb"))
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     punch = bpy.data.actions["Punch"]
-    slot = obj.animation_data.action_slot
-    obj.animation_data.action = punch
-    obj.animation_data.action_slot = next(s for s in punch.slots
-                                          if s.identifier == slot.identifier)
+    assign_action(obj, punch)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = (int(f) for f in punch.frame_range)
     solve_and_check(obj, "Palm2.R", 10, ["UpperArm.R", "LowerArm.R", "Palm2.R"],
