@@ -59,14 +59,13 @@ DEFAULT_PERIOD = 4.1
 # Blender's fcurve_eval_keyframes_interpolate: a frame within this of a key returns its value.
 BLENDER_KEY_THRESHOLD = np.float32(0.0001)
 _FLT_EPSILON = float(np.finfo(np.float32).eps)
-# with_offset: frames closer than this to a key are treated as that key (Blender merges keys
-# closer than 1e-4, so anything near that is never a useful separate key).
-KEY_TOLERANCE = 1e-3
+# with_offset: frames closer than this to a key are treated as that key. Blender merges keys
+# up to 0.01 frames apart whenever it tidies a curve (FCurve.update(), most Graph Editor edits).
+KEY_TOLERANCE = 0.02
 
 # Easing types whose AUTO mode means "ease out" (the others default to "ease in").
 _AUTO_EASE_OUT = (BACK, BOUNCE, ELASTIC)
 
-_NAME_TO_INTERP = INTERPOLATIONS
 _INTERP_TO_NAME = {v: k for k, v in INTERPOLATIONS.items()}
 
 
@@ -967,19 +966,20 @@ def _violates_clamp(p: _Pieces) -> np.ndarray:
     return ~p.is_line & (((p.q1[:, 0] - p.q0[:, 0]) > tol) | ((p.q3[:, 0] - p.q2[:, 0]) > tol))
 
 
-def _add_vertex_nodes(keys: FCurveKeys, nodes: np.ndarray, protected: np.ndarray) -> np.ndarray:
+def _add_vertex_nodes(
+    keys: FCurveKeys, nodes: np.ndarray, f0: float, f1: float
+) -> tuple[np.ndarray, float, float]:
     """Add a node where x'(u) of a segment is smallest when a piece around it would be clamped.
 
     A sub-curve of a Blender segment keeps its handles within its own length unless it contains
     the minimum of x'(u) (a convex quadratic): then its x'(u) Bernstein coefficients are all
     non-negative. So splitting there makes every piece safe. This happens only in segments
-    with very long handles. A new node within KEY_TOLERANCE of that frame is moved onto it
-    (original keys and the range ends are never moved; then the split is skipped).
+    with very long handles. Added nodes within KEY_TOLERANCE of that frame move onto it, the
+    range ends f0/f1 too (they are not animator keys); next to an original key the split is
+    skipped (Blender would merge the two keys). Returns the nodes and the (moved) f0, f1.
     """
     p = _pieces(keys, nodes)
     bad = np.flatnonzero(_violates_clamp(p))
-    if not bad.size:
-        return nodes
     extra: list[float] = []
     drop: list[float] = []
     for j in bad:
@@ -993,13 +993,18 @@ def _add_vertex_nodes(keys: FCurveKeys, nodes: np.ndarray, protected: np.ndarray
             continue
         xm = float(_bez(c[None, :, 0], np.array([um]))[0])
         near = nodes[np.abs(nodes - xm) <= KEY_TOLERANCE]
-        if near.size and np.isin(near, protected).any():
+        if near.size and np.isin(near, keys.co[:, 0]).any():
             continue
+        if f0 in near:
+            f0 = xm
+        if f1 in near:
+            f1 = xm
         drop.extend(near.tolist())
         extra.append(xm)
     if not extra:
-        return nodes
-    return np.unique(np.concatenate((nodes[~np.isin(nodes, drop)], extra)))
+        return nodes, f0, f1
+    nodes = np.unique(np.concatenate((nodes[~np.isin(nodes, drop)], extra)))
+    return nodes, f0, f1
 
 
 def _check_supported(keys: FCurveKeys, f0: float, f1: float, label: str) -> None:
@@ -1060,7 +1065,8 @@ def with_offset(
     skipped) and at f0, f1 unless a key is already there (f0/f1 within KEY_TOLERANCE of a key
     snap to it). Boundary segments are split exactly (de Casteljau) so the curve outside
     [f0, f1] is unchanged; for segments with extreme handles one more exact split key may be
-    added where x'(u) is smallest, so that Blender never re-clamps a handle.
+    added where x'(u) is smallest, so that Blender never re-clamps a handle (if that point is
+    within KEY_TOLERANCE of f0 or f1, the range end moves onto it).
 
     Inside, each key gets value original+delta and FREE handles whose slopes are the one-sided
     original slope plus delta'. The handles lie on the exact subdivision of the original
@@ -1125,7 +1131,7 @@ def _build_offset(
     region_hi = x[i_hi] if i_hi < n else f1
     inner_orig = x[(x > f0) & (x < f1)]
     nodes = np.unique(np.concatenate(([region_lo, f0, f1, region_hi], inner_orig, kf)))
-    nodes = _add_vertex_nodes(keys, nodes, protected=np.concatenate(([f0, f1], x)))
+    nodes, f0, f1 = _add_vertex_nodes(keys, nodes, f0, f1)
     m = nodes.size
     orig_index = np.full(m, -1)
     if n:
@@ -1198,9 +1204,9 @@ def _build_offset(
         hl[0] = keys.handle_left[k]
         hlt[0] = _stable_outer_type(keys.handle_left_type[k])
     else:
-        third = (nodes[1] - nodes[0]) / 3.0
+        reach = _extrapolation_reach(nodes[1] - nodes[0])
         slope0 = _extrapolation_slope(keys, 0) if n else 0.0
-        hl[0] = (nodes[0] - third, values[0] - slope0 * third)
+        hl[0] = (nodes[0] - reach, values[0] - slope0 * reach)
     # The region's last key: an original keeps its outer handle and its interpolation (which
     # governs the segment after it); a new last key extends the original extrapolation.
     k = orig_index[-1]
@@ -1209,9 +1215,9 @@ def _build_offset(
         hrt[-1] = _stable_outer_type(keys.handle_right_type[k])
         ipo[-1] = keys.interpolation[k]
     else:
-        third = (nodes[-1] - nodes[-2]) / 3.0
+        reach = _extrapolation_reach(nodes[-1] - nodes[-2])
         slope1 = _extrapolation_slope(keys, -1) if n else 0.0
-        hr[-1] = (nodes[-1] + third, values[-1] + slope1 * third)
+        hr[-1] = (nodes[-1] + reach, values[-1] + slope1 * reach)
 
     region = FCurveKeys(
         np.stack((nodes, values), axis=-1), hl, hr, ipo, easing, back, amplitude, period,
@@ -1244,18 +1250,24 @@ def _keep_extrapolation(orig: FCurveKeys, new: FCurveKeys) -> None:
         if end == 0:
             if new.interpolation[0] in (CONSTANT, LINEAR):
                 continue  # slope fixed by the first segment itself (unchanged by construction)
-            reach = x - new.handle_left[0, 0]
-            if not reach > 0:
-                reach = (new.co[1, 0] - x) / 3.0 if len(new) > 1 else 1.0
+            reach = _extrapolation_reach(
+                max(3.0 * (x - new.handle_left[0, 0]), new.co[1, 0] - x if len(new) > 1 else 0.0)
+            )
             new.handle_left[0] = (x - reach, y - want * reach)
             new.handle_left_type[0] = HD_FREE
         else:
-            reach = new.handle_right[-1, 0] - x
-            if not reach > 0:
-                reach = (x - new.co[-2, 0]) / 3.0 if len(new) > 1 else 1.0
+            reach = _extrapolation_reach(
+                max(3.0 * (new.handle_right[-1, 0] - x), x - new.co[-2, 0] if len(new) > 1 else 0.0)
+            )
             new.interpolation[-1] = BEZIER
             new.handle_right[-1] = (x + reach, y + want * reach)
             new.handle_right_type[-1] = HD_FREE
+
+
+def _extrapolation_reach(gap: float) -> float:
+    """Frame length of a handle that only sets the extrapolation direction: a third of the key
+    gap, but at least one frame, so float32 rounding of the handle barely tilts the line."""
+    return max(gap / 3.0, 1.0)
 
 
 def _stable_outer_type(code: int) -> int:

@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kernel
+from .kernel import KernelInput, KernelParams
 from .rig import Rig, RigError
 from .rotations import (
     cross,
@@ -119,6 +121,16 @@ class KDSimulator:
         self._c_pivot = 1.5 / np.where(rig.length[dyn] > 0, rig.length[dyn], 1.0)
         g = rig.gravity_in_armature()
         self._gravity = (g[:, None] * rig.gravity_factor[dyn][None, :])[:, None, :]
+        drivers = np.array([drv for drv, _ in self._drivers], dtype=int)
+        self._params = KernelParams(
+            drivers=drivers, c_keep=self._c_keep, c_theta=self._c_theta,
+            c_target=self._c_target, c_force=self._c_force, c_pivot=self._c_pivot,
+            gravity=np.ascontiguousarray(self._gravity[:, 0, :]), dt=dt)
+        self._levels = self._depth_levels()
+        self._root_driven = np.flatnonzero(drivers < 0)
+        self._driven = np.flatnonzero(drivers >= 0)
+        self._world_bones = self._ancestor_closure(dyn[self._root_driven])
+        self._path_steps = self._group_paths()
 
     # ---- structure ----
 
@@ -138,6 +150,34 @@ class KDSimulator:
             else:
                 out.append((self._dyn_pos[p], path[::-1]))
         return out
+
+    def _depth_levels(self) -> list[np.ndarray]:
+        """Bones grouped by tree depth (roots first), so FK runs one level at a time."""
+        parents = self.rig.parents
+        depth = np.zeros(self.rig.bone_count, dtype=int)
+        for b, p in enumerate(parents):
+            depth[b] = depth[p] + 1 if p >= 0 else 0
+        return [np.flatnonzero(depth == k) for k in range(int(depth.max()) + 1)] if depth.size \
+            else []
+
+    def _ancestor_closure(self, bones: np.ndarray) -> np.ndarray:
+        """Mask of ``bones`` and all their ancestors."""
+        mask = np.zeros(self.rig.bone_count, dtype=bool)
+        for b in bones:
+            b = int(b)
+            while b >= 0 and not mask[b]:
+                mask[b] = True
+                b = int(self.rig.parents[b])
+        return mask
+
+    def _group_paths(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Driven bones' paths, step by step: (which driven bones have a step k, their bone)."""
+        paths = [path for drv, path in self._drivers if drv >= 0]
+        steps = []
+        for k in range(max((len(p) for p in paths), default=0)):
+            members = np.array([i for i, p in enumerate(paths) if len(p) > k], dtype=int)
+            steps.append((members, np.array([paths[i][k] for i in members], dtype=int)))
+        return steps
 
     # ---- public API ----
 
@@ -209,11 +249,8 @@ class KDSimulator:
         n: int,
         dt: float,
     ) -> np.ndarray:
-        rig = self.rig
+        """Dynamic bones' rotations ``[4, S, D]`` at the end of every window."""
         count = local_q.shape[1]
-        world_q, world_p = self._kinematic_fk(local_q, local_t, count)
-        dyn = self._dyn
-        d_count = dyn.size
         # Finite differences use only samples inside each window: backward differences, and
         # forward ones at the window start. Neighbours are found per unique time, so a value
         # never depends on which other windows share the batch.
@@ -231,102 +268,107 @@ class KDSimulator:
         has_back = back_flat != np.arange(count)
         has_fwd2 = fwd2_flat != np.arange(count)
         inv_dt2 = 1.0 / (dt * dt)
-
-        frame_q = np.empty((4, count, d_count))
-        frame_t = np.zeros((3, count, d_count))
-        acc_kin = np.zeros((3, count, d_count))
-        acc_kin_start = np.zeros((3, count, d_count))
-        for d, (drv, path) in enumerate(self._drivers):
-            b = int(dyn[d])
-            if drv < 0:
-                frame_q[:, :, d] = world_q[:, :, b]
-                p = world_p[:, :, b]
-                acc_kin[:, :, d] = np.where(
-                    has_back, (p[:, fwd_flat] - 2.0 * p + p[:, back_flat]) * inv_dt2, 0.0)
-                acc_kin_start[:, :, d] = np.where(
-                    has_fwd2, (p[:, fwd2_flat] - 2.0 * p[:, fwd_flat] + p) * inv_dt2, 0.0)
-            else:
-                q = None
-                t = np.zeros((3, count))
-                for bone in path:
-                    rest_q = rig.rest_rotation[bone][:, None]
-                    off = rig.rest_offset[bone][:, None] + qrot(rest_q, local_t[:, :, bone])
-                    bone_q = qmul(rest_q, local_q[:, :, bone])
-                    if q is None:
-                        t = off
-                        q = bone_q
-                    else:
-                        t = t + qrot(q, off)
-                        q = qmul(q, bone_q)
-                frame_q[:, :, d] = q
-                frame_t[:, :, d] = t
+        frame_q, frame_t, acc_kin, acc_kin_start = self._frames(
+            local_q, local_t, back_flat, fwd_flat, fwd2_flat, has_back, has_fwd2, inv_dt2)
         frame_w = qlog(qmul_conj(frame_q, frame_q[:, back_flat])) / dt
+        # Initial state: the kinematic pose and angular velocity at the window start.
         start = flat[:, 0]
         start_next = fwd_flat[start]
-        # Initial state: the kinematic pose and angular velocity at the window start.
-        q = np.empty((4, len(start), d_count + 1))
-        w = np.zeros((3, len(start), d_count + 1))
-        alpha = np.zeros((3, len(start), d_count + 1))
-        acc = np.zeros((3, len(start), d_count + 1))
-        q[:, :, d_count] = np.array([1.0, 0.0, 0.0, 0.0])[:, None]
-        for d in range(d_count):
-            b = int(dyn[d])
-            wq = world_q[:, :, b]
-            q[:, :, d] = wq[:, start]
-            w[:, :, d] = qlog(qmul_conj(wq[:, start_next], wq[:, start])) / dt
-            p = world_p[:, :, b]
-            if n >= 2:
-                acc[:, :, d] = (p[:, fwd_flat[start_next]] - 2.0 * p[:, start_next]
-                                + p[:, start]) * inv_dt2
-        drv_idx = np.array([drv if drv >= 0 else d_count for drv, _ in self._drivers])
-        has_driver = drv_idx < d_count
-        c_keep, c_theta = self._c_keep, self._c_theta
-        c_target, c_force, c_pivot = self._c_target, self._c_force, self._c_pivot
-        gravity = self._gravity
-        inv_dt = 1.0 / dt
-        for k in range(n):
-            idx = flat[:, k]
-            idx_next = flat[:, k + 1]
-            fq = q[:, :, drv_idx]
-            fw = w[:, :, drv_idx]
-            target_q = qmul(fq, frame_q[:, idx])
-            target_w = fw + qrot(fq, frame_w[:, idx_next])
-            a_head = acc_kin[:, idx] if k else acc_kin_start[:, idx]
-            if has_driver.any():
-                r = qrot(fq, frame_t[:, idx])
-                a_head = (a_head + acc[:, :, drv_idx]
-                          + cross(alpha[:, :, drv_idx], r) + cross(fw, cross(fw, r)))
-            cur_q = q[:, :, :d_count]
-            cur_w = w[:, :, :d_count]
-            theta = qlog(qmul_conj(cur_q, target_q))
-            axis = qaxis_y(cur_q)
-            force = c_pivot * cross(axis, gravity - a_head)
-            new_w = c_keep * cur_w - c_theta * theta + c_target * target_w + c_force * force
-            alpha[:, :, :d_count] = (new_w - cur_w) * inv_dt
-            acc[:, :, :d_count] = a_head
-            w[:, :, :d_count] = new_w
-            q[:, :, :d_count] = qnormalize(qmul(qexp(new_w * dt), cur_q))
-        return q[:, :, :d_count]
+        third = fwd_flat[start_next]
+        picked, where = np.unique(np.concatenate([start, start_next, third]), return_inverse=True)
+        s_count = len(start)
+        world_q, world_p = self._kinematic_fk(local_q[:, picked], local_t[:, picked], None)
+        wq = world_q[:, :, self._dyn]
+        p = world_p[:, :, self._dyn]
+        at_start, at_next, at_third = (where[:s_count], where[s_count:2 * s_count],
+                                       where[2 * s_count:])
+        q0 = wq[:, at_start]
+        w0 = qlog(qmul_conj(wq[:, at_next], q0)) / dt
+        if n >= 2:
+            acc0 = (p[:, at_third] - 2.0 * p[:, at_next] + p[:, at_start]) * inv_dt2
+        else:
+            acc0 = np.zeros((3, s_count, self._dyn.size))
+        data = KernelInput(
+            frame_q=frame_q, frame_w=frame_w, frame_t=frame_t, acc_kin=acc_kin,
+            acc_kin_start=acc_kin_start, flat=flat, q0=q0, w0=w0, acc0=acc0)
+        return kernel.run(self._params, data)
+
+    def _frames(
+        self,
+        local_q: np.ndarray,
+        local_t: np.ndarray,
+        back: np.ndarray,
+        fwd: np.ndarray,
+        fwd2: np.ndarray,
+        has_back: np.ndarray,
+        has_fwd2: np.ndarray,
+        inv_dt2: float,
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
+        """Per sample and dynamic bone: the spring's target frame relative to the driver, the
+        pivot offset in it (None if no bone has a dynamic driver) and the pivot acceleration of
+        kinematic drivers (backward difference, and forward at a window start)."""
+        count = local_q.shape[1]
+        d_count = self._dyn.size
+        frame_q = np.empty((4, count, d_count))
+        acc_kin = np.zeros((3, count, d_count))
+        acc_kin_start = np.zeros((3, count, d_count))
+        rooted = self._root_driven
+        if rooted.size:
+            world_q, world_p = self._kinematic_fk(local_q, local_t, self._world_bones)
+            bones = self._dyn[rooted]
+            frame_q[:, :, rooted] = world_q[:, :, bones]
+            p = world_p[:, :, bones]
+            acc_kin[:, :, rooted] = np.where(
+                has_back[:, None], (p[:, fwd] - 2.0 * p + p[:, back]) * inv_dt2, 0.0)
+            acc_kin_start[:, :, rooted] = np.where(
+                has_fwd2[:, None], (p[:, fwd2] - 2.0 * p[:, fwd] + p) * inv_dt2, 0.0)
+        if not self._path_steps:
+            return frame_q, None, acc_kin, acc_kin_start
+        # Dynamic drivers: compose the keyed bones from below the driver down to the bone.
+        t = q = None
+        for members, bones in self._path_steps:
+            off, bone_q = self._local_frames(local_q, local_t, bones)
+            if t is None:
+                t, q = off, bone_q
+            else:
+                t[:, :, members] = t[:, :, members] + qrot(q[:, :, members], off)
+                q[:, :, members] = qmul(q[:, :, members], bone_q)
+        frame_q[:, :, self._driven] = q
+        frame_t = np.zeros((3, count, d_count))
+        frame_t[:, :, self._driven] = t
+        return frame_q, frame_t, acc_kin, acc_kin_start
+
+    def _local_frames(
+        self, local_q: np.ndarray, local_t: np.ndarray, bones: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Head offset and rotation of ``bones`` in their parents' frames, every sample."""
+        rig = self.rig
+        rest_q = rig.rest_rotation[bones].T[:, None, :]
+        off = rig.rest_offset[bones].T[:, None, :] + qrot(rest_q, local_t[:, :, bones])
+        return off, qmul(rest_q, local_q[:, :, bones])
 
     def _kinematic_fk(
-        self, local_q: np.ndarray, local_t: np.ndarray, count: int
+        self, local_q: np.ndarray, local_t: np.ndarray, needed: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """World (armature-space) rotation and head of every bone for every sample."""
+        """World (armature-space) rotation and head of the ``needed`` bones (an ancestor-closed
+        mask; None for all) at every sample, one tree depth at a time."""
         rig = self.rig
-        b_count = rig.bone_count
-        world_q = np.empty((4, count, b_count))
-        world_p = np.empty((3, count, b_count))
-        for b in range(b_count):
-            rest_q = rig.rest_rotation[b][:, None]
-            off = rig.rest_offset[b][:, None] + qrot(rest_q, local_t[:, :, b])
-            bone_q = qmul(rest_q, local_q[:, :, b])
-            p = int(rig.parents[b])
-            if p < 0:
-                world_q[:, :, b] = bone_q
-                world_p[:, :, b] = off
+        count = local_q.shape[1]
+        world_q = np.empty((4, count, rig.bone_count))
+        world_p = np.empty((3, count, rig.bone_count))
+        for depth, level in enumerate(self._levels):
+            bones = level if needed is None else level[needed[level]]
+            if not bones.size:
+                continue
+            off, bone_q = self._local_frames(local_q, local_t, bones)
+            if depth == 0:
+                world_q[:, :, bones] = bone_q
+                world_p[:, :, bones] = off
             else:
-                world_q[:, :, b] = qmul(world_q[:, :, p], bone_q)
-                world_p[:, :, b] = world_p[:, :, p] + qrot(world_q[:, :, p], off)
+                parents = rig.parents[bones]
+                parent_q = world_q[:, :, parents]
+                world_q[:, :, bones] = qmul(parent_q, bone_q)
+                world_p[:, :, bones] = world_p[:, :, parents] + qrot(parent_q, off)
         return world_q, world_p
 
     def _final_pose(
@@ -346,24 +388,29 @@ class KDSimulator:
         head = np.empty((3, s_count, b_count))
         lq = local_q[:, sample]
         lt = local_t[:, sample]
-        for b in range(b_count):
-            rest_q = np.broadcast_to(rig.rest_rotation[b][:, None], (4, s_count))
-            off = rig.rest_offset[b][:, None] + qrot(rest_q, lt[:, :, b])
-            p = int(rig.parents[b])
-            if p < 0:
+        for depth, bones in enumerate(self._levels):
+            rest_q = np.broadcast_to(rig.rest_rotation[bones].T[:, None, :],
+                                     (4, s_count, bones.size))
+            off = rig.rest_offset[bones].T[:, None, :] + qrot(rest_q, lt[:, :, bones])
+            if depth == 0:
                 base_q = rest_q
-                head[:, :, b] = off
+                head[:, :, bones] = off
             else:
-                base_q = qmul(rot[:, :, p], rest_q)
-                head[:, :, b] = head[:, :, p] + qrot(rot[:, :, p], off)
-            if state is not None and rig.dynamic[b]:
-                q = state[:, :, self._dyn_pos[b]]
-                rot[:, :, b] = q
-                local[:, :, b] = qnormalize(qmul(qconj(base_q), q))
-            else:
-                local[:, :, b] = lq[:, :, b]
-                rot[:, :, b] = qmul(base_q, lq[:, :, b])
+                parents = rig.parents[bones]
+                parent_q = rot[:, :, parents]
+                base_q = qmul(parent_q, rest_q)
+                head[:, :, bones] = head[:, :, parents] + qrot(parent_q, off)
+            dynamic = rig.dynamic[bones] if state is not None else np.zeros(bones.size, bool)
+            if dynamic.any():
+                dyn_bones = bones[dynamic]
+                q = state[:, :, [self._dyn_pos[int(b)] for b in dyn_bones]]
+                rot[:, :, dyn_bones] = q
+                local[:, :, dyn_bones] = qnormalize(qmul(qconj(base_q[:, :, dynamic]), q))
+            if not dynamic.all():
+                kin = ~dynamic
+                kin_bones = bones[kin]
+                local[:, :, kin_bones] = lq[:, :, kin_bones]
+                rot[:, :, kin_bones] = qmul(base_q[:, :, kin], lq[:, :, kin_bones])
         y_axis = qaxis_y(rot)
         tail = head + y_axis * rig.length[None, None, :]
         return KDPose(times, to_aos(rot), to_aos(head), to_aos(tail), to_aos(local))
-

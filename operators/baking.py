@@ -34,6 +34,7 @@ def bake_armature(obj: bpy.types.Object, scene: bpy.types.Scene, name: str = "",
         if existing.users == 0:
             bpy.data.actions.remove(existing)
     baked.name = name
+    baked.use_fake_user = True  # kept when the file is saved, even while not assigned
     curves = channels.fcurve_collection(baked, obj, create=True)
     for bone, mode, values in zip(result.bones, result.modes, result.values, strict=True):
         pb = obj.pose.bones[bone]

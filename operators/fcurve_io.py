@@ -2,8 +2,9 @@
 
 Why bulk access: ``foreach_get``/``foreach_set`` copy every key attribute of a curve in one call
 (enum attributes move as their int codes), which is much faster than touching keys one by one.
-``write_keys`` never calls ``fcurve.update()``: that would recalculate auto handles and swap
-handles lying on the wrong side, so written data would no longer read back bit for bit.
+``write_keys`` never calls ``fcurve.update()`` (nor sets anything with an RNA update after the
+keys): that would recalculate auto handles and swap handles lying on the wrong side, so written
+data would no longer read back bit for bit.
 """
 
 from __future__ import annotations
@@ -62,6 +63,10 @@ def write_keys(fcurve, keys: FCurveKeys) -> None:
     Handles are not recalculated, so explicit (FREE/ALIGNED) handles stay where they are put.
     F-curve modifiers, drivers, selection and the curve's other settings are left alone.
     """
+    # Assigning extrapolation runs an RNA update that recalculates every handle of the curve,
+    # so it must come before the key data.
+    if fcurve.extrapolation != keys.extrapolation:
+        fcurve.extrapolation = keys.extrapolation
     kp = fcurve.keyframe_points
     n = len(keys)
     if len(kp) != n:
@@ -77,5 +82,3 @@ def write_keys(fcurve, keys: FCurveKeys) -> None:
             kp.foreach_set(name, np.ascontiguousarray(getattr(keys, name), dtype=np.float32))
         for name in _ENUMS:
             kp.foreach_set(name, np.ascontiguousarray(getattr(keys, name), dtype=np.int32))
-    if fcurve.extrapolation != keys.extrapolation:
-        fcurve.extrapolation = keys.extrapolation

@@ -100,3 +100,43 @@ def assign_action(obj: bpy.types.Object, action: bpy.types.Action) -> None:
             if candidate.identifier == identifier:
                 anim.action_slot = candidate
                 break
+
+
+def chain_scene(chains: int, depth: int, frames: int = 250, key_every: int = 10,
+                frequency: float = 3.0, damping: float = 0.5) -> bpy.types.Object:
+    """``chains`` dynamic chains of ``depth`` keyed bones on a swinging, travelling root."""
+    scene = empty_scene()
+    spec: list[tuple[str, str | None, tuple, tuple]] = [
+        ("Root", None, (0.0, 0.0, 1.0), (0.0, 0.1, 1.0))]
+    for c in range(chains):
+        angle = 2.0 * np.pi * c / max(chains, 1)
+        direction = np.array([np.cos(angle), np.sin(angle), 0.0])
+        head = np.array([0.0, 0.0, 1.0]) + 0.1 * direction
+        parent = "Root"
+        for d in range(depth):
+            tail = head + 0.1 * direction
+            name = f"Chain{c}.{d}"
+            spec.append((name, parent, tuple(head), tuple(tail)))
+            parent, head = name, tail
+    obj = add_armature("ChainRig", spec)
+    rng = np.random.default_rng(1)
+    for frame in range(0, frames + 1, key_every):
+        t = frame / 24.0
+        root = obj.pose.bones["Root"]
+        root.rotation_mode = "QUATERNION"
+        root.location = (0.4 * np.sin(2 * np.pi * 0.5 * t), 0.0, 0.0)
+        root.rotation_quaternion = (np.cos(0.3 * np.sin(2 * np.pi * 0.8 * t)), 0.0, 0.0,
+                                    np.sin(0.3 * np.sin(2 * np.pi * 0.8 * t)))
+        root.keyframe_insert("location", frame=frame)
+        root.keyframe_insert("rotation_quaternion", frame=frame)
+        for pb in obj.pose.bones[1:]:
+            pb.rotation_mode = "XYZ"
+            pb.rotation_euler = tuple(rng.normal(scale=0.1, size=3))
+            pb.keyframe_insert("rotation_euler", frame=frame)
+    for pb in obj.pose.bones[1:]:
+        pb.ikd.dynamic = True
+        pb.ikd.frequency = frequency
+        pb.ikd.damping_ratio = damping
+    obj.ikd.window = 8
+    scene.frame_start, scene.frame_end = 0, frames - 1
+    return obj

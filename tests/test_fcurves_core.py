@@ -156,7 +156,9 @@ def test_with_offset_outside_is_exact(case):
         lo = keys.frames[0] if len(keys) else f0
         hi = keys.frames[-1] if len(keys) else f1
         grid = np.linspace(min(lo, f0) - 30, max(hi, f1) + 30, 20001)
-        outside = (grid < f0) | (grid > f1)
+        # A range end next to a segment's x'(u) = 0 point (very long handles) moves onto it.
+        tol = fc.KEY_TOLERANCE
+        outside = (grid < f0 - tol) | (grid > f1 + tol)
         diff = fc.evaluate(new, grid[outside], snap=False) - fc.evaluate(
             keys, grid[outside], snap=False
         )
@@ -327,10 +329,13 @@ def test_zero_delta_keeps_curve():
 
 
 def test_key_frames_are_cleaned():
+    # Blender merges keys up to 0.01 frames apart (FCurve.update()); with_offset never makes such.
     k = fc.FCurveKeys.from_points([0, 5, 20], [0, 1, 0])
     delta, dslope = bump(8.0, 4.0)
-    new = fc.with_offset(k, 4.0005, 12, delta, dslope, [3, 5.0002, 6, 6, 7, 12, 13])
-    # f0 snaps to no key (5 is 1e-3+ away), 5.0002 merges with key 5, outside frames dropped.
-    np.testing.assert_array_equal(new.frames, [0, 4.0005, 5, 6, 7, 12, 20])
-    new = fc.with_offset(k, 4.9995, 12, delta, dslope, [6])
+    assert fc.KEY_TOLERANCE >= 0.01
+    kf = [3, 5.01, 6, 6, 6.015, 7, 11.99, 12, 13]
+    new = fc.with_offset(k, 4.95, 12, delta, dslope, kf)
+    # 4.95 is not near key 5; 5.01 and 6.015 merge with keys, 11.99 with f1; outside dropped.
+    np.testing.assert_array_equal(new.frames, [0, 4.95, 5, 6, 7, 12, 20])
+    new = fc.with_offset(k, 4.99, 12, delta, dslope, [6])
     np.testing.assert_array_equal(new.frames, [0, 5, 6, 12, 20])  # f0 snapped onto key 5

@@ -1,0 +1,80 @@
+"""Blender-side timings for ``make bench`` (needs the bpy module)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def best_of(count: int, function) -> float:
+    best = float("inf")
+    for _ in range(count):
+        start = time.perf_counter()
+        function()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def main() -> None:
+    import bpy
+
+    from scripts.batch import ensure_extension
+    from scripts.scenes import add_empty, chain_scene, punch_scene, world_tail
+
+    ensure_extension()
+    ops_pkg = bpy.types.IKD_OT_solve.__module__.rsplit(".", 1)[0]
+    scene_data = sys.modules[ops_pkg + ".scene_data"]
+    preview = sys.modules[ops_pkg + ".preview"]
+    rows = []
+
+    obj = chain_scene(10, 10)
+    action = obj.animation_data.action
+    frames = np.arange(250, dtype=float)
+    read = best_of(3, lambda: scene_data.read_trajectory(obj, action).sample(frames / 24.0))
+    rows.append(("F-curve read, 101 bones x 250 frames (keys in bulk + numpy evaluation)",
+                 read, ""))
+    bpy.context.view_layer.objects.active = obj
+    bake = best_of(3, lambda: bpy.ops.ikd.bake())
+    rows.append(("ikd.bake, 100 dynamic bones x 250 frames", bake, "target < 500 ms"))
+
+    obj = chain_scene(6, 10)
+    bpy.context.view_layer.objects.active = obj
+    scene = bpy.context.scene
+    plain = best_of(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
+    obj.ikd.live_preview = True
+    start = time.perf_counter()
+    scene.frame_set(10)
+    first = time.perf_counter() - start
+    with_preview = best_of(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
+    handler = best_of(3, lambda: [preview.on_frame_change(scene) for _ in range(100)]) / 100
+    obj.ikd.live_preview = False
+    rows.append(("live preview, 60 dynamic bones: first frame (fills the cache)", first, ""))
+    rows.append(("live preview: IKD handler per frame change", handler, "target < 2 ms"))
+    rows.append(("live preview: whole frame_set with preview", with_preview,
+                 f"{plain * 1e3:.2f} ms without"))
+
+    obj = punch_scene()
+    scene = bpy.context.scene
+    scene.frame_set(12)
+    target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, -0.01, -0.03]))
+    item = obj.ikd.constraints.add()
+    item.bone, item.frame, item.width, item.chain_length, item.target = (
+        "Hand", 12.0, 8.0, 2, target)
+    bpy.context.view_layer.objects.active = obj
+    solve = best_of(3, lambda: bpy.ops.ikd.solve())
+    rows.append(("ikd.solve, punch (3 bones, width 8): read, solve, write, re-read", solve, ""))
+
+    print("\n## Blender side (bpy 5.0.1, best of 3)")
+    print(f"{'what':<72} {'ms':>9}  note")
+    for what, seconds, note in rows:
+        print(f"{what:<72} {seconds * 1e3:>9.2f}  {note}")
+
+
+if __name__ == "__main__":
+    main()
