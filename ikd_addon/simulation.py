@@ -25,10 +25,8 @@ from . import kernel
 from .kernel import KernelInput, KernelParams
 from .rig import Rig, RigError
 from .rotations import (
-    cross,
     qaxis_y,
     qconj,
-    qexp,
     qlog,
     qmul,
     qmul_conj,

@@ -22,7 +22,8 @@ def read_keys(fcurve, default_value: float = 0.0) -> FCurveKeys:
     """The curve's keyframes as an ``FCurveKeys`` (values exactly as Blender stores them).
 
     ``default_value`` is what the model returns for a curve without keys (Blender then leaves
-    the property at its static value).
+    the property at its static value). F-curve modifiers (Cycles, Noise...) are not read: the
+    model evaluates the keys alone, so check ``fcurve.modifiers`` before relying on it.
     """
     kp = fcurve.keyframe_points
     n = len(kp)

@@ -351,3 +351,32 @@ def test_unsupported_interpolation_message(channelbag):
     with pytest.raises(ValueError, match="between frames 10 and 20 use Constant interpolation"):
         fc.with_offset(keys, 10.0, 18.0, delta, dslope, np.arange(11, 18), label="X Location")
     assert fio.read_keys(fcurve).same_data(keys)
+
+
+def test_with_offset_tolerance_in_blender(channelbag):
+    """With ``tolerance`` the corrected curve is original + delta to ~1e-5 in Blender too."""
+    _, cb = channelbag
+    rng = np.random.default_rng(SEED + 2)
+    worst = 0.0
+    for trial in range(30):
+        fcurve = _random_blender_curve(cb, rng, "location", trial % 3, ["BEZIER", "LINEAR"])
+        keys = fio.read_keys(fcurve)
+        frames = _grid(keys, extra=15.0, count=3001)
+        before = _blender_eval(fcurve, frames)
+        scale = max(1.0, float(np.abs(before).max()))
+        x = keys.frames
+        f0 = float(rng.uniform(x[0] - 12.0, x[-1] + 4.0))
+        f1 = f0 + 8.0
+        delta, dslope = _bump(0.5 * (f0 + f1), 4.0, 0.1 * scale)
+        sparse = np.arange(np.ceil(f0), f1, 2.0)
+        new = fc.with_offset(keys, f0, f1, delta, dslope, sparse, tolerance=5e-6 * scale)
+        fio.write_keys(fcurve, new)
+        after = _blender_eval(fcurve, frames)
+        inside = (frames >= f0) & (frames <= f1)
+        err = np.abs(after - before - delta(frames))[inside]
+        # Refinement stops at 0.08-frame intervals; next to a vertical tangent (very long
+        # handles) that leaves up to ~2e-5.
+        assert np.all(err <= 2e-5 * scale + _frame_precision_tol(keys, frames, before)[inside])
+        worst = max(worst, float(err.max() / scale))
+        cb.fcurves.remove(fcurve)
+    print(f"inside with tolerance=5e-6: {worst:.2e}")
