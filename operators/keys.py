@@ -47,12 +47,20 @@ def corrected_keys(trajectory: ActionTrajectory, correction: Correction
         curves = trajectory.bones[bone]
         mode = curves.mode
 
-        def channel_values(frames: np.ndarray, b: int = bone, m: str = mode) -> np.ndarray:
-            original = trajectory.channel_values(b, frames)
-            rv = correction.rotvec(frames / fps, count)[..., b, :]
-            q = quat_multiply(rotation_modes.channels_to_quaternion(m, original),
-                              quat_from_rotvec(rv))
-            return rotation_modes.quaternion_to_channels(m, q, original) - original
+        memo: dict[bytes, np.ndarray] = {}
+
+        def channel_values(frames: np.ndarray, b: int = bone, m: str = mode,
+                           memo: dict = memo) -> np.ndarray:
+            """Corrected minus original channel values; every channel of a bone asks for the
+            same frames, so each set is computed once."""
+            key = frames.tobytes()
+            if key not in memo:
+                original = trajectory.channel_values(b, frames)
+                rv = correction.rotvec(frames / fps, count)[..., b, :]
+                q = quat_multiply(rotation_modes.channels_to_quaternion(m, original),
+                                  quat_from_rotvec(rv))
+                memo[key] = rotation_modes.quaternion_to_channels(m, q, original) - original
+            return memo[key]
 
         spans = merged_intervals([(a * fps, b * fps) for a, b in correction.bone_support(bone)])
         for i, curve in enumerate(curves.rotation):

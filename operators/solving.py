@@ -14,6 +14,7 @@ import bpy
 import numpy as np
 
 from ..ikd_addon.constraints import Constraint, ConstraintError
+from ..ikd_addon.correction import Correction
 from ..ikd_addon.rig import RigError
 from ..ikd_addon.simulation import KDSettings, KDSimulator
 from ..ikd_addon.solver import SolveReport, SolverSettings, constraint_errors, refine, solve
@@ -156,11 +157,19 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
         _fill(items, report, np.array([r.error for r in report.results]))
         raise IKDError(f"IKD solve failed: {report.message}; the keys were left untouched")
 
-    def realize(correction):
-        return trajectory.with_keys(keys.corrected_keys(trajectory, correction))
+    written: dict[bytes, dict] = {}
 
-    correction, errors = refine(sim, report, realize, settings)
-    new_keys = keys.corrected_keys(trajectory, correction)
+    def keys_for(correction: Correction) -> dict:
+        """Keys for a correction, remembered: refine() asks again for the one it keeps."""
+        tag = b"".join(t.amplitude.tobytes() for t in correction.terms)
+        if tag not in written:
+            written.clear()
+            written[tag] = keys.corrected_keys(trajectory, correction)
+        return written[tag]
+
+    correction, errors = refine(sim, report, lambda c: trajectory.with_keys(keys_for(c)),
+                                settings)
+    new_keys = keys_for(correction)
     keys.write_correction(action, obj, new_keys)
     reread = read_trajectory(obj, action, use_blender=True)
     reread_errors = constraint_errors(sim, reread, cons, report.targets, settings)
