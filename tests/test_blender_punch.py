@@ -210,3 +210,17 @@ def test_constraint_add_uses_active_bone_frame_and_selected_empty(punch):
     assert (item.bone, item.frame, item.target) == ("Forearm", 10.0, target)
     assert bpy.ops.ikd.constraint_remove() == {"FINISHED"}
     assert len(obj.ikd.constraints) == 0
+
+
+def test_sidebar_panels_and_list_are_registered(punch):
+    for name in ("IKD_PT_main", "IKD_PT_dynamics", "IKD_PT_solver", "IKD_PT_constraints",
+                 "IKD_UL_constraints"):
+        cls = getattr(bpy.types, name)
+        if name.startswith("IKD_PT"):
+            assert cls.bl_category == "IKD" and cls.bl_space_type == "VIEW_3D"
+            assert cls.poll(bpy.context)
+    for op in ("solve", "clear", "bake", "constraint_add", "constraint_remove",
+               "apply_dynamics"):
+        assert hasattr(bpy.ops.ikd, op)
+    tooltip = punch[0].ikd.bl_rna.properties["window"].description
+    assert "3 / (damping" in tooltip
