@@ -2,7 +2,8 @@
 
 Why: the solver works on whole trajectories in numpy, and the keys it writes back must give the
 trajectory it computed *as Blender evaluates them*. So this module reproduces Blender's own
-``FCurve.evaluate`` (``fcurve_eval_keyframes`` in ``blenkernel/intern/fcurve.cc``), gives curve
+``FCurve.evaluate`` (``fcurve_eval_keyframes`` in ``blenkernel/intern/fcurve.cc``), for one curve
+(``evaluate``) or for all curves of a rig at once (``evaluate_many``, same bits), gives curve
 slopes, and builds corrected curves (``with_offset``) that leave the animator's curve untouched
 outside the corrected frame range.
 
@@ -70,25 +71,51 @@ _INTERP_TO_NAME = {v: k for k, v in INTERPOLATIONS.items()}
 
 
 def _codes(values: object, table: dict[str, int], n: int, what: str) -> np.ndarray:
-    """Enum values (names, codes, scalar or per key) -> int8 array of Blender codes."""
+    """Enum values (names, codes, scalar or per key) -> a new int8 array of Blender codes.
+
+    Why bounds only: every table holds the codes 0..len-1, so a code is valid when it lies in
+    that range; int8 input (what Blender and this module produce) is checked with one max.
+    """
+    hi = len(table) - 1
+    if isinstance(values, np.ndarray) and values.dtype.char == "b" and values.shape == (n,):
+        if n and _max_byte(values) > hi:
+            raise ValueError(f"invalid {what} code {int(values[(values < 0) | (values > hi)][0])}")
+        return values.copy()
     if isinstance(values, str):
-        values = [values] * n
+        if values not in table:
+            raise ValueError(f"unknown {what} {values!r}; expected one of {list(table)}")
+        return np.full(n, table[values], dtype=np.int8)
     arr = np.asarray(values)
     if arr.ndim == 0:
         arr = np.full(n, arr.item())
     if arr.dtype.kind in "US":
         try:
-            arr = np.array([table[str(v)] for v in arr], dtype=np.int8)
+            arr = np.array([table[str(v)] for v in arr.reshape(-1)], dtype=np.int8)
         except KeyError as exc:
             known = list(table)
             raise ValueError(f"unknown {what} {exc.args[0]!r}; expected one of {known}") from None
-    arr = arr.astype(np.int8).reshape(-1)
+    elif arr.dtype.char == "b":
+        arr = arr.reshape(-1).copy()
+    else:
+        wide = arr.reshape(-1).astype(np.int64)
+        if wide.size and (wide.min() < 0 or wide.max() > hi):
+            raise ValueError(f"invalid {what} code {int(wide[(wide < 0) | (wide > hi)][0])}")
+        arr = wide.astype(np.int8)
     if arr.shape != (n,):
         raise ValueError(f"{what}: expected {n} values, got {arr.shape[0]}")
-    bad = ~np.isin(arr, list(table.values()))
-    if bad.any():
-        raise ValueError(f"invalid {what} code {int(arr[bad][0])}")
+    if n and _max_byte(arr) > hi:
+        raise ValueError(f"invalid {what} code {int(arr[(arr < 0) | (arr > hi)][0])}")
     return arr
+
+
+def _max_byte(codes: np.ndarray) -> int:
+    """Largest code of a non-empty int8 array read as unsigned (negative codes give >= 128).
+
+    Why two ways: for the few keys of a typical curve Python's bytes max is ~4x faster than a
+    numpy reduction."""
+    if codes.size <= 64:
+        return max(codes.tobytes())
+    return int(codes.view(np.uint8).max())
 
 
 def names(codes: np.ndarray, table: dict[str, int]) -> list[str]:
@@ -144,6 +171,46 @@ class FCurveKeys:
         if self.extrapolation not in EXTRAPOLATIONS:
             raise ValueError(f"extrapolation must be one of {EXTRAPOLATIONS}")
         self.default_value = float(self.default_value)
+
+    @classmethod
+    def unchecked(
+        cls,
+        co: np.ndarray,
+        handle_left: np.ndarray,
+        handle_right: np.ndarray,
+        interpolation: np.ndarray,
+        easing: np.ndarray,
+        back: np.ndarray,
+        amplitude: np.ndarray,
+        period: np.ndarray,
+        handle_left_type: np.ndarray,
+        handle_right_type: np.ndarray,
+        type: np.ndarray,
+        extrapolation: str = "CONSTANT",
+        default_value: float = 0.0,
+    ) -> FCurveKeys:
+        """Wrap arrays already in stored form (float64 [N, 2] / [N], valid int8 codes [N]).
+
+        Why: keys read from Blender or built here need neither copies nor checks; this takes
+        the arrays as they are (no copy: the caller hands them over).
+        """
+        self = object.__new__(cls)
+        self.__dict__.update(
+            co=co,
+            handle_left=handle_left,
+            handle_right=handle_right,
+            interpolation=interpolation,
+            easing=easing,
+            back=back,
+            amplitude=amplitude,
+            period=period,
+            handle_left_type=handle_left_type,
+            handle_right_type=handle_right_type,
+            type=type,
+            extrapolation=extrapolation,
+            default_value=float(default_value),
+        )
+        return self
 
     # -- construction -------------------------------------------------------------------------
 
@@ -319,29 +386,82 @@ def _bez_d3(c: np.ndarray) -> np.ndarray:
     return 6.0 * (c[..., 3] - 3.0 * c[..., 2] + 3.0 * c[..., 1] - c[..., 0])
 
 
+# Newton iterations for u work on chunks that stay in the CPU cache.
+_SOLVE_CHUNK = 1 << 15
+_SOLVE_TOL = 1e-15
+
+
+def _x_table(cx: np.ndarray) -> np.ndarray:
+    """Rows [7, k] for ``_solve_u_at`` from corrected x controls [k, 4]: x0, the span for the
+    first guess, and the power-basis coefficients of x(u) - x0 (Blender's ``berekeny`` form)
+    and of x'(u)."""
+    x0, x1, x2, x3 = cx[:, 0], cx[:, 1], cx[:, 2], cx[:, 3]
+    span = x3 - x0
+    c1 = 3.0 * (x1 - x0)
+    c2 = 3.0 * (x0 - 2.0 * x1 + x2)
+    c3 = span + 3.0 * (x1 - x2)
+    return np.stack((x0, np.where(span > 0, span, 1.0), c1, c2, c3, 2.0 * c2, 3.0 * c3))
+
+
 def _solve_u(cx: np.ndarray, f: np.ndarray) -> np.ndarray:
     """Parameter u in [0, 1] with x(u) = f, for monotonic segments (safeguarded Newton)."""
-    x0 = cx[:, 0]
-    x3 = cx[:, 3]
-    span = x3 - x0
-    u = np.clip((f - x0) / np.where(span > 0, span, 1.0), 0.0, 1.0)
+    return _solve_u_at(_x_table(cx), np.arange(f.size), f)
+
+
+def _solve_u_at(table: np.ndarray, seg: np.ndarray, f: np.ndarray) -> np.ndarray:
+    """``_solve_u`` for frames ``f`` in the segments ``seg`` (columns of an ``_x_table``).
+
+    Each u depends only on its own segment and frame (an element stops iterating once its
+    step or bracket is below 1e-15), so results do not depend on what else is solved with it.
+    """
+    u = np.empty(f.shape)
+    for a in range(0, f.size, _SOLVE_CHUNK):
+        b = a + _SOLVE_CHUNK
+        u[a:b] = _solve_u_chunk(*(np.take(row, seg[a:b]) for row in table), f[a:b])
+    return u
+
+
+def _solve_u_chunk(
+    x0: np.ndarray,
+    span: np.ndarray,
+    c1: np.ndarray,
+    c2: np.ndarray,
+    c3: np.ndarray,
+    d2: np.ndarray,
+    d3: np.ndarray,
+    f: np.ndarray,
+) -> np.ndarray:
+    e = x0 - f  # x(u) - f = e + u (c1 + u (c2 + u c3)), with this constant term exact
+    u = np.clip((f - x0) / span, 0.0, 1.0)
     lo = np.zeros_like(u)
     hi = np.ones_like(u)
-    for _ in range(100):
-        r = _bez(cx, u) - f
-        lo = np.where(r <= 0, u, lo)
-        hi = np.where(r >= 0, u, hi)
-        d = _bez_d1(cx, u)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            un = u - r / d
-        bad = ~((un > lo) & (un < hi)) | ~np.isfinite(un)
-        un = np.where(bad, 0.5 * (lo + hi), un)
-        un = np.where(r == 0, u, un)
-        done = np.abs(un - u) <= 1e-15
-        u = un
-        if done.all():
-            break
-    return u
+    out = np.empty_like(u)
+    active = np.arange(u.size)
+    frozen = np.zeros(u.size, dtype=bool)  # done, but still in the arrays (not yet compacted)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(100):
+            r = e + u * (c1 + u * (c2 + u * c3))
+            lo = np.where(r <= 0.0, u, lo)
+            hi = np.where(r >= 0.0, u, hi)
+            un = u - r / (c1 + u * (d2 + u * d3))
+            un = np.where((un >= lo) & (un <= hi), un, 0.5 * (lo + hi))  # also catches NaN
+            done = (np.abs(un - u) <= _SOLVE_TOL) | (hi - lo <= _SOLVE_TOL)
+            u = np.where(frozen, u, un)
+            frozen |= done
+            left = u.size - np.count_nonzero(frozen)
+            if not left:
+                out[active] = u
+                return out
+            if left <= u.size // 2:  # drop the finished elements
+                out[active[frozen]] = u[frozen]
+                keep = ~frozen
+                active = active[keep]
+                u, lo, hi, e, c1, c2, c3, d2, d3 = (
+                    a[keep] for a in (u, lo, hi, e, c1, c2, c3, d2, d3)
+                )
+                frozen = np.zeros(u.size, dtype=bool)
+    out[active] = u
+    return out
 
 
 def _blender_findzero(f: np.ndarray, cx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -439,16 +559,27 @@ def _bezier_float32(keys: FCurveKeys, seg: np.ndarray, f: np.ndarray) -> np.ndar
     return np.where(ok, y.astype(np.float64), 0.0)
 
 
-def _segment_u(ctrl: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """u for frame f in each (corrected) segment, and whether Blender finds it."""
-    cx = ctrl[:, :, 0]
+def _segment_u(cx: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """u for frame f in each segment (corrected x controls ``cx`` [k, 4]), and whether Blender
+    finds it."""
+    return _segment_u_at(cx, _x_table(cx), np.arange(f.size), f)
+
+
+def _segment_u_at(
+    cx: np.ndarray, table: np.ndarray, seg: np.ndarray, f: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """``_segment_u`` for frames ``f`` in segments ``seg`` (rows of ``cx``, columns of its
+    ``_x_table``)."""
     mono = (cx[:, 1] >= cx[:, 0]) & (cx[:, 2] <= cx[:, 3])
+    if mono.all():
+        return _solve_u_at(table, seg, f), np.ones(f.shape, dtype=bool)
+    mono = mono[seg]
     u = np.zeros(f.shape)
     ok = np.ones(f.shape, dtype=bool)
     if mono.any():
-        u[mono] = _solve_u(cx[mono], f[mono])
-    if (~mono).any():
-        u[~mono], ok[~mono] = _blender_findzero(f[~mono], cx[~mono])
+        u[mono] = _solve_u_at(table, seg[mono], f[mono])
+    odd = ~mono
+    u[odd], ok[odd] = _blender_findzero(f[odd], cx[seg[odd]])
     return u, ok
 
 
@@ -700,74 +831,375 @@ def evaluate(
     ``float32=True`` mimics Blender's single-precision Bezier root solve instead; Blender's own
     result differs from the exact one by about eps32 * |dy/du| / x'(u), noticeable only where a
     segment end is steep, and this mode reproduces that too (used to validate the model).
+    Each value depends on its own frame only; ``evaluate_many`` gives the same bits.
+    """
+    f_in = np.asarray(frames, dtype=np.float64)
+    if len(keys) == 0:
+        value = keys.default_value if default is None else float(default)
+        return np.full(f_in.shape, value)
+    return evaluate_many([keys], f_in, snap=snap, float32=float32)[0]
+
+
+def evaluate_many(
+    curves: Sequence[FCurveKeys],
+    frames: np.ndarray | Sequence[float] | float,
+    *,
+    snap: bool = True,
+    float32: bool = False,
+) -> np.ndarray:
+    """Values ``[len(curves), *frames.shape]`` of many curves at the same frames, in one pass.
+
+    Why: sampling a trajectory evaluates hundreds of curves at thousands of frames. Here the
+    segment search, the Bezier root solve and the interpolation run for all (curve, frame)
+    pairs at once, and curves keyed with the same timing (same key and handle frames, e.g.
+    the channels of one bone) share one root solve. Row ``i`` equals
+    ``evaluate(curves[i], frames, snap=snap, float32=float32)`` bit for bit; a curve without
+    keys gives its ``default_value``. Keys must be sorted by frame (as Blender keeps them).
     """
     f_in = np.asarray(frames, dtype=np.float64)
     f = f_in.reshape(-1)
     if float32:
         f = f.astype(np.float32).astype(np.float64)
-    n = len(keys)
-    if n == 0:
-        value = keys.default_value if default is None else float(default)
-        return np.full(f_in.shape, value)
-    x = keys.co[:, 0]
-    y = keys.co[:, 1]
-    out = np.empty(f.shape)
-    before = f <= x[0]
-    after = ~before & (f >= x[-1])
-    inside = ~(before | after)
-    if before.any():
-        out[before] = y[0] - _extrapolation_slope(keys, 0) * (x[0] - f[before])
-    if after.any():
-        out[after] = y[-1] - _extrapolation_slope(keys, -1) * (x[-1] - f[after])
-    if inside.any():
-        idx = np.flatnonzero(inside)
-        fi = f[idx]
-        seg = np.clip(np.searchsorted(x, fi, side="right") - 1, 0, n - 2)
-        if snap:
-            f32 = fi.astype(np.float32)
-            near_l = np.abs(f32 - x[seg].astype(np.float32)) <= BLENDER_KEY_THRESHOLD
-            near_r = np.abs(x[seg + 1].astype(np.float32) - f32) <= BLENDER_KEY_THRESHOLD
-            out[idx[near_r]] = y[seg[near_r] + 1]
-            out[idx[near_l]] = y[seg[near_l]]
-            keep = ~(near_l | near_r)
-            idx, fi, seg = idx[keep], fi[keep], seg[keep]
-        out[idx] = _eval_segments(keys, seg, fi, float32)
-    return out.reshape(f_in.shape)
+    out = np.empty((len(curves), f.size))
+    keyed = [i for i, k in enumerate(curves) if len(k)]
+    if keyed and len(keyed) == len(curves):
+        _evaluate_keyed(curves, f, snap, float32, out)
+    elif curves:
+        for i, k in enumerate(curves):
+            if not len(k):
+                out[i] = k.default_value
+        if keyed:
+            part = np.empty((len(keyed), f.size))
+            _evaluate_keyed([curves[i] for i in keyed], f, snap, float32, part)
+            out[keyed] = part
+    return out.reshape((len(curves), *f_in.shape))
 
 
-def _eval_segments(
-    keys: FCurveKeys, seg: np.ndarray, f: np.ndarray, float32: bool = False
+# Where a (curve, frame) pair lies: before the first key, after the last, within 1e-4 of the
+# key starting / ending its segment (Blender returns that key's value), or inside a segment.
+_BEFORE, _AFTER, _AT_LEFT, _AT_RIGHT, _INSIDE = range(5)
+# How the inside of a segment is evaluated.
+_SEG_CONST, _SEG_LINEAR, _SEG_BEZIER, _SEG_EASE = range(4)
+_NO_CODES = np.zeros(0, dtype=np.int8)
+
+
+_EVAL_ARRAYS = (
+    "co",
+    "handle_left",
+    "handle_right",
+    "interpolation",
+    "easing",
+    "back",
+    "amplitude",
+    "period",
+)
+
+
+@dataclass
+class _Packed:
+    """The keys of several curves concatenated (segments never cross curves)."""
+
+    keys: FCurveKeys  # handle and key types left empty (evaluation does not use them)
+    start: np.ndarray  # [C] index of each curve's first key
+    count: np.ndarray  # [C] number of keys (> 0)
+
+
+def _pack(curves: Sequence[FCurveKeys]) -> _Packed:
+    count = np.fromiter((len(k) for k in curves), dtype=np.intp, count=len(curves))
+    start = np.zeros_like(count)
+    np.cumsum(count[:-1], out=start[1:])
+    if len(curves) == 1:
+        return _Packed(curves[0], start, count)
+    arrays = [np.concatenate([getattr(k, name) for k in curves]) for name in _EVAL_ARRAYS]
+    return _Packed(FCurveKeys.unchecked(*arrays, _NO_CODES, _NO_CODES, _NO_CODES), start, count)
+
+
+def _timing_groups(curves: Sequence[FCurveKeys]) -> tuple[np.ndarray, np.ndarray]:
+    """Group of each curve by its key and handle frames, and the first curve of each group.
+
+    Why: everything up to the Bezier parameter u (segment search, key snap, handle correction
+    in x, root solve) depends on those frames only, so curves that share them share u."""
+    if len(curves) == 1:
+        return np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp)
+    groups: dict[bytes, int] = {}
+    group = np.empty(len(curves), dtype=np.intp)
+    first: list[int] = []
+    for i, k in enumerate(curves):
+        sig = k.co[:, 0].tobytes() + k.handle_left[:, 0].tobytes() + k.handle_right[:, 0].tobytes()
+        g = groups.setdefault(sig, len(first))
+        if g == len(first):
+            first.append(i)
+        group[i] = g
+    return group, np.array(first, dtype=np.intp)
+
+
+def _frame_order(f: np.ndarray) -> np.ndarray | None:
+    """Permutation sorting the frames, or None when they are sorted already (the usual case)."""
+    if f.size < 2 or bool(np.all(f[1:] >= f[:-1])):
+        return None
+    return np.argsort(f, kind="stable")
+
+
+def _segment_index(
+    x: np.ndarray, start: np.ndarray, count: np.ndarray, f: np.ndarray, order: np.ndarray | None
 ) -> np.ndarray:
-    """Interpolate inside segments ``seg`` (frames strictly between their keys)."""
+    """[C, F] segment of each curve (keys ``x[start:start + count]``) holding each frame:
+    ``searchsorted(keys, f, 'right') - 1`` clipped to the curve's segments, relative to its
+    first key.
+
+    Why counting: with the frames sorted once, the number of a curve's keys at or before each
+    frame is a cumulative sum of where its keys fall among the frames (exact integers).
+    """
+    c, n = start.size, f.size
+    if c == 1:
+        keys = x[start[0] : start[0] + count[0]]
+        seg = np.searchsorted(keys, f, side="right").reshape(1, n)
+    else:
+        fs = f if order is None else f[order]
+        curve = np.repeat(np.arange(c), count)
+        rank = np.searchsorted(fs, x[_ranges(start, count)], side="left")  # frames before key
+        hist = np.bincount(curve * (n + 1) + rank, minlength=c * (n + 1)).reshape(c, n + 1)
+        if order is None:
+            seg = np.cumsum(hist[:, :n], axis=1)
+        else:
+            seg = np.empty((c, n), dtype=np.intp)
+            seg[:, order] = np.cumsum(hist[:, :n], axis=1)  # keys <= the r-th smallest frame
+    seg -= 1
+    np.clip(seg, 0, np.maximum(count - 2, 0)[:, None], out=seg)
+    return seg
+
+
+def _ranges(start: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Concatenated ``arange(start[i], start[i] + count[i])``."""
+    total = int(count.sum())
+    return np.arange(total) + np.repeat(start - (np.cumsum(count) - count), count)
+
+
+def _locate(x: np.ndarray, start: np.ndarray, count: np.ndarray, f: np.ndarray, snap: bool):
+    """Pair class [C, F] and segment start key [C, F] (an index into ``x``) of each curve at
+    each frame."""
+    n = f.size
+    order = _frame_order(f)
+    key = _segment_index(x, start, count, f, order)
+    key += start[:, None]
+    before = f <= x[start][:, None]
+    after = ~before & (f >= x[start + count - 1][:, None])
+    where = np.full(key.shape, _INSIDE, dtype=np.int8)
+    where[before] = _BEFORE
+    where[after] = _AFTER
+    single = np.flatnonzero(count == 1)
+    if single.size:  # only NaN frames are inside a single key: Blender gives the key
+        rows = where[single]
+        rows[rows == _INSIDE] = _AT_LEFT
+        where[single] = rows
+    if not snap:
+        return where, key
+    # Frames within 1e-4 of a key (compared in float32, as Blender): only frames near some
+    # key of the curve can be, so test those candidates (found per key) and no others.
+    fs = f if order is None else f[order]
+    keys = _ranges(start, count)
+    xk = x[keys]
+    reach = 2.0 * float(BLENDER_KEY_THRESHOLD) + 2.5e-7 * (np.abs(xk) + 1.0)  # float32 slack
+    lo = np.searchsorted(fs, xk - reach, side="left")
+    hi = np.searchsorted(fs, xk + reach, side="right")
+    hits = hi - lo
+    if not hits.any():
+        return where, key
+    rank = _ranges(lo, hits)
+    cand = np.repeat(np.repeat(np.arange(start.size), count), hits) * n + (
+        rank if order is None else order[rank]
+    )
+    cand = cand[where.reshape(-1)[cand] == _INSIDE]
+    ks = key.reshape(-1)[cand]
+    f32 = f[cand % n].astype(np.float32)
+    x32 = x.astype(np.float32)
+    near_l = np.abs(f32 - x32[ks]) <= BLENDER_KEY_THRESHOLD
+    near_r = np.abs(x32[ks + 1] - f32) <= BLENDER_KEY_THRESHOLD
+    flat = where.reshape(-1)
+    flat[cand[near_r]] = _AT_RIGHT
+    flat[cand[near_l]] = _AT_LEFT
+    return where, key
+
+
+def _segment_tables(p: _Packed) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per key, as the start of a segment: how the segment is evaluated, its corrected Bezier
+    x controls [N, 4] (any interpolation: curves of one timing group share them) and for Bezier
+    segments the value coefficients [4, N] of 1, u, u^2, u^3 (Blender's ``berekeny`` form).
+    A curve's last key starts no segment: CONST and zeros."""
+    keys = p.keys
+    n = len(keys)
+    valid = np.ones(n, dtype=bool)
+    valid[p.start + p.count - 1] = False
+    s = np.flatnonzero(valid)
+    ipo = keys.interpolation[s]
+    timed = keys.co[s + 1, 0] - keys.co[s, 0] > 0
+    bezier = ipo == BEZIER
+    curved = bezier & ~_flat_segments(keys, s)  # a flat segment is its first key's value
+    k = np.where(ipo == LINEAR, _SEG_LINEAR, np.where(curved, _SEG_BEZIER, _SEG_EASE))
+    k[~timed | (ipo == CONSTANT) | (bezier & ~curved)] = _SEG_CONST
+    kind = np.full(n, _SEG_CONST, dtype=np.int8)
+    kind[s] = k
+    cx = np.zeros((n, 4))
+    coef = np.zeros((4, n))
+    st = s[timed]
+    if st.size:
+        ctrl = _segment_controls(keys, st)
+        cx[st] = ctrl[:, :, 0]
+        sb = k[timed] == _SEG_BEZIER
+        c0, c1, c2, c3 = (ctrl[sb, i, 1] for i in range(4))
+        coef[:, st[sb]] = (
+            c0, 3.0 * (c1 - c0), 3.0 * (c0 - 2.0 * c1 + c2), c3 - c0 + 3.0 * (c1 - c2)
+        )  # fmt: skip
+    return kind, cx, coef
+
+
+def _evaluate_keyed(
+    curves: Sequence[FCurveKeys], f: np.ndarray, snap: bool, float32: bool, out: np.ndarray
+) -> None:
+    """``evaluate_many`` for curves that all have keys, into ``out`` [C, F]."""
+    n = f.size
+    p = _pack(curves)
+    group, first = _timing_groups(curves)
+    shared = first.size < len(curves)
+    x = p.keys.co[:, 0]
+    y = p.keys.co[:, 1]
+    # Pair classes and segments per timing group, on the keys of its first curve.
+    g_where, g_key = _locate(x, p.start[first], p.count[first], f, snap)
+    kind, cx, coef = _segment_tables(p)
+    if shared:
+        where = g_where[group].reshape(-1)
+        key = (g_key[group] + (p.start - p.start[first][group])[:, None]).reshape(-1)
+    else:
+        where = g_where.reshape(-1)
+        key = g_key.reshape(-1)
+    res = out.reshape(-1)
+    if float32:
+        rest = np.flatnonzero(where != _INSIDE)
+        inside = np.flatnonzero(where == _INSIDE)
+        res[inside] = _eval_other(p.keys, kind, key[inside], f[inside % n], True)
+    else:
+        bulk = (where == _INSIDE) & (kind[key] == _SEG_BEZIER)
+        rest = np.flatnonzero(~bulk)
+        if rest.size < bulk.size:
+            _eval_bezier(bulk, group if shared else None, first.size, g_key, cx, coef, key, f, res)
+    if not rest.size:
+        return
+
+    codes = where[rest]
+    kr = key[rest]
+    row = rest // n
+    fr = f[rest - row * n]
+    vals = np.empty(rest.size)
+    present = np.bincount(codes, minlength=5)
+    if present[_BEFORE] or present[_AFTER]:
+        linear = np.array([k.extrapolation == "LINEAR" for k in curves])
+        if linear.any():
+            slope0, slope1 = _end_slopes(p, linear)
+        else:
+            slope0 = slope1 = np.zeros(len(curves))
+    for code in np.flatnonzero(present):
+        sel = np.flatnonzero(codes == code)
+        if code == _BEFORE:
+            r = row[sel]
+            e = p.start[r]
+            vals[sel] = y[e] - slope0[r] * (x[e] - fr[sel])
+        elif code == _AFTER:
+            r = row[sel]
+            e = p.start[r] + p.count[r] - 1
+            vals[sel] = y[e] - slope1[r] * (x[e] - fr[sel])
+        elif code == _AT_LEFT:
+            vals[sel] = y[kr[sel]]
+        elif code == _AT_RIGHT:
+            vals[sel] = y[kr[sel] + 1]
+        else:
+            vals[sel] = _eval_other(p.keys, kind, kr[sel], fr[sel], float32)
+    res[rest] = vals
+
+
+def _eval_bezier(
+    bulk: np.ndarray,
+    group: np.ndarray | None,
+    groups: int,
+    g_key: np.ndarray,
+    cx: np.ndarray,
+    coef: np.ndarray,
+    key: np.ndarray,
+    f: np.ndarray,
+    res: np.ndarray,
+) -> None:
+    """Values of the Bezier pairs ``bulk`` (flat [C * F]) into ``res``; other pairs get junk.
+
+    u is solved once per timing group and frame, then every pair is evaluated densely (no
+    index lists: cheaper than selecting the few pairs that are not inside a Bezier segment).
+    """
+    n = f.size
+    if group is None:
+        g_bulk = bulk
+    else:  # a group needs u at a frame if any of its curves does
+        order = np.argsort(group, kind="stable")
+        heads = np.flatnonzero(np.diff(group[order], prepend=-1))
+        g_bulk = np.logical_or.reduceat(bulk.reshape(-1, n)[order], heads, axis=0).reshape(-1)
+    todo = np.flatnonzero(g_bulk)
+    u = np.zeros(groups * n)
+    ok = np.ones(groups * n, dtype=bool)
+    u[todo], ok[todo] = _segment_u_at(cx, _x_table(cx), g_key.reshape(-1)[todo], f[todo % n])
+    if group is not None:
+        u = u.reshape(groups, n)[group].reshape(-1)
+        ok = ok.reshape(groups, n)[group].reshape(-1)
+    # Horner, c0 + u (c1 + u (c2 + u c3)), in place.
+    np.take(coef[3], key, out=res)
+    res *= u
+    res += np.take(coef[2], key)
+    res *= u
+    res += np.take(coef[1], key)
+    res *= u
+    res += np.take(coef[0], key)
+    if not ok.all():
+        res[bulk & ~ok] = 0.0  # Blender finds no root there
+
+
+def _eval_other(
+    keys: FCurveKeys, kind: np.ndarray, seg: np.ndarray, f: np.ndarray, float32: bool
+) -> np.ndarray:
+    """Inside non-Bezier segments (and Bezier ones in float32): frames strictly inside."""
+    kinds = kind[seg]
     out = np.empty(f.shape)
-    ipo = keys.interpolation[seg]
-    x0 = keys.co[seg, 0]
-    y0 = keys.co[seg, 1]
-    dur = keys.co[seg + 1, 0] - x0
-    const = (ipo == CONSTANT) | (dur == 0)
-    out[const] = y0[const]
-    lin = ~const & (ipo == LINEAR)
-    if lin.any():
-        change = keys.co[seg[lin] + 1, 1] - y0[lin]
-        out[lin] = change * (f[lin] - x0[lin]) / dur[lin] + y0[lin]
-    bez = ~const & (ipo == BEZIER)
-    if bez.any():
-        sb = seg[bez]
-        vals = np.empty(sb.shape)
-        flat = _flat_segments(keys, sb)
-        vals[flat] = keys.co[sb[flat], 1]
-        curved = ~flat
-        if curved.any() and float32:
-            vals[curved] = _bezier_float32(keys, sb[curved], f[bez][curved])
-        elif curved.any():
-            ctrl = _segment_controls(keys, sb[curved])
-            u, ok = _segment_u(ctrl, f[bez][curved])
-            vals[curved] = np.where(ok, _bez(ctrl[:, :, 1], u), 0.0)
-        out[bez] = vals
-    ease = ~const & ~lin & ~bez
-    if ease.any():
-        out[ease] = _eval_easing(keys, seg[ease], f[ease])
+    for k in np.unique(kinds):
+        sel = np.flatnonzero(kinds == k)
+        s, fs = seg[sel], f[sel]
+        if k == _SEG_CONST:
+            out[sel] = keys.co[s, 1]
+        elif k == _SEG_LINEAR:
+            x0 = keys.co[s, 0]
+            y0 = keys.co[s, 1]
+            out[sel] = (keys.co[s + 1, 1] - y0) * (fs - x0) / (keys.co[s + 1, 0] - x0) + y0
+        elif k == _SEG_BEZIER:  # float32 mode only: the others are done in bulk
+            out[sel] = _bezier_float32(keys, s, fs)
+        else:
+            out[sel] = _eval_easing(keys, s, fs)
     return out
+
+
+def _end_slopes(p: _Packed, linear: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``_extrapolation_slope`` of every packed curve at its first and at its last key."""
+    x = p.keys.co[:, 0]
+    y = p.keys.co[:, 1]
+    last = p.start + p.count - 1
+    slopes = []
+    for e, nb, handle in (
+        (p.start, p.start + 1, p.keys.handle_left),
+        (last, last - 1, p.keys.handle_right),
+    ):
+        nb = np.where(p.count > 1, nb, e)
+        ipo = p.keys.interpolation[e]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fac = x[nb] - x[e]
+            to_neighbour = np.where(fac == 0.0, 0.0, (y[nb] - y[e]) / fac)
+            fac = x[e] - handle[e, 0]
+            along_handle = np.where(fac == 0.0, 0.0, (y[e] - handle[e, 1]) / fac)
+        s = np.where(ipo == LINEAR, to_neighbour, along_handle)
+        slopes.append(np.where(linear & (ipo != CONSTANT), s, 0.0))
+    return slopes[0], slopes[1]
 
 
 # ------------------------------------------------------------------------------------------------
@@ -848,7 +1280,7 @@ def _segment_slopes(keys: FCurveKeys, seg: np.ndarray, f: np.ndarray) -> np.ndar
         curved = ~_flat_segments(keys, sb)
         if curved.any():
             ctrl = _segment_controls(keys, sb[curved])
-            u, _ = _segment_u(ctrl, f[bez][curved])
+            u, _ = _segment_u(ctrl[:, :, 0], f[bez][curved])
             vals[curved] = _bezier_slope(ctrl, u)
         out[bez] = vals
     ease = ~const & ~lin & ~bez

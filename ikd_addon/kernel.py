@@ -1,65 +1,43 @@
 """The window integrator's substep loop, in two forms that give bitwise identical results.
 
-One substep updates every dynamic bone of every window simulation at once (see
-``simulation.py`` for the physics). The arithmetic is fixed once, element by element, and both
-forms perform exactly those IEEE operations in the same order; they only arrange them
-differently for speed:
+One substep updates every dynamic bone of every window simulation at once (the physics is in
+``simulation.py``). The arithmetic is fixed element by element, and both forms perform exactly
+those IEEE operations in the same order; they only arrange them differently for speed:
 
-* ``_run_rows`` (big batches, e.g. a bake: cost is arithmetic on long rows): every quaternion or
-  cross product is evaluated one output row at a time into preallocated buffers, so no element
-  is computed twice and no temporary is allocated inside the loop. Windows are processed in
-  chunks that keep the buffers in cache.
-* ``_run_packed`` (small batches, e.g. the IKD solve: cost is the number of numpy calls): each
-  substep starts with one gather that lays out every operand the products need (driver state
-  replicated in the patterns of the product tables, the sample's frame data with the tables'
-  signs folded in), so a quaternion product is one multiply and three adds.
+* the row form (big batches, e.g. a bake, where the cost is arithmetic on long rows): each
+  quaternion or cross product is evaluated one output row at a time into preallocated
+  buffers, so no element is computed twice and nothing is allocated inside the loop;
+* the packed form (small batches, e.g. the IKD solve, where the cost is the number of numpy
+  calls, about 0.7 us each): each substep starts with one gather that lays out the driver and
+  own state in the operand patterns of the product tables, and one that fetches the
+  substep's frame data with the tables' signs folded in. A quaternion product is then one
+  multiply and three adds, and independent products share calls. About 70 calls a substep.
 
-Equivalences the packed form relies on, all exact in IEEE arithmetic with round to nearest:
-``a * (-b) == -(a * b)`` and ``x + (-y) == x - y`` (signs folded into an operand),
-``x * 1 == x``, ``x + x == 2 * x``, and ``copysign(s, w + 0.0) == where(w < 0, -s, s)`` for
-``s >= 0``. Only elementwise ufuncs are used, so a window's result never depends on which other
-windows share the batch (the history-free contract); ``tests/test_kernel_equivalence.py``
-checks that both forms agree bit for bit.
+Identities the packed form relies on, all exact in IEEE arithmetic with round to nearest:
+``a * (-b) == -(a * b)`` and ``x + (-y) == x - y`` (signs folded into an operand), ``x * 1 ==
+x``, ``x + x == 2 * x``, ``(-x) / n == -(x / n)``, and ``copysign(s, w + 0.0) == where(w < 0,
+-s, s)`` for ``s >= 0``. Only elementwise ufuncs are used, so a window's result never depends
+on which other windows share the batch (the history-free contract);
+``tests/test_kernel_equivalence.py`` checks that both forms agree bit for bit.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-_SMALL_ANGLE = 1e-8
+from .rotations import CROSS, QMUL, QMUL_CONJ
 
-# Bilinear tables: output row c is sum over terms (sign, i, j) of sign * a[i] * b[j], summed
-# left to right; the first term of every row is positive. Same term order as rotations.py.
-QMUL = (
-    ((1, 0, 0), (-1, 1, 1), (-1, 2, 2), (-1, 3, 3)),
-    ((1, 0, 1), (1, 1, 0), (1, 2, 3), (-1, 3, 2)),
-    ((1, 0, 2), (-1, 1, 3), (1, 2, 0), (1, 3, 1)),
-    ((1, 0, 3), (1, 1, 2), (-1, 2, 1), (1, 3, 0)),
-)
-QMUL_CONJ = (
-    ((1, 0, 0), (1, 1, 1), (1, 2, 2), (1, 3, 3)),
-    ((1, 1, 0), (-1, 0, 1), (-1, 2, 3), (1, 3, 2)),
-    ((1, 2, 0), (-1, 0, 2), (1, 1, 3), (-1, 3, 1)),
-    ((1, 3, 0), (-1, 0, 3), (-1, 1, 2), (1, 2, 1)),
-)
-CROSS = (
-    ((1, 1, 2), (-1, 2, 1)),
-    ((1, 2, 0), (-1, 0, 2)),
-    ((1, 0, 1), (-1, 1, 0)),
-)
+_TINY = np.finfo(float).tiny  # smallest normal double
 
-# Rows of the state: rotation, angular velocity, angular acceleration, pivot acceleration.
-_Q, _W, _AL, _AC = 0, 4, 7, 10
-_STATE_ROWS = 13
-_PAD = np.array([1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])  # a kinematic driver: at rest
-
-# Chunk length (windows x bones) of the row form, and the largest batch the packed form takes.
-ROW_CHUNK = 16384
+# Batch size (windows x dynamic bones) up to which the packed form is used, and the chunk size
+# of the row form (per-call overhead is small against rows this long).
 PACKED_MAX = 768
+ROW_CHUNK = 12800
 
-mul, add, sub = np.multiply, np.add, np.subtract
+mul, add, sub, divide = np.multiply, np.add, np.subtract, np.divide
+_minimum = np.minimum.reduce
 
 
 @dataclass
@@ -74,11 +52,12 @@ class KernelParams:
     c_pivot: np.ndarray
     gravity: np.ndarray  # [3, D], gravity times the bone's gravity factor
     dt: float
+    layouts: dict = field(default_factory=dict, repr=False, compare=False)
 
 
 @dataclass
 class KernelInput:
-    """Kinematic data per sample ``j`` and dynamic bone ``d`` and the windows to run.
+    """Kinematic data per sample ``j`` and dynamic bone ``d``, and the windows to run.
 
     ``frame_q``/``frame_w``/``frame_t`` are the spring target frame relative to the driver
     (world for a kinematic driver), its angular velocity and the bone's pivot offset in it;
@@ -86,7 +65,7 @@ class KernelInput:
     """
 
     frame_q: np.ndarray  # [4, J, D]
-    frame_w: np.ndarray  # [3, J, D], sampled at the substep's end
+    frame_w: np.ndarray  # [3, J, D], used at the substep's end
     frame_t: np.ndarray | None  # [3, J, D]
     acc_kin: np.ndarray  # [3, J, D] pivot acceleration of kinematic drivers
     acc_kin_start: np.ndarray  # [3, J, D] the same at a window start (forward difference)
@@ -101,10 +80,9 @@ def run(params: KernelParams, data: KernelInput) -> np.ndarray:
     s_count = data.flat.shape[0]
     d_count = params.drivers.size
     n = data.flat.shape[1] - 1
-    out = np.empty((4, s_count, d_count))
     if s_count * d_count <= PACKED_MAX:
-        out[:] = _run_packed(params, data, np.arange(s_count), n)
-        return out
+        return _run_packed(params, data, np.arange(s_count), n)
+    out = np.empty((4, s_count, d_count))
     per_chunk = max(1, ROW_CHUNK // d_count)
     for first in range(0, s_count, per_chunk):
         sims = np.arange(first, min(first + per_chunk, s_count))
@@ -112,45 +90,108 @@ def run(params: KernelParams, data: KernelInput) -> np.ndarray:
     return out
 
 
-def _driver_index(drivers: np.ndarray, s_count: int, rows: list[tuple[int, bool]]) -> np.ndarray:
-    """Flat indices into a state buffer ``[R, S, D]`` + pad row that gather, for each requested
-    (state row, of the driver?) pair, that row of the bone itself or of its driver."""
+# ---- shared steps -------------------------------------------------------------------------
+
+
+class _QLog:
+    """``out [3, M] = log(e [4, M])`` for unit quaternions, as rotations.qlog computes it.
+
+    rotations.qlog scales by exactly 2 below a vector part of 1e-8; ``2 atan2(s, |w|) / s`` is
+    used everywhere here (guarded against 0 / 0, where the result is zero either way), which
+    differs from 2 there by an ulp or two: a rotation change below 1e-23 rad.
+    """
+
+    def __init__(self, e: np.ndarray, out: np.ndarray) -> None:
+        m = e.shape[1]
+        sq = np.empty((3, m))
+        self._args = (e[0], e[1:4], out, sq, sq[0], sq[1], sq[2], np.empty(m), np.empty(m),
+                      np.empty(m), np.zeros(m), np.full(m, _TINY))
+
+    def __call__(self) -> None:
+        w, v, out, sq, sq0, sq1, sq2, s, scale, tmp, zero, tiny = self._args
+        mul(v, v, sq)
+        add(sq0, sq1, s)
+        add(s, sq2, s)
+        np.sqrt(s, s)
+        np.absolute(w, tmp)
+        np.arctan2(s, tmp, scale)
+        add(scale, scale, scale)
+        np.fmax(s, tiny, s)
+        divide(scale, s, scale)
+        add(w, zero, tmp)  # -0.0 -> +0.0, so copysign flips exactly where w < 0
+        np.copysign(scale, tmp, scale)
+        mul(v, scale, out)
+
+
+class _QExp:
+    """``out [4, M] = exp(v [3, M])`` for rotation vectors, as rotations.qexp computes it.
+
+    rotations.qexp takes ``0.5 - angle^2 / 48`` below 1e-8 rad; that is exactly 0.5 there, and
+    so is ``sin(angle / 2) / angle`` (``sin(x) == x`` in double precision for such x), so the
+    quotient is used everywhere, guarded against 0 / 0 (where ``v`` is zero and so is the
+    result either way). Only subnormal angles could differ, by rounding.
+    """
+
+    def __init__(self, v: np.ndarray, out: np.ndarray) -> None:
+        m = v.shape[1]
+        sq = np.empty((3, m))
+        self._args = (v, out[0], out[1:4], sq, sq[0], sq[1], sq[2], np.empty(m), np.empty(m),
+                      np.empty(m), np.full(m, 0.5), np.full(m, _TINY))
+
+    def __call__(self) -> None:
+        v, out_w, out_v, sq, sq0, sq1, sq2, angle, half, scale, halves, tiny = self._args
+        mul(v, v, sq)
+        add(sq0, sq1, angle)
+        add(angle, sq2, angle)
+        np.sqrt(angle, angle)
+        mul(halves, angle, half)
+        np.sin(half, scale)
+        np.cos(half, out_w)
+        np.fmax(angle, tiny, angle)
+        divide(scale, angle, scale)
+        mul(v, scale, out_v)
+
+
+class _Normalize:
+    """``out = src / |q|`` with the norm of the quaternions ``q [4, M]`` (rotations.qnormalize);
+    ``src`` may carry more rows than ``q`` (the packed form divides q and -q at once)."""
+
+    def __init__(self, q: np.ndarray, out: np.ndarray, src: np.ndarray | None = None) -> None:
+        m = q.shape[1]
+        sq = np.empty((4, m))
+        self._args = (q, sq, sq[0], sq[1], sq[2], sq[3], np.empty(m),
+                      q if src is None else src, out)
+
+    def __call__(self) -> None:
+        q, sq, sq0, sq1, sq2, sq3, norm, src, out = self._args
+        mul(q, q, sq)
+        add(sq0, sq1, norm)
+        add(norm, sq2, norm)
+        add(norm, sq3, norm)
+        np.sqrt(norm, norm)
+        divide(src, norm, out)
+
+
+def _gather_index(drivers: np.ndarray, s_count: int, spec: list[tuple[int, str]],
+                  row_count: int) -> np.ndarray:
+    """Flat indices into a state ``[R * S * D]`` followed by its pad (one value per row, the
+    state of a kinematic driver): for each (row, source) of ``spec``, that row of the bone
+    itself (``"own"``), of its driver (``"driver"``), or the pad of row 0 (``"one"``: 1.0)."""
     d_count = drivers.size
     m = s_count * d_count
-    total = len(rows)
-    sim = np.repeat(np.arange(s_count), d_count)
-    own = np.arange(m)
-    drv = np.tile(drivers, s_count)
-    of_driver = np.where(drv >= 0, sim * d_count + drv, -1)
-    out = np.empty((total, m), dtype=np.intp)
-    for k, (row, driver) in enumerate(rows):
-        if driver:
-            out[k] = np.where(of_driver >= 0, row * m + of_driver, _pad_at(m) + row)
-        else:
-            out[k] = row * m + own
-    return out
-
-
-def _pad_at(m: int) -> int:
-    return _STATE_ROWS * m
-
-
-def _initial_state(data: KernelInput, sims: np.ndarray) -> np.ndarray:
-    """Flat state ``[13 * M + 13]`` (rows q, w, alpha, acc, then the pad of a kinematic driver)."""
-    d_count = data.q0.shape[2]
-    m = sims.size * d_count
-    x = np.zeros(_STATE_ROWS * m + _STATE_ROWS)
-    rows = x[:_STATE_ROWS * m].reshape(_STATE_ROWS, m)
-    rows[_Q:_Q + 4] = data.q0[:, sims].reshape(4, m)
-    rows[_W:_W + 3] = data.w0[:, sims].reshape(3, m)
-    rows[_AC:_AC + 3] = data.acc0[:, sims].reshape(3, m)
-    x[_STATE_ROWS * m:] = _PAD
-    return x
+    rows = np.array([r for r, _ in spec], dtype=np.intp)[:, None]
+    kind = np.array([src for _, src in spec])[:, None]
+    own = np.arange(m)[None, :]
+    drv = np.tile(drivers, s_count)[None, :]
+    at_driver = np.repeat(np.arange(s_count) * d_count, d_count)[None, :] + drv
+    of_driver = np.where(drv >= 0, rows * m + at_driver, row_count * m + rows)
+    out = np.where(kind == "own", rows * m + own, of_driver)
+    return np.where(kind == "one", row_count * m, out)
 
 
 def _per_element(values: np.ndarray, s_count: int, rows: int | None = None) -> np.ndarray:
-    """Broadcast per bone constants ``[..., D]`` to full rows ``[..., S * D]`` (broadcasting
-    inside the loop costs more than the arithmetic for small batches)."""
+    """Per bone constants ``[..., D]`` as full rows ``[..., S * D]``: broadcasting inside the
+    loop costs more than the arithmetic for small batches."""
     tiled = np.tile(values, s_count)
     if rows is not None:
         tiled = np.broadcast_to(tiled, (rows, tiled.shape[-1]))
@@ -158,6 +199,11 @@ def _per_element(values: np.ndarray, s_count: int, rows: int | None = None) -> n
 
 
 # ---- the row form -------------------------------------------------------------------------
+
+# State rows: rotation, angular velocity, angular acceleration, pivot acceleration.
+_Q, _W, _AL, _AC = 0, 4, 7, 10
+_STATE_ROWS = 13
+_PAD = np.array([1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0])  # a kinematic driver: at rest
 
 
 def _bilinear_rows(table: tuple, a: list, b: list, out: list, tmp: np.ndarray) -> None:
@@ -170,71 +216,49 @@ def _bilinear_rows(table: tuple, a: list, b: list, out: list, tmp: np.ndarray) -
             (add if sign > 0 else sub)(o, tmp, o)
 
 
-def _qrot_rows(q: list, v: list, out: list, t: np.ndarray, tmp: np.ndarray) -> None:
-    """``out = v + w t + u x t`` with ``t = 2 u x v`` (rotations.qrot, same operation order)."""
-    u = q[1:4]
-    _bilinear_rows(CROSS, u, v, list(t), tmp)
+def _qrot_rows(q: np.ndarray, v: np.ndarray, out: np.ndarray, t: np.ndarray,
+               tmp: np.ndarray) -> None:
+    """``out = (u x t + v) + w t`` with ``t = 2 u x v``: rotations.qrot, same operation order.
+
+    ``q [4, M]``, ``v``, ``out``, ``t`` and ``tmp`` ``[3, M]``."""
+    u = list(q[1:4])
+    _bilinear_rows(CROSS, u, list(v), list(t), tmp[0])
     add(t, t, t)
-    _bilinear_rows(CROSS, u, list(t), out, tmp)
-    for i in range(3):
-        add(out[i], v[i], out[i])
-        mul(q[0], t[i], tmp)
-        add(out[i], tmp, out[i])
+    _bilinear_rows(CROSS, u, list(t), list(out), tmp[0])
+    add(out, v, out)
+    mul(q[0], t, tmp)
+    add(out, tmp, out)
 
 
-def _qlog_into(e: np.ndarray, out: np.ndarray, s: np.ndarray, scale: np.ndarray,
-               tmp: np.ndarray, zero: np.ndarray) -> None:
-    """Rotation vector of unit quaternions ``e [4, M]`` (rotations.qlog) into ``out [3, M]``.
+class _DriverGather:
+    """Copies each bone's driver state (or the pad of a kinematic driver) into a buffer.
 
-    ``s``, ``scale`` and ``tmp`` are ``[M]`` scratch rows; ``zero`` is a row of zeros.
+    Dynamic chains are usually consecutive in the dynamic list, so most bones find their driver
+    at one fixed distance: those take one shifted copy, the others a small gather.
     """
-    mul(e[1], e[1], s)
-    mul(e[2], e[2], tmp)
-    add(s, tmp, s)
-    mul(e[3], e[3], tmp)
-    add(s, tmp, s)
-    np.sqrt(s, s)
-    np.absolute(e[0], tmp)
-    np.arctan2(s, tmp, scale)
-    add(scale, scale, scale)
-    if s.min() >= _SMALL_ANGLE:
-        np.divide(scale, s, scale)
-    else:
-        small = s < _SMALL_ANGLE
-        scale[:] = np.where(small, 2.0, scale / np.where(small, 1.0, s))
-    add(e[0], zero, tmp)  # -0.0 -> +0.0, so copysign flips exactly where w < 0
-    np.copysign(scale, tmp, scale)
-    mul(e[1:4], scale, out)
 
+    def __init__(self, drivers: np.ndarray, s_count: int) -> None:
+        spec = [(r, "driver") for r in range(_STATE_ROWS)]
+        index = _gather_index(drivers, s_count, spec, _STATE_ROWS)
+        m = index.shape[1]
+        shift = np.arange(m) - index[0]
+        driven = index[0] < _STATE_ROWS * m
+        values, counts = np.unique(shift[driven], return_counts=True)
+        best = int(values[np.argmax(counts)]) if values.size else 0
+        self.shift = best if values.size and counts.max() > m // 4 else 0
+        rest = ~(driven & (shift == self.shift)) if self.shift else np.ones(m, bool)
+        cols = np.flatnonzero(rest)
+        self.patch_to = (np.arange(_STATE_ROWS)[:, None] * m + cols[None, :]).ravel()
+        self.patch_from = index[:, cols].ravel()
+        self.patch = np.empty(self.patch_to.size)
+        self.m = m
 
-def _qexp_into(v: np.ndarray, out: np.ndarray, angle: np.ndarray, half: np.ndarray,
-               tmp: np.ndarray, halves: np.ndarray) -> None:
-    """Unit quaternions ``out [4, M]`` of rotation vectors ``v [3, M]`` (rotations.qexp)."""
-    mul(v[0], v[0], angle)
-    mul(v[1], v[1], tmp)
-    add(angle, tmp, angle)
-    mul(v[2], v[2], tmp)
-    add(angle, tmp, angle)
-    np.sqrt(angle, angle)
-    mul(halves, angle, half)
-    np.sin(half, tmp)
-    if angle.min() >= _SMALL_ANGLE:
-        np.divide(tmp, angle, tmp)
-    else:
-        small = angle < _SMALL_ANGLE
-        tmp[:] = np.where(small, 0.5 - angle * angle / 48.0, tmp / np.where(small, 1.0, angle))
-    np.cos(half, out[0])
-    mul(v, tmp, out[1:4])
-
-
-def _qnormalize_into(q: np.ndarray, out: np.ndarray, norm: np.ndarray, tmp: np.ndarray) -> None:
-    """``out = q / |q|`` for quaternions ``[4, M]`` (rotations.qnormalize)."""
-    mul(q[0], q[0], norm)
-    for i in (1, 2, 3):
-        mul(q[i], q[i], tmp)
-        add(norm, tmp, norm)
-    np.sqrt(norm, norm)
-    np.divide(q, norm, out)
+    def __call__(self, x: np.ndarray, out: np.ndarray) -> None:
+        m, k = self.m, self.shift
+        if k:
+            out[:, k:] = x[:_STATE_ROWS * m].reshape(_STATE_ROWS, m)[:, :m - k]
+        x.take(self.patch_from, out=self.patch, mode="clip")
+        out.reshape(-1)[self.patch_to] = self.patch
 
 
 def _run_rows(params: KernelParams, data: KernelInput, sims: np.ndarray, n: int) -> np.ndarray:
@@ -243,77 +267,69 @@ def _run_rows(params: KernelParams, data: KernelInput, sims: np.ndarray, n: int)
     s_count = sims.size
     m = s_count * d_count
     pivots = data.frame_t is not None
-    x = _initial_state(data, sims)
+    x = np.zeros(_STATE_ROWS * m + _STATE_ROWS)
+    x[_STATE_ROWS * m:] = _PAD
     state = x[:_STATE_ROWS * m].reshape(_STATE_ROWS, m)
     q, w, alpha, acc = (state[_Q:_Q + 4], state[_W:_W + 3], state[_AL:_AL + 3],
                         state[_AC:_AC + 3])
-    gather = _driver_index(params.drivers, s_count, [(r, True) for r in range(_STATE_ROWS)])
+    q[...] = data.q0[:, sims].reshape(4, m)
+    w[...] = data.w0[:, sims].reshape(3, m)
+    acc[...] = data.acc0[:, sims].reshape(3, m)
+    gather = _DriverGather(params.drivers, s_count)
     drv = np.empty((_STATE_ROWS, m))
-    fq, fw, falpha, facc = drv[0:4], drv[4:7], drv[7:10], drv[10:13]
+    fq, fw, falpha, facc = drv[0:4], drv[4:7], list(drv[7:10]), drv[10:13]
     fq_rows = list(fq)
-    # Frame data of the substep: target frame, pivot offset and acceleration at its start,
+    fw_rows = list(fw)
+    # The substep's frame data: target frame, pivot offset and acceleration at its start,
     # angular velocity at its end.
-    parts = [data.frame_q] + ([data.frame_t] if pivots else []) + [data.acc_kin]
-    start_parts = [data.frame_q] + ([data.frame_t] if pivots else []) + [data.acc_kin_start]
-    frames = np.concatenate(parts)
-    frames_start = np.concatenate(start_parts)
-    rows_f = frames.shape[0]
-    fbuf = np.empty((rows_f, s_count, d_count))
-    fwbuf = np.empty((3, s_count, d_count))
-    fr = fbuf.reshape(rows_f, m)
-    f_q, f_t, f_acc = fr[0:4], (fr[4:7] if pivots else None), fr[rows_f - 3:rows_f]
-    f_w = fwbuf.reshape(3, m)
-    c_keep = _per_element(params.c_keep, s_count)
-    c_theta = _per_element(params.c_theta, s_count)
-    c_target = _per_element(params.c_target, s_count)
-    c_force = _per_element(params.c_force, s_count)
-    c_pivot = _per_element(params.c_pivot, s_count)
+    fbuf = np.empty((13, s_count, d_count))
+    fr = fbuf.reshape(13, m)
+    f_q, f_w, f_t, f_acc = fr[0:4], fr[4:7], fr[7:10], fr[10:13]
+    f_q_rows = list(f_q)
+    b_q, b_w, b_t, b_acc = fbuf[0:4], fbuf[4:7], fbuf[7:10], fbuf[10:13]
+    c_keep, c_theta, c_target, c_force, c_pivot = (
+        _per_element(c, s_count) for c in (params.c_keep, params.c_theta, params.c_target,
+                                            params.c_force, params.c_pivot))
     gravity = _per_element(params.gravity, s_count)
     dt = np.full(m, params.dt)
     inv_dt = np.full(m, 1.0 / params.dt)
-    halves = np.full(m, 0.5)
-    zero = np.zeros(m)
     one = np.ones(m)
-    target_q = np.empty((4, m))
-    e = np.empty((4, m))
-    target_w = np.empty((3, m))
-    r = np.empty((3, m))
-    t = np.empty((3, m))
-    c1 = np.empty((3, m))
-    c2 = np.empty((3, m))
-    theta = np.empty((3, m))
-    axis = np.empty((3, m))
-    gma = np.empty((3, m))
-    force = np.empty((3, m))
-    new_w = np.empty((3, m))
-    v = np.empty((3, m))
-    ex = np.empty((4, m))
-    qn = np.empty((4, m))
-    s1, s2, tmp = np.empty(m), np.empty(m), np.empty(m)
-    q_rows = list(q)
+    target_q, e, ex, qn = (np.empty((4, m)) for _ in range(4))
+    target_w, r, t, c1, c2, theta, axis, gma, force, new_w, v = (
+        np.empty((3, m)) for _ in range(11))
+    tmp3 = np.empty((3, m))
+    tmp = tmp3[0]
+    q_rows, target_q_rows, e_rows = list(q), list(target_q), list(e)
+    r_rows, c1_rows, c2_rows = list(r), list(c1), list(c2)
+    axis_rows, gma_rows, force_rows, ex_rows, qn_rows = (
+        list(axis), list(gma), list(force), list(ex), list(qn))
+    qlog, qexp, normalize = _QLog(e, theta), _QExp(v, ex), _Normalize(qn, q)
     flat = data.flat[sims]
     for k in range(n):
-        x.take(gather, out=drv, mode="clip")
-        (frames_start if k == 0 else frames).take(flat[:, k], axis=1, out=fbuf, mode="clip")
-        data.frame_w.take(flat[:, k + 1], axis=1, out=fwbuf, mode="clip")
+        gather(x, drv)
+        idx = flat[:, k]
+        data.frame_q.take(idx, axis=1, out=b_q, mode="clip")
+        data.frame_w.take(flat[:, k + 1], axis=1, out=b_w, mode="clip")
+        (data.acc_kin if k else data.acc_kin_start).take(idx, axis=1, out=b_acc, mode="clip")
         # Spring target: the keyed frame carried by the driver's current state.
-        _bilinear_rows(QMUL, fq_rows, list(f_q), list(target_q), tmp)
-        _qrot_rows(fq_rows, list(f_w), list(target_w), t, tmp)
+        _bilinear_rows(QMUL, fq_rows, f_q_rows, target_q_rows, tmp)
+        _qrot_rows(fq, f_w, target_w, t, tmp3)
         add(fw, target_w, target_w)
         # Pivot acceleration: kinematic part plus the driver's rigid-body terms at the pivot.
         if pivots:
-            _qrot_rows(fq_rows, list(f_t), list(r), t, tmp)
+            data.frame_t.take(idx, axis=1, out=b_t, mode="clip")
+            _qrot_rows(fq, f_t, r, t, tmp3)
             add(f_acc, facc, acc)
-            _bilinear_rows(CROSS, list(falpha), list(r), list(c1), tmp)
+            _bilinear_rows(CROSS, falpha, r_rows, c1_rows, tmp)
             add(acc, c1, acc)
-            _bilinear_rows(CROSS, list(fw), list(r), list(c1), tmp)
-            _bilinear_rows(CROSS, list(fw), list(c1), list(c2), tmp)
+            _bilinear_rows(CROSS, fw_rows, r_rows, c1_rows, tmp)
+            _bilinear_rows(CROSS, fw_rows, c1_rows, c2_rows, tmp)
             add(acc, c2, acc)
         else:
-            acc[:] = f_acc
-        # Spring deviation and the pivot torque arm (bone axis: rotated Y).
-        _bilinear_rows(QMUL_CONJ, q_rows, list(target_q), list(e), tmp)
-        _qlog_into(e, theta, s1, s2, tmp, zero)
+            acc[...] = f_acc
+        # Spring deviation and the pivot torque arm (the bone axis: rotated Y).
+        _bilinear_rows(QMUL_CONJ, q_rows, target_q_rows, e_rows, tmp)
+        qlog()
         mul(q[1], q[2], axis[0])
         mul(q[0], q[3], tmp)
         sub(axis[0], tmp, axis[0])
@@ -326,27 +342,302 @@ def _run_rows(params: KernelParams, data: KernelInput, sims: np.ndarray, n: int)
         add(axis, axis, axis)
         sub(one, axis[1], axis[1])
         sub(gravity, acc, gma)
-        _bilinear_rows(CROSS, list(axis), list(gma), list(force), tmp)
+        _bilinear_rows(CROSS, axis_rows, gma_rows, force_rows, tmp)
         mul(c_pivot, force, force)
         # Implicit damper, symplectic spring.
-        for i in range(3):
-            mul(c_keep, w[i], new_w[i])
-            mul(c_theta, theta[i], tmp)
-            sub(new_w[i], tmp, new_w[i])
-            mul(c_target, target_w[i], tmp)
-            add(new_w[i], tmp, new_w[i])
-            mul(c_force, force[i], tmp)
-            add(new_w[i], tmp, new_w[i])
+        mul(c_keep, w, new_w)
+        mul(c_theta, theta, tmp3)
+        sub(new_w, tmp3, new_w)
+        mul(c_target, target_w, tmp3)
+        add(new_w, tmp3, new_w)
+        mul(c_force, force, tmp3)
+        add(new_w, tmp3, new_w)
         sub(new_w, w, alpha)
         mul(alpha, inv_dt, alpha)
-        w[:] = new_w
+        w[...] = new_w
         mul(new_w, dt, v)
-        _qexp_into(v, ex, s1, s2, tmp, halves)
-        _bilinear_rows(QMUL, list(ex), q_rows, list(qn), tmp)
-        _qnormalize_into(qn, q, s1, tmp)
+        qexp()
+        _bilinear_rows(QMUL, ex_rows, q_rows, qn_rows, tmp)
+        normalize()
     return q.reshape(4, s_count, d_count)
+
+
+# ---- the packed form ----------------------------------------------------------------------
+
+# Rows of the packed state: the integrator state and its negation (signs of the product tables
+# are folded into gathered operands), then scratch rows right after the angular velocity, so
+# the damper update is one multiply over [w, theta, target_w, force].
+_PQ, _PNQ, _PAC, _PAL, _PW, _PTH, _PTW, _PFO = 0, 4, 8, 11, 14, 17, 20, 23
+_PACKED_ROWS = 26
+
+
+def _terms(table: tuple, copies: int = 1) -> list[list[tuple[int, int, int, int]]]:
+    """Per term of a bilinear table, its (sign, i, j, copy) entries for every copy and output
+    row: the order in which the packed form lays out products."""
+    return [[(*table[c][t], v) for v in range(copies) for c in range(len(table))]
+            for t in range(len(table[0]))]
+
+
+class _PackedLayout:
+    """Where each operand of the packed substep lives. It depends only on the driver list, the
+    batch size and whether pivot terms exist, so it is built once per simulator and size."""
+
+    def __init__(self, params: KernelParams, s_count: int, pivots: bool) -> None:
+        nv = 2 if pivots else 1  # vectors rotated into the driver frame: frame_w (and frame_t)
+        self.pivots, self.nv = pivots, nv
+        qm, qc, cr, crv = _terms(QMUL), _terms(QMUL_CONJ), _terms(CROSS), _terms(CROSS, nv)
+        spec: list[tuple[int, str]] = []
+        frame: list[tuple[int, int]] = []  # (source row, sign); sources: [q, w, t, acc, one]
+        src_v = (4, 7)
+        src_acc, src_one = 10, 13
+
+        def block(rows: list[tuple[int, str]]) -> slice:
+            spec.extend(rows)
+            return slice(len(spec) - len(rows), len(spec))
+
+        def own(sign: int, i: int) -> tuple[int, str]:
+            return ((_PQ if sign > 0 else _PNQ) + i, "own")
+
+        # Stage 1: target_q = fq (x) frame_q, t = 2 u x v for v in the rotated vectors, and
+        # (with pivots) acc_kin * 1 + f_acc * 1, all in one multiply; terms in blocks.
+        left, right = [], []
+        for t in range(4):
+            if pivots and t == 0:
+                left += [(0, "one")] * 3
+                right += [(src_acc + c, 1) for c in range(3)]
+            if pivots and t == 1:
+                left += [(_PAC + c, "driver") for c in range(3)]
+                right += [(src_one, 1)] * 3
+            left += [(_PQ + i, "driver") for _, i, _, _ in qm[t]]
+            right += [(j, sign) for sign, _, j, _ in qm[t]]
+            if t < 2:
+                left += [(_PQ + 1 + i, "driver") for _, i, _, _ in crv[t]]
+                right += [(src_v[v] + j, sign) for sign, _, j, v in crv[t]]
+        self.s1_left = block(left)
+        frame += right
+        self.s1_width = (3 if pivots else 0) + 4 + 3 * nv
+        # Bone axis partial products (x y - w z, x x + z z, y z + w x) from the own state.
+        self.ax_left = block([own(1, 1), own(1, 1), own(1, 2), own(-1, 0), own(1, 3),
+                              own(1, 0)])
+        self.ax_right = block([own(1, i) for i in (2, 1, 3, 3, 3, 1)])
+        # Stage 2: u x t (second cross of the rotation, u's second term negated), the w t
+        # term, and e = cur_q (x) conj(target_q) with signs folded into cur_q.
+        left = []
+        for t in range(4):
+            if t < 2:
+                left += [((_PQ if t == 0 else _PNQ) + 1 + i, "driver")
+                         for _, i, _, _ in crv[t]]
+            elif t == 2:
+                left += [(_PQ, "driver")] * (3 * nv)
+            left += [own(sign, i) for sign, i, _, _ in qc[t]]
+        self.s2_left = block(left)
+        self.fw = block([(_PW + c, "driver") for c in range(3)])
+        if pivots:
+            self.af = block([(src + i, "driver") for t in range(2) for src in (_PAL, _PW)
+                             for _, i, _, _ in cr[t]])
+            self.fwp = block([(_PW + i, "driver") for t in range(2) for _, i, _, _ in cr[t]])
+        # Final product exp (x) cur_q for q and -q at once (8 output rows per term).
+        self.cqr = block([own(sign * flip, j) for t in range(4) for flip in (1, -1)
+                          for sign, _, j, _ in qm[t]])
+        self.gather = _gather_index(params.drivers, s_count, spec, _PACKED_ROWS)
+        self.frame_v = slice(len(frame), len(frame) + 3 * nv)
+        frame += [(src_v[v] + c, 1) for v in range(nv) for c in range(3)]
+        self.frame_acc = slice(len(frame), len(frame) + 3)
+        frame += [(src_acc + c, 1) for c in range(3)]
+        self.frame_rows = np.array([r for r, _ in frame])
+        self.frame_signs = np.array([float(s) for _, s in frame])[:, None]
+        # Stage-1 output rows: [acc (pivots) | target_q | t | axis | gravity - acc].
+        o_tq = 3 if pivots else 0
+        o_t = o_tq + 4
+        o_ax = o_t + 3 * nv
+        self.o_tq, self.o_t, self.o_ax, self.o_rows = o_tq, o_t, o_ax, o_ax + 6
+        # Stage-2 operands taken from the stage-1 output, matching s2_left.
+        pick = []
+        for t in range(4):
+            if t < 2:
+                pick += [o_t + 3 * v + j for _, _, j, v in crv[t]]
+            elif t == 2:
+                pick += [o_t + c for c in range(3 * nv)]
+            pick += [o_tq + j for _, _, j, _ in qc[t]]
+        self.s2_pick = np.array(pick)
+        self.s2_width = 3 * nv + 4
+        self.r_pick = np.array([j for t in range(2) for _ in range(2) for _, _, j, _ in cr[t]])
+        self.c_pick = np.array([j for t in range(2) for _, _, j, _ in cr[t]])
+        self.f_pick = np.array([i for t in range(2) for _, i, _, _ in cr[t]]
+                               + [3 + j for t in range(2) for _, _, j, _ in cr[t]])
+        self.ex_pick = np.array([i for t in range(4) for _ in range(2) for _, i, _, _ in qm[t]])
+        self.rows = len(spec)
+        m = s_count * params.drivers.size
+        self.one = np.ones(m)
+        self.gravity = _per_element(params.gravity, s_count)
+        self.c_pivot = _per_element(params.c_pivot, s_count, 3)
+        self.coef = np.concatenate([_per_element(c, s_count, 3) for c in (
+            params.c_keep, -params.c_theta, params.c_target, params.c_force)])
+        self.dt3 = np.full((3, m), params.dt)
+        self.inv_dt3 = np.full((3, m), 1.0 / params.dt)
+
+    @staticmethod
+    def get(params: KernelParams, s_count: int, pivots: bool) -> _PackedLayout:
+        key = (s_count, pivots)
+        if key not in params.layouts:
+            params.layouts[key] = _PackedLayout(params, s_count, pivots)
+        return params.layouts[key]
+
+    def frames(self, data: KernelInput, flat: np.ndarray, n: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """Frame rows ``[R, J', D]`` with the tables' signs folded in, one entry per (sample,
+        next sample, window start), and each substep's entry ``[S, n]``.
+
+        Windows of a bake share most samples, so entries are deduplicated for many windows;
+        a few windows (the solver's variants) rarely share any.
+        """
+        count = data.frame_q.shape[1]
+        if flat.shape[0] > 16:
+            first = np.zeros((flat.shape[0], n), dtype=np.int64)
+            first[:, 0] = 1
+            keys = (flat[:, :n].astype(np.int64) * count + flat[:, 1:n + 1]) * 2 + first
+            uniq, slot = np.unique(keys, return_inverse=True)
+            start = (uniq % 2).astype(bool)
+            nxt = (uniq // 2) % count
+            cur = uniq // 2 // count
+            slot = slot.reshape(flat.shape[0], n)
+        else:
+            cur, nxt = flat[:, :n].ravel(), flat[:, 1:n + 1].ravel()
+            start = np.zeros((flat.shape[0], n), dtype=bool)
+            start[:, 0] = True
+            start = start.ravel()
+            slot = np.arange(cur.size).reshape(flat.shape[0], n)
+        acc = data.acc_kin.take(cur, axis=1)
+        acc[:, start] = data.acc_kin_start.take(cur[start], axis=1)
+        parts = [data.frame_q.take(cur, axis=1), data.frame_w.take(nxt, axis=1)]
+        if self.pivots:
+            parts.append(data.frame_t.take(cur, axis=1))
+        else:
+            parts.append(np.empty((3, cur.size, data.q0.shape[2])))
+        parts += [acc, np.ones((1, cur.size, data.q0.shape[2]))]
+        rows = np.concatenate(parts).take(self.frame_rows, axis=0)
+        mul(rows.reshape(rows.shape[0], -1), self.frame_signs, rows.reshape(rows.shape[0], -1))
+        return rows, slot
 
 
 def _run_packed(params: KernelParams, data: KernelInput, sims: np.ndarray, n: int) -> np.ndarray:
     """The substep loop with operands laid out for few, wide numpy calls (small batches)."""
-    return _run_rows(params, data, sims, n)
+    d_count = params.drivers.size
+    s_count = sims.size
+    m = s_count * d_count
+    lay = _PackedLayout.get(params, s_count, data.frame_t is not None)
+    pivots, nv = lay.pivots, lay.nv
+    frames, slot = lay.frames(data, data.flat[sims], n)
+    g3 = np.empty((lay.frame_rows.size, s_count, d_count))
+    g = g3.reshape(-1, m)
+    dg = np.empty((lay.rows, m))
+    # Double-buffered state: a substep reads one buffer and writes the other.
+    buffers = []
+    for _ in range(2):
+        x = np.zeros(_PACKED_ROWS * m + _PACKED_ROWS)
+        x[_PACKED_ROWS * m + _PQ] = 1.0
+        x[_PACKED_ROWS * m + _PNQ] = -1.0
+        x[_PACKED_ROWS * m + _PNQ + 1:_PACKED_ROWS * m + _PNQ + 4] = -0.0
+        buffers.append((x, x[:_PACKED_ROWS * m].reshape(_PACKED_ROWS, m)))
+    rows0 = buffers[0][1]
+    rows0[_PQ:_PQ + 4] = data.q0[:, sims].reshape(4, m)
+    np.negative(rows0[_PQ:_PQ + 4], rows0[_PNQ:_PNQ + 4])
+    rows0[_PW:_PW + 3] = data.w0[:, sims].reshape(3, m)
+    rows0[_PAC:_PAC + 3] = data.acc0[:, sims].reshape(3, m)
+    # Scratch and views, all made once.
+    w1, w2 = lay.s1_width, lay.s2_width
+    p1 = np.empty((2 * w1 + 8, m))
+    o1 = np.empty((lay.o_rows, m))
+    px, p2, o2 = np.empty((6, m)), np.empty((4 * w2 - 3 * nv, m)), np.empty((w2, m))
+    t2 = np.empty((lay.s2_pick.size, m))
+    rr, pa, c12 = np.empty((12, m)), np.empty((12, m)), np.empty((6, m))
+    cc, pc, c3 = np.empty((6, m)), np.empty((6, m)), np.empty((3, m))
+    ff, pf, f3 = np.empty((12, m)), np.empty((6, m)), np.empty((3, m))
+    ps, v3, ex = np.empty((12, m)), np.empty((3, m)), np.empty((4, m))
+    ex32, p32, qn = np.empty((32, m)), np.empty((32, m)), np.empty((8, m))
+    dg_s1, dg_axl, dg_axr = dg[lay.s1_left], dg[lay.ax_left], dg[lay.ax_right]
+    dg_s2, dg_fw, dg_cqr = dg[lay.s2_left], dg[lay.fw], dg[lay.cqr]
+    dg_af = dg[lay.af] if pivots else None
+    dg_fwp = dg[lay.fwp] if pivots else None
+    g_s1, g_v, g_acc = g[:2 * w1 + 8], g[lay.frame_v], g[lay.frame_acc]
+    p1_a, p1_b, p1_c, p1_d = p1[:w1], p1[w1:2 * w1], p1[2 * w1:2 * w1 + 4], p1[2 * w1 + 4:]
+    o1_sum, o1_acc = o1[:w1], o1[:3]
+    o1_tq = o1[lay.o_tq:lay.o_tq + 4]
+    o1_ax, o1_ax1, o1_gma = o1[lay.o_ax:lay.o_ax + 3], o1[lay.o_ax + 1], o1[lay.o_ax + 3:]
+    o1_tax, o1_axg = o1[lay.o_t:lay.o_ax + 3], o1[lay.o_ax:]
+    px_a, px_b = px[:3], px[3:]
+    p2_a, p2_b, p2_c, p2_d = p2[:w2], p2[w2:2 * w2], p2[2 * w2:3 * w2], p2[3 * w2:]
+    o2_rv, o2_e, o2_r, o2_w = o2[:3 * nv], o2[3 * nv:], o2[3:6], o2[0:3]
+    pa_a, pa_b, c12_a, c12_b, pc_a, pc_b = pa[:6], pa[6:], c12[:3], c12[3:], pc[:3], pc[3:]
+    ff_a, ff_b, pf_a, pf_b = ff[:6], ff[6:], pf[:3], pf[3:]
+    ps_a, ps_b, ps_c, ps_d = ps[0:3], ps[3:6], ps[6:9], ps[9:12]
+    p32_a, p32_b, p32_c, p32_d = p32[:8], p32[8:16], p32[16:24], p32[24:]
+    one, gravity, c_pivot, coef = lay.one, lay.gravity, lay.c_pivot, lay.coef
+    dt3, inv_dt3 = lay.dt3, lay.inv_dt3
+    qexp = _QExp(v3, ex)
+    steps = []
+    for parity in range(2):
+        x, xs = buffers[parity]
+        xn = buffers[1 - parity][1]
+        steps.append((x, xs[_PW:_PW + 12], xs[_PW:_PW + 3], xs[_PTW:_PTW + 3],
+                      xs[_PFO:_PFO + 3], _QLog(o2_e, xs[_PTH:_PTH + 3]), xn[_PAC:_PAC + 3],
+                      xn[_PAL:_PAL + 3], xn[_PW:_PW + 3], _Normalize(qn[:4], xn[_PQ:_PQ + 8],
+                                                                     qn)))
+    gather, s2_pick, ex_pick, f_pick = lay.gather, lay.s2_pick, lay.ex_pick, lay.f_pick
+    r_pick, c_pick = lay.r_pick, lay.c_pick
+    for k in range(n):
+        x, stack, w_cur, tw_cur, fo_cur, qlog, acc_n, al_n, w_n, normalize = steps[k % 2]
+        x.take(gather, out=dg, mode="clip")
+        frames.take(slot[:, k], axis=1, out=g3, mode="clip")
+        # Spring target, the first cross of both rotations and acc_kin + f_acc; bone axis.
+        mul(dg_s1, g_s1, p1)
+        add(p1_a, p1_b, o1_sum)
+        add(o1_tq, p1_c, o1_tq)
+        add(o1_tq, p1_d, o1_tq)
+        mul(dg_axl, dg_axr, px)
+        add(px_a, px_b, o1_ax)
+        add(o1_tax, o1_tax, o1_tax)
+        sub(one, o1_ax1, o1_ax1)
+        # Second cross of the rotations (rotated frame_w and pivot offset) and the deviation
+        # quaternion e = cur_q (x) conj(target_q).
+        o1.take(s2_pick, axis=0, out=t2, mode="clip")
+        mul(dg_s2, t2, p2)
+        add(p2_a, p2_b, o2)
+        add(o2_rv, g_v, o2_rv)
+        add(o2, p2_c, o2)
+        add(o2_e, p2_d, o2_e)
+        add(dg_fw, o2_w, tw_cur)
+        # Pivot acceleration: the driver's rigid-body terms at the pivot.
+        if pivots:
+            o2_r.take(r_pick, axis=0, out=rr, mode="clip")
+            mul(dg_af, rr, pa)
+            sub(pa_a, pa_b, c12)
+            c12_b.take(c_pick, axis=0, out=cc, mode="clip")
+            mul(dg_fwp, cc, pc)
+            sub(pc_a, pc_b, c3)
+            add(o1_acc, c12_a, o1_acc)
+            add(o1_acc, c3, acc_n)
+        else:
+            acc_n[...] = g_acc
+        qlog()
+        sub(gravity, acc_n, o1_gma)
+        o1_axg.take(f_pick, axis=0, out=ff, mode="clip")
+        mul(ff_a, ff_b, pf)
+        sub(pf_a, pf_b, f3)
+        mul(c_pivot, f3, fo_cur)
+        # Implicit damper, symplectic spring: one multiply over [w, theta, target_w, force].
+        mul(stack, coef, ps)
+        add(ps_a, ps_b, w_n)
+        add(w_n, ps_c, w_n)
+        add(w_n, ps_d, w_n)
+        sub(w_n, w_cur, al_n)
+        mul(al_n, inv_dt3, al_n)
+        mul(w_n, dt3, v3)
+        qexp()
+        ex.take(ex_pick, axis=0, out=ex32, mode="clip")
+        mul(ex32, dg_cqr, p32)
+        add(p32_a, p32_b, qn)
+        add(qn, p32_c, qn)
+        add(qn, p32_d, qn)
+        normalize()
+    return buffers[n % 2][1][_PQ:_PQ + 4].reshape(4, s_count, d_count).copy()

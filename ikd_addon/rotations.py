@@ -15,9 +15,71 @@ import numpy as np
 
 _SMALL_ANGLE = 1e-8
 
+# Product tables: output row c is the sum over terms (sign, i, j) of sign * a[i] * b[j], summed
+# left to right. Every row's first term is positive. The simulation kernel uses them too.
+QMUL = (
+    ((1, 0, 0), (-1, 1, 1), (-1, 2, 2), (-1, 3, 3)),
+    ((1, 0, 1), (1, 1, 0), (1, 2, 3), (-1, 3, 2)),
+    ((1, 0, 2), (-1, 1, 3), (1, 2, 0), (1, 3, 1)),
+    ((1, 0, 3), (1, 1, 2), (-1, 2, 1), (1, 3, 0)),
+)
+QMUL_CONJ = (
+    ((1, 0, 0), (1, 1, 1), (1, 2, 2), (1, 3, 3)),
+    ((1, 1, 0), (-1, 0, 1), (-1, 2, 3), (1, 3, 2)),
+    ((1, 2, 0), (-1, 0, 2), (1, 1, 3), (-1, 3, 1)),
+    ((1, 3, 0), (-1, 0, 3), (-1, 1, 2), (1, 2, 1)),
+)
+CROSS = (
+    ((1, 1, 2), (-1, 2, 1)),
+    ((1, 2, 0), (-1, 0, 2)),
+    ((1, 0, 1), (-1, 1, 0)),
+)
+
+# Below this many elements per component, products gather their operands into term-major
+# blocks (one multiply, then one add per term) instead of one multiply per term and row:
+# for small arrays numpy's per-call overhead dominates. Both give bitwise identical values,
+# because a * (-b) == -(a * b) and x + (-y) == x - y exactly.
+_GATHERED_MAX = 1024
+
+
+class _Gathered:
+    """A product table as index and sign arrays in term-major order."""
+
+    def __init__(self, table: tuple) -> None:
+        entries = [table[c][t] for t in range(len(table[0])) for c in range(len(table))]
+        self.rows = len(table)
+        self.left = np.array([i for _, i, _ in entries])
+        self.right = np.array([j for _, _, j in entries])
+        self.signs = [np.array([float(s) for s, _, _ in entries]).reshape(-1, *([1] * k))
+                      for k in range(8)]
+
+    def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        nd = max(a.ndim, b.ndim)  # align per-component shapes at the right, as numpy does
+        if a.ndim < nd:
+            a = a.reshape(a.shape[0], *([1] * (nd - a.ndim)), *a.shape[1:])
+        if b.ndim < nd:
+            b = b.reshape(b.shape[0], *([1] * (nd - b.ndim)), *b.shape[1:])
+        right = b.take(self.right, axis=0)
+        right *= self.signs[nd - 1]
+        terms = a.take(self.left, axis=0) * right
+        rows = self.rows
+        out = terms[:rows] + terms[rows:2 * rows]
+        for t in range(2 * rows, len(terms), rows):
+            out += terms[t:t + rows]
+        return out
+
+
+_QMUL, _QMUL_CONJ, _CROSS = _Gathered(QMUL), _Gathered(QMUL_CONJ), _Gathered(CROSS)
+
+
+def _small(a: np.ndarray, b: np.ndarray) -> bool:
+    return max(a[0].size, b[0].size) <= _GATHERED_MAX
+
 
 def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product of component-major quaternions ``a (x) b``."""
+    if _small(a, b):
+        return _QMUL(a, b)
     aw, ax, ay, az = a[0], a[1], a[2], a[3]
     bw, bx, by, bz = b[0], b[1], b[2], b[3]
     out = np.empty((4, *np.broadcast_shapes(aw.shape, bw.shape)))
@@ -30,6 +92,8 @@ def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def qmul_conj(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """``a (x) conj(b)`` without building the conjugate."""
+    if _small(a, b):
+        return _QMUL_CONJ(a, b)
     aw, ax, ay, az = a[0], a[1], a[2], a[3]
     bw, bx, by, bz = b[0], b[1], b[2], b[3]
     out = np.empty((4, *np.broadcast_shapes(aw.shape, bw.shape)))
@@ -49,6 +113,8 @@ def qconj(q: np.ndarray) -> np.ndarray:
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Cross product of component-major vectors ``[3, ...]``."""
+    if _small(a, b):
+        return _CROSS(a, b)
     ax, ay, az = a[0], a[1], a[2]
     bx, by, bz = b[0], b[1], b[2]
     out = np.empty((3, *np.broadcast_shapes(ax.shape, bx.shape)))
@@ -116,12 +182,13 @@ def qlog(q: np.ndarray) -> np.ndarray:
 
 def to_cm(a: np.ndarray) -> np.ndarray:
     """AoS ``[..., k]`` to a contiguous component-major ``[k, ...]`` array."""
-    return np.ascontiguousarray(np.moveaxis(np.asarray(a, dtype=float), -1, 0))
+    a = np.asarray(a, dtype=float)
+    return np.ascontiguousarray(a.transpose(a.ndim - 1, *range(a.ndim - 1)))
 
 
 def to_aos(a: np.ndarray) -> np.ndarray:
     """Component-major ``[k, ...]`` back to AoS ``[..., k]``."""
-    return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+    return np.ascontiguousarray(a.transpose(*range(1, a.ndim), 0))
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:

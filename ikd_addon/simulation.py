@@ -80,6 +80,22 @@ class KDPose:
     local_rotation: np.ndarray
 
 
+def _constant_bones(samples: np.ndarray) -> np.ndarray:
+    """Mask of bones whose samples ``[P, J, B, k]`` are bitwise the same at every (P, J):
+    compared as bit patterns, so -0.0 and 0.0 differ."""
+    a = np.ascontiguousarray(samples, dtype=float)
+    bits = a.reshape(-1, a.shape[-2] * a.shape[-1]).view(np.int64)
+    return np.all(bits == bits[:1], axis=0).reshape(a.shape[-2], a.shape[-1]).all(axis=1)
+
+
+def _expand(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+    """``a`` broadcast to ``shape`` as a contiguous array: numpy runs an operation with a
+    broadcast operand one last-axis row at a time, which is slow for short rows."""
+    out = np.empty(shape)
+    out[...] = a
+    return out
+
+
 def recommended_window(frequency: float, damping_ratio: float) -> float:
     """Shortest window (seconds) that keeps the window-start echo small: 3 / (zeta * w0)."""
     return 3.0 / (max(damping_ratio, 1e-3) * 2.0 * math.pi * frequency)
@@ -112,23 +128,51 @@ class KDSimulator:
         k = w0 * w0
         c = 2.0 * rig.damping_ratio[dyn] * w0
         inv = 1.0 / (1.0 + dt * c)
-        self._c_keep = inv
-        self._c_theta = dt * k * inv
-        self._c_target = dt * c * inv
-        self._c_force = dt * inv
-        self._c_pivot = 1.5 / np.where(rig.length[dyn] > 0, rig.length[dyn], 1.0)
         g = rig.gravity_in_armature()
-        self._gravity = (g[:, None] * rig.gravity_factor[dyn][None, :])[:, None, :]
         drivers = np.array([drv for drv, _ in self._drivers], dtype=int)
-        self._params = KernelParams(
-            drivers=drivers, c_keep=self._c_keep, c_theta=self._c_theta,
-            c_target=self._c_target, c_force=self._c_force, c_pivot=self._c_pivot,
-            gravity=np.ascontiguousarray(self._gravity[:, 0, :]), dt=dt)
-        self._levels = self._depth_levels()
+        # The kernel orders dynamic bones with a kinematic driver first (their frame is a world
+        # pose), then those with a dynamic driver (their frame is composed from the keyed bones
+        # below the driver), so per-sample frames are assembled from two blocks.
         self._root_driven = np.flatnonzero(drivers < 0)
         self._driven = np.flatnonzero(drivers >= 0)
+        order = np.concatenate([self._root_driven, self._driven])
+        self._rank = np.empty(dyn.size, dtype=int)
+        self._rank[order] = np.arange(dyn.size)
+        self._order = order
+        self._params = KernelParams(
+            drivers=np.where(drivers[order] >= 0, self._rank[drivers[order]], -1),
+            c_keep=inv[order],
+            c_theta=(dt * k * inv)[order],
+            c_target=(dt * c * inv)[order],
+            c_force=(dt * inv)[order],
+            c_pivot=1.5 / np.where(rig.length[dyn] > 0, rig.length[dyn], 1.0)[order],
+            gravity=(g[:, None] * rig.gravity_factor[dyn][None, :])[:, order],
+            dt=dt,
+        )
+        # Bones by tree depth; the kinematic ancestors of kinematically driven bones (their world
+        # pose at every sample); the paths of dynamically driven bones; and all bones the setup
+        # needs local frames of (both groups; they never overlap).
+        self._levels = self._depth_levels()
         self._world_bones = self._ancestor_closure(dyn[self._root_driven])
+        self._world_list = np.flatnonzero(self._world_bones)
+        self._world_col = np.full(rig.bone_count, -1)
+        self._world_col[self._world_list] = np.arange(self._world_list.size)
+        self._rooted_cols = self._world_col[dyn[self._root_driven]]
         self._path_steps = self._group_paths()
+        needed = self._world_bones.copy()
+        for drv, path in self._drivers:
+            if drv >= 0:
+                needed[path] = True
+        self._frame_bones = np.flatnonzero(needed)
+        self._frame_col = np.full(rig.bone_count, -1)
+        self._frame_col[self._frame_bones] = np.arange(self._frame_bones.size)
+        # Per kernel bone: the bones whose keys its frame depends on.
+        self._frame_deps = [
+            np.flatnonzero(self._ancestor_closure(dyn[d:d + 1])) if self._drivers[d][0] < 0
+            else np.array(self._drivers[d][1]) for d in order]
+        self._fk_all = self._fk_plan(needed, self._frame_col)
+        self._fk_world = self._fk_plan(self._world_bones, self._world_col)
+        self._pose_plan = self._final_plan()
 
     # ---- structure ----
 
@@ -150,13 +194,12 @@ class KDSimulator:
         return out
 
     def _depth_levels(self) -> list[np.ndarray]:
-        """Bones grouped by tree depth (roots first), so FK runs one level at a time."""
-        parents = self.rig.parents
+        """Bones grouped by tree depth (roots first): forward kinematics runs a level at a time."""
         depth = np.zeros(self.rig.bone_count, dtype=int)
-        for b, p in enumerate(parents):
+        for b, p in enumerate(self.rig.parents):
             depth[b] = depth[p] + 1 if p >= 0 else 0
-        return [np.flatnonzero(depth == k) for k in range(int(depth.max()) + 1)] if depth.size \
-            else []
+        top = int(depth.max()) + 1 if depth.size else 0
+        return [np.flatnonzero(depth == k) for k in range(top)]
 
     def _ancestor_closure(self, bones: np.ndarray) -> np.ndarray:
         """Mask of ``bones`` and all their ancestors."""
@@ -168,8 +211,32 @@ class KDSimulator:
                 b = int(self.rig.parents[b])
         return mask
 
+    def _fk_plan(self, needed: np.ndarray, col: np.ndarray
+                 ) -> list[tuple[bool, np.ndarray, np.ndarray]]:
+        """Per tree level with ``needed`` bones (ancestor-closed): (root level?, their columns,
+        their parents' columns), columns by the map ``col``."""
+        plan = []
+        for depth, level in enumerate(self._levels):
+            bones = level[needed[level]]
+            if bones.size:
+                parents = col[self.rig.parents[bones]] if depth else bones
+                plan.append((depth == 0, col[bones], parents))
+        return plan
+
+    def _final_plan(self) -> list[tuple]:
+        """Per tree level of the final pose: bones, parents, and the dynamic (positions in the
+        level, bones, state columns) and kinematic (positions, bones) subsets."""
+        plan = []
+        for bones in self._levels:
+            dynamic = self.rig.dynamic[bones]
+            dyn_bones = bones[dynamic]
+            plan.append((bones, self.rig.parents[bones], np.flatnonzero(dynamic), dyn_bones,
+                         np.array([self._dyn_pos[int(b)] for b in dyn_bones], dtype=int),
+                         np.flatnonzero(~dynamic), bones[~dynamic]))
+        return plan
+
     def _group_paths(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Driven bones' paths, step by step: (which driven bones have a step k, their bone)."""
+        """Driven bones' paths step by step: (driven bones that have step k, their k-th bone)."""
         paths = [path for drv, path in self._drivers if drv >= 0]
         steps = []
         for k in range(max((len(p) for p in paths), default=0)):
@@ -214,7 +281,9 @@ class KDSimulator:
         if n == 0 or self._dyn.size == 0:
             state = None
         else:
-            state = self._simulate(local_q, local_t, flat, inverse, j_count, variants, n, dt)
+            const = _constant_bones(rot) & _constant_bones(samples.location)
+            state = self._simulate(local_q, local_t, const, flat, inverse, j_count, variants, n,
+                                   dt)
         return self._final_pose(local_q, local_t, flat[:, -1], state, times)
 
     # ---- internals ----
@@ -240,6 +309,7 @@ class KDSimulator:
         self,
         local_q: np.ndarray,
         local_t: np.ndarray,
+        const: np.ndarray,
         flat: np.ndarray,
         inverse: np.ndarray,
         j_count: int,
@@ -247,7 +317,8 @@ class KDSimulator:
         n: int,
         dt: float,
     ) -> np.ndarray:
-        """Dynamic bones' rotations ``[4, S, D]`` at the end of every window."""
+        """Dynamic bones' rotations ``[4, S, D]`` at the end of every window; ``const`` marks
+        bones whose keys are the same at every sample."""
         count = local_q.shape[1]
         # Finite differences use only samples inside each window: backward differences, and
         # forward ones at the window start. Neighbours are found per unique time, so a value
@@ -266,107 +337,158 @@ class KDSimulator:
         has_back = back_flat != np.arange(count)
         has_fwd2 = fwd2_flat != np.arange(count)
         inv_dt2 = 1.0 / (dt * dt)
-        frame_q, frame_t, acc_kin, acc_kin_start = self._frames(
-            local_q, local_t, back_flat, fwd_flat, fwd2_flat, has_back, has_fwd2, inv_dt2)
-        frame_w = qlog(qmul_conj(frame_q, frame_q[:, back_flat])) / dt
+        # Kinematic frames in kernel order. Passive bones (no keys of their own) have the same
+        # local pose at every sample: their local frames are computed once, bit-identical.
+        d_count = self._dyn.size
+        frame_q, frame_t, rooted_p, groups = self._frames(local_q, local_t, const)
+        rooted = self._root_driven.size
+        acc_kin = np.zeros((3, count, d_count))
+        acc_kin_start = np.zeros((3, count, d_count))
+        if rooted:
+            p = rooted_p
+            p_fwd = p.take(fwd_flat, axis=1)
+            acc_kin[:, :, :rooted] = np.where(
+                has_back[:, None], (p_fwd - 2.0 * p + p.take(back_flat, axis=1)) * inv_dt2, 0.0)
+            acc_kin_start[:, :, :rooted] = np.where(
+                has_fwd2[:, None], (p.take(fwd2_flat, axis=1) - 2.0 * p_fwd + p) * inv_dt2, 0.0)
+        # Angular velocity of the target frame; a constant frame needs one sample.
+        frame_w = np.empty((3, count, d_count))
+        fixed = np.array([bool(const[deps].all()) for deps in self._frame_deps], dtype=bool)
+        moving = np.flatnonzero(~fixed)
+        if moving.size:
+            fq = frame_q.take(moving, axis=2)
+            frame_w[:, :, moving] = qlog(qmul_conj(fq, fq.take(back_flat, axis=1))) / dt
+        if fixed.any():
+            fq = frame_q[:, :1].take(np.flatnonzero(fixed), axis=2)
+            frame_w[:, :, fixed] = qlog(qmul_conj(fq, fq)) / dt
         # Initial state: the kinematic pose and angular velocity at the window start.
         start = flat[:, 0]
         start_next = fwd_flat[start]
         third = fwd_flat[start_next]
         picked, where = np.unique(np.concatenate([start, start_next, third]), return_inverse=True)
         s_count = len(start)
-        world_q, world_p = self._kinematic_fk(local_q[:, picked], local_t[:, picked], None)
-        wq = world_q[:, :, self._dyn]
-        p = world_p[:, :, self._dyn]
+        dyn_cols = self._frame_col[self._dyn[self._order]]
+        off = np.empty((3, picked.size, self._frame_bones.size))
+        bone_q = np.empty((4, picked.size, self._frame_bones.size))
+        for bones, group_off, group_q in groups:
+            cols = self._frame_col[bones]
+            if group_off.shape[1] > 1:
+                group_off, group_q = group_off.take(picked, axis=1), group_q.take(picked, axis=1)
+            off[:, :, cols] = group_off
+            bone_q[:, :, cols] = group_q
+        world_q, world_p = self._compose(off, bone_q, self._fk_all)
+        wq = world_q.take(dyn_cols, axis=2)
+        p = world_p.take(dyn_cols, axis=2)
         at_start, at_next, at_third = (where[:s_count], where[s_count:2 * s_count],
                                        where[2 * s_count:])
-        q0 = wq[:, at_start]
-        w0 = qlog(qmul_conj(wq[:, at_next], q0)) / dt
+        q0 = wq.take(at_start, axis=1)
+        w0 = qlog(qmul_conj(wq.take(at_next, axis=1), q0)) / dt
         if n >= 2:
-            acc0 = (p[:, at_third] - 2.0 * p[:, at_next] + p[:, at_start]) * inv_dt2
+            acc0 = (p.take(at_third, axis=1) - 2.0 * p.take(at_next, axis=1)
+                    + p.take(at_start, axis=1)) * inv_dt2
         else:
             acc0 = np.zeros((3, s_count, self._dyn.size))
         data = KernelInput(
             frame_q=frame_q, frame_w=frame_w, frame_t=frame_t, acc_kin=acc_kin,
             acc_kin_start=acc_kin_start, flat=flat, q0=q0, w0=w0, acc0=acc0)
-        return kernel.run(self._params, data)
+        return kernel.run(self._params, data).take(self._rank, axis=2)
 
     def _frames(
-        self,
-        local_q: np.ndarray,
-        local_t: np.ndarray,
-        back: np.ndarray,
-        fwd: np.ndarray,
-        fwd2: np.ndarray,
-        has_back: np.ndarray,
-        has_fwd2: np.ndarray,
-        inv_dt2: float,
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
-        """Per sample and dynamic bone: the spring's target frame relative to the driver, the
-        pivot offset in it (None if no bone has a dynamic driver) and the pivot acceleration of
-        kinematic drivers (backward difference, and forward at a window start)."""
+        self, local_q: np.ndarray, local_t: np.ndarray, const: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list[tuple]]:
+        """Per sample and kernel bone: the spring's target frame relative to the driver
+        ``[4, T, D]``, the pivot offset in it (None if no bone has a dynamic driver), the world
+        head of kinematically driven bones (their pivot acceleration is its second difference),
+        and the local frames computed on the way, as (bones, offsets, rotations)."""
         count = local_q.shape[1]
         d_count = self._dyn.size
+        rooted = self._root_driven.size
         frame_q = np.empty((4, count, d_count))
-        acc_kin = np.zeros((3, count, d_count))
-        acc_kin_start = np.zeros((3, count, d_count))
-        rooted = self._root_driven
-        if rooted.size:
-            world_q, world_p = self._kinematic_fk(local_q, local_t, self._world_bones)
-            bones = self._dyn[rooted]
-            frame_q[:, :, rooted] = world_q[:, :, bones]
-            p = world_p[:, :, bones]
-            acc_kin[:, :, rooted] = np.where(
-                has_back[:, None], (p[:, fwd] - 2.0 * p + p[:, back]) * inv_dt2, 0.0)
-            acc_kin_start[:, :, rooted] = np.where(
-                has_fwd2[:, None], (p[:, fwd2] - 2.0 * p[:, fwd] + p) * inv_dt2, 0.0)
+        rooted_p = np.empty((3, count, 0))
+        groups = []
+        if rooted:
+            off, bone_q = self._local_frames(local_q, local_t, self._world_list, const, full=True)
+            groups.append((self._world_list, off, bone_q))
+            world_q, world_p = self._compose(off, bone_q, self._fk_world)
+            frame_q[:, :, :rooted] = world_q.take(self._rooted_cols, axis=2)
+            rooted_p = world_p.take(self._rooted_cols, axis=2)
         if not self._path_steps:
-            return frame_q, None, acc_kin, acc_kin_start
+            return frame_q, None, rooted_p, groups
         # Dynamic drivers: compose the keyed bones from below the driver down to the bone.
         t = q = None
-        for members, bones in self._path_steps:
-            off, bone_q = self._local_frames(local_q, local_t, bones)
+        for members, path_bones in self._path_steps:
+            off, bone_q = self._local_frames(local_q, local_t, path_bones, const)
+            groups.append((path_bones, off, bone_q))
             if t is None:
-                t, q = off, bone_q
+                t, q = off.copy(), bone_q.copy()  # composed in place below; groups keep these
             else:
-                t[:, :, members] = t[:, :, members] + qrot(q[:, :, members], off)
-                q[:, :, members] = qmul(q[:, :, members], bone_q)
-        frame_q[:, :, self._driven] = q
+                if t.shape[1] < count:
+                    t, q = _expand(t, off.shape[:1] + (count,) + t.shape[2:]), _expand(
+                        q, (4, count) + q.shape[2:])
+                q_m = q.take(members, axis=2)
+                t[:, :, members] = t.take(members, axis=2) + qrot(q_m, off)
+                q[:, :, members] = qmul(q_m, bone_q)
+        frame_q[:, :, rooted:] = q
         frame_t = np.zeros((3, count, d_count))
-        frame_t[:, :, self._driven] = t
-        return frame_q, frame_t, acc_kin, acc_kin_start
+        frame_t[:, :, rooted:] = t
+        return frame_q, frame_t, rooted_p, groups
 
     def _local_frames(
+        self, local_q: np.ndarray, local_t: np.ndarray, bones: np.ndarray, const: np.ndarray,
+        full: bool = False,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Head offsets ``[3, T, b]`` and rotations ``[4, T, b]`` of ``bones`` in their parents'
+        frames, from the local keys of all bones ``[4|3, T, B]``.
+
+        Bones with the same keys at every sample (``const``) are computed from the first
+        sample only (bit-identical); if all of them are, the sample axis has length 1 unless
+        ``full``.
+        """
+        same = const[bones]
+        if same.all() and not full:
+            return self._bone_frames(local_q[:, :1].take(bones, axis=2),
+                                     local_t[:, :1].take(bones, axis=2), bones)
+        if not same.any():
+            return self._bone_frames(local_q.take(bones, axis=2), local_t.take(bones, axis=2),
+                                     bones)
+        count = local_q.shape[1]
+        off = np.empty((3, count, bones.size))
+        bone_q = np.empty((4, count, bones.size))
+        for cols, samples in ((np.flatnonzero(~same), slice(None)),
+                              (np.flatnonzero(same), slice(0, 1))):
+            if cols.size:
+                o, q = self._bone_frames(local_q[:, samples].take(bones[cols], axis=2),
+                                         local_t[:, samples].take(bones[cols], axis=2),
+                                         bones[cols])
+                off[:, :, cols] = o
+                bone_q[:, :, cols] = q
+        return off, bone_q
+
+    def _bone_frames(
         self, local_q: np.ndarray, local_t: np.ndarray, bones: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Head offset and rotation of ``bones`` in their parents' frames, every sample."""
+        """Head offsets and rotations of ``bones`` in their parents' frames from their keys."""
         rig = self.rig
-        rest_q = rig.rest_rotation[bones].T[:, None, :]
-        off = rig.rest_offset[bones].T[:, None, :] + qrot(rest_q, local_t[:, :, bones])
-        return off, qmul(rest_q, local_q[:, :, bones])
+        rest_q = _expand(rig.rest_rotation[bones].T[:, None, :], local_q.shape)
+        off = _expand(rig.rest_offset[bones].T[:, None, :], local_t.shape) + qrot(rest_q, local_t)
+        return off, qmul(rest_q, local_q)
 
-    def _kinematic_fk(
-        self, local_q: np.ndarray, local_t: np.ndarray, needed: np.ndarray | None
+    def _compose(
+        self, off: np.ndarray, bone_q: np.ndarray, plan: list[tuple[bool, np.ndarray, np.ndarray]]
     ) -> tuple[np.ndarray, np.ndarray]:
-        """World (armature-space) rotation and head of the ``needed`` bones (an ancestor-closed
-        mask; None for all) at every sample, one tree depth at a time."""
-        rig = self.rig
-        count = local_q.shape[1]
-        world_q = np.empty((4, count, rig.bone_count))
-        world_p = np.empty((3, count, rig.bone_count))
-        for depth, level in enumerate(self._levels):
-            bones = level if needed is None else level[needed[level]]
-            if not bones.size:
-                continue
-            off, bone_q = self._local_frames(local_q, local_t, bones)
-            if depth == 0:
-                world_q[:, :, bones] = bone_q
-                world_p[:, :, bones] = off
+        """World (armature-space) rotations and heads from local frames, one tree depth at a
+        time over the levels of ``plan`` (see ``_fk_plan``). Arrays are by setup column."""
+        world_q = np.empty_like(bone_q)
+        world_p = np.empty_like(off)
+        for root, cols, parents in plan:
+            if root:
+                world_q[:, :, cols] = bone_q.take(cols, axis=2)
+                world_p[:, :, cols] = off.take(cols, axis=2)
             else:
-                parents = rig.parents[bones]
-                parent_q = world_q[:, :, parents]
-                world_q[:, :, bones] = qmul(parent_q, bone_q)
-                world_p[:, :, bones] = world_p[:, :, parents] + qrot(parent_q, off)
+                parent_q = world_q.take(parents, axis=2)
+                world_q[:, :, cols] = qmul(parent_q, bone_q.take(cols, axis=2))
+                world_p[:, :, cols] = (world_p.take(parents, axis=2)
+                                       + qrot(parent_q, off.take(cols, axis=2)))
         return world_q, world_p
 
     def _final_pose(
@@ -384,31 +506,34 @@ class KDSimulator:
         rot = np.empty((4, s_count, b_count))
         local = np.empty((4, s_count, b_count))
         head = np.empty((3, s_count, b_count))
-        lq = local_q[:, sample]
-        lt = local_t[:, sample]
-        for depth, bones in enumerate(self._levels):
-            rest_q = np.broadcast_to(rig.rest_rotation[bones].T[:, None, :],
-                                     (4, s_count, bones.size))
-            off = rig.rest_offset[bones].T[:, None, :] + qrot(rest_q, lt[:, :, bones])
+        lq = local_q.take(sample, axis=1)
+        rest_all = _expand(rig.rest_rotation.T[:, None, :], lq.shape)
+        lt = local_t.take(sample, axis=1)
+        off = _expand(rig.rest_offset.T[:, None, :], lt.shape) + qrot(rest_all, lt)
+        for depth, (bones, parents, dyn_at, dyn_bones, dyn_cols, kin_at, kin_bones) in (
+                enumerate(self._pose_plan)):
+            rest_q = rest_all.take(bones, axis=2)
             if depth == 0:
                 base_q = rest_q
-                head[:, :, bones] = off
+                head[:, :, bones] = off.take(bones, axis=2)
             else:
-                parents = rig.parents[bones]
-                parent_q = rot[:, :, parents]
+                parent_q = rot.take(parents, axis=2)
                 base_q = qmul(parent_q, rest_q)
-                head[:, :, bones] = head[:, :, parents] + qrot(parent_q, off)
-            dynamic = rig.dynamic[bones] if state is not None else np.zeros(bones.size, bool)
-            if dynamic.any():
-                dyn_bones = bones[dynamic]
-                q = state[:, :, [self._dyn_pos[int(b)] for b in dyn_bones]]
-                rot[:, :, dyn_bones] = q
-                local[:, :, dyn_bones] = qnormalize(qmul(qconj(base_q[:, :, dynamic]), q))
-            if not dynamic.all():
-                kin = ~dynamic
-                kin_bones = bones[kin]
-                local[:, :, kin_bones] = lq[:, :, kin_bones]
-                rot[:, :, kin_bones] = qmul(base_q[:, :, kin], lq[:, :, kin_bones])
+                head[:, :, bones] = (head.take(parents, axis=2)
+                                     + qrot(parent_q, off.take(bones, axis=2)))
+            if state is None:  # no simulation: every bone follows its keys
+                kin_bones, base_kin = bones, base_q
+            else:
+                base_kin = base_q.take(kin_at, axis=2)
+                if dyn_bones.size:
+                    q = state.take(dyn_cols, axis=2)
+                    rot[:, :, dyn_bones] = q
+                    base_dyn = base_q.take(dyn_at, axis=2)
+                    local[:, :, dyn_bones] = qnormalize(qmul(qconj(base_dyn), q))
+            if kin_bones.size:
+                lq_kin = lq.take(kin_bones, axis=2)
+                local[:, :, kin_bones] = lq_kin
+                rot[:, :, kin_bones] = qmul(base_kin, lq_kin)
         y_axis = qaxis_y(rot)
         tail = head + y_axis * rig.length[None, None, :]
         return KDPose(times, to_aos(rot), to_aos(head), to_aos(tail), to_aos(local))

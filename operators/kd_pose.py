@@ -31,10 +31,11 @@ def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
     sim = simulator(obj, trajectory)
     frames = np.asarray(frames, float)
     pose = sim.evaluate(trajectory, frames / trajectory.fps)
+    dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
+    references = trajectory.rotation_values(dynamic, frames)
     bones, modes, values = [], [], []
-    for b in np.flatnonzero(sim.rig.dynamic):
+    for b, reference in zip(dynamic, references, strict=True):
         curves = trajectory.bones[b]
-        reference = trajectory.channel_values(int(b), frames)
         values.append(rotation_modes.quaternion_to_channels(
             curves.mode, pose.local_rotation[:, b], reference))
         bones.append(curves.name)

@@ -64,6 +64,9 @@ def corrected_keys(trajectory: ActionTrajectory, correction: Correction
 
         spans = merged_intervals([(a * fps, b * fps) for a, b in correction.bone_support(bone)])
         for i, curve in enumerate(curves.rotation):
+            if curve.fcurve is not None and len(curve.fcurve.modifiers):
+                raise IKDError(f"'{curves.name}' {curve.channel.prop}[{i}] has F-curve modifiers;"
+                               " IKD cannot correct it (apply or remove the modifiers)")
             keys = curve.keys
             for start, end in spans:
                 f0, f1 = math.floor(start), math.ceil(end)

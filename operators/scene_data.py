@@ -19,7 +19,7 @@ from ..ikd_addon.rig import Rig
 from ..ikd_addon.trajectory import PoseSamples
 from . import channels
 from .channels import Channel
-from .fcurve_io import read_keys
+from .fcurve_io import evaluate_channels, read_keys
 
 
 class IKDError(ValueError):
@@ -72,28 +72,60 @@ class ActionTrajectory:
         return len(self.bones)
 
     def sample(self, times: np.ndarray) -> PoseSamples:
+        """Keyed local poses at ``times`` (seconds): all channels in one model evaluation."""
         frames = np.asarray(times, float) * self.fps
-        rot = np.empty((*frames.shape, len(self.bones), 4))
-        loc = np.empty((*frames.shape, len(self.bones), 3))
-        for b, bone in enumerate(self.bones):
-            values = np.stack([c.evaluate(frames) for c in bone.rotation], axis=-1)
-            rot[..., b, :] = rotation_modes.channels_to_quaternion(bone.mode, values)
-            loc[..., b, :] = np.stack([c.evaluate(frames) for c in bone.location], axis=-1)
+        bones = self.bones
+        curves = [c for bone in bones for c in (*bone.rotation, *bone.location)]
+        values = evaluate_channels(curves, frames)  # [channels, *frames.shape], bone by bone
+        values = np.moveaxis(values, 0, -1)
+        rot = np.empty((*frames.shape, len(bones), 4))
+        loc = np.empty((*frames.shape, len(bones), 3))
+        # Bones of one rotation mode are converted together (the conversion is per element).
+        modes: dict[str, tuple[list[int], list[int], list[int]]] = {}
+        row = 0
+        for b, bone in enumerate(bones):
+            idx, rot_rows, loc_rows = modes.setdefault(bone.mode, ([], [], []))
+            idx.append(b)
+            rot_rows.extend(range(row, row + len(bone.rotation)))
+            row += len(bone.rotation)
+            loc_rows.extend(range(row, row + len(bone.location)))
+            row += len(bone.location)
+        for mode, (idx, rot_rows, loc_rows) in modes.items():
+            chans = values[..., rot_rows].reshape(*frames.shape, len(idx), -1)
+            q = rotation_modes.channels_to_quaternion(mode, chans)
+            t = values[..., loc_rows].reshape(*frames.shape, len(idx), 3)
+            # Runs of consecutive bones go in as slices (a list index on this axis is slow).
+            run = 0
+            for i in range(1, len(idx) + 1):
+                if i == len(idx) or idx[i] != idx[i - 1] + 1:
+                    rot[..., idx[run] : idx[i - 1] + 1, :] = q[..., run:i, :]
+                    loc[..., idx[run] : idx[i - 1] + 1, :] = t[..., run:i, :]
+                    run = i
         return PoseSamples(rot, loc)
 
     def channel_values(self, bone: int, frames: np.ndarray) -> np.ndarray:
         """Rotation channel values ``[..., n]`` of one bone at ``frames``."""
-        return np.stack([c.evaluate(frames) for c in self.bones[bone].rotation], axis=-1)
+        return self.rotation_values([bone], frames)[0]
+
+    def rotation_values(self, bones: list[int], frames: np.ndarray) -> list[np.ndarray]:
+        """Rotation channel values ``[..., n]`` of several bones, in one evaluation."""
+        curves = [c for b in bones for c in self.bones[b].rotation]
+        values = np.moveaxis(evaluate_channels(curves, np.asarray(frames, float)), 0, -1)
+        out, start = [], 0
+        for b in bones:
+            n = len(self.bones[b].rotation)
+            out.append(np.ascontiguousarray(values[..., start:start + n]))
+            start += n
+        return out
 
     def with_keys(self, replaced: dict[tuple[str, int], FCurveKeys]) -> ActionTrajectory:
         """The same trajectory with some channels' keys replaced (data path, index) -> keys."""
         bones = []
         for bone in self.bones:
-            rotation = [
-                ChannelCurve(c.channel, replaced.get((c.channel.data_path, c.channel.index),
-                                                     c.keys), c.fcurve)
-                for c in bone.rotation
-            ]
+            rotation = []
+            for c in bone.rotation:
+                new = replaced.get((c.channel.data_path, c.channel.index))
+                rotation.append(c if new is None else ChannelCurve(c.channel, new, c.fcurve))
             bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
         return ActionTrajectory(bones, self.fps)
 

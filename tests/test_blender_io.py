@@ -211,3 +211,13 @@ def test_failed_write_leaves_keys_untouched(punch, monkeypatch):
     after["actions"] = [a for a in after["actions"] if not a.endswith(".IKD_original")]
     before["results"] = after["results"]
     assert after == before
+
+
+def test_corrected_channel_with_modifiers_is_refused(punch):
+    obj, _, _ = punch
+    from ikd.operators import channels
+
+    fc = channels.find_fcurve(obj.animation_data.action, obj,
+                              'pose.bones["Forearm"].rotation_quaternion', 0)
+    fc.modifiers.new("NOISE")
+    refused(obj, "modifiers")

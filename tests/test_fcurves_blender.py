@@ -244,6 +244,43 @@ def test_write_keeps_explicit_handles(channelbag):
     assert fio.read_keys(fcurve).same_data(back)
 
 
+class _Channel:
+    """The part of ``scene_data.ChannelCurve`` that ``evaluate_channels`` uses."""
+
+    def __init__(self, keys, fcurve, use_blender):
+        self.keys, self.fcurve, self.use_blender = keys, fcurve, use_blender
+
+    def evaluate(self, frames):
+        return np.array([self.fcurve.evaluate(float(f)) for f in frames.ravel()]).reshape(
+            frames.shape
+        )
+
+
+def test_evaluate_channels_model_and_blender_fallback(channelbag):
+    """One evaluate_many call for the model channels; flagged ones go through FCurve.evaluate."""
+    _, cb = channelbag
+    rng = np.random.default_rng(SEED + 3)
+    curves = [_random_blender_curve(cb, rng, "location", i, ["BEZIER", "LINEAR"], n=6)
+              for i in range(3)]  # fmt: skip
+    curves[1].modifiers.new("NOISE")
+    keys = [fio.read_keys(c) for c in curves]
+    assert all(k.co.dtype == np.float64 and k.interpolation.dtype == np.int8 for k in keys)
+    chans = [_Channel(k, c, i == 1) for i, (k, c) in enumerate(zip(keys, curves, strict=True))]
+    chans.append(_Channel(fc.FCurveKeys.empty(0.75), None, True))  # unkeyed: its static value
+    frames = np.linspace(-30.0, 60.0, 91).reshape(7, 13)
+    values = fio.evaluate_channels(chans, frames)
+    assert values.shape == (4, 7, 13)
+    for i in (0, 2):
+        np.testing.assert_array_equal(values[i], fc.evaluate(keys[i], frames))
+    np.testing.assert_array_equal(values[1], chans[1].evaluate(frames))
+    assert not np.allclose(values[1], fc.evaluate(keys[1], frames))  # the noise is there
+    np.testing.assert_array_equal(values[3], 0.75)
+    model = [_Channel(k, c, False) for k, c in zip(keys, curves, strict=True)]
+    np.testing.assert_array_equal(
+        fio.evaluate_channels(model, frames), fc.evaluate_many(keys, frames)
+    )
+
+
 def _bump(center, half_width, amplitude):
     def delta(x):
         s = (np.asarray(x, dtype=float) - center) / half_width
@@ -380,3 +417,46 @@ def test_with_offset_tolerance_in_blender(channelbag):
         worst = max(worst, float(err.max() / scale))
         cb.fcurves.remove(fcurve)
     print(f"inside with tolerance=5e-6: {worst:.2e}")
+
+
+def test_trajectory_sample_is_channel_by_channel(channelbag):
+    """``ActionTrajectory.sample`` (all channels in one call, bones grouped by rotation mode)
+    gives what evaluating each channel and converting each bone on its own gives."""
+    import bpy
+
+    sd = import_extension_module("operators.scene_data")
+    rm = import_extension_module("ikd_addon.rotation_modes")
+    ob, _ = channelbag
+    bpy.ops.object.mode_set(mode="EDIT")
+    for i in range(1, 6):
+        eb = ob.data.edit_bones.new(f"B{i}")
+        eb.head, eb.tail = (0.0, 0.0, float(i)), (0.0, 0.0, i + 1.0)
+        eb.parent = ob.data.edit_bones["Bone" if i < 3 else "B1"]
+    bpy.ops.object.mode_set(mode="OBJECT")
+    rng = np.random.default_rng(SEED + 4)
+    modes = ["XYZ", "QUATERNION", "ZXY", "XYZ", "AXIS_ANGLE", "QUATERNION"]
+    for name, mode in zip(["Bone", "B1", "B2", "B3", "B4", "B5"], modes, strict=True):
+        pb = ob.pose.bones[name]
+        pb.rotation_mode = mode
+        path = rm.data_path(mode)
+        for frame in rng.choice(np.arange(0, 40), 4, replace=False):
+            setattr(pb, path, rng.normal(0.0, 1.0, rm.channel_count(mode)))
+            pb.keyframe_insert(path, frame=float(frame))
+        if mode == "ZXY":
+            pb.location = (0.1, 0.2, 0.3)
+            pb.keyframe_insert("location", frame=5.0)
+    action = ob.animation_data.action
+    noisy = sd.channels.find_fcurve(action, ob, 'pose.bones["B2"].rotation_euler', 1)
+    noisy.modifiers.new("NOISE")
+    tr = sd.read_trajectory(ob, action)
+    assert sum(c.use_blender for b in tr.bones for c in b.rotation) == 1
+    times = np.linspace(-0.5, 2.0, 96).reshape(8, 12)
+    frames = times * tr.fps
+    got = tr.sample(times)
+    for b, bone in enumerate(tr.bones):
+        values = np.stack([c.evaluate(frames) for c in bone.rotation], axis=-1)
+        want = rm.channels_to_quaternion(bone.mode, values)
+        np.testing.assert_array_equal(got.rotation[..., b, :], want)
+        loc = np.stack([c.evaluate(frames) for c in bone.location], axis=-1)
+        np.testing.assert_array_equal(got.location[..., b, :], loc)
+        np.testing.assert_array_equal(tr.channel_values(b, frames), values)

@@ -339,3 +339,81 @@ def test_key_frames_are_cleaned():
     np.testing.assert_array_equal(new.frames, [0, 4.95, 5, 6, 7, 12, 20])
     new = fc.with_offset(k, 4.99, 12, delta, dslope, [6])
     np.testing.assert_array_equal(new.frames, [0, 5, 6, 12, 20])  # f0 snapped onto key 5
+
+
+def many_curves(rng: np.random.Generator, count: int) -> list[fc.FCurveKeys]:
+    """Curves of every kind, a third sharing the key and handle frames of another curve."""
+    out: list[fc.FCurveKeys] = []
+    for t in range(count):
+        if t % 11 == 5:
+            out.append(fc.FCurveKeys.empty(float(rng.normal())))
+            continue
+        if t % 3 == 2 and out and len(out[-1]):  # same timing, other values and types
+            k = out[-1].copy()
+            n = len(k)
+            k.co[:, 1] = rng.normal(0, 1, n)
+            k.handle_left[:, 1] = k.co[:, 1] + rng.normal(0, 1, n)
+            k.handle_right[:, 1] = k.co[:, 1] + rng.normal(0, 1, n)
+            k.interpolation = rng.choice(list(fc.INTERPOLATIONS.values()), n).astype(np.int8)
+            k.extrapolation = "LINEAR" if k.extrapolation == "CONSTANT" else "CONSTANT"
+            out.append(k.as_float32())
+            continue
+        ipos = ("BEZIER",) if t % 4 == 0 else tuple(fc.INTERPOLATIONS)
+        k = random_curve(rng, int(rng.integers(1, 9)), ipos=ipos)
+        k.easing = rng.integers(0, 4, len(k)).astype(np.int8)
+        k.amplitude = rng.choice([0.0, 2.5], len(k))
+        k.period = rng.choice([0.0, 3.0], len(k))
+        if t % 5 == 1:  # handles on the wrong side (x(u) not monotonic)
+            k.handle_right[:, 0] = k.co[:, 0] - rng.uniform(0, 2, len(k))
+        if t % 7 == 3:  # flat segments
+            k.co[:, 1] = k.handle_left[:, 1] = k.handle_right[:, 1] = 0.5
+        if t % 13 == 4 and len(k) > 2:  # two keys on one frame
+            k.co[1, 0] = k.co[0, 0]
+        out.append(k)
+    return out
+
+
+def test_evaluate_many_is_evaluate_bit_for_bit():
+    rng = np.random.default_rng(SEED + 11)
+    curves = many_curves(rng, 150)
+    keyed = [k for k in curves if len(k)]
+    x = np.concatenate([k.frames for k in keyed])
+    frames = np.concatenate(
+        (np.linspace(x.min() - 10, x.max() + 10, 1500), x, x + 5e-5, x - 5e-5, x + 3e-4)
+    )
+    rng.shuffle(frames)
+    frames = frames.astype(np.float32).astype(np.float64).reshape(2, -1)
+    for opts in ({}, {"snap": False}, {"float32": True}):
+        with np.errstate(all="ignore"):
+            many = fc.evaluate_many(curves, frames, **opts)
+            assert many.shape == (len(curves), *frames.shape)
+            for k, row in zip(curves, many, strict=True):
+                np.testing.assert_array_equal(row, fc.evaluate(k, frames, **opts))
+    # Values do not depend on which other frames are evaluated with them.
+    some = frames.reshape(-1)[::37]
+    for k in keyed[:40]:
+        alone = np.array([fc.evaluate(k, [f])[0] for f in some])
+        np.testing.assert_array_equal(alone, fc.evaluate(k, some))
+    assert fc.evaluate_many([], some).shape == (0, some.size)
+    np.testing.assert_array_equal(fc.evaluate_many([curves[5]], 2.0), [curves[5].default_value])
+
+
+def test_codes_are_validated_cheaply():
+    codes = np.array([0, 12, 2], dtype=np.int8)
+    k = fc.FCurveKeys.from_points([0, 1, 2], [0, 0, 0], interpolation=codes)
+    assert k.interpolation is not codes and k.interpolation.dtype == np.int8
+    assert fc.names(k.interpolation, fc.INTERPOLATIONS) == ["CONSTANT", "SINE", "BEZIER"]
+    assert [sorted(t.values()) for t in (fc.INTERPOLATIONS, fc.EASINGS, fc.HANDLE_TYPES)] == [
+        list(range(len(t))) for t in (fc.INTERPOLATIONS, fc.EASINGS, fc.HANDLE_TYPES)
+    ]  # _codes checks bounds only
+    for bad in (np.array([0, 13, 1], np.int8), np.array([0, -1, 1], np.int8), [0, 258, 1]):
+        with pytest.raises(ValueError, match="invalid interpolation code"):
+            fc.FCurveKeys.from_points([0, 1, 2], [0, 0, 0], interpolation=bad)
+    with pytest.raises(ValueError, match="invalid easing code"):
+        fc.FCurveKeys.from_points(np.arange(100.0), np.zeros(100), easing=np.full(100, 4))
+    u = fc.FCurveKeys.unchecked(
+        k.co, k.handle_left, k.handle_right, k.interpolation, k.easing, k.back, k.amplitude,
+        k.period, k.handle_left_type, k.handle_right_type, k.type, "LINEAR", 2,
+    )  # fmt: skip
+    assert u.co is k.co and u.extrapolation == "LINEAR" and u.default_value == 2.0
+    assert u.same_data(fc.FCurveKeys(**vars(u)))
