@@ -47,14 +47,14 @@ def main() -> None:
     bpy.context.view_layer.objects.active = obj
     scene = bpy.context.scene
     plain = best_of(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
-    obj.ikd.live_preview = True
     start = time.perf_counter()
-    scene.frame_set(10)
+    obj.ikd.live_preview = True  # computes the whole scene range once
     first = time.perf_counter() - start
     with_preview = best_of(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
     handler = best_of(3, lambda: [preview.on_frame_change(scene) for _ in range(100)]) / 100
     obj.ikd.live_preview = False
-    rows.append(("live preview, 60 dynamic bones: first frame (fills the cache)", first, ""))
+    rows.append(("live preview, 60 dynamic bones x 250 frames: switching on (cache)", first,
+                 ""))
     rows.append(("live preview: IKD handler per frame change", handler, "target < 2 ms"))
     rows.append(("live preview: whole frame_set with preview", with_preview,
                  f"{plain * 1e3:.2f} ms without"))

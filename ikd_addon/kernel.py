@@ -1,34 +1,42 @@
 """The window integrator's substep loop, in two forms that give bitwise identical results.
 
 One substep updates every dynamic bone of every window simulation at once (the physics is in
-``simulation.py``). The arithmetic is fixed element by element, and both forms perform exactly
-those IEEE operations in the same order; they only arrange them differently for speed:
+``simulation.py``; the operations per element are those of the reference loop that used
+rotations.py, in the same order). The two forms only arrange the work differently:
 
 * the row form (big batches, e.g. a bake, where the cost is arithmetic on long rows): each
   quaternion or cross product is evaluated one output row at a time into preallocated
-  buffers, so no element is computed twice and nothing is allocated inside the loop;
-* the packed form (small batches, e.g. the IKD solve, where the cost is the number of numpy
-  calls, about 0.7 us each): each substep starts with one gather that lays out the driver and
-  own state in the operand patterns of the product tables, and one that fetches the
-  substep's frame data with the tables' signs folded in. A quaternion product is then one
-  multiply and three adds, and independent products share calls. About 70 calls a substep.
+  buffers, so no element is computed twice and nothing is allocated inside the loop; windows
+  run in chunks of about ``ROW_CHUNK`` elements per row;
+* the packed form (small batches, e.g. the IKD solve or one live-preview frame, where the cost
+  is the number of numpy calls, about 0.7 us each whatever their size): each substep starts
+  with one gather that lays out the driver and own state in the operand patterns of the
+  product tables, and one that fetches the substep's frame data with the tables' signs folded
+  in. A quaternion product is then one multiply and three adds, and independent products share
+  calls: about 70 calls a substep instead of about 280.
 
 Identities the packed form relies on, all exact in IEEE arithmetic with round to nearest:
 ``a * (-b) == -(a * b)`` and ``x + (-y) == x - y`` (signs folded into an operand), ``x * 1 ==
 x``, ``x + x == 2 * x``, ``(-x) / n == -(x / n)``, and ``copysign(s, w + 0.0) == where(w < 0,
 -s, s)`` for ``s >= 0``. Only elementwise ufuncs are used, so a window's result never depends
-on which other windows share the batch (the history-free contract);
-``tests/test_kernel_equivalence.py`` checks that both forms agree bit for bit.
+on which other windows share the batch (the history-free contract), whichever form runs it;
+``tests/test_kernel_equivalence.py`` checks that both agree bit for bit.
+
+Bit-exactness is not a nicety here: the tips of long passive chains are chaotic (a 1e-16
+change grows to order 1 within 80 substeps in the 10 x 10 chain benchmark), so any operation
+that merely rounds differently would change their results visibly.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .rotations import CROSS, QMUL, QMUL_CONJ
 
+_SMALL_ANGLE = 1e-8  # rotations.qlog's small-angle branch
 _TINY = np.finfo(float).tiny  # smallest normal double
 
 # Batch size (windows x dynamic bones) up to which the packed form is used, and the chunk size
@@ -93,22 +101,16 @@ def run(params: KernelParams, data: KernelInput) -> np.ndarray:
 # ---- shared steps -------------------------------------------------------------------------
 
 
-class _QLog:
-    """``out [3, M] = log(e [4, M])`` for unit quaternions, as rotations.qlog computes it.
+def _qlog_step(e: np.ndarray, out: np.ndarray) -> Callable[[], None]:
+    """``out [3, M] = log(e [4, M])`` for unit quaternions, as rotations.qlog computes it;
+    views and scratch are made once, so a step is nothing but ufuncs."""
+    m = e.shape[1]
+    w, v = e[0], e[1:4]
+    sq = np.empty((3, m))
+    sq0, sq1, sq2 = sq
+    s, scale, tmp, zero = np.empty(m), np.empty(m), np.empty(m), np.zeros(m)
 
-    rotations.qlog scales by exactly 2 below a vector part of 1e-8; ``2 atan2(s, |w|) / s`` is
-    used everywhere here (guarded against 0 / 0, where the result is zero either way), which
-    differs from 2 there by an ulp or two: a rotation change below 1e-23 rad.
-    """
-
-    def __init__(self, e: np.ndarray, out: np.ndarray) -> None:
-        m = e.shape[1]
-        sq = np.empty((3, m))
-        self._args = (e[0], e[1:4], out, sq, sq[0], sq[1], sq[2], np.empty(m), np.empty(m),
-                      np.empty(m), np.zeros(m), np.full(m, _TINY))
-
-    def __call__(self) -> None:
-        w, v, out, sq, sq0, sq1, sq2, s, scale, tmp, zero, tiny = self._args
+    def step() -> None:
         mul(v, v, sq)
         add(sq0, sq1, s)
         add(s, sq2, s)
@@ -116,30 +118,34 @@ class _QLog:
         np.absolute(w, tmp)
         np.arctan2(s, tmp, scale)
         add(scale, scale, scale)
-        np.fmax(s, tiny, s)
-        divide(scale, s, scale)
+        if _minimum(s) >= _SMALL_ANGLE:  # both branches give the same value per element
+            divide(scale, s, scale)
+        else:
+            small = s < _SMALL_ANGLE
+            scale[...] = np.where(small, 2.0, scale / np.where(small, 1.0, s))
         add(w, zero, tmp)  # -0.0 -> +0.0, so copysign flips exactly where w < 0
         np.copysign(scale, tmp, scale)
         mul(v, scale, out)
 
+    return step
 
-class _QExp:
+
+def _qexp_step(v: np.ndarray, out: np.ndarray) -> Callable[[], None]:
     """``out [4, M] = exp(v [3, M])`` for rotation vectors, as rotations.qexp computes it.
 
-    rotations.qexp takes ``0.5 - angle^2 / 48`` below 1e-8 rad; that is exactly 0.5 there, and
-    so is ``sin(angle / 2) / angle`` (``sin(x) == x`` in double precision for such x), so the
-    quotient is used everywhere, guarded against 0 / 0 (where ``v`` is zero and so is the
-    result either way). Only subnormal angles could differ, by rounding.
+    rotations.qexp takes ``0.5 - angle^2 / 48`` below 1e-8 rad, which is exactly 0.5 there,
+    and so is ``sin(angle / 2) / angle`` (``sin(x) == x`` in double precision for such x): the
+    quotient is used everywhere, guarded against 0 / 0 (where ``v`` and the result are zero
+    either way). Subnormal angles are the only ones that could round differently.
     """
+    m = v.shape[1]
+    out_w, out_v = out[0], out[1:4]
+    sq = np.empty((3, m))
+    sq0, sq1, sq2 = sq
+    angle, half, scale = np.empty(m), np.empty(m), np.empty(m)
+    halves, tiny = np.full(m, 0.5), np.full(m, _TINY)
 
-    def __init__(self, v: np.ndarray, out: np.ndarray) -> None:
-        m = v.shape[1]
-        sq = np.empty((3, m))
-        self._args = (v, out[0], out[1:4], sq, sq[0], sq[1], sq[2], np.empty(m), np.empty(m),
-                      np.empty(m), np.full(m, 0.5), np.full(m, _TINY))
-
-    def __call__(self) -> None:
-        v, out_w, out_v, sq, sq0, sq1, sq2, angle, half, scale, halves, tiny = self._args
+    def step() -> None:
         mul(v, v, sq)
         add(sq0, sq1, angle)
         add(angle, sq2, angle)
@@ -151,25 +157,28 @@ class _QExp:
         divide(scale, angle, scale)
         mul(v, scale, out_v)
 
+    return step
 
-class _Normalize:
+
+def _normalize_step(q: np.ndarray, out: np.ndarray, src: np.ndarray | None = None
+                    ) -> Callable[[], None]:
     """``out = src / |q|`` with the norm of the quaternions ``q [4, M]`` (rotations.qnormalize);
     ``src`` may carry more rows than ``q`` (the packed form divides q and -q at once)."""
+    m = q.shape[1]
+    src = q if src is None else src
+    sq = np.empty((4, m))
+    sq0, sq1, sq2, sq3 = sq
+    norm = np.empty(m)
 
-    def __init__(self, q: np.ndarray, out: np.ndarray, src: np.ndarray | None = None) -> None:
-        m = q.shape[1]
-        sq = np.empty((4, m))
-        self._args = (q, sq, sq[0], sq[1], sq[2], sq[3], np.empty(m),
-                      q if src is None else src, out)
-
-    def __call__(self) -> None:
-        q, sq, sq0, sq1, sq2, sq3, norm, src, out = self._args
+    def step() -> None:
         mul(q, q, sq)
         add(sq0, sq1, norm)
         add(norm, sq2, norm)
         add(norm, sq3, norm)
         np.sqrt(norm, norm)
         divide(src, norm, out)
+
+    return step
 
 
 def _gather_index(drivers: np.ndarray, s_count: int, spec: list[tuple[int, str]],
@@ -233,32 +242,42 @@ def _qrot_rows(q: np.ndarray, v: np.ndarray, out: np.ndarray, t: np.ndarray,
 class _DriverGather:
     """Copies each bone's driver state (or the pad of a kinematic driver) into a buffer.
 
-    Dynamic chains are usually consecutive in the dynamic list, so most bones find their driver
-    at one fixed distance: those take one shifted copy, the others a small gather.
+    Bones with a kinematic driver come first in the kernel order (one broadcast of the pad),
+    and dynamic chains are consecutive, so most other bones find their driver at one fixed
+    distance (one shifted copy); the rest take a small gather.
     """
 
     def __init__(self, drivers: np.ndarray, s_count: int) -> None:
         spec = [(r, "driver") for r in range(_STATE_ROWS)]
         index = _gather_index(drivers, s_count, spec, _STATE_ROWS)
+        d_count = drivers.size
         m = index.shape[1]
+        self.rooted = int(np.argmax(drivers >= 0)) if (drivers >= 0).any() else d_count
+        if not np.all(drivers[:self.rooted] < 0) or np.any(drivers[self.rooted:] < 0):
+            self.rooted = 0  # not in kernel order: gather the pad like any other source
         shift = np.arange(m) - index[0]
         driven = index[0] < _STATE_ROWS * m
         values, counts = np.unique(shift[driven], return_counts=True)
         best = int(values[np.argmax(counts)]) if values.size else 0
         self.shift = best if values.size and counts.max() > m // 4 else 0
-        rest = ~(driven & (shift == self.shift)) if self.shift else np.ones(m, bool)
-        cols = np.flatnonzero(rest)
+        done = driven & (shift == self.shift) if self.shift else np.zeros(m, bool)
+        done |= np.tile(np.arange(d_count) < self.rooted, s_count)
+        cols = np.flatnonzero(~done)
         self.patch_to = (np.arange(_STATE_ROWS)[:, None] * m + cols[None, :]).ravel()
         self.patch_from = index[:, cols].ravel()
         self.patch = np.empty(self.patch_to.size)
-        self.m = m
+        self.m, self.s_count, self.d_count = m, s_count, d_count
 
     def __call__(self, x: np.ndarray, out: np.ndarray) -> None:
         m, k = self.m, self.shift
         if k:
             out[:, k:] = x[:_STATE_ROWS * m].reshape(_STATE_ROWS, m)[:, :m - k]
-        x.take(self.patch_from, out=self.patch, mode="clip")
-        out.reshape(-1)[self.patch_to] = self.patch
+        if self.rooted:
+            out.reshape(_STATE_ROWS, self.s_count, self.d_count)[:, :, :self.rooted] = (
+                _PAD[:, None, None])
+        if self.patch.size:
+            x.take(self.patch_from, out=self.patch, mode="clip")
+            out.reshape(-1)[self.patch_to] = self.patch
 
 
 def _run_rows(params: KernelParams, data: KernelInput, sims: np.ndarray, n: int) -> np.ndarray:
@@ -303,7 +322,8 @@ def _run_rows(params: KernelParams, data: KernelInput, sims: np.ndarray, n: int)
     r_rows, c1_rows, c2_rows = list(r), list(c1), list(c2)
     axis_rows, gma_rows, force_rows, ex_rows, qn_rows = (
         list(axis), list(gma), list(force), list(ex), list(qn))
-    qlog, qexp, normalize = _QLog(e, theta), _QExp(v, ex), _Normalize(qn, q)
+    qlog, qexp = _qlog_step(e, theta), _qexp_step(v, ex)
+    normalize = _normalize_step(qn, q)
     flat = data.flat[sims]
     for k in range(n):
         gather(x, drv)
@@ -380,7 +400,12 @@ def _terms(table: tuple, copies: int = 1) -> list[list[tuple[int, int, int, int]
 
 class _PackedLayout:
     """Where each operand of the packed substep lives. It depends only on the driver list, the
-    batch size and whether pivot terms exist, so it is built once per simulator and size."""
+    batch size and whether pivot terms exist, so it is built once per simulator and size.
+
+    One workspace holds, in this order, the stage-1 results, the substep's frame rows and the
+    gathered state, so that a multiply's operands can span two of them: the stage-1 multiply
+    takes frame rows and own-state rows as its right operand in one block.
+    """
 
     def __init__(self, params: KernelParams, s_count: int, pivots: bool) -> None:
         nv = 2 if pivots else 1  # vectors rotated into the driver frame: frame_w (and frame_t)
@@ -398,8 +423,20 @@ class _PackedLayout:
         def own(sign: int, i: int) -> tuple[int, str]:
             return ((_PQ if sign > 0 else _PNQ) + i, "own")
 
-        # Stage 1: target_q = fq (x) frame_q, t = 2 u x v for v in the rotated vectors, and
-        # (with pivots) acc_kin * 1 + f_acc * 1, all in one multiply; terms in blocks.
+        # Frame rows: the rotated vectors, acc_kin, then stage 1's right operands (last, so
+        # that the own-state rows gathered next continue the block).
+        self.frame_v = slice(0, 3 * nv)
+        frame += [(src_v[v] + c, 1) for v in range(nv) for c in range(3)]
+        self.frame_acc = slice(3 * nv, 3 * nv + 3)
+        frame += [(src_acc + c, 1) for c in range(3)]
+        # Bone axis partial products (x y - w z, x x + z z, y z + w x), own state: the right
+        # operands first in the gather, the left ones after stage 1's.
+        ax_right = [own(1, i) for i in (2, 1, 3, 3, 3, 1)]
+        ax_left = [own(1, 1), own(1, 1), own(1, 2), own(-1, 0), own(1, 3), own(1, 0)]
+        block(ax_right)
+        # Stage 1: target_q = fq (x) frame_q, u x v for the rotated vectors v (doubled after
+        # the sum), and (with pivots) acc_kin * 1 + f_acc * 1, all in one multiply, laid out
+        # term by term so that each term is one add.
         left, right = [], []
         for t in range(4):
             if pivots and t == 0:
@@ -413,50 +450,61 @@ class _PackedLayout:
             if t < 2:
                 left += [(_PQ + 1 + i, "driver") for _, i, _, _ in crv[t]]
                 right += [(src_v[v] + j, sign) for sign, _, j, v in crv[t]]
-        self.s1_left = block(left)
+        s1_left = block(left + ax_left)
         frame += right
         self.s1_width = (3 if pivots else 0) + 4 + 3 * nv
-        # Bone axis partial products (x y - w z, x x + z z, y z + w x) from the own state.
-        self.ax_left = block([own(1, 1), own(1, 1), own(1, 2), own(-1, 0), own(1, 3),
-                              own(1, 0)])
-        self.ax_right = block([own(1, i) for i in (2, 1, 3, 3, 3, 1)])
-        # Stage 2: u x t (second cross of the rotation, u's second term negated), the w t
-        # term, and e = cur_q (x) conj(target_q) with signs folded into cur_q.
+        self.s1_rows = len(left)
+        # Stage 2: u x t (second cross of the rotations, u's second term negated), + v (as
+        # v * 1), + w t, and e = cur_q (x) conj(target_q) with signs folded into cur_q.
         left = []
         for t in range(4):
-            if t < 2:
+            if t == 0 or t == 1:
                 left += [((_PQ if t == 0 else _PNQ) + 1 + i, "driver")
                          for _, i, _, _ in crv[t]]
             elif t == 2:
+                left += [(0, "one")] * (3 * nv)
+            else:
                 left += [(_PQ, "driver")] * (3 * nv)
             left += [own(sign, i) for sign, i, _, _ in qc[t]]
-        self.s2_left = block(left)
-        self.fw = block([(_PW + c, "driver") for c in range(3)])
+        s2_left = block(left)
+        fw = block([(_PW + c, "driver") for c in range(3)])
+        af = fwp = None
         if pivots:
-            self.af = block([(src + i, "driver") for t in range(2) for src in (_PAL, _PW)
-                             for _, i, _, _ in cr[t]])
-            self.fwp = block([(_PW + i, "driver") for t in range(2) for _, i, _, _ in cr[t]])
+            af = block([(src + i, "driver") for t in range(2) for src in (_PAL, _PW)
+                        for _, i, _, _ in cr[t]])
+            fwp = block([(_PW + i, "driver") for t in range(2) for _, i, _, _ in cr[t]])
         # Final product exp (x) cur_q for q and -q at once (8 output rows per term).
-        self.cqr = block([own(sign * flip, j) for t in range(4) for flip in (1, -1)
-                          for sign, _, j, _ in qm[t]])
+        cqr = block([own(sign * flip, j) for t in range(4) for flip in (1, -1)
+                     for sign, _, j, _ in qm[t]])
         self.gather = _gather_index(params.drivers, s_count, spec, _PACKED_ROWS)
-        self.frame_v = slice(len(frame), len(frame) + 3 * nv)
-        frame += [(src_v[v] + c, 1) for v in range(nv) for c in range(3)]
-        self.frame_acc = slice(len(frame), len(frame) + 3)
-        frame += [(src_acc + c, 1) for c in range(3)]
         self.frame_rows = np.array([r for r, _ in frame])
         self.frame_signs = np.array([float(s) for _, s in frame])[:, None]
-        # Stage-1 output rows: [acc (pivots) | target_q | t | axis | gravity - acc].
+        # Workspace rows: [stage-1 output | frame rows | gathered state]. Stage-1 output:
+        # [acc (pivots) | target_q | t | axis | gravity - acc].
         o_tq = 3 if pivots else 0
         o_t = o_tq + 4
         o_ax = o_t + 3 * nv
         self.o_tq, self.o_t, self.o_ax, self.o_rows = o_tq, o_t, o_ax, o_ax + 6
-        # Stage-2 operands taken from the stage-1 output, matching s2_left.
+        g0 = self.o_rows
+        d0 = g0 + len(frame)
+        self.g_rows = slice(g0, d0)
+        self.dg_rows = slice(d0, d0 + len(spec))
+        self.ws_rows = d0 + len(spec)
+        self.s1_left = slice(d0 + s1_left.start, d0 + s1_left.stop)
+        self.s1_right = slice(d0 - len(right), d0 + len(ax_right))
+        self.s2_left = slice(d0 + s2_left.start, d0 + s2_left.stop)
+        self.fw = slice(d0 + fw.start, d0 + fw.stop)
+        self.af = slice(d0 + af.start, d0 + af.stop) if af else None
+        self.fwp = slice(d0 + fwp.start, d0 + fwp.stop) if fwp else None
+        self.cqr = slice(d0 + cqr.start, d0 + cqr.stop)
+        # Stage-2 right operands taken from the workspace, matching s2_left.
         pick = []
         for t in range(4):
             if t < 2:
                 pick += [o_t + 3 * v + j for _, _, j, v in crv[t]]
             elif t == 2:
+                pick += [g0 + self.frame_v.start + c for c in range(3 * nv)]
+            else:
                 pick += [o_t + c for c in range(3 * nv)]
             pick += [o_tq + j for _, _, j, _ in qc[t]]
         self.s2_pick = np.array(pick)
@@ -466,7 +514,6 @@ class _PackedLayout:
         self.f_pick = np.array([i for t in range(2) for _, i, _, _ in cr[t]]
                                + [3 + j for t in range(2) for _, _, j, _ in cr[t]])
         self.ex_pick = np.array([i for t in range(4) for _ in range(2) for _, i, _, _ in qm[t]])
-        self.rows = len(spec)
         m = s_count * params.drivers.size
         self.one = np.ones(m)
         self.gravity = _per_element(params.gravity, s_count)
@@ -528,9 +575,9 @@ def _run_packed(params: KernelParams, data: KernelInput, sims: np.ndarray, n: in
     lay = _PackedLayout.get(params, s_count, data.frame_t is not None)
     pivots, nv = lay.pivots, lay.nv
     frames, slot = lay.frames(data, data.flat[sims], n)
-    g3 = np.empty((lay.frame_rows.size, s_count, d_count))
-    g = g3.reshape(-1, m)
-    dg = np.empty((lay.rows, m))
+    ws = np.empty((lay.ws_rows, m))
+    o1, g, dg = ws[:lay.o_rows], ws[lay.g_rows], ws[lay.dg_rows]
+    g3 = g.reshape(-1, s_count, d_count)
     # Double-buffered state: a substep reads one buffer and writes the other.
     buffers = []
     for _ in range(2):
@@ -545,74 +592,73 @@ def _run_packed(params: KernelParams, data: KernelInput, sims: np.ndarray, n: in
     rows0[_PW:_PW + 3] = data.w0[:, sims].reshape(3, m)
     rows0[_PAC:_PAC + 3] = data.acc0[:, sims].reshape(3, m)
     # Scratch and views, all made once.
-    w1, w2 = lay.s1_width, lay.s2_width
-    p1 = np.empty((2 * w1 + 8, m))
-    o1 = np.empty((lay.o_rows, m))
-    px, p2, o2 = np.empty((6, m)), np.empty((4 * w2 - 3 * nv, m)), np.empty((w2, m))
+    w1, w2, r1 = lay.s1_width, lay.s2_width, lay.s1_rows
+    p1 = np.empty((r1 + 6, m))
+    p2, o2 = np.empty((4 * w2, m)), np.empty((w2, m))
     t2 = np.empty((lay.s2_pick.size, m))
     rr, pa, c12 = np.empty((12, m)), np.empty((12, m)), np.empty((6, m))
     cc, pc, c3 = np.empty((6, m)), np.empty((6, m)), np.empty((3, m))
     ff, pf, f3 = np.empty((12, m)), np.empty((6, m)), np.empty((3, m))
     ps, v3, ex = np.empty((12, m)), np.empty((3, m)), np.empty((4, m))
     ex32, p32, qn = np.empty((32, m)), np.empty((32, m)), np.empty((8, m))
-    dg_s1, dg_axl, dg_axr = dg[lay.s1_left], dg[lay.ax_left], dg[lay.ax_right]
-    dg_s2, dg_fw, dg_cqr = dg[lay.s2_left], dg[lay.fw], dg[lay.cqr]
-    dg_af = dg[lay.af] if pivots else None
-    dg_fwp = dg[lay.fwp] if pivots else None
-    g_s1, g_v, g_acc = g[:2 * w1 + 8], g[lay.frame_v], g[lay.frame_acc]
-    p1_a, p1_b, p1_c, p1_d = p1[:w1], p1[w1:2 * w1], p1[2 * w1:2 * w1 + 4], p1[2 * w1 + 4:]
+    ws_s1l, ws_s1r, ws_s2l = ws[lay.s1_left], ws[lay.s1_right], ws[lay.s2_left]
+    dg_fw, dg_cqr = ws[lay.fw], ws[lay.cqr]
+    dg_af = ws[lay.af] if pivots else None
+    dg_fwp = ws[lay.fwp] if pivots else None
+    g_acc = g[lay.frame_acc]
+    p1_a, p1_b = p1[:w1], p1[w1:2 * w1]
+    p1_c, p1_d = p1[2 * w1:2 * w1 + 4], p1[2 * w1 + 4:r1]
+    p1_x, p1_y = p1[r1:r1 + 3], p1[r1 + 3:]
     o1_sum, o1_acc = o1[:w1], o1[:3]
     o1_tq = o1[lay.o_tq:lay.o_tq + 4]
     o1_ax, o1_ax1, o1_gma = o1[lay.o_ax:lay.o_ax + 3], o1[lay.o_ax + 1], o1[lay.o_ax + 3:]
     o1_tax, o1_axg = o1[lay.o_t:lay.o_ax + 3], o1[lay.o_ax:]
-    px_a, px_b = px[:3], px[3:]
     p2_a, p2_b, p2_c, p2_d = p2[:w2], p2[w2:2 * w2], p2[2 * w2:3 * w2], p2[3 * w2:]
-    o2_rv, o2_e, o2_r, o2_w = o2[:3 * nv], o2[3 * nv:], o2[3:6], o2[0:3]
+    o2_e, o2_r, o2_w = o2[3 * nv:], o2[3:6], o2[0:3]
     pa_a, pa_b, c12_a, c12_b, pc_a, pc_b = pa[:6], pa[6:], c12[:3], c12[3:], pc[:3], pc[3:]
     ff_a, ff_b, pf_a, pf_b = ff[:6], ff[6:], pf[:3], pf[3:]
     ps_a, ps_b, ps_c, ps_d = ps[0:3], ps[3:6], ps[6:9], ps[9:12]
     p32_a, p32_b, p32_c, p32_d = p32[:8], p32[8:16], p32[16:24], p32[24:]
     one, gravity, c_pivot, coef = lay.one, lay.gravity, lay.c_pivot, lay.coef
     dt3, inv_dt3 = lay.dt3, lay.inv_dt3
-    qexp = _QExp(v3, ex)
+    qexp = _qexp_step(v3, ex)
     steps = []
     for parity in range(2):
         x, xs = buffers[parity]
         xn = buffers[1 - parity][1]
         steps.append((x, xs[_PW:_PW + 12], xs[_PW:_PW + 3], xs[_PTW:_PTW + 3],
-                      xs[_PFO:_PFO + 3], _QLog(o2_e, xs[_PTH:_PTH + 3]), xn[_PAC:_PAC + 3],
-                      xn[_PAL:_PAL + 3], xn[_PW:_PW + 3], _Normalize(qn[:4], xn[_PQ:_PQ + 8],
-                                                                     qn)))
+                      xs[_PFO:_PFO + 3], _qlog_step(o2_e, xs[_PTH:_PTH + 3]),
+                      xn[_PAC:_PAC + 3], xn[_PAL:_PAL + 3], xn[_PW:_PW + 3],
+                      _normalize_step(qn[:4], xn[_PQ:_PQ + 8], qn)))
     gather, s2_pick, ex_pick, f_pick = lay.gather, lay.s2_pick, lay.ex_pick, lay.f_pick
     r_pick, c_pick = lay.r_pick, lay.c_pick
+    columns = list(slot.T.copy())
     for k in range(n):
         x, stack, w_cur, tw_cur, fo_cur, qlog, acc_n, al_n, w_n, normalize = steps[k % 2]
-        x.take(gather, out=dg, mode="clip")
-        frames.take(slot[:, k], axis=1, out=g3, mode="clip")
-        # Spring target, the first cross of both rotations and acc_kin + f_acc; bone axis.
-        mul(dg_s1, g_s1, p1)
+        x.take(gather, None, dg, "clip")
+        frames.take(columns[k], 1, g3, "clip")
+        # Spring target, the first cross of both rotations, acc_kin + f_acc and the bone axis.
+        mul(ws_s1l, ws_s1r, p1)
         add(p1_a, p1_b, o1_sum)
         add(o1_tq, p1_c, o1_tq)
         add(o1_tq, p1_d, o1_tq)
-        mul(dg_axl, dg_axr, px)
-        add(px_a, px_b, o1_ax)
+        add(p1_x, p1_y, o1_ax)
         add(o1_tax, o1_tax, o1_tax)
         sub(one, o1_ax1, o1_ax1)
         # Second cross of the rotations (rotated frame_w and pivot offset) and the deviation
         # quaternion e = cur_q (x) conj(target_q).
-        o1.take(s2_pick, axis=0, out=t2, mode="clip")
-        mul(dg_s2, t2, p2)
+        ws.take(s2_pick, 0, t2, "clip")
+        mul(ws_s2l, t2, p2)
         add(p2_a, p2_b, o2)
-        add(o2_rv, g_v, o2_rv)
         add(o2, p2_c, o2)
-        add(o2_e, p2_d, o2_e)
+        add(o2, p2_d, o2)
         add(dg_fw, o2_w, tw_cur)
         # Pivot acceleration: the driver's rigid-body terms at the pivot.
         if pivots:
-            o2_r.take(r_pick, axis=0, out=rr, mode="clip")
+            o2_r.take(r_pick, 0, rr, "clip")
             mul(dg_af, rr, pa)
             sub(pa_a, pa_b, c12)
-            c12_b.take(c_pick, axis=0, out=cc, mode="clip")
+            c12_b.take(c_pick, 0, cc, "clip")
             mul(dg_fwp, cc, pc)
             sub(pc_a, pc_b, c3)
             add(o1_acc, c12_a, o1_acc)
@@ -621,7 +667,7 @@ def _run_packed(params: KernelParams, data: KernelInput, sims: np.ndarray, n: in
             acc_n[...] = g_acc
         qlog()
         sub(gravity, acc_n, o1_gma)
-        o1_axg.take(f_pick, axis=0, out=ff, mode="clip")
+        o1_axg.take(f_pick, 0, ff, "clip")
         mul(ff_a, ff_b, pf)
         sub(pf_a, pf_b, f3)
         mul(c_pivot, f3, fo_cur)
@@ -634,7 +680,7 @@ def _run_packed(params: KernelParams, data: KernelInput, sims: np.ndarray, n: in
         mul(al_n, inv_dt3, al_n)
         mul(w_n, dt3, v3)
         qexp()
-        ex.take(ex_pick, axis=0, out=ex32, mode="clip")
+        ex.take(ex_pick, 0, ex32, "clip")
         mul(ex32, dg_cqr, p32)
         add(p32_a, p32_b, qn)
         add(qn, p32_c, qn)

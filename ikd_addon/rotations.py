@@ -3,10 +3,15 @@
 Quaternions are (w, x, y, z) as in Blender. Two layouts are used:
 
 * "AoS" arrays ``[..., 4]`` at the public edges (what callers hand in and get back);
-* "component-major" arrays ``[4, ...]`` inside the simulation kernel, where each component is a
+* "component-major" arrays ``[4, ...]`` inside the simulation, where each component is a
   contiguous array. Only elementwise ufuncs are used on them, so a value never depends on how
   many other values share the batch: evaluating frames one by one or all at once gives bitwise
   identical results (the history-free contract).
+
+Products (``qmul``, ``qmul_conj``, ``cross``) are written as tables of signed terms. Small
+arrays take them in a gathered form (one multiply for all terms, then one add per term) and big
+ones row by row; both perform the same IEEE operations in the same order, so which one runs
+never changes a bit.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ import numpy as np
 _SMALL_ANGLE = 1e-8
 
 # Product tables: output row c is the sum over terms (sign, i, j) of sign * a[i] * b[j], summed
-# left to right. Every row's first term is positive. The simulation kernel uses them too.
+# left to right. Every row's first term is positive. kernel.py uses them too.
 QMUL = (
     ((1, 0, 0), (-1, 1, 1), (-1, 2, 2), (-1, 3, 3)),
     ((1, 0, 1), (1, 1, 0), (1, 2, 3), (-1, 3, 2)),

@@ -11,6 +11,12 @@ Physics per dynamic bone (a rigid rod pivoting about its moving head, see docs/p
 
 integrated with substeps set in seconds: symplectic in the spring (no numerical damping, so the
 decay is the animator's damping ratio) and implicit in the damper.
+
+This module prepares the kinematic data of a batch (per-sample target frames, their angular
+velocities, pivot accelerations and the initial states, vectorised over bones one tree level
+at a time) and hands the substep loop to ``kernel.py``. Passive bones (the same keys at every
+sample, as hair or tail chains usually are) get their local frames computed once: identical
+inputs give identical outputs, so this changes no bit.
 """
 
 from __future__ import annotations
@@ -80,6 +86,9 @@ class KDPose:
     local_rotation: np.ndarray
 
 
+_CONSTANT_CHECK_MIN = 16384  # samples x bones from which passive bones are computed once
+
+
 def _constant_bones(samples: np.ndarray) -> np.ndarray:
     """Mask of bones whose samples ``[P, J, B, k]`` are bitwise the same at every (P, J):
     compared as bit patterns, so -0.0 and 0.0 differ."""
@@ -94,6 +103,21 @@ def _expand(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     out = np.empty(shape)
     out[...] = a
     return out
+
+
+def _head_offsets(rest_offset: np.ndarray, rest_q: np.ndarray, local_t: np.ndarray
+                  ) -> np.ndarray:
+    """Heads in the parents' frames, ``rest_offset + rest_q v`` for the keyed locations
+    ``v [3, T, b]``.
+
+    Without location keys (every ``v`` is +-0) the rotated vector is +-0 too, and adding it
+    leaves a rest offset bit for bit unchanged unless the offset has a -0.0 component: then the
+    rotation is skipped (most rigs have no location keys but the root's).
+    """
+    base = rest_offset.T[:, None, :]
+    if not local_t.any() and not np.signbit(rest_offset[rest_offset == 0.0]).any():
+        return _expand(base, local_t.shape)
+    return _expand(base, local_t.shape) + qrot(rest_q, local_t)
 
 
 def recommended_window(frequency: float, damping_ratio: float) -> float:
@@ -145,7 +169,7 @@ class KDSimulator:
             c_theta=(dt * k * inv)[order],
             c_target=(dt * c * inv)[order],
             c_force=(dt * inv)[order],
-            c_pivot=1.5 / np.where(rig.length[dyn] > 0, rig.length[dyn], 1.0)[order],
+            c_pivot=1.5 / rig.rod_length[dyn][order],
             gravity=(g[:, None] * rig.gravity_factor[dyn][None, :])[:, order],
             dt=dt,
         )
@@ -170,6 +194,10 @@ class KDSimulator:
         self._frame_deps = [
             np.flatnonzero(self._ancestor_closure(dyn[d:d + 1])) if self._drivers[d][0] < 0
             else np.array(self._drivers[d][1]) for d in order]
+        self._local_groups = ([self._world_list] if self._root_driven.size else []) + [
+            bones for _, bones in self._path_steps]
+        self._local_all = (np.concatenate(self._local_groups) if self._local_groups
+                           else np.zeros(0, dtype=int))
         self._fk_all = self._fk_plan(needed, self._frame_col)
         self._fk_world = self._fk_plan(self._world_bones, self._world_col)
         self._pose_plan = self._final_plan()
@@ -281,7 +309,11 @@ class KDSimulator:
         if n == 0 or self._dyn.size == 0:
             state = None
         else:
-            const = _constant_bones(rot) & _constant_bones(samples.location)
+            # Passive bones only matter for big batches; for small ones the check costs more.
+            if local_q[0].size > _CONSTANT_CHECK_MIN:
+                const = _constant_bones(rot) & _constant_bones(samples.location)
+            else:
+                const = np.zeros(self.rig.bone_count, dtype=bool)
             state = self._simulate(local_q, local_t, const, flat, inverse, j_count, variants, n,
                                    dt)
         return self._final_pose(local_q, local_t, flat[:, -1], state, times)
@@ -405,10 +437,9 @@ class KDSimulator:
         rooted = self._root_driven.size
         frame_q = np.empty((4, count, d_count))
         rooted_p = np.empty((3, count, 0))
-        groups = []
+        groups = self._group_frames(local_q, local_t, const)
         if rooted:
-            off, bone_q = self._local_frames(local_q, local_t, self._world_list, const, full=True)
-            groups.append((self._world_list, off, bone_q))
+            _, off, bone_q = groups[0]
             world_q, world_p = self._compose(off, bone_q, self._fk_world)
             frame_q[:, :, :rooted] = world_q.take(self._rooted_cols, axis=2)
             rooted_p = world_p.take(self._rooted_cols, axis=2)
@@ -416,9 +447,8 @@ class KDSimulator:
             return frame_q, None, rooted_p, groups
         # Dynamic drivers: compose the keyed bones from below the driver down to the bone.
         t = q = None
-        for members, path_bones in self._path_steps:
-            off, bone_q = self._local_frames(local_q, local_t, path_bones, const)
-            groups.append((path_bones, off, bone_q))
+        for (members, _), (_, off, bone_q) in zip(self._path_steps, groups[1 if rooted else 0:],
+                                                  strict=True):
             if t is None:
                 t, q = off.copy(), bone_q.copy()  # composed in place below; groups keep these
             else:
@@ -432,6 +462,26 @@ class KDSimulator:
         frame_t = np.zeros((3, count, d_count))
         frame_t[:, :, rooted:] = t
         return frame_q, frame_t, rooted_p, groups
+
+    def _group_frames(
+        self, local_q: np.ndarray, local_t: np.ndarray, const: np.ndarray
+    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Local frames (bones, offsets, rotations) of the world group (if any) and of each
+        path step. Without passive bones they are one computation (fewer numpy calls)."""
+        groups = self._local_groups
+        every = self._local_all
+        if const[every].any():
+            return [(bones, *self._local_frames(local_q, local_t, bones, const,
+                                                full=k == 0 and self._root_driven.size > 0))
+                    for k, bones in enumerate(groups)]
+        off, bone_q = self._bone_frames(local_q.take(every, axis=2),
+                                        local_t.take(every, axis=2), every)
+        out, start = [], 0
+        for bones in groups:
+            cols = slice(start, start + bones.size)
+            out.append((bones, off[:, :, cols], bone_q[:, :, cols]))
+            start += bones.size
+        return out
 
     def _local_frames(
         self, local_q: np.ndarray, local_t: np.ndarray, bones: np.ndarray, const: np.ndarray,
@@ -470,7 +520,7 @@ class KDSimulator:
         """Head offsets and rotations of ``bones`` in their parents' frames from their keys."""
         rig = self.rig
         rest_q = _expand(rig.rest_rotation[bones].T[:, None, :], local_q.shape)
-        off = _expand(rig.rest_offset[bones].T[:, None, :], local_t.shape) + qrot(rest_q, local_t)
+        off = _head_offsets(rig.rest_offset[bones], rest_q, local_t)
         return off, qmul(rest_q, local_q)
 
     def _compose(
@@ -509,7 +559,7 @@ class KDSimulator:
         lq = local_q.take(sample, axis=1)
         rest_all = _expand(rig.rest_rotation.T[:, None, :], lq.shape)
         lt = local_t.take(sample, axis=1)
-        off = _expand(rig.rest_offset.T[:, None, :], lt.shape) + qrot(rest_all, lt)
+        off = _head_offsets(rig.rest_offset, rest_all, lt)
         for depth, (bones, parents, dyn_at, dyn_bones, dyn_cols, kin_at, kin_bones) in (
                 enumerate(self._pose_plan)):
             rest_q = rest_all.take(bones, axis=2)

@@ -17,8 +17,9 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
 
 def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: float,
                     window: int, width: float) -> None:
-    """Mark ``chain`` dynamic, constrain ``bone``'s tail to its keyed position, solve, bake,
-    and check the baked motion through Blender's own evaluation."""
+    """Mark the arm ``chain`` dynamic (the hand ``bone`` follows its keys on it), constrain the
+    hand's tail to its keyed position, solve, bake, and check the baked motion through
+    Blender's own evaluation."""
     scene = bpy.context.scene
     scene.frame_set(frame)
     keyed = world_tail(obj, bone)
@@ -29,6 +30,7 @@ def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: flo
         pb.ikd.damping_ratio = 0.5
         pb.ikd.gravity_factor = 0.0
     obj.ikd.window = window
+    obj.ikd.tolerance = 1e-5
     bpy.context.view_layer.objects.active = obj
     source = obj.animation_data.action
     assert bpy.ops.ikd.bake() == {"FINISHED"}
@@ -39,13 +41,12 @@ def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: flo
     scale = obj.matrix_world.to_scale()[0]
     assert miss > 1e-3 * scale, "the dynamics must move the hand visibly"
     item = obj.ikd.constraints.add()
-    item.bone, item.frame, item.width, item.chain_length = bone, float(frame), width, 2
+    item.bone, item.frame, item.width, item.chain_length = bone, float(frame), width, 3
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     assert item.status == "CONVERGED"
     assert bpy.ops.ikd.bake() == {"FINISHED"}
     assign_action(obj, bpy.data.actions[source.name + ".KD"])
     scene.frame_set(frame)
-    assert np.linalg.norm(world_tail(obj, bone) - keyed) < 1e-4 * max(1.0, miss * 10)
     assert np.linalg.norm(world_tail(obj, bone) - keyed) < 1e-4
 
 
@@ -57,8 +58,8 @@ def test_gltf_robot_punch(ikd):
     assign_action(obj, punch)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = (int(f) for f in punch.frame_range)
-    solve_and_check(obj, "Palm2.R", 10, ["UpperArm.R", "LowerArm.R", "Palm2.R"],
-                    frequency=4.0, window=8, width=6.0)
+    solve_and_check(obj, "Palm2.R", 10, ["UpperArm.R", "LowerArm.R"], frequency=4.0,
+                    window=5, width=6.0)
 
 
 def test_cmu_walk(ikd):
@@ -69,5 +70,5 @@ def test_cmu_walk(ikd):
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 200, 420
-    solve_and_check(obj, "rhand", 320, ["RightShoulder", "RightElbow", "RightWrist", "rhand"],
-                    frequency=3.0, window=40, width=24.0)
+    solve_and_check(obj, "rhand", 320, ["RightShoulder", "RightElbow"], frequency=3.0,
+                    window=40, width=24.0)

@@ -234,3 +234,24 @@ def test_nan_keys_are_refused():
     sim = KDSimulator(scene.rig, KDSettings(0.2))
     with pytest.raises(RigError, match="NaN"):
         sim.evaluate(FunctionTrajectory(3, bad), [0.5])
+
+
+def test_rod_length_sets_the_inertia_not_the_tail():
+    """A bone with a token length but a long limb (glTF) swings like the limb."""
+    def hanging(rod: float) -> tuple[float, float]:
+        rig = Rig(names=("Bone",), parents=np.array([-1]),
+                  rest_rotation=np.array([[1.0, 0.0, 0.0, 0.0]]), rest_offset=np.zeros((1, 3)),
+                  length=np.array([0.01]), rod_length=np.array([rod]),
+                  dynamic=np.array([True]), keyed=np.array([True]), frequency=3.0,
+                  damping_ratio=1.0, gravity_factor=1.0)
+        traj = FunctionTrajectory(1, lambda t: PoseSamples(
+            np.tile([1.0, 0.0, 0.0, 0.0], (*t.shape, 1, 1)), np.zeros((*t.shape, 1, 3))))
+        pose = KDSimulator(rig, KDSettings(3.0)).evaluate(traj, [5.0])
+        sag = float(quat_angle_between(pose.local_rotation[0, 0], [1.0, 0.0, 0.0, 0.0]))
+        return sag, float(np.linalg.norm(pose.tail[0, 0] - pose.head[0, 0]))
+
+    short_sag, short_tail = hanging(0.2)
+    long_sag, long_tail = hanging(0.4)
+    # Gravity torque over rod inertia goes like 1 / l: twice the rod, about half the sag.
+    assert long_sag == pytest.approx(short_sag / 2.0, rel=0.1)
+    assert short_tail == pytest.approx(0.01) and long_tail == pytest.approx(0.01)
