@@ -22,7 +22,10 @@ inputs give identical outputs, so this changes no bit.
 from __future__ import annotations
 
 import math
+import os
+import threading
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +48,9 @@ from .trajectory import PoseSamples, Trajectory
 
 # Highest spring rate per substep (w0 * dt) the integrator is trusted with.
 MAX_STIFFNESS_PER_SUBSTEP = 1.0
+
+# Batches at least this long are split over threads.
+PARALLEL_MIN_TIMES = 64
 
 VariantSampler = Callable[[np.ndarray], PoseSamples]
 """times [J] -> PoseSamples with rotation [P, J, B, 4] and location [P, J, B, 3]."""
@@ -133,6 +139,7 @@ class KDSimulator:
         self.rig = rig
         self.settings = settings
         self.simulations_run = 0
+        self._count_lock = threading.Lock()
         dyn = np.flatnonzero(rig.dynamic)
         w0 = 2.0 * math.pi * rig.frequency[dyn]
         if settings.substeps and dyn.size:
@@ -274,15 +281,39 @@ class KDSimulator:
 
     # ---- public API ----
 
-    def evaluate(self, trajectory: Trajectory, times: np.ndarray) -> KDPose:
-        """KD pose at every time in ``times`` (seconds)."""
+    def evaluate(self, trajectory: Trajectory, times: np.ndarray,
+                 workers: int | None = None) -> KDPose:
+        """KD pose at every time in ``times`` (seconds).
+
+        Long batches are split over ``workers`` threads (default: one per core, two at most):
+        numpy releases the GIL in its loops, and every window is independent, so the result is
+        bitwise the same as one batch. The keys are sampled once, in the calling thread.
+        """
         times = np.atleast_1d(np.asarray(times, dtype=float))
+        if workers is None:
+            workers = min(2, os.cpu_count() or 1) if len(times) >= PARALLEL_MIN_TIMES else 1
+        workers = max(1, min(workers, len(times)))
+        if workers == 1:
 
-        def sampler(t: np.ndarray) -> PoseSamples:
-            s = trajectory.sample(t)
-            return PoseSamples(s.rotation[None], s.location[None])
+            def sampler(t: np.ndarray) -> PoseSamples:
+                s = trajectory.sample(t)
+                return PoseSamples(s.rotation[None], s.location[None])
 
-        return self.evaluate_variants(sampler, np.zeros(len(times), dtype=int), times)
+            return self.evaluate_variants(sampler, np.zeros(len(times), dtype=int), times)
+        n, dt = self.settings.substeps, self.settings.dt
+        needed = np.unique(self._window_times(times, n, dt))
+        samples = trajectory.sample(needed)
+
+        def cached(t: np.ndarray) -> PoseSamples:
+            idx = np.searchsorted(needed, t)
+            return PoseSamples(samples.rotation[idx][None], samples.location[idx][None])
+
+        chunks = np.array_split(np.arange(len(times)), workers)
+        with ThreadPoolExecutor(workers) as pool:
+            parts = list(pool.map(lambda c: self.evaluate_variants(
+                cached, np.zeros(len(c), dtype=int), times[c]), chunks))
+        return KDPose(times, *(np.concatenate([getattr(p, name) for p in parts])
+                               for name in ("rotation", "head", "tail", "local_rotation")))
 
     def evaluate_variants(
         self, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray
@@ -305,7 +336,8 @@ class KDSimulator:
         local_q = qnormalize(to_cm(rot.reshape(variants * j_count, -1, 4)))
         local_t = to_cm(np.asarray(samples.location, float).reshape(variants * j_count, -1, 3))
         flat = variant[:, None] * j_count + inverse
-        self.simulations_run += len(times)
+        with self._count_lock:
+            self.simulations_run += len(times)
         if n == 0 or self._dyn.size == 0:
             state = None
         else:

@@ -114,6 +114,9 @@ def test_history_free_any_order_is_bitwise_identical():
     shuffled = sim.evaluate(scene.trajectory, times[order])
     np.testing.assert_array_equal(shuffled.tail, sequential.tail[order])
     np.testing.assert_array_equal(shuffled.local_rotation, sequential.local_rotation[order])
+    threaded = sim.evaluate(scene.trajectory, times[order], workers=2)
+    np.testing.assert_array_equal(threaded.tail, shuffled.tail)
+    np.testing.assert_array_equal(threaded.local_rotation, shuffled.local_rotation)
     for k in (0, 12, 36, 5):
         one = sim.evaluate(scene.trajectory, times[k:k + 1])
         np.testing.assert_array_equal(one.tail[0], sequential.tail[k])
