@@ -15,6 +15,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .rotations import qmul, to_aos
+
 FloatArray = NDArray[np.float64]
 
 ROTATION_MODES: tuple[str, ...] = (
@@ -177,11 +179,16 @@ def _nearest_turn(angle: FloatArray, ref: FloatArray) -> FloatArray:
 
 
 def _euler_to_quat(mode: str, eul: FloatArray) -> FloatArray:
+    """``Rk Rj Ri`` as quaternions; component-major products (contiguous, for long arrays)."""
     i, j, k, _ = _euler_axes(mode)
-    qi = _axis_quat(i, eul[..., i])
-    qj = _axis_quat(j, eul[..., j])
-    qk = _axis_quat(k, eul[..., k])
-    return _qmul(qk, _qmul(qj, qi))
+    parts = []
+    for axis in (i, j, k):
+        half = 0.5 * eul[..., axis]
+        q = np.zeros((4, *half.shape))
+        q[0] = np.cos(half)
+        q[axis + 1] = np.sin(half)
+        parts.append(q)
+    return to_aos(qmul(parts[2], qmul(parts[1], parts[0])))
 
 
 def _axis_angle_to_quat(values: FloatArray) -> FloatArray:
