@@ -69,6 +69,9 @@ def target_grid() -> None:
           " '*' = not met (UNREACHABLE)")
     print(f"{'dz/dx':>8} " + " ".join(f"{dx * 100:>+9.0f}" for dx in offsets))
     worst_reachable = 0.0
+    shoulder = scene.rig.to_world(scene.rig.rest_offset[0])
+    reach = float(np.sum(scene.rig.length))
+    missed = []
     for dz in offsets[::-1]:
         cells = []
         for dx in offsets:
@@ -82,8 +85,12 @@ def target_grid() -> None:
                 cells.append(f"{error * 100:>9.1e}")
             else:
                 cells.append(f"{error * 100:>8.1e}*")
+                missed.append(np.linalg.norm(target - shoulder) / reach)
         print(f"{dz * 100:>+8.0f} " + " ".join(cells))
     print(f"worst converged error: {worst_reachable * 100:.1e} cm")
+    if missed:
+        print(f"targets not met lie at {min(missed):.3f} to {max(missed):.3f} of the arm's full"
+              " reach from the shoulder (the straight-arm edge of the workspace)")
 
 
 def solve_times() -> None:
