@@ -21,7 +21,7 @@ from ..ikd_addon.fcurves import FCurveKeys, with_offset
 from ..ikd_addon.rotations import quat_from_rotvec, quat_multiply
 from . import channels
 from .fcurve_io import read_keys, write_keys
-from .scene_data import ActionTrajectory, IKDError
+from .scene_data import ActionTrajectory, IKDError, read_trajectory
 
 ORIGINAL_SUFFIX = ".IKD_original"
 _SLOPE_STEP = 1e-3  # frames
@@ -93,6 +93,28 @@ def corrected_keys(trajectory: ActionTrajectory, correction: Correction
 
 def written_channels(action: bpy.types.Action) -> list[tuple[str, int, bool]]:
     return [tuple(x) for x in json.loads(action.ikd.written or "[]")]
+
+
+def animator_trajectory(obj: bpy.types.Object, action: bpy.types.Action) -> ActionTrajectory:
+    """The animator's motion: the action as it is now, with IKD's channels as they were.
+
+    Edits made after a solve on other channels count; channels IKD wrote are read from the kept
+    original (a channel IKD created held the constant its boundary keys carry).
+    """
+    trajectory = read_trajectory(obj, action)
+    original = action.ikd.original
+    if original is None:
+        return trajectory
+    replaced = {}
+    for path, index, created in written_channels(action):
+        source = None if created else channels.find_fcurve(original, obj, path, index)
+        if source is not None:
+            replaced[(path, index)] = read_keys(source)
+            continue
+        current = channels.find_fcurve(action, obj, path, index)
+        points = current.keyframe_points if current is not None else []
+        replaced[(path, index)] = FCurveKeys.empty(points[0].co[1] if len(points) else 0.0)
+    return trajectory.with_keys(replaced)
 
 
 def ensure_original(action: bpy.types.Action) -> bpy.types.Action:

@@ -144,7 +144,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     if not channels.action_editable(action):
         raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
     base_action = action.ikd.original or action
-    trajectory = read_trajectory(obj, base_action)
+    trajectory = keys.animator_trajectory(obj, action)
     fps = trajectory.fps
     items, cons = core_constraints(obj, scene, base_action, fps)
     sim = simulator(obj, trajectory)

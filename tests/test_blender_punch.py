@@ -224,3 +224,34 @@ def test_sidebar_panels_and_list_are_registered(punch):
         assert hasattr(bpy.ops.ikd, op)
     tooltip = punch[0].ikd.bl_rna.properties["window"].description
     assert "3 / (damping" in tooltip
+
+
+def test_resolve_uses_edits_made_after_the_last_solve(punch):
+    """A key edited on a channel IKD did not write is part of the next solve."""
+    obj, _, _ = punch
+    from ikd.operators import channels
+
+    item = add_constraint(obj, None, width=6.0, kind="POSE", bone="Forearm", chain=0)
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    action = obj.animation_data.action
+    fc = channels.find_fcurve(action, obj, 'pose.bones["UpperArm"].rotation_quaternion', 1)
+    key = next(k for k in fc.keyframe_points if k.co[0] == 12)
+    key.co[1] += 0.15
+    key.handle_left[1] += 0.15
+    key.handle_right[1] += 0.15
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    assert item.status == "CONVERGED"
+    assert fc.keyframe_points[[k.co[0] for k in fc.keyframe_points].index(12)].co[1] == key.co[1]
+    # The baked KD forearm meets its keyed rotation at the frame, with the edited upper arm.
+    source = action
+    assert bpy.ops.ikd.bake() == {"FINISHED"}
+    baked = bpy.data.actions[source.name + ".KD"]
+    from mathutils import Quaternion
+
+    def forearm(act) -> Quaternion:
+        return Quaternion([channels.find_fcurve(
+            act, obj, 'pose.bones["Forearm"].rotation_quaternion', i).evaluate(CONTACT)
+            for i in range(4)])
+
+    keyed = forearm(source.ikd.original)
+    assert keyed.rotation_difference(forearm(baked)).angle < 2e-4
