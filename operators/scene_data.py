@@ -145,9 +145,8 @@ def ordered_bones(obj: bpy.types.Object) -> list[bpy.types.Bone]:
     return out
 
 
-def _curve(action: bpy.types.Action | None, obj: bpy.types.Object, channel: Channel,
-           default: float, use_blender: bool) -> ChannelCurve:
-    fcurve = channels.find_fcurve(action, obj, channel.data_path, channel.index) if action else None
+def _curve(curves: dict, channel: Channel, default: float, use_blender: bool) -> ChannelCurve:
+    fcurve = curves.get((channel.data_path, channel.index))
     if fcurve is None or len(fcurve.keyframe_points) == 0:
         return ChannelCurve(channel, FCurveKeys.empty(default), None)
     keys = read_keys(fcurve, default)
@@ -161,12 +160,15 @@ def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
                     use_blender: bool = False) -> ActionTrajectory:
     """Kinematic trajectory of every bone of ``obj`` from ``action`` (bulk key reads)."""
     fps = scene_fps(bpy.context.scene)
+    collection = channels.fcurve_collection(action, obj) if action is not None else None
+    # One pass over the curves: looking each channel up with find() is linear per call.
+    curves = {(fc.data_path, fc.array_index): fc for fc in collection or []}
     bones = []
     for bone in ordered_bones(obj):
         pb = obj.pose.bones[bone.name]
-        rot = [_curve(action, obj, ch, channels.current_value(pb, ch), use_blender)
+        rot = [_curve(curves, ch, channels.current_value(pb, ch), use_blender)
                for ch in channels.rotation_channels(pb)]
-        loc = [_curve(action, obj, ch, channels.current_value(pb, ch), use_blender)
+        loc = [_curve(curves, ch, channels.current_value(pb, ch), use_blender)
                for ch in channels.location_channels(pb)]
         bones.append(BoneCurves(bone.name, pb.rotation_mode, rot, loc))
     return ActionTrajectory(bones, fps)
