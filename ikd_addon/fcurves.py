@@ -217,9 +217,14 @@ class FCurveKeys:
     @classmethod
     def empty(cls, value: float = 0.0, extrapolation: str = "CONSTANT") -> FCurveKeys:
         """A curve without keys that stands for a channel with the constant ``value``."""
+        if extrapolation not in EXTRAPOLATIONS:
+            raise ValueError(f"extrapolation must be one of {EXTRAPOLATIONS}")
         z2 = np.zeros((0, 2))
         z = np.zeros(0)
-        return cls(z2, z2, z2, z, z, z, z, z, z, z, z, extrapolation, value)
+        codes = np.zeros(0, dtype=np.int8)
+        return cls.unchecked(z2, z2.copy(), z2.copy(), codes, codes.copy(), z, z.copy(),
+                             z.copy(), codes.copy(), codes.copy(), codes.copy(), extrapolation,
+                             float(value))
 
     constant = empty
 

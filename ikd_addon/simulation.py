@@ -287,7 +287,8 @@ class KDSimulator:
 
         Long batches are split over ``workers`` threads (default: one per core, two at most):
         numpy releases the GIL in its loops, and every window is independent, so the result is
-        bitwise the same as one batch. The keys are sampled once, in the calling thread.
+        bitwise the same as one batch. The keys are sampled in the calling thread, once, unless
+        the trajectory says it is ``thread_safe`` (sampling every time by itself, in numpy).
         """
         times = np.atleast_1d(np.asarray(times, dtype=float))
         if workers is None:
@@ -300,13 +301,19 @@ class KDSimulator:
                 return PoseSamples(s.rotation[None], s.location[None])
 
             return self.evaluate_variants(sampler, np.zeros(len(times), dtype=int), times)
-        n, dt = self.settings.substeps, self.settings.dt
-        needed = np.unique(self._window_times(times, n, dt))
-        samples = trajectory.sample(needed)
+        if getattr(trajectory, "thread_safe", False):
 
-        def cached(t: np.ndarray) -> PoseSamples:
-            idx = np.searchsorted(needed, t)
-            return PoseSamples(samples.rotation[idx][None], samples.location[idx][None])
+            def cached(t: np.ndarray) -> PoseSamples:
+                s = trajectory.sample(t)
+                return PoseSamples(s.rotation[None], s.location[None])
+        else:
+            n, dt = self.settings.substeps, self.settings.dt
+            needed = np.unique(self._window_times(times, n, dt))
+            samples = trajectory.sample(needed)
+
+            def cached(t: np.ndarray) -> PoseSamples:
+                idx = np.searchsorted(needed, t)
+                return PoseSamples(samples.rotation[idx][None], samples.location[idx][None])
 
         chunks = np.array_split(np.arange(len(times)), workers)
         with ThreadPoolExecutor(workers) as pool:

@@ -6,9 +6,8 @@ import bpy
 import numpy as np
 
 from ..ikd_addon import rotation_modes
-from ..ikd_addon.fcurves import FCurveKeys
 from . import channels
-from .fcurve_io import write_keys
+from .fcurve_io import write_samples
 from .kd_pose import kd_frames
 from .scene_data import IKDError
 from .solving import animated_action
@@ -42,8 +41,7 @@ def bake_armature(obj: bpy.types.Object, scene: bpy.types.Scene, name: str = "",
             fcurve = curves.find(ch.data_path, index=ch.index)
             if fcurve is None:
                 fcurve = curves.new(ch.data_path, index=ch.index, group_name=bone)
-            write_keys(fcurve, FCurveKeys.from_points(frames, values[:, ch.index],
-                                                      interpolation="LINEAR"))
+            write_samples(fcurve, frames, values[:, ch.index])
         assert rotation_modes.channel_count(mode) == values.shape[1]
     if assign:
         obj.animation_data.action = baked

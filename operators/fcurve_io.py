@@ -14,7 +14,7 @@ from typing import Protocol
 
 import numpy as np
 
-from ..ikd_addon.fcurves import FCurveKeys, evaluate_many
+from ..ikd_addon.fcurves import HANDLE_TYPES, INTERPOLATIONS, FCurveKeys, evaluate_many
 
 _FLOAT2 = ("co", "handle_left", "handle_right")
 _FLOAT1 = ("back", "amplitude", "period")
@@ -87,6 +87,33 @@ def write_keys(fcurve, keys: FCurveKeys) -> None:
             kp.foreach_set(name, np.ascontiguousarray(getattr(keys, name), dtype=np.float32))
         for name in _ENUMS:
             kp.foreach_set(name, np.ascontiguousarray(getattr(keys, name), dtype=np.int32))
+
+
+def write_samples(fcurve, frames: np.ndarray, values: np.ndarray) -> None:
+    """Replace the curve's keys with linear keys at ``frames`` (a bake: one key per frame).
+
+    Only what linear keys need is written (frames, values, interpolation and handles a third
+    of the way to the neighbours, FREE), which is a third of the bulk calls of ``write_keys``.
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    values = np.asarray(values, dtype=np.float64)
+    n = len(frames)
+    if fcurve.extrapolation != "CONSTANT":
+        fcurve.extrapolation = "CONSTANT"
+    kp = fcurve.keyframe_points
+    if len(kp) != n:
+        kp.clear()
+        kp.add(n)
+    gap = np.diff(frames) / 3.0
+    left = np.stack((frames - np.concatenate(([gap[0] if n > 1 else 1.0], gap)), values), -1)
+    right = np.stack((frames + np.concatenate((gap, [gap[-1] if n > 1 else 1.0])), values), -1)
+    kp.foreach_set("co", np.stack((frames, values), -1).astype(np.float32).ravel())
+    kp.foreach_set("handle_left", left.astype(np.float32).ravel())
+    kp.foreach_set("handle_right", right.astype(np.float32).ravel())
+    kp.foreach_set("interpolation", np.full(n, INTERPOLATIONS["LINEAR"], np.int32))
+    free = np.full(n, HANDLE_TYPES["FREE"], np.int32)
+    kp.foreach_set("handle_left_type", free)
+    kp.foreach_set("handle_right_type", free)
 
 
 class EvaluableChannel(Protocol):

@@ -71,6 +71,12 @@ class ActionTrajectory:
     def bone_count(self) -> int:
         return len(self.bones)
 
+    @property
+    def thread_safe(self) -> bool:
+        """Sampling runs in numpy only (no curve is evaluated through Blender's API)."""
+        return not any(c.use_blender and c.fcurve is not None
+                       for bone in self.bones for c in (*bone.rotation, *bone.location))
+
     def sample(self, times: np.ndarray) -> PoseSamples:
         """Keyed local poses at ``times`` (seconds): all channels in one model evaluation."""
         frames = np.asarray(times, float) * self.fps

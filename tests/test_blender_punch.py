@@ -255,3 +255,17 @@ def test_resolve_uses_edits_made_after_the_last_solve(punch):
 
     keyed = forearm(source.ikd.original)
     assert keyed.rotation_difference(forearm(baked)).angle < 2e-4
+
+
+def test_threaded_evaluation_of_an_action_is_bitwise_identical(punch):
+    obj, _, _ = punch
+    from ikd.operators import scene_data, solving
+
+    trajectory = scene_data.read_trajectory(obj, obj.animation_data.action)
+    assert trajectory.thread_safe
+    sim = solving.simulator(obj, trajectory)
+    times = np.arange(0, 37) / trajectory.fps
+    one = sim.evaluate(trajectory, times, workers=1)
+    two = sim.evaluate(trajectory, times, workers=2)
+    np.testing.assert_array_equal(one.local_rotation, two.local_rotation)
+    np.testing.assert_array_equal(one.tail, two.tail)
