@@ -228,36 +228,9 @@ def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
     return to_aos(qlog(to_cm(q)))
 
 
-def quat_normalize(q: np.ndarray) -> np.ndarray:
-    """Normalise AoS quaternions."""
-    q = np.asarray(q, float)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
-
-
-def quat_from_axis_angle(axis: np.ndarray, angle: np.ndarray | float) -> np.ndarray:
-    """AoS unit quaternion rotating by ``angle`` about ``axis``."""
-    axis = np.asarray(axis, float)
-    axis = axis / np.linalg.norm(axis, axis=-1, keepdims=True)
-    return quat_from_rotvec(axis * np.asarray(angle, float)[..., None])
-
-
 def quat_angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Rotation angle (radians) of ``a * conj(b)`` for AoS unit quaternions."""
     return np.linalg.norm(quat_to_rotvec(quat_multiply(a, quat_conjugate(b))), axis=-1)
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """AoS unit quaternions to 3x3 rotation matrices ``[..., 3, 3]``."""
-    q = np.asarray(q, float)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        (
-            np.stack((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)), -1),
-            np.stack((2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)), -1),
-            np.stack((2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)), -1),
-        ),
-        -2,
-    )
 
 
 def matrix_to_quat(m: np.ndarray) -> np.ndarray:

@@ -85,18 +85,3 @@ class SampledTrajectory:
         rot = spline(self.rotation)
         rot /= np.linalg.norm(rot, axis=-1, keepdims=True)
         return PoseSamples(rot, spline(self.location))
-
-
-def constant_trajectory(rotation: np.ndarray, location: np.ndarray) -> FunctionTrajectory:
-    """A held pose: ``rotation [B, 4]`` and ``location [B, 3]`` at every time."""
-    rotation = np.asarray(rotation, float)
-    location = np.asarray(location, float)
-
-    def function(times: np.ndarray) -> PoseSamples:
-        shape = times.shape
-        return PoseSamples(
-            np.broadcast_to(rotation, (*shape, *rotation.shape)).copy(),
-            np.broadcast_to(location, (*shape, *location.shape)).copy(),
-        )
-
-    return FunctionTrajectory(rotation.shape[0], function)

@@ -7,7 +7,6 @@ model cannot represent (modifiers) fall back to ``FCurve.evaluate``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import bpy
@@ -217,16 +216,3 @@ def rod_length(bone: bpy.types.Bone) -> float:
     head = bone.head_local
     reach = [(child.head_local - head).length for child in bone.children]
     return max([bone.length, *reach])
-
-
-def window_seconds(obj: bpy.types.Object, fps: float) -> float:
-    return obj.ikd.window / fps
-
-
-def frame_to_time(frame: float, fps: float) -> float:
-    return frame / fps
-
-
-def check_finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise IKDError(f"{name} is not a finite number")
