@@ -36,7 +36,7 @@ class IKD_OT_solve(_ArmatureOperator, bpy.types.Operator):
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         preview.invalidate()
-        level = "INFO" if outcome.report.status == "CONVERGED" else "WARNING"
+        level = "INFO" if outcome.status == "CONVERGED" else "WARNING"
         self.report({level}, outcome.summary())
         return {"FINISHED"}
 

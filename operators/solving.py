@@ -38,10 +38,11 @@ class SolveOutcome:
     reread_errors: np.ndarray
     seconds: float
     channels_written: int
+    status: str = "NONE"
 
     def summary(self) -> str:
         worst = float(np.max(self.reread_errors)) if self.reread_errors.size else 0.0
-        return (f"IKD {self.report.status.lower()}: {len(self.errors)} constraint(s), "
+        return (f"IKD {self.status.lower()}: {len(self.errors)} constraint(s), "
                 f"{self.report.iterations} iteration(s), max error {worst * 1e3:.4f} mm "
                 f"(re-read from the keys), {self.seconds * 1e3:.0f} ms")
 
@@ -154,7 +155,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     except (ConstraintError, RigError) as exc:
         raise IKDError(str(exc)) from None
     if report.status == "FAILED":
-        _fill(items, report, np.array([r.error for r in report.results]))
+        _fill(items, report, np.array([r.error for r in report.results]), settings)
         raise IKDError(f"IKD solve failed: {report.message}; the keys were left untouched")
 
     written: dict[bytes, dict] = {}
@@ -174,14 +175,23 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     reread = read_trajectory(obj, action, use_blender=True)
     reread_errors = constraint_errors(sim, reread, cons, report.targets, settings)
     report.correction = correction
-    _fill(items, report, reread_errors)
+    _fill(items, report, reread_errors, settings)
+    statuses = {item.status for item in items}
+    status = next((s for s in ("FAILED", "UNREACHABLE") if s in statuses), "CONVERGED")
     return SolveOutcome(report, errors, reread_errors, time.perf_counter() - started,
-                        len(new_keys))
+                        len(new_keys), status)
 
 
-def _fill(items: list, report: SolveReport, errors: np.ndarray) -> None:
+def _fill(items: list, report: SolveReport, errors: np.ndarray,
+          settings: SolverSettings) -> None:
+    """Results onto the constraint items. ``errors`` are the re-read ones, so a constraint only
+    shows CONVERGED if the keys as Blender plays them meet it."""
     for item, result, error in zip(items, report.results, errors, strict=True):
-        item.status = result.status
+        met = error <= settings.tolerance(item.kind) * (1.0 + 1e-6)
+        status = result.status
+        if status == "CONVERGED" and not met:
+            status = "UNREACHABLE"
+        item.status = status
         item.error = float(error)
         item.iterations = result.iterations
 

@@ -61,7 +61,8 @@ def armature_report(obj, outcome=None, baked=None, error: str = "") -> dict:
     if outcome is not None:
         report = outcome.report
         out["solve"] = {
-            "status": report.status,
+            "status": outcome.status,
+            "core_status": report.status,
             "iterations": report.iterations,
             "error_history": report.error_history,
             "core_seconds": report.time_seconds,

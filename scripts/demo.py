@@ -154,7 +154,7 @@ def main() -> None:
     images = pictures(output, frames, paths, target_pos, outcome.report.error_history)
     for path in (blend, output / "report.json", *images):
         print(f"wrote {path}")
-    if outcome.report.status != "CONVERGED" or baked_miss > 1e-4:
+    if outcome.status != "CONVERGED" or baked_miss > 1e-4:
         raise SystemExit("the demo solve did not meet its target")
 
 
