@@ -28,7 +28,8 @@ from .trajectory import PoseSamples, Trajectory
 log = logging.getLogger(__name__)
 
 STATUSES = ("NONE", "CONVERGED", "UNREACHABLE", "FAILED")
-_LINE_SEARCH = (0.5, 0.25)
+_LINE_SEARCH = (0.5,)
+_OVER_RELAXED = 1.2
 
 
 @dataclass(frozen=True)
@@ -449,15 +450,30 @@ def _solve_group(group: _Group, settings: SolverSettings,
         step *= settings.step_damping
         full = group.unknowns.cap(params + step, settings.max_amplitude)
         delta = full - params
-        candidates = [full] + [params + f * delta for f in _LINE_SEARCH]
-        batch = np.vstack([full, full + eps * np.eye(n), *candidates[1:]])
+        # With full steps, a slightly longer step rides along in the batch (narrow bells make
+        # the first steps fall short); with the paper's fixed damping, steps stay as asked.
+        longer = ([group.unknowns.cap(params + _OVER_RELAXED * delta, settings.max_amplitude)]
+                  if settings.step_damping >= 1.0 else [])
+        shorter = [params + f * delta for f in _LINE_SEARCH]
+        batch = np.vstack([full, full + eps * np.eye(n), *longer, *shorter])
         raw_b = group.residuals(batch)
         res_b = group.scaled(raw_b)
         costs = np.einsum("ij,ij->i", res_b, res_b)
         costs[~np.all(np.isfinite(res_b), axis=1)] = np.inf
-        pick = [0, n + 1, n + 2]
-        choice = next((k for k, row in enumerate(pick) if costs[row] < cost), None)
-        if choice is None:
+        # The full step (the probes around it give the next Jacobian exactly there), or the
+        # longer one when it at least halves the cost (its Jacobian is then the one taken a
+        # fifth of a step away); otherwise the first shorter step that lowers the cost.
+        points = {0: full}
+        rows = [0]
+        if longer:
+            points[n + 1] = longer[0]
+            rows = [n + 1, 0] if costs[n + 1] < 0.5 * costs[0] else [0, n + 1]
+        first_short = n + 1 + len(longer)
+        for k, x in enumerate(shorter):
+            points[first_short + k] = x
+            rows.append(first_short + k)
+        row = next((r for r in rows if costs[r] < cost), None)
+        if row is None:
             lam = lam * 10.0 if lam > 0 else 1e-4
             stalls += 1
             history.append(history[-1])
@@ -465,14 +481,13 @@ def _solve_group(group: _Group, settings: SolverSettings,
                 message = "no further progress"
                 break
             continue
-        row = pick[choice]
         new_cost = float(costs[row])
         improvement = (cost - new_cost) / max(cost, 1e-300)
-        params = candidates[choice]
+        params = points[row]
         res = res_b[row]
         errors = group.errors(raw_b)[row]
-        if choice == 0:
-            jac = (res_b[1:n + 1] - res[None]).T / eps
+        if row <= n + len(longer):
+            jac = (res_b[1:n + 1] - res_b[0][None]).T / eps
             lam = lam / 3.0 if lam > 1e-9 else 0.0
         else:
             lam = max(lam * 4.0, 1e-4)
