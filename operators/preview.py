@@ -112,6 +112,15 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
             return
 
 
+@persistent
+def on_data_reloaded(*_args: object) -> None:
+    """Undo, redo and file loads replace the data wholesale: forget every cached pose."""
+    invalidate()
+
+
+_RELOAD_HANDLERS = ("undo_post", "redo_post", "load_post")
+
+
 def on_toggle(obj: bpy.types.Object) -> None:
     """Called when ``live_preview`` changes: show the KD pose, or put the keyed pose back."""
     invalidate(obj.name)
@@ -127,11 +136,17 @@ def register() -> None:
         bpy.app.handlers.frame_change_post.append(on_frame_change)
     if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
         bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+    for name in _RELOAD_HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        if on_data_reloaded not in handlers:
+            handlers.append(on_data_reloaded)
 
 
 def unregister() -> None:
-    for handlers, fn in ((bpy.app.handlers.frame_change_post, on_frame_change),
-                         (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)):
+    pairs = [(bpy.app.handlers.frame_change_post, on_frame_change),
+             (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)]
+    pairs += [(getattr(bpy.app.handlers, name), on_data_reloaded) for name in _RELOAD_HANDLERS]
+    for handlers, fn in pairs:
         while fn in handlers:
             handlers.remove(fn)
     invalidate()

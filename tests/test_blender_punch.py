@@ -269,3 +269,17 @@ def test_threaded_evaluation_of_an_action_is_bitwise_identical(punch):
     two = sim.evaluate(trajectory, times, workers=2)
     np.testing.assert_array_equal(one.local_rotation, two.local_rotation)
     np.testing.assert_array_equal(one.tail, two.tail)
+
+
+def test_preview_cache_is_dropped_when_a_file_is_loaded(punch, tmp_path):
+    obj, _, _ = punch
+    from ikd.operators import preview
+
+    obj.ikd.live_preview = True
+    bpy.context.scene.frame_set(5)
+    assert preview._caches
+    path = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    assert not preview._caches
+    bpy.data.objects["PunchRig"].ikd.live_preview = False
