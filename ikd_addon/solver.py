@@ -306,6 +306,8 @@ def solve(
     for candidate in ("UNREACHABLE", "FAILED"):
         if candidate in statuses:
             status = candidate
+    log.info("IKD solve %s: %d constraint(s), %d iteration(s), %d window simulations",
+             status, len(constraints), iterations, sim.simulations_run - sims_before)
     return SolveReport(
         status=status,
         iterations=iterations,

@@ -33,6 +33,7 @@ class IKD_OT_solve(_ArmatureOperator, bpy.types.Operator):
         try:
             outcome = solve_armature(active_armature(context), context)
         except IKDError as exc:
+            log.info("ikd.solve refused: %s", exc)
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}
         preview.invalidate()

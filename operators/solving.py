@@ -172,6 +172,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
                                 settings)
     new_keys = keys_for(correction)
     keys.write_correction(action, obj, new_keys)
+    log.debug("IKD wrote %d channel(s) of '%s'", len(new_keys), action.name)
     reread = read_trajectory(obj, action, use_blender=True)
     reread_errors = constraint_errors(sim, reread, cons, report.targets, settings)
     report.correction = correction
