@@ -7,6 +7,7 @@ failed or refused solve leaves the file as it was.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 
@@ -16,7 +17,7 @@ import numpy as np
 from ..ikd_addon.constraints import Constraint, ConstraintError
 from ..ikd_addon.correction import Correction
 from ..ikd_addon.rig import RigError
-from ..ikd_addon.simulation import KDSettings, KDSimulator
+from ..ikd_addon.simulation import KDSettings, KDSimulator, recommended_window
 from ..ikd_addon.solver import SolveReport, SolverSettings, constraint_errors, refine, solve
 from . import channels, keys
 from .scene_data import (
@@ -24,6 +25,7 @@ from .scene_data import (
     IKDError,
     build_rig,
     read_trajectory,
+    scene_fps,
 )
 
 log = logging.getLogger(__name__)
@@ -59,6 +61,13 @@ def animated_action(obj: bpy.types.Object) -> bpy.types.Action:
     if anim is None or anim.action is None:
         raise IKDError(f"'{obj.name}' has no action to work on")
     return anim.action
+
+
+def recommended_window_frames(obj: bpy.types.Object, scene: bpy.types.Scene) -> int:
+    """Frames of window the loosest dynamic bone needs to keep the echo small."""
+    seconds = [recommended_window(pb.ikd.frequency, pb.ikd.damping_ratio)
+               for pb in obj.pose.bones if pb.ikd.dynamic]
+    return math.ceil(max(seconds, default=0.0) * scene_fps(scene) - 1e-9)
 
 
 def solver_settings(obj: bpy.types.Object) -> SolverSettings:

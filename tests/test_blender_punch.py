@@ -283,3 +283,12 @@ def test_preview_cache_is_dropped_when_a_file_is_loaded(punch, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(path))
     assert not preview._caches
     bpy.data.objects["PunchRig"].ikd.live_preview = False
+
+
+def test_window_advice_follows_the_loosest_bone(punch):
+    obj, _, _ = punch
+    from ikd.operators.solving import recommended_window_frames
+
+    assert recommended_window_frames(obj, bpy.context.scene) == 5  # 5 Hz, damping 0.5, 24 fps
+    obj.pose.bones["Hand"].ikd.frequency = 2.0
+    assert recommended_window_frames(obj, bpy.context.scene) == 12

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import bpy
 
+from ..operators.solving import recommended_window_frames
+
 
 def _armature(context: bpy.types.Context) -> bpy.types.Object | None:
     obj = context.active_object
@@ -73,10 +75,15 @@ class IKD_PT_solver(_IKDPanel, bpy.types.Panel):
     bl_options = {"DEFAULT_CLOSED"}
 
     def draw(self, context: bpy.types.Context) -> None:
-        settings = _armature(context).ikd
+        obj = _armature(context)
+        settings = obj.ikd
         col = self.layout.column()
         for name in ("window", "substep_hz", "tolerance", "max_iterations", "step_damping"):
             col.prop(settings, name)
+        needed = recommended_window_frames(obj, context.scene)
+        if needed > settings.window:
+            col.label(text=f"Window under {needed} frames: sudden key changes may echo",
+                      icon="ERROR")
 
 
 class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
