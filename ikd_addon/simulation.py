@@ -140,6 +140,7 @@ class KDSimulator:
         self.settings = settings
         self.simulations_run = 0
         self._count_lock = threading.Lock()
+        self._kinematic: KDSimulator | None = None
         dyn = np.flatnonzero(rig.dynamic)
         w0 = 2.0 * math.pi * rig.frequency[dyn]
         if settings.substeps and dyn.size:
@@ -280,6 +281,13 @@ class KDSimulator:
         return steps
 
     # ---- public API ----
+
+    def kinematic(self) -> KDSimulator:
+        """A simulator of the same rig with no window: the keyed pose (made once)."""
+        if self._kinematic is None:
+            self._kinematic = self if self.settings.window == 0.0 else KDSimulator(
+                self.rig, KDSettings(0.0))
+        return self._kinematic
 
     def evaluate(self, trajectory: Trajectory, times: np.ndarray,
                  workers: int | None = None) -> KDPose:

@@ -22,7 +22,7 @@ from .constraints import Constraint, ConstraintError
 from .correction import BellTerm, Correction, apply_variants
 from .rig import Rig
 from .rotations import quat_conjugate, quat_multiply, quat_to_rotvec
-from .simulation import KDSettings, KDSimulator
+from .simulation import KDSimulator
 from .trajectory import PoseSamples, Trajectory
 
 log = logging.getLogger(__name__)
@@ -236,7 +236,7 @@ def _groups(constraints: list[Constraint], window: float) -> list[list[int]]:
 def default_targets(sim: KDSimulator, trajectory: Trajectory,
                     constraints: list[Constraint]) -> list[np.ndarray]:
     """The targets the animator gets without setting one: the keyed tail / pose, zero speed."""
-    kin = KDSimulator(sim.rig, KDSettings(0.0))
+    kin = sim.kinematic()
     out = []
     for con in constraints:
         if con.target is not None:
