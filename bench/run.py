@@ -43,11 +43,12 @@ def punch_setup():
     return scene, sim
 
 
-def convergence_table() -> None:
+def convergence_table(dampings: tuple[float, ...] = (1.0, 0.8)) -> None:
+    """The paper's table: iterations and error per iteration for each width and damping."""
     scene, sim = punch_setup()
     print("\n## Punch convergence (3-bone arm, one LOCATION constraint, error in cm)")
     print(f"{'damping':>8} {'width':>5} {'iters':>5} {'status':>11}  error per iteration (cm)")
-    for damping in (1.0, 0.8):
+    for damping in dampings:
         settings = SolverSettings(tolerance_location=TOLERANCE, step_damping=damping,
                                   max_iterations=12)
         for width in WIDTHS:

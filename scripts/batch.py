@@ -140,11 +140,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    code = main()
-    sys.stdout.flush()
-    bpy_module = sys.modules.get("bpy")
-    if bpy_module is not None and bpy_module.app.binary_path:
-        import os  # inside a Blender binary: leave with the code, not Blender's own
+    sys.path.insert(0, str(ROOT))
+    from scripts.exit_code import leave
 
-        os._exit(code)
-    sys.exit(code)
+    leave(main())

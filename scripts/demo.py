@@ -21,23 +21,6 @@ CONTACT = 12
 TARGET_OFFSET = (0.02, -0.01, -0.03)
 
 
-def convergence_table() -> list[str]:
-    from ikd_addon.constraints import Constraint
-    from ikd_addon.demo_rigs import punch_arm
-    from ikd_addon.simulation import KDSettings, KDSimulator
-    from ikd_addon.solver import SolverSettings, solve
-
-    scene = punch_arm()
-    sim = KDSimulator(scene.rig, KDSettings(5 / 24))
-    lines = ["width  iters  status      error per iteration (cm)"]
-    for width in (4, 8, 12, 16, 20, 24):
-        con = Constraint("Hand", "LOCATION", scene.contact_time, width / 24, chain_length=2)
-        report = solve(sim, scene.trajectory, [con], SolverSettings(tolerance_location=1e-5))
-        errors = " ".join(f"{e * 100:.1e}" for e in report.error_history)
-        lines.append(f"{width:>5}  {report.iterations:>5}  {report.status:<10}  {errors}")
-    return lines
-
-
 def hand_path(obj, frames: range) -> np.ndarray:
     import bpy
 
@@ -97,9 +80,9 @@ def main() -> None:
     output = args.output.resolve()
     output.mkdir(parents=True, exist_ok=True)
 
-    print("IKD punch convergence (core, 3-bone arm, LOCATION at the contact frame):")
-    for line in convergence_table():
-        print("  " + line)
+    from bench.run import convergence_table
+
+    convergence_table(dampings=(1.0,))
 
     import bpy
 

@@ -31,11 +31,7 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    code = main()
-    sys.stdout.flush()
-    bpy_module = sys.modules.get("bpy")
-    if bpy_module is not None and bpy_module.app.binary_path:
-        import os  # inside a Blender binary: leave with the code, not Blender's own
+    sys.path.insert(0, str(TESTS.parent))
+    from scripts.exit_code import leave
 
-        os._exit(code)
-    sys.exit(code)
+    leave(main())
