@@ -21,7 +21,7 @@ import numpy as np
 _SMALL_ANGLE = 1e-8
 
 # Product tables: output row c is the sum over terms (sign, i, j) of sign * a[i] * b[j], summed
-# left to right. Every row's first term is positive. kernel.py uses them too.
+# left to right. Every row's first term is positive.
 QMUL = (
     ((1, 0, 0), (-1, 1, 1), (-1, 2, 2), (-1, 3, 3)),
     ((1, 0, 1), (1, 1, 0), (1, 2, 3), (-1, 3, 2)),
@@ -182,7 +182,7 @@ def qlog(q: np.ndarray) -> np.ndarray:
     return v * scale
 
 
-# ---- AoS wrappers ([..., 4] / [..., 3]) for callers outside the kernel ----
+# ---- AoS wrappers ([..., 4] / [..., 3]) for callers outside the integrator ----
 
 
 def to_cm(a: np.ndarray) -> np.ndarray:

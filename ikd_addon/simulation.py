@@ -1,26 +1,17 @@
 """Kinodynamics: the dynamic pose at time t is a short simulation over the window [t - W, t].
 
-Every query time gets its own window simulation started from the kinematic state at ``t - W``,
-so the result depends only on the keys inside that window (history-free). All windows of a call,
-and all trajectory variants the solver asks for, run as one numpy batch; dynamic bones update
-together at each substep, each driven by its nearest dynamic ancestor's state at that substep.
-
-Physics per dynamic bone (a rigid rod pivoting about its moving head, see docs/physics.md)::
-
-    alpha = -w0^2 theta - 2 zeta w0 (omega - omega*) + 3 / (2 l) * u x (g_f g - a_head)
-
-integrated with substeps set in seconds: symplectic in the spring (no numerical damping, so the
-decay is the animator's damping ratio) and implicit in the damper.
-
-This module prepares the kinematic data of a batch (per-sample target frames, their angular
-velocities, pivot accelerations and the initial states, vectorised over bones one tree level
-at a time) and hands the substep loop to ``kernel.py``. Passive bones (the same keys at every
-sample, as hair or tail chains usually are) get their local frames computed once: identical
-inputs give identical outputs, so this changes no bit.
+Every query time gets its own window simulation started from the keyed pose and angular
+velocity at ``t - W``, so the result depends only on the keys inside the window (history-free).
+A :class:`KDPlan` is made once from the rig: the independent dynamic chains, each chain's
+window (from its linearised dynamics when automatic, see echo.py) and substep rate, and the
+integrator constants. Evaluation then samples the keys once for all windows, builds the keyed
+frames (kinematics.py) and runs the integrator (integrator.py) for each group of chains that
+share a step, all windows of a call in one batch. Physics: docs/physics.md.
 """
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import threading
@@ -30,24 +21,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernel
-from .kernel import KernelInput, KernelParams
+from . import kinematics
+from .chains import ChainStructure, chain_structure
+from .echo import ChainDynamics, chain_dynamics
+from .integrator import GroupParams, integrate
 from .rig import Rig, RigError
-from .rotations import (
-    qaxis_y,
-    qconj,
-    qlog,
-    qmul,
-    qmul_conj,
-    qnormalize,
-    qrot,
-    to_aos,
-    to_cm,
-)
+from .rotations import qaxis_y, qconj, qmul, qnormalize, qrot, to_aos, to_cm
+from .stencils import MIN_SAMPLES
 from .trajectory import PoseSamples, Trajectory
 
-# Highest spring rate per substep (w0 * dt) the integrator is trusted with.
-MAX_STIFFNESS_PER_SUBSTEP = 1.0
+# RK4 is stable for |lambda| h below about 2.8 on the oscillatory modes of a spring-damper;
+# settings beyond this margin are refused.
+STABILITY_LIMIT = 2.5
+
+# The automatic substep rate: at least MIN_RATE_HZ, and RATE_PER_MODE_HZ per Hz of the chain's
+# fastest linear mode (measured in docs/physics.md: within 1 mm of an 8x finer integration on a
+# relaxed punch arm, and 0.5% of the dynamic deviation on a 5 Hz arm with damping 0.2).
+MIN_RATE_HZ = 48.0
+RATE_PER_MODE_HZ = 15.0
 
 # Batches at least this long are split over threads.
 PARALLEL_MIN_TIMES = 64
@@ -58,27 +49,30 @@ VariantSampler = Callable[[np.ndarray], PoseSamples]
 
 @dataclass(frozen=True)
 class KDSettings:
-    """Window length and substep rate, both in seconds-based units."""
+    """How the windows are simulated.
+
+    ``window`` (seconds) is every chain's window unless ``auto_window`` gives each chain the
+    shortest one that leaves at most ``echo_tolerance`` of its tip's step response.
+    ``substep_hz`` 0 picks each chain's rate from its dynamics; a positive value fixes it.
+    With ``frame_rate`` (frames per second) automatic windows are whole frames and substeps
+    divide frames, so the windows of a bake share their samples of the keys.
+    """
 
     window: float
-    substep_hz: float = 240.0
+    substep_hz: float = 0.0
+    auto_window: bool = False
+    echo_tolerance: float = 0.02
+    frame_rate: float = 0.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.window) and self.window >= 0.0):
             raise RigError("The window must be 0 or more seconds")
-        if not (np.isfinite(self.substep_hz) and self.substep_hz > 0.0):
-            raise RigError("The substep rate must be above 0 Hz")
-
-    @property
-    def substeps(self) -> int:
-        if self.window == 0.0:
-            return 0
-        return max(1, math.ceil(self.window * self.substep_hz - 1e-9))
-
-    @property
-    def dt(self) -> float:
-        n = self.substeps
-        return self.window / n if n else 0.0
+        if not (np.isfinite(self.substep_hz) and self.substep_hz >= 0.0):
+            raise RigError("The substep rate must be 0 (automatic) or above 0 Hz")
+        if not (np.isfinite(self.echo_tolerance) and 0.0 < self.echo_tolerance < 1.0):
+            raise RigError("The echo tolerance must be between 0 and 1")
+        if not (np.isfinite(self.frame_rate) and self.frame_rate >= 0.0):
+            raise RigError("The frame rate must be 0 (unknown) or above 0")
 
 
 @dataclass
@@ -92,200 +86,296 @@ class KDPose:
     local_rotation: np.ndarray
 
 
-_CONSTANT_CHECK_MIN = 16384  # samples x bones from which passive bones are computed once
+@dataclass(frozen=True)
+class ChainPlan:
+    """One independent chain: its bones (positions in the structure) and how it is stepped."""
+
+    members: np.ndarray
+    window: float
+    steps: int
+    dt: float
+    dynamics: ChainDynamics | None
 
 
-def _constant_bones(samples: np.ndarray) -> np.ndarray:
-    """Mask of bones whose samples ``[P, J, B, k]`` are bitwise the same at every (P, J):
-    compared as bit patterns, so -0.0 and 0.0 differ."""
-    a = np.ascontiguousarray(samples, dtype=float)
-    bits = a.reshape(-1, a.shape[-2] * a.shape[-1]).view(np.int64)
-    return np.all(bits == bits[:1], axis=0).reshape(a.shape[-2], a.shape[-1]).all(axis=1)
+@dataclass(frozen=True)
+class GroupPlan:
+    """Chains stepped together: their bones (positions in the structure) and constants."""
+
+    members: np.ndarray
+    params: GroupParams
+
+    @property
+    def window(self) -> float:
+        return self.params.dt * self.params.steps
 
 
-def _expand(a: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
-    """``a`` broadcast to ``shape`` as a contiguous array: numpy runs an operation with a
-    broadcast operand one last-axis row at a time, which is slow for short rows."""
-    out = np.empty(shape)
-    out[...] = a
-    return out
+@dataclass(frozen=True)
+class KDPlan:
+    """Everything about a rig's window simulation that does not depend on the keys."""
 
+    rig: Rig
+    settings: KDSettings
+    structure: ChainStructure
+    chains: tuple[ChainPlan, ...]
+    groups: tuple[GroupPlan, ...]
+    levels: tuple[np.ndarray, ...]
+    needed: np.ndarray  # bones whose keyed world frames the simulation reads
 
-def _head_offsets(rest_offset: np.ndarray, rest_q: np.ndarray, local_t: np.ndarray
-                  ) -> np.ndarray:
-    """Heads in the parents' frames, ``rest_offset + rest_q v`` for the keyed locations
-    ``v [3, T, b]``.
+    @property
+    def max_window(self) -> float:
+        return max((c.window for c in self.chains), default=0.0)
 
-    Without location keys (every ``v`` is +-0) the rotated vector is +-0 too, and adding it
-    leaves a rest offset bit for bit unchanged unless the offset has a -0.0 component: then the
-    rotation is skipped (most rigs have no location keys but the root's).
-    """
-    base = rest_offset.T[:, None, :]
-    if not local_t.any() and not np.signbit(rest_offset[rest_offset == 0.0]).any():
-        return _expand(base, local_t.shape)
-    return _expand(base, local_t.shape) + qrot(rest_q, local_t)
+    def chain_of(self, bone: int) -> ChainPlan | None:
+        """The chain a rig bone belongs to (None for a bone that is not dynamic)."""
+        hit = np.flatnonzero(self.structure.bones == bone)
+        if not hit.size:
+            return None
+        chain = int(self.structure.chain[int(hit[0])])
+        return self.chains[chain]
 
 
 def recommended_window(frequency: float, damping_ratio: float) -> float:
-    """Shortest window (seconds) that keeps the window-start echo small: 3 / (zeta * w0)."""
+    """Single-bone rule of thumb (seconds): 3 / (zeta * w0). Chains need more (echo.py)."""
     return 3.0 / (max(damping_ratio, 1e-3) * 2.0 * math.pi * frequency)
 
 
+def _steps(window: float, rate: float, frame_rate: float) -> tuple[int, float]:
+    """Step count and step (seconds) for a window at a rate of at least ``rate``: with a
+    frame rate and a whole-frame window, an integer number of steps per frame."""
+    if window == 0.0:
+        return 0, 0.0
+    frames = window * frame_rate
+    if frame_rate > 0.0 and abs(frames - round(frames)) < 1e-6 and round(frames) > 0:
+        per_frame = max(1, math.ceil(rate / frame_rate - 1e-9))
+        steps = int(round(frames)) * per_frame
+        while 2 * steps + 1 < MIN_SAMPLES:
+            per_frame += 1
+            steps = int(round(frames)) * per_frame
+        return steps, 1.0 / (frame_rate * per_frame)
+    steps = max(math.ceil(window * rate - 1e-9), (MIN_SAMPLES - 1) // 2)
+    return steps, window / steps
+
+
+def _chain_plan(rig: Rig, structure: ChainStructure, chain: int, settings: KDSettings
+                ) -> ChainPlan:
+    members = structure.members(chain)
+    needs_dynamics = settings.auto_window or settings.window > 0.0
+    dynamics = (chain_dynamics(rig, structure, chain, settings.echo_tolerance)
+                if needs_dynamics else None)
+    if settings.auto_window:
+        assert dynamics is not None
+        window = dynamics.settle_time
+        if settings.frame_rate > 0.0:
+            window = max(1, math.ceil(window * settings.frame_rate - 1e-9)) / settings.frame_rate
+    else:
+        window = settings.window
+    if window == 0.0 or dynamics is None:
+        return ChainPlan(members, 0.0, 0, 0.0, dynamics)
+    fastest = dynamics.fastest_mode
+    rate = settings.substep_hz or max(MIN_RATE_HZ, RATE_PER_MODE_HZ * fastest / (2.0 * math.pi))
+    steps, dt = _steps(window, rate, settings.frame_rate)
+    if fastest * dt > STABILITY_LIMIT:
+        bones = structure.bones[members]
+        stiff = int(bones[int(np.argmax(rig.frequency[bones]))])
+        needed = fastest / STABILITY_LIMIT
+        raise RigError(
+            f"Bone '{rig.names[stiff]}' is too stiff for {1.0 / dt:.0f} substeps per second "
+            f"({rig.frequency[stiff]:.1f} Hz): its chain needs at least {needed:.0f} substeps "
+            f"per second (raise the substep rate, or set it to 0 for automatic)")
+    return ChainPlan(members, steps * dt, steps, dt, dynamics)
+
+
+def _group_params(rig: Rig, structure: ChainStructure, members: np.ndarray, dt: float,
+                  steps: int) -> GroupParams:
+    bones = structure.bones[members]
+    column = {int(m): k for k, m in enumerate(members)}
+    count = members.size
+    driver = np.array([column[int(d)] if d >= 0 else count for d in structure.driver[members]],
+                      dtype=int)
+    levels = structure.level[members]
+    assert np.all(np.diff(levels) >= 0), "group columns go by dynamic depth"
+    edges = np.searchsorted(levels, np.arange(int(levels.max()) + 2))
+    w0 = 2.0 * np.pi * rig.frequency[bones]
+    gravity = rig.gravity_in_armature()[:, None] * rig.gravity_factor[bones][None, :]
+    return GroupParams(
+        stiffness=(w0 * w0)[:, None], damping=(2.0 * rig.damping_ratio[bones] * w0)[:, None],
+        pivot=(1.5 / rig.rod_length[bones])[:, None], gravity=gravity[:, :, None],
+        driver=driver,
+        levels=tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(edges)),
+        dt=dt, steps=steps)
+
+
+def make_plan(rig: Rig, settings: KDSettings) -> KDPlan:
+    """Chains, windows, rates and constants of a rig (checked: refuses what would not run)."""
+    rig.validate()
+    structure = chain_structure(rig)
+    chains = tuple(_chain_plan(rig, structure, c, settings)
+                   for c in range(structure.chain_count))
+    by_step: dict[tuple[int, float], list[np.ndarray]] = {}
+    for c in chains:
+        if c.steps:
+            by_step.setdefault((c.steps, c.dt), []).append(c.members)
+    groups = []
+    for (steps, dt), parts in sorted(by_step.items()):
+        members = np.sort(np.concatenate(parts))
+        members = members[np.argsort(structure.level[members], kind="stable")]
+        groups.append(GroupPlan(members, _group_params(rig, structure, members, dt, steps)))
+    levels = tuple(kinematics.bone_levels(rig))
+    needed = kinematics.ancestors_mask(rig, structure.bones)
+    return KDPlan(rig, settings, structure, chains, tuple(groups), levels, needed)
+
+
+def window_times(times: np.ndarray, steps: int, dt: float) -> np.ndarray:
+    """Half-step sample times ``[S, 2 steps + 1]`` from each window's start to its end.
+
+    Windows that start on the global half-step grid share their sample times exactly, so keys
+    are sampled once for all of them.
+    """
+    if steps == 0:
+        return times[:, None].copy()
+    half = 0.5 * dt
+    k = np.arange(0, 2 * steps + 1, dtype=float)
+    grid = times / half - 2 * steps
+    start = np.round(grid)
+    on_grid = np.abs(grid - start) < 1e-7
+    snapped = (start[:, None] + k[None, :]) * half
+    free = (times - steps * dt)[:, None] + k[None, :] * half
+    return np.where(on_grid[:, None], snapped, free)
+
+
+def _neighbours(flat: np.ndarray, count: int) -> np.ndarray:
+    """Per sample (of ``count``), the samples 2 and 1 before and 1 and 2 after it in the
+    windows ``flat`` [S, m] that hold it; a sample's own index where it has none."""
+    out = np.tile(np.arange(count), (4, 1))
+    for row, shift in ((0, -2), (1, -1), (2, 1), (3, 2)):
+        if shift < 0:
+            out[row, flat[:, -shift:]] = flat[:, :shift]
+        else:
+            out[row, flat[:, :-shift]] = flat[:, shift:]
+    return out
+
+
+def evaluate_plan(plan: KDPlan, sampler: VariantSampler, variant: np.ndarray,
+                  times: np.ndarray) -> KDPose:
+    """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``."""
+    times = np.asarray(times, dtype=float)
+    variant = np.asarray(variant, dtype=int)
+    if not np.all(np.isfinite(times)):
+        raise RigError("Query times must be finite")
+    grids = [window_times(times, g.params.steps, g.params.dt) for g in plan.groups]
+    every = np.concatenate([times[:, None], *grids], axis=1)
+    unique, inverse = np.unique(every, return_inverse=True)
+    inverse = inverse.reshape(every.shape)
+    samples = sampler(unique)
+    rot = np.asarray(samples.rotation, float)
+    loc = np.asarray(samples.location, float)
+    if not (np.all(np.isfinite(rot)) and np.all(np.isfinite(loc))):
+        raise RigError("The keyed motion has NaN or infinite values")
+    variants, j_count = rot.shape[0], rot.shape[1]
+    local_q = qnormalize(to_cm(rot.reshape(variants * j_count, -1, 4)))
+    local_t = to_cm(loc.reshape(variants * j_count, -1, 3))
+    flat_all = variant[:, None] * j_count + inverse
+    state = np.empty((4, len(times), plan.structure.count))
+    if plan.groups:
+        world_q, world_p = kinematics.forward_kinematics(plan.rig, list(plan.levels), local_q,
+                                                         local_t, plan.needed)
+        column = 1
+        for group, grid in zip(plan.groups, grids, strict=True):
+            flat = flat_all[:, column:column + grid.shape[1]]
+            column += grid.shape[1]
+            state[:, :, group.members] = _simulate_group(plan, group, world_q, world_p, flat)
+    return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times)
+
+
+def _simulate_group(plan: KDPlan, group: GroupPlan, world_q: np.ndarray, world_p: np.ndarray,
+                    flat: np.ndarray) -> np.ndarray:
+    """World rotations [4, S, D] of the group's bones at the end of each window."""
+    used, local = np.unique(flat, return_inverse=True)
+    local = local.reshape(flat.shape)
+    half = 0.5 * group.params.dt
+    kin = kinematics.driver_frames(plan.structure, group.members, world_q.take(used, axis=1),
+                                   world_p.take(used, axis=1))
+    kinematics.central_rates(kin, _neighbours(local, used.size), half)
+    edges = kinematics.edge_rates(kin, local, half)
+    bones = plan.structure.bones[group.members]
+    bone_q = world_q.take(used, axis=1).take(bones, axis=2)
+    q0 = bone_q.take(local[:, 0], axis=1)
+    w0 = kinematics.start_velocity(bone_q, local, half)
+    # The integrator works bone-major ([.., D, S]): each bone's windows contiguous.
+    end = integrate(group.params, np.ascontiguousarray(kin.transpose(0, 2, 1)),
+                    np.ascontiguousarray(edges.transpose(0, 1, 3, 2)), local,
+                    np.ascontiguousarray(q0.transpose(0, 2, 1)),
+                    np.ascontiguousarray(w0.transpose(0, 2, 1)))
+    return end.transpose(0, 2, 1)
+
+
+def _final_pose(plan: KDPlan, local_q: np.ndarray, local_t: np.ndarray, sample: np.ndarray,
+                state: np.ndarray, times: np.ndarray) -> KDPose:
+    """Forward kinematics at the query times, dynamic bones taken from the simulated state."""
+    rig = plan.rig
+    s_count, b_count = len(sample), rig.bone_count
+    simulated = np.zeros(b_count, dtype=bool)
+    for g in plan.groups:
+        simulated[plan.structure.bones[g.members]] = True
+    state_col = np.full(b_count, -1)
+    state_col[plan.structure.bones] = np.arange(plan.structure.count)
+    lq = local_q.take(sample, axis=1)
+    lt = local_t.take(sample, axis=1)
+    rot = np.empty((4, s_count, b_count))
+    local = np.empty((4, s_count, b_count))
+    head = np.empty((3, s_count, b_count))
+    for depth, bones in enumerate(plan.levels):
+        rest_q = np.empty((4, s_count, bones.size))
+        rest_q[...] = rig.rest_rotation[bones].T[:, None, :]
+        offset = kinematics.head_offsets(rig, bones, rest_q, lt.take(bones, axis=2))
+        if depth == 0:
+            base = rest_q
+            head[:, :, bones] = offset
+        else:
+            parent_q = rot.take(rig.parents[bones], axis=2)
+            base = qmul(parent_q, rest_q)
+            head[:, :, bones] = head.take(rig.parents[bones], axis=2) + qrot(parent_q, offset)
+        dyn = simulated[bones]
+        kin_at, dyn_at = np.flatnonzero(~dyn), np.flatnonzero(dyn)
+        if kin_at.size:
+            keyed = lq.take(bones[kin_at], axis=2)
+            local[:, :, bones[kin_at]] = keyed
+            rot[:, :, bones[kin_at]] = qmul(base.take(kin_at, axis=2), keyed)
+        if dyn_at.size:
+            q = state.take(state_col[bones[dyn_at]], axis=2)
+            rot[:, :, bones[dyn_at]] = q
+            local[:, :, bones[dyn_at]] = qnormalize(qmul(qconj(base.take(dyn_at, axis=2)), q))
+    tail = head + qaxis_y(rot) * rig.length[None, None, :]
+    return KDPose(times, to_aos(rot), to_aos(head), to_aos(tail), to_aos(local))
+
+
 class KDSimulator:
-    """Evaluates the KD state of a rig for a trajectory at any set of times."""
+    """Evaluates the KD state of a rig for a trajectory at any set of times (a plan made once,
+    plus the count of window simulations run, which the solver reports)."""
 
     def __init__(self, rig: Rig, settings: KDSettings) -> None:
-        rig.validate()
-        self.rig = rig
-        self.settings = settings
+        self.plan = make_plan(rig, settings)
         self.simulations_run = 0
         self._count_lock = threading.Lock()
         self._kinematic: KDSimulator | None = None
-        dyn = np.flatnonzero(rig.dynamic)
-        w0 = 2.0 * math.pi * rig.frequency[dyn]
-        if settings.substeps and dyn.size:
-            worst = float(np.max(w0)) * settings.dt
-            if worst > MAX_STIFFNESS_PER_SUBSTEP:
-                bone = rig.names[int(dyn[int(np.argmax(w0))])]
-                limit = MAX_STIFFNESS_PER_SUBSTEP / (2.0 * math.pi * settings.dt)
-                raise RigError(
-                    f"Bone '{bone}' is too stiff for the substep rate: frequency "
-                    f"{rig.frequency[dyn].max():.1f} Hz needs at most {limit:.1f} Hz at "
-                    f"{settings.substep_hz:.0f} substeps per second (raise the substep rate)"
-                )
-        self._dyn = dyn
-        self._dyn_pos = {int(b): k for k, b in enumerate(dyn)}
-        self._drivers = self._find_drivers()
-        dt = settings.dt
-        k = w0 * w0
-        c = 2.0 * rig.damping_ratio[dyn] * w0
-        inv = 1.0 / (1.0 + dt * c)
-        g = rig.gravity_in_armature()
-        drivers = np.array([drv for drv, _ in self._drivers], dtype=int)
-        # The kernel orders dynamic bones with a kinematic driver first (their frame is a world
-        # pose), then those with a dynamic driver (their frame is composed from the keyed bones
-        # below the driver), so per-sample frames are assembled from two blocks.
-        self._root_driven = np.flatnonzero(drivers < 0)
-        self._driven = np.flatnonzero(drivers >= 0)
-        order = np.concatenate([self._root_driven, self._driven])
-        self._rank = np.empty(dyn.size, dtype=int)
-        self._rank[order] = np.arange(dyn.size)
-        self._order = order
-        self._params = KernelParams(
-            drivers=np.where(drivers[order] >= 0, self._rank[drivers[order]], -1),
-            c_keep=inv[order],
-            c_theta=(dt * k * inv)[order],
-            c_target=(dt * c * inv)[order],
-            c_force=(dt * inv)[order],
-            c_pivot=1.5 / rig.rod_length[dyn][order],
-            gravity=(g[:, None] * rig.gravity_factor[dyn][None, :])[:, order],
-            dt=dt,
-        )
-        # Bones by tree depth; the kinematic ancestors of kinematically driven bones (their world
-        # pose at every sample); the paths of dynamically driven bones; and all bones the setup
-        # needs local frames of (both groups; they never overlap).
-        self._levels = self._depth_levels()
-        self._world_bones = self._ancestor_closure(dyn[self._root_driven])
-        self._world_list = np.flatnonzero(self._world_bones)
-        self._world_col = np.full(rig.bone_count, -1)
-        self._world_col[self._world_list] = np.arange(self._world_list.size)
-        self._rooted_cols = self._world_col[dyn[self._root_driven]]
-        self._path_steps = self._group_paths()
-        needed = self._world_bones.copy()
-        for drv, path in self._drivers:
-            if drv >= 0:
-                needed[path] = True
-        self._frame_bones = np.flatnonzero(needed)
-        self._frame_col = np.full(rig.bone_count, -1)
-        self._frame_col[self._frame_bones] = np.arange(self._frame_bones.size)
-        # Per kernel bone: the bones whose keys its frame depends on.
-        self._frame_deps = [
-            np.flatnonzero(self._ancestor_closure(dyn[d:d + 1])) if self._drivers[d][0] < 0
-            else np.array(self._drivers[d][1]) for d in order]
-        self._local_groups = ([self._world_list] if self._root_driven.size else []) + [
-            bones for _, bones in self._path_steps]
-        self._local_all = (np.concatenate(self._local_groups) if self._local_groups
-                           else np.zeros(0, dtype=int))
-        self._fk_all = self._fk_plan(needed, self._frame_col)
-        self._fk_world = self._fk_plan(self._world_bones, self._world_col)
-        self._pose_plan = self._final_plan()
 
-    # ---- structure ----
+    @property
+    def rig(self) -> Rig:
+        return self.plan.rig
 
-    def _find_drivers(self) -> list[tuple[int, list[int]]]:
-        """Per dynamic bone: (index of its nearest dynamic ancestor in the dynamic list or -1,
-        the bones from below that ancestor down to the bone itself)."""
-        rig = self.rig
-        out = []
-        for b in self._dyn:
-            path = [int(b)]
-            p = int(rig.parents[b])
-            while p >= 0 and not rig.dynamic[p]:
-                path.append(p)
-                p = int(rig.parents[p])
-            if p < 0:
-                out.append((-1, [int(b)]))
-            else:
-                out.append((self._dyn_pos[p], path[::-1]))
-        return out
+    @property
+    def settings(self) -> KDSettings:
+        return self.plan.settings
 
-    def _depth_levels(self) -> list[np.ndarray]:
-        """Bones grouped by tree depth (roots first): forward kinematics runs a level at a time."""
-        depth = np.zeros(self.rig.bone_count, dtype=int)
-        for b, p in enumerate(self.rig.parents):
-            depth[b] = depth[p] + 1 if p >= 0 else 0
-        top = int(depth.max()) + 1 if depth.size else 0
-        return [np.flatnonzero(depth == k) for k in range(top)]
-
-    def _ancestor_closure(self, bones: np.ndarray) -> np.ndarray:
-        """Mask of ``bones`` and all their ancestors."""
-        mask = np.zeros(self.rig.bone_count, dtype=bool)
-        for b in bones:
-            b = int(b)
-            while b >= 0 and not mask[b]:
-                mask[b] = True
-                b = int(self.rig.parents[b])
-        return mask
-
-    def _fk_plan(self, needed: np.ndarray, col: np.ndarray
-                 ) -> list[tuple[bool, np.ndarray, np.ndarray]]:
-        """Per tree level with ``needed`` bones (ancestor-closed): (root level?, their columns,
-        their parents' columns), columns by the map ``col``."""
-        plan = []
-        for depth, level in enumerate(self._levels):
-            bones = level[needed[level]]
-            if bones.size:
-                parents = col[self.rig.parents[bones]] if depth else bones
-                plan.append((depth == 0, col[bones], parents))
-        return plan
-
-    def _final_plan(self) -> list[tuple]:
-        """Per tree level of the final pose: bones, parents, and the dynamic (positions in the
-        level, bones, state columns) and kinematic (positions, bones) subsets."""
-        plan = []
-        for bones in self._levels:
-            dynamic = self.rig.dynamic[bones]
-            dyn_bones = bones[dynamic]
-            plan.append((bones, self.rig.parents[bones], np.flatnonzero(dynamic), dyn_bones,
-                         np.array([self._dyn_pos[int(b)] for b in dyn_bones], dtype=int),
-                         np.flatnonzero(~dynamic), bones[~dynamic]))
-        return plan
-
-    def _group_paths(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """Driven bones' paths step by step: (driven bones that have step k, their k-th bone)."""
-        paths = [path for drv, path in self._drivers if drv >= 0]
-        steps = []
-        for k in range(max((len(p) for p in paths), default=0)):
-            members = np.array([i for i, p in enumerate(paths) if len(p) > k], dtype=int)
-            steps.append((members, np.array([paths[i][k] for i in members], dtype=int)))
-        return steps
-
-    # ---- public API ----
+    @property
+    def window(self) -> float:
+        """The longest chain window (seconds): how far back a KD frame reads the keys."""
+        return self.plan.max_window
 
     def kinematic(self) -> KDSimulator:
         """A simulator of the same rig with no window: the keyed pose (made once)."""
         if self._kinematic is None:
-            self._kinematic = self if self.settings.window == 0.0 else KDSimulator(
+            self._kinematic = self if self.window == 0.0 else KDSimulator(
                 self.rig, KDSettings(0.0))
         return self._kinematic
 
@@ -296,341 +386,43 @@ class KDSimulator:
         Long batches are split over ``workers`` threads (default: one per core, two at most):
         numpy releases the GIL in its loops, and every window is independent, so the result is
         bitwise the same as one batch. The keys are sampled in the calling thread, once, unless
-        the trajectory says it is ``thread_safe`` (sampling every time by itself, in numpy).
+        the trajectory says it is ``thread_safe``.
         """
         times = np.atleast_1d(np.asarray(times, dtype=float))
         if workers is None:
             workers = min(2, os.cpu_count() or 1) if len(times) >= PARALLEL_MIN_TIMES else 1
         workers = max(1, min(workers, len(times)))
         if workers == 1:
-
-            def sampler(t: np.ndarray) -> PoseSamples:
-                s = trajectory.sample(t)
-                return PoseSamples(s.rotation[None], s.location[None])
-
-            return self.evaluate_variants(sampler, np.zeros(len(times), dtype=int), times)
+            return self.evaluate_variants(_single(trajectory), np.zeros(len(times), int), times)
         if getattr(trajectory, "thread_safe", False):
-
-            def cached(t: np.ndarray) -> PoseSamples:
-                s = trajectory.sample(t)
-                return PoseSamples(s.rotation[None], s.location[None])
+            sampler = _single(trajectory)
         else:
-            n, dt = self.settings.substeps, self.settings.dt
-            needed = np.unique(self._window_times(times, n, dt))
+            grids = [window_times(times, g.params.steps, g.params.dt) for g in self.plan.groups]
+            needed = np.unique(np.concatenate([times[:, None], *grids], axis=1))
             samples = trajectory.sample(needed)
 
-            def cached(t: np.ndarray) -> PoseSamples:
+            def sampler(t: np.ndarray) -> PoseSamples:
                 idx = np.searchsorted(needed, t)
                 return PoseSamples(samples.rotation[idx][None], samples.location[idx][None])
 
         chunks = np.array_split(np.arange(len(times)), workers)
         with ThreadPoolExecutor(workers) as pool:
             parts = list(pool.map(lambda c: self.evaluate_variants(
-                cached, np.zeros(len(c), dtype=int), times[c]), chunks))
+                sampler, np.zeros(len(c), dtype=int), times[c]), chunks))
         return KDPose(times, *(np.concatenate([getattr(p, name) for p in parts])
                                for name in ("rotation", "head", "tail", "local_rotation")))
 
-    def evaluate_variants(
-        self, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray
-    ) -> KDPose:
+    def evaluate_variants(self, sampler: VariantSampler, variant: np.ndarray,
+                          times: np.ndarray) -> KDPose:
         """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``."""
-        times = np.asarray(times, dtype=float)
-        variant = np.asarray(variant, dtype=int)
-        if not np.all(np.isfinite(times)):
-            raise RigError("Query times must be finite")
-        n = self.settings.substeps
-        dt = self.settings.dt
-        sample_times = self._window_times(times, n, dt)
-        unique, inverse = np.unique(sample_times, return_inverse=True)
-        inverse = inverse.reshape(sample_times.shape)
-        samples = sampler(unique)
-        rot = np.asarray(samples.rotation, float)
-        if not (np.all(np.isfinite(rot)) and np.all(np.isfinite(samples.location))):
-            raise RigError("The keyed motion has NaN or infinite values")
-        variants, j_count = rot.shape[0], rot.shape[1]
-        local_q = qnormalize(to_cm(rot.reshape(variants * j_count, -1, 4)))
-        local_t = to_cm(np.asarray(samples.location, float).reshape(variants * j_count, -1, 3))
-        flat = variant[:, None] * j_count + inverse
         with self._count_lock:
-            self.simulations_run += len(times)
-        if n == 0 or self._dyn.size == 0:
-            state = None
-        else:
-            # Passive bones only matter for big batches; for small ones the check costs more.
-            if local_q[0].size > _CONSTANT_CHECK_MIN:
-                const = _constant_bones(rot) & _constant_bones(samples.location)
-            else:
-                const = np.zeros(self.rig.bone_count, dtype=bool)
-            state = self._simulate(local_q, local_t, const, flat, inverse, j_count, variants, n,
-                                   dt)
-        return self._final_pose(local_q, local_t, flat[:, -1], state, times)
+            self.simulations_run += len(np.atleast_1d(times))
+        return evaluate_plan(self.plan, sampler, variant, times)
 
-    # ---- internals ----
 
-    @staticmethod
-    def _window_times(times: np.ndarray, n: int, dt: float) -> np.ndarray:
-        """Substep times ``[S, n + 1]``, from the window start to the query time.
+def _single(trajectory: Trajectory) -> VariantSampler:
+    def sampler(t: np.ndarray) -> PoseSamples:
+        s = trajectory.sample(t)
+        return PoseSamples(np.asarray(s.rotation)[None], np.asarray(s.location)[None])
 
-        Windows that start on the global substep grid share sample times exactly, so samples are
-        taken once for all of them.
-        """
-        if n == 0:
-            return times[:, None].copy()
-        k = np.arange(0, n + 1, dtype=float)
-        grid = times / dt - n
-        start = np.round(grid)
-        on_grid = np.abs(grid - start) < 1e-7
-        snapped = (start[:, None] + k[None, :]) * dt
-        free = (times - n * dt)[:, None] + k[None, :] * dt
-        return np.where(on_grid[:, None], snapped, free)
-
-    def _simulate(
-        self,
-        local_q: np.ndarray,
-        local_t: np.ndarray,
-        const: np.ndarray,
-        flat: np.ndarray,
-        inverse: np.ndarray,
-        j_count: int,
-        variants: int,
-        n: int,
-        dt: float,
-    ) -> np.ndarray:
-        """Dynamic bones' rotations ``[4, S, D]`` at the end of every window; ``const`` marks
-        bones whose keys are the same at every sample."""
-        count = local_q.shape[1]
-        # Finite differences use only samples inside each window: backward differences, and
-        # forward ones at the window start. Neighbours are found per unique time, so a value
-        # never depends on which other windows share the batch.
-        back = np.arange(j_count)
-        fwd = np.arange(j_count)
-        fwd2 = np.arange(j_count)
-        back[inverse[:, 1:]] = inverse[:, :-1]
-        fwd[inverse[:, :-1]] = inverse[:, 1:]
-        if n >= 2:
-            fwd2[inverse[:, :-2]] = inverse[:, 2:]
-        offs = (np.arange(variants) * j_count)[:, None]
-        back_flat = (offs + back[None, :]).ravel()
-        fwd_flat = (offs + fwd[None, :]).ravel()
-        fwd2_flat = (offs + fwd2[None, :]).ravel()
-        has_back = back_flat != np.arange(count)
-        has_fwd2 = fwd2_flat != np.arange(count)
-        inv_dt2 = 1.0 / (dt * dt)
-        # Kinematic frames in kernel order. Passive bones (no keys of their own) have the same
-        # local pose at every sample: their local frames are computed once, bit-identical.
-        d_count = self._dyn.size
-        frame_q, frame_t, rooted_p, groups = self._frames(local_q, local_t, const)
-        rooted = self._root_driven.size
-        acc_kin = np.zeros((3, count, d_count))
-        acc_kin_start = np.zeros((3, count, d_count))
-        if rooted:
-            p = rooted_p
-            p_fwd = p.take(fwd_flat, axis=1)
-            acc_kin[:, :, :rooted] = np.where(
-                has_back[:, None], (p_fwd - 2.0 * p + p.take(back_flat, axis=1)) * inv_dt2, 0.0)
-            acc_kin_start[:, :, :rooted] = np.where(
-                has_fwd2[:, None], (p.take(fwd2_flat, axis=1) - 2.0 * p_fwd + p) * inv_dt2, 0.0)
-        # Angular velocity of the target frame; a constant frame needs one sample.
-        frame_w = np.empty((3, count, d_count))
-        fixed = np.array([bool(const[deps].all()) for deps in self._frame_deps], dtype=bool)
-        moving = np.flatnonzero(~fixed)
-        if moving.size:
-            fq = frame_q.take(moving, axis=2)
-            frame_w[:, :, moving] = qlog(qmul_conj(fq, fq.take(back_flat, axis=1))) / dt
-        if fixed.any():
-            fq = frame_q[:, :1].take(np.flatnonzero(fixed), axis=2)
-            frame_w[:, :, fixed] = qlog(qmul_conj(fq, fq)) / dt
-        # Initial state: the kinematic pose and angular velocity at the window start.
-        start = flat[:, 0]
-        start_next = fwd_flat[start]
-        third = fwd_flat[start_next]
-        picked, where = np.unique(np.concatenate([start, start_next, third]), return_inverse=True)
-        s_count = len(start)
-        dyn_cols = self._frame_col[self._dyn[self._order]]
-        off = np.empty((3, picked.size, self._frame_bones.size))
-        bone_q = np.empty((4, picked.size, self._frame_bones.size))
-        for bones, group_off, group_q in groups:
-            cols = self._frame_col[bones]
-            if group_off.shape[1] > 1:
-                group_off, group_q = group_off.take(picked, axis=1), group_q.take(picked, axis=1)
-            off[:, :, cols] = group_off
-            bone_q[:, :, cols] = group_q
-        world_q, world_p = self._compose(off, bone_q, self._fk_all)
-        wq = world_q.take(dyn_cols, axis=2)
-        p = world_p.take(dyn_cols, axis=2)
-        at_start, at_next, at_third = (where[:s_count], where[s_count:2 * s_count],
-                                       where[2 * s_count:])
-        q0 = wq.take(at_start, axis=1)
-        w0 = qlog(qmul_conj(wq.take(at_next, axis=1), q0)) / dt
-        if n >= 2:
-            acc0 = (p.take(at_third, axis=1) - 2.0 * p.take(at_next, axis=1)
-                    + p.take(at_start, axis=1)) * inv_dt2
-        else:
-            acc0 = np.zeros((3, s_count, self._dyn.size))
-        data = KernelInput(
-            frame_q=frame_q, frame_w=frame_w, frame_t=frame_t, acc_kin=acc_kin,
-            acc_kin_start=acc_kin_start, flat=flat, q0=q0, w0=w0, acc0=acc0)
-        return kernel.run(self._params, data).take(self._rank, axis=2)
-
-    def _frames(
-        self, local_q: np.ndarray, local_t: np.ndarray, const: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list[tuple]]:
-        """Per sample and kernel bone: the spring's target frame relative to the driver
-        ``[4, T, D]``, the pivot offset in it (None if no bone has a dynamic driver), the world
-        head of kinematically driven bones (their pivot acceleration is its second difference),
-        and the local frames computed on the way, as (bones, offsets, rotations)."""
-        count = local_q.shape[1]
-        d_count = self._dyn.size
-        rooted = self._root_driven.size
-        frame_q = np.empty((4, count, d_count))
-        rooted_p = np.empty((3, count, 0))
-        groups = self._group_frames(local_q, local_t, const)
-        if rooted:
-            _, off, bone_q = groups[0]
-            world_q, world_p = self._compose(off, bone_q, self._fk_world)
-            frame_q[:, :, :rooted] = world_q.take(self._rooted_cols, axis=2)
-            rooted_p = world_p.take(self._rooted_cols, axis=2)
-        if not self._path_steps:
-            return frame_q, None, rooted_p, groups
-        # Dynamic drivers: compose the keyed bones from below the driver down to the bone.
-        t = q = None
-        for (members, _), (_, off, bone_q) in zip(self._path_steps, groups[1 if rooted else 0:],
-                                                  strict=True):
-            if t is None:
-                t, q = off.copy(), bone_q.copy()  # composed in place below; groups keep these
-            else:
-                if t.shape[1] < count:
-                    t, q = _expand(t, off.shape[:1] + (count,) + t.shape[2:]), _expand(
-                        q, (4, count) + q.shape[2:])
-                q_m = q.take(members, axis=2)
-                t[:, :, members] = t.take(members, axis=2) + qrot(q_m, off)
-                q[:, :, members] = qmul(q_m, bone_q)
-        frame_q[:, :, rooted:] = q
-        frame_t = np.zeros((3, count, d_count))
-        frame_t[:, :, rooted:] = t
-        return frame_q, frame_t, rooted_p, groups
-
-    def _group_frames(
-        self, local_q: np.ndarray, local_t: np.ndarray, const: np.ndarray
-    ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Local frames (bones, offsets, rotations) of the world group (if any) and of each
-        path step. Without passive bones they are one computation (fewer numpy calls)."""
-        groups = self._local_groups
-        every = self._local_all
-        if const[every].any():
-            return [(bones, *self._local_frames(local_q, local_t, bones, const,
-                                                full=k == 0 and self._root_driven.size > 0))
-                    for k, bones in enumerate(groups)]
-        off, bone_q = self._bone_frames(local_q.take(every, axis=2),
-                                        local_t.take(every, axis=2), every)
-        out, start = [], 0
-        for bones in groups:
-            cols = slice(start, start + bones.size)
-            out.append((bones, off[:, :, cols], bone_q[:, :, cols]))
-            start += bones.size
-        return out
-
-    def _local_frames(
-        self, local_q: np.ndarray, local_t: np.ndarray, bones: np.ndarray, const: np.ndarray,
-        full: bool = False,
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Head offsets ``[3, T, b]`` and rotations ``[4, T, b]`` of ``bones`` in their parents'
-        frames, from the local keys of all bones ``[4|3, T, B]``.
-
-        Bones with the same keys at every sample (``const``) are computed from the first
-        sample only (bit-identical); if all of them are, the sample axis has length 1 unless
-        ``full``.
-        """
-        same = const[bones]
-        if same.all() and not full:
-            return self._bone_frames(local_q[:, :1].take(bones, axis=2),
-                                     local_t[:, :1].take(bones, axis=2), bones)
-        if not same.any():
-            return self._bone_frames(local_q.take(bones, axis=2), local_t.take(bones, axis=2),
-                                     bones)
-        count = local_q.shape[1]
-        off = np.empty((3, count, bones.size))
-        bone_q = np.empty((4, count, bones.size))
-        for cols, samples in ((np.flatnonzero(~same), slice(None)),
-                              (np.flatnonzero(same), slice(0, 1))):
-            if cols.size:
-                o, q = self._bone_frames(local_q[:, samples].take(bones[cols], axis=2),
-                                         local_t[:, samples].take(bones[cols], axis=2),
-                                         bones[cols])
-                off[:, :, cols] = o
-                bone_q[:, :, cols] = q
-        return off, bone_q
-
-    def _bone_frames(
-        self, local_q: np.ndarray, local_t: np.ndarray, bones: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Head offsets and rotations of ``bones`` in their parents' frames from their keys."""
-        rig = self.rig
-        rest_q = _expand(rig.rest_rotation[bones].T[:, None, :], local_q.shape)
-        off = _head_offsets(rig.rest_offset[bones], rest_q, local_t)
-        return off, qmul(rest_q, local_q)
-
-    def _compose(
-        self, off: np.ndarray, bone_q: np.ndarray, plan: list[tuple[bool, np.ndarray, np.ndarray]]
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """World (armature-space) rotations and heads from local frames, one tree depth at a
-        time over the levels of ``plan`` (see ``_fk_plan``). Arrays are by setup column."""
-        world_q = np.empty_like(bone_q)
-        world_p = np.empty_like(off)
-        for root, cols, parents in plan:
-            if root:
-                world_q[:, :, cols] = bone_q.take(cols, axis=2)
-                world_p[:, :, cols] = off.take(cols, axis=2)
-            else:
-                parent_q = world_q.take(parents, axis=2)
-                world_q[:, :, cols] = qmul(parent_q, bone_q.take(cols, axis=2))
-                world_p[:, :, cols] = (world_p.take(parents, axis=2)
-                                       + qrot(parent_q, off.take(cols, axis=2)))
-        return world_q, world_p
-
-    def _final_pose(
-        self,
-        local_q: np.ndarray,
-        local_t: np.ndarray,
-        sample: np.ndarray,
-        state: np.ndarray | None,
-        times: np.ndarray,
-    ) -> KDPose:
-        """Forward kinematics at the query times, with dynamic bones taken from the state."""
-        rig = self.rig
-        s_count = len(sample)
-        b_count = rig.bone_count
-        rot = np.empty((4, s_count, b_count))
-        local = np.empty((4, s_count, b_count))
-        head = np.empty((3, s_count, b_count))
-        lq = local_q.take(sample, axis=1)
-        rest_all = _expand(rig.rest_rotation.T[:, None, :], lq.shape)
-        lt = local_t.take(sample, axis=1)
-        off = _head_offsets(rig.rest_offset, rest_all, lt)
-        for depth, (bones, parents, dyn_at, dyn_bones, dyn_cols, kin_at, kin_bones) in (
-                enumerate(self._pose_plan)):
-            rest_q = rest_all.take(bones, axis=2)
-            if depth == 0:
-                base_q = rest_q
-                head[:, :, bones] = off.take(bones, axis=2)
-            else:
-                parent_q = rot.take(parents, axis=2)
-                base_q = qmul(parent_q, rest_q)
-                head[:, :, bones] = (head.take(parents, axis=2)
-                                     + qrot(parent_q, off.take(bones, axis=2)))
-            if state is None:  # no simulation: every bone follows its keys
-                kin_bones, base_kin = bones, base_q
-            else:
-                base_kin = base_q.take(kin_at, axis=2)
-                if dyn_bones.size:
-                    q = state.take(dyn_cols, axis=2)
-                    rot[:, :, dyn_bones] = q
-                    base_dyn = base_q.take(dyn_at, axis=2)
-                    local[:, :, dyn_bones] = qnormalize(qmul(qconj(base_dyn), q))
-            if kin_bones.size:
-                lq_kin = lq.take(kin_bones, axis=2)
-                local[:, :, kin_bones] = lq_kin
-                rot[:, :, kin_bones] = qmul(base_kin, lq_kin)
-        y_axis = qaxis_y(rot)
-        tail = head + y_axis * rig.length[None, None, :]
-        return KDPose(times, to_aos(rot), to_aos(head), to_aos(tail), to_aos(local))
+    return sampler

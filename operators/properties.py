@@ -119,17 +119,32 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
 class IKD_PG_settings(bpy.types.PropertyGroup):
     """Per armature object settings and constraints."""
 
+    auto_window: BoolProperty(
+        name="Automatic Window",
+        description="Give each dynamic chain the shortest window that keeps the echo of a"
+        " sudden key change below the Echo Tolerance, from the chain's own depth, frequencies"
+        " and damping (deep, loose chains need long windows)",
+        default=True, update=_settings_changed,
+    )
+    echo_tolerance: FloatProperty(
+        name="Echo Tolerance",
+        description="How much of a chain tip's response to a sudden key change a window may"
+        " forget (0.02 = 2%); smaller means longer windows",
+        default=0.02, min=0.001, max=0.5, precision=3, update=_settings_changed,
+    )
     window: IntProperty(
         name="Window",
-        description="How many frames of the past each frame's dynamics looks at. Keep it at"
-        " least 3 / (damping x 2 pi x frequency) seconds, or an echo of sudden key changes can"
-        " show one window later",
+        description="How many frames of the past each frame's dynamics looks at, when the"
+        " window is not automatic. Keep it at least 3 / (damping x 2 pi x frequency) seconds"
+        " for one bone (chains need more), or an echo of sudden key changes can show one"
+        " window later",
         default=8, min=0, soft_max=96, update=_settings_changed,
     )
     substep_hz: FloatProperty(
         name="Substeps",
-        description="Simulation steps per second (stiffer bones need more)",
-        default=240.0, min=1.0, soft_max=2000.0, update=_settings_changed,
+        description="Simulation steps per second; 0 picks each chain's rate from its stiffness"
+        " (accurate to about 0.2% of the dynamic motion)",
+        default=0.0, min=0.0, soft_max=2000.0, update=_settings_changed,
     )
     tolerance: FloatProperty(
         name="Tolerance",

@@ -179,8 +179,9 @@ def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
     return ActionTrajectory(bones, fps)
 
 
-def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory) -> Rig:
-    """The core rig of an armature object: rest frames, dynamics settings, world placement."""
+def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None) -> Rig:
+    """The core rig of an armature object: rest frames, dynamics settings, world placement
+    (without a trajectory no bone counts as keyed, which only the solver asks)."""
     bones = ordered_bones(obj)
     index = {b.name: i for i, b in enumerate(bones)}
     loc, rot, scale = obj.matrix_world.decompose()
@@ -200,7 +201,8 @@ def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory) -> Rig:
         rest_matrices=np.array([np.array(b.matrix_local) for b in bones]),
         length=[b.length for b in bones],
         dynamic=[s.dynamic for s in settings],
-        keyed=[bc.keyed for bc in trajectory.bones],
+        keyed=([bc.keyed for bc in trajectory.bones] if trajectory is not None
+               else [False] * len(bones)),
         frequency=[s.frequency for s in settings],
         damping_ratio=[s.damping_ratio for s in settings],
         gravity_factor=[s.gravity_factor for s in settings],

@@ -7,7 +7,6 @@ failed or refused solve leaves the file as it was.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass
 
@@ -17,7 +16,7 @@ import numpy as np
 from ..ikd_addon.constraints import Constraint, ConstraintError
 from ..ikd_addon.correction import Correction
 from ..ikd_addon.rig import RigError
-from ..ikd_addon.simulation import KDSettings, KDSimulator, recommended_window
+from ..ikd_addon.simulation import KDSettings, KDSimulator, make_plan
 from ..ikd_addon.solver import SolveReport, SolverSettings, constraint_errors, refine, solve
 from . import channels, keys
 from .scene_data import (
@@ -63,11 +62,35 @@ def animated_action(obj: bpy.types.Object) -> bpy.types.Action:
     return anim.action
 
 
-def recommended_window_frames(obj: bpy.types.Object, scene: bpy.types.Scene) -> int:
-    """Frames of window the loosest dynamic bone needs to keep the echo small."""
-    seconds = [recommended_window(pb.ikd.frequency, pb.ikd.damping_ratio)
-               for pb in obj.pose.bones if pb.ikd.dynamic]
-    return math.ceil(max(seconds, default=0.0) * scene_fps(scene) - 1e-9)
+@dataclass
+class ChainWindow:
+    """A dynamic chain as the simulation runs it: its top bone, size, window and rate."""
+
+    top: str
+    bones: int
+    window_frames: float
+    substep_hz: float
+
+
+def kd_settings(obj: bpy.types.Object, fps: float) -> KDSettings:
+    s = obj.ikd
+    return KDSettings(s.window / fps, s.substep_hz, auto_window=s.auto_window,
+                      echo_tolerance=s.echo_tolerance, frame_rate=fps)
+
+
+def chain_windows(obj: bpy.types.Object, scene: bpy.types.Scene) -> list[ChainWindow]:
+    """Each dynamic chain's window (frames) and substep rate, for the sidebar."""
+    fps = scene_fps(scene)
+    try:
+        plan = make_plan(build_rig(obj, None), kd_settings(obj, fps))
+    except RigError as exc:
+        raise IKDError(str(exc)) from None
+    out = []
+    for chain in plan.chains:
+        top = plan.rig.names[int(plan.structure.bones[chain.members[0]])]
+        rate = 1.0 / chain.dt if chain.steps else 0.0
+        out.append(ChainWindow(top, int(chain.members.size), chain.window * fps, rate))
+    return out
 
 
 def solver_settings(obj: bpy.types.Object) -> SolverSettings:
@@ -78,10 +101,8 @@ def solver_settings(obj: bpy.types.Object) -> SolverSettings:
 
 
 def simulator(obj: bpy.types.Object, trajectory: ActionTrajectory) -> KDSimulator:
-    fps = trajectory.fps
     try:
-        return KDSimulator(build_rig(obj, trajectory),
-                           KDSettings(obj.ikd.window / fps, obj.ikd.substep_hz))
+        return KDSimulator(build_rig(obj, trajectory), kd_settings(obj, trajectory.fps))
     except RigError as exc:
         raise IKDError(str(exc)) from None
 

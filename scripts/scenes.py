@@ -70,6 +70,7 @@ def punch_scene(frequency: float = 5.0, damping: float = 0.5, window: int = 5,
         pb.ikd.frequency = frequency
         pb.ikd.damping_ratio = damping
         pb.ikd.gravity_factor = 1.0
+    obj.ikd.auto_window = False
     obj.ikd.window = window
     scene.frame_start, scene.frame_end = 0, 36
     scene.frame_set(0)
@@ -137,6 +138,7 @@ def chain_scene(chains: int, depth: int, frames: int = 250, key_every: int = 10,
         pb.ikd.dynamic = True
         pb.ikd.frequency = frequency
         pb.ikd.damping_ratio = damping
+    obj.ikd.auto_window = False
     obj.ikd.window = 8
     scene.frame_start, scene.frame_end = 0, frames - 1
     return obj

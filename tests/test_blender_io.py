@@ -160,9 +160,10 @@ def test_nan_keys(punch):
     refused(obj, "NaN")
 
 
-def test_unstable_frequency(punch):
+def test_frequency_too_stiff_for_a_fixed_substep_rate(punch):
     obj, _, _ = punch
-    obj.pose.bones["Forearm"].ikd.frequency = 80.0
+    obj.ikd.substep_hz = 240.0
+    obj.pose.bones["Forearm"].ikd.frequency = 120.0
     refused(obj, "too stiff")
 
 

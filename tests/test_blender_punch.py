@@ -285,10 +285,19 @@ def test_preview_cache_is_dropped_when_a_file_is_loaded(punch, tmp_path):
     bpy.data.objects["PunchRig"].ikd.live_preview = False
 
 
-def test_window_advice_follows_the_loosest_bone(punch):
+def test_each_chain_gets_its_own_window_from_its_dynamics(punch):
     obj, _, _ = punch
-    from ikd.operators.solving import recommended_window_frames
+    from ikd.operators.solving import chain_windows
 
-    assert recommended_window_frames(obj, bpy.context.scene) == 5  # 5 Hz, damping 0.5, 24 fps
-    obj.pose.bones["Hand"].ikd.frequency = 2.0
-    assert recommended_window_frames(obj, bpy.context.scene) == 12
+    obj.ikd.auto_window = True
+    (chain,) = chain_windows(obj, bpy.context.scene)
+    assert chain.top == "UpperArm" and chain.bones == 3
+    assert chain.window_frames == int(chain.window_frames) > 0  # whole frames
+    assert chain.substep_hz >= 48.0
+    obj.pose.bones["Hand"].ikd.frequency = 1.0
+    (looser,) = chain_windows(obj, bpy.context.scene)
+    assert looser.window_frames > chain.window_frames
+    obj.ikd.auto_window = False
+    obj.ikd.window = 7
+    (fixed,) = chain_windows(obj, bpy.context.scene)
+    assert fixed.window_frames == pytest.approx(7.0)

@@ -29,6 +29,7 @@ def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: flo
         pb.ikd.frequency = frequency
         pb.ikd.damping_ratio = 0.5
         pb.ikd.gravity_factor = 0.0
+    obj.ikd.auto_window = False
     obj.ikd.window = window
     obj.ikd.tolerance = 1e-5
     bpy.context.view_layer.objects.active = obj

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import bpy
 
-from ..operators.solving import recommended_window_frames
+from ..operators.scene_data import IKDError
+from ..operators.solving import chain_windows
 
 
 def _armature(context: bpy.types.Context) -> bpy.types.Object | None:
@@ -78,12 +79,38 @@ class IKD_PT_solver(_IKDPanel, bpy.types.Panel):
         obj = _armature(context)
         settings = obj.ikd
         col = self.layout.column()
-        for name in ("window", "substep_hz", "tolerance", "max_iterations", "step_damping"):
+        col.prop(settings, "auto_window")
+        if settings.auto_window:
+            col.prop(settings, "echo_tolerance")
+        else:
+            col.prop(settings, "window")
+        for name in ("substep_hz", "tolerance", "max_iterations", "step_damping"):
             col.prop(settings, name)
-        needed = recommended_window_frames(obj, context.scene)
-        if needed > settings.window:
-            col.label(text=f"Window under {needed} frames: sudden key changes may echo",
-                      icon="ERROR")
+        _draw_chains(col.box(), obj, context.scene)
+
+
+# Chains listed in the sidebar before the rest are summed up in one line.
+_CHAINS_SHOWN = 6
+
+
+def _draw_chains(box: bpy.types.UILayout, obj: bpy.types.Object, scene: bpy.types.Scene
+                 ) -> None:
+    """Each dynamic chain's window and substep rate, as the simulation will run them."""
+    try:
+        chains = chain_windows(obj, scene)
+    except IKDError as exc:
+        box.label(text=str(exc), icon="ERROR")
+        return
+    if not chains:
+        box.label(text="No dynamic bones")
+        return
+    for chain in chains[:_CHAINS_SHOWN]:
+        box.label(text=f"{chain.top} ({chain.bones}): {chain.window_frames:.0f} frames,"
+                       f" {chain.substep_hz:.0f} Hz", icon="CON_SPLINEIK")
+    if len(chains) > _CHAINS_SHOWN:
+        longest = max(c.window_frames for c in chains[_CHAINS_SHOWN:])
+        box.label(text=f"{len(chains) - _CHAINS_SHOWN} more chains, up to {longest:.0f}"
+                       " frames")
 
 
 class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
