@@ -41,7 +41,10 @@ def main() -> None:
                  read, ""))
     bpy.context.view_layer.objects.active = obj
     bake = best_of(3, lambda: bpy.ops.ikd.bake())
-    rows.append(("ikd.bake, 100 dynamic bones x 250 frames", bake, "target < 500 ms"))
+    rows.append(("ikd.bake, 100 dynamic bones x 250 frames, window 8", bake, ""))
+    obj.ikd.window = 24
+    bake = best_of(3, lambda: bpy.ops.ikd.bake())
+    rows.append(("ikd.bake, 100 dynamic bones x 250 frames, window 24", bake, "target < 500 ms"))
 
     obj = chain_scene(6, 10)
     bpy.context.view_layer.objects.active = obj

@@ -17,8 +17,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench import engine_bench  # noqa: E402
 from ikd_addon.constraints import Constraint  # noqa: E402
-from ikd_addon.demo_rigs import chain_rig, punch_arm  # noqa: E402
+from ikd_addon.demo_rigs import punch_arm  # noqa: E402
 from ikd_addon.simulation import KDSettings, KDSimulator  # noqa: E402
 from ikd_addon.solver import SolverSettings, solve  # noqa: E402
 
@@ -106,28 +107,17 @@ def solve_times() -> None:
               f"{report.window_simulations:>11}")
 
 
-def evaluation_time() -> None:
-    rig, trajectory = chain_rig(10, 10)
-    window = 8.0 / FPS
-    sim = KDSimulator(rig, KDSettings(window))
-    times = np.arange(250) / FPS
-    seconds, _ = best_of(3, lambda: sim.evaluate(trajectory, times))
-    one, _ = best_of(5, lambda: sim.evaluate(trajectory, times[100:101]))
-    print("\n## KD evaluation, 100 dynamic bones (10 chains x 10), window 8 frames, 240 Hz")
-    print(f"{'what':<34} {'ms':>8}")
-    print(f"{'250 frames in one batch (bake)':<34} {seconds * 1e3:>8.1f}")
-    print(f"{'one frame, uncached':<34} {one * 1e3:>8.1f}")
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--core-only", action="store_true", help="skip the Blender timings")
+    parser.add_argument("--no-hair", action="store_true",
+                        help="skip the 1,000-bone x 1,000-frame hair rig (about a minute)")
     args = parser.parse_args()
     print("# IKD benchmark")
     convergence_table()
     target_grid()
     solve_times()
-    evaluation_time()
+    engine_bench.main(hair=not args.no_hair)
     if not args.core_only:
         try:
             import bpy  # noqa: F401

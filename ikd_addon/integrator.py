@@ -26,7 +26,7 @@ from .rotations import qlog, qmul, qmul_conj
 # resolved at the step anyway; it only happens where a long, loose chain amplifies its
 # driver's motion without bound (docs/physics.md, "Deep chains"), and the limit keeps such a
 # chain finite instead of letting RK4 diverge.
-MAX_TURN_PER_STEP = 1.0
+MAX_TURN_PER_STEP = 2.5
 
 
 @dataclass(frozen=True)
