@@ -12,7 +12,7 @@ from scripts.scenes import assign_action, world_tail
 
 pytestmark = pytest.mark.blender
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"
 
 
 def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: float,
