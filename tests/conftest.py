@@ -1,14 +1,52 @@
-"""Shared set-up: a temporary Blender user folder, and the extension loaded from the tree."""
+"""Shared set-up: a temporary Blender user folder, the extension loaded from the tree, and the
+test tiers (``-m core`` collects only the modules that declare the core tier, with Blender's
+modules blocked, so tier 1 proves it needs numpy alone)."""
 
 from __future__ import annotations
 
+import ast
 import os
 import sys
 import tempfile
+from pathlib import Path
 
 import pytest
 
 os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="ikd-blender-user-"))
+
+TIERS = ("core", "blender", "packaging", "realdata")
+BLENDER_MODULES = ("bpy", "mathutils", "bmesh", "bpy_extras", "gpu", "addon_utils")
+
+
+def declared_tiers(path: Path) -> set[str]:
+    """The tier markers of a test module's top-level ``pytestmark``, read without importing it
+    (importing a Blender test module needs bpy)."""
+    for node in ast.parse(path.read_text(encoding="utf-8")).body:
+        if isinstance(node, ast.Assign) and any(
+                isinstance(t, ast.Name) and t.id == "pytestmark" for t in node.targets):
+            marks = node.value.elts if isinstance(node.value, ast.List | ast.Tuple) else [
+                node.value]
+            return {m.attr for m in marks if isinstance(m, ast.Attribute)} & set(TIERS)
+    return set()
+
+
+def core_only(config: pytest.Config) -> bool:
+    return config.getoption("markexpr", "") == "core"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if core_only(config):
+        # Tier 1 must not reach Blender, directly or through scripts/, conftest or operators/.
+        for name in BLENDER_MODULES:
+            sys.modules[name] = None
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    """Under ``-m core``, a module without the core tier is not even imported."""
+    if (core_only(config) and collection_path.suffix == ".py"
+            and collection_path.name.startswith("test_")):
+        return "core" not in declared_tiers(collection_path) or None
+    return None
 
 
 def load_extension():

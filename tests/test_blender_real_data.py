@@ -10,7 +10,7 @@ import pytest
 
 from scripts.scenes import assign_action, world_tail
 
-pytestmark = pytest.mark.blender
+pytestmark = [pytest.mark.blender, pytest.mark.realdata]
 
 DATA = Path(__file__).resolve().parent / "data"
 

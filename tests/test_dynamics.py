@@ -13,6 +13,8 @@ from ikd_addon.rotations import quat_angle_between, quat_from_rotvec, quat_multi
 from ikd_addon.simulation import KDSettings, KDSimulator
 from ikd_addon.trajectory import FunctionTrajectory, PoseSamples, SampledTrajectory
 
+pytestmark = pytest.mark.core
+
 FPS = 24.0
 
 

@@ -8,6 +8,8 @@ import pytest
 
 from ikd_addon import fcurves as fc
 
+pytestmark = pytest.mark.core
+
 SEED = 20250214
 
 

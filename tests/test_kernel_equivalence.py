@@ -14,6 +14,8 @@ from ikd_addon.rotations import quat_from_rotvec
 from ikd_addon.simulation import KDSettings, KDSimulator
 from ikd_addon.trajectory import FunctionTrajectory, PoseSamples
 
+pytestmark = pytest.mark.core
+
 
 def bits(a: np.ndarray) -> bytes:
     """Exact bytes (so -0.0 and 0.0 differ, unlike array_equal)."""

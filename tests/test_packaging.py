@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-pytestmark = pytest.mark.blender
+pytestmark = [pytest.mark.blender, pytest.mark.packaging]
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,8 +27,8 @@ def test_zip_holds_the_extension_and_not_the_dev_files(built_zip):
     names = set(zipfile.ZipFile(built_zip).namelist())
     assert {"blender_manifest.toml", "__init__.py", "ikd_addon/solver.py",
             "operators/ops.py", "ui/panels.py"} <= names
-    assert not any(n.startswith(("tests/", "bench/", "docs/", "scripts/", ".ci/", ".venv/"))
-                   for n in names)
+    assert not any(n.startswith(("tests/", "bench/", "docs/", "scripts/", ".ci/", ".venv",
+                                 "requirements", "Makefile")) for n in names)
 
 
 def test_installed_zip_solves_in_an_isolated_user_folder(built_zip):

@@ -17,6 +17,8 @@ from ikd_addon.simulation import KDSettings, KDSimulator
 from ikd_addon.solver import SolverSettings, solve
 from ikd_addon.trajectory import FunctionTrajectory, PoseSamples
 
+pytestmark = pytest.mark.core
+
 FPS = 24.0
 PUNCH_WINDOW = 5.0 / FPS
 TIGHT = SolverSettings(tolerance_location=1e-5, tolerance_rotation=1e-4,
