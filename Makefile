@@ -9,7 +9,15 @@ CORE_VENV := .venv-core
 CORE_PY := $(CORE_VENV)/bin/python
 CORE_STAMP := $(CORE_VENV)/.installed-$(shell sha1sum requirements-core.txt | cut -c1-12)
 
-.PHONY: demo test test-core bench build lint clean venv
+# The Blender versions the whole suite runs on (`make test-matrix`), one venv each.
+MATRIX_VERSIONS := 4.2.23 4.5.17 5.0.1 5.3.1
+MATRIX := .venv-matrix
+MATRIX_HASH := $(shell sha1sum requirements-matrix.txt | cut -c1-12)
+# bpy 5.3 is built for Python 3.13, the earlier wheels for Python 3.11.
+matrix_python = $(if $(filter 5.3.%,$(1)),PYENV_VERSION=3.13.0 python3.13,$(PYTHON))
+matrix_stamp = $(MATRIX)/$(1)/.installed-$(MATRIX_HASH)
+
+.PHONY: demo test test-core test-matrix bench build lint clean venv
 
 $(STAMP): requirements-dev.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -25,6 +33,16 @@ $(CORE_STAMP): requirements-core.txt
 	rm -f $(CORE_VENV)/.installed-*
 	touch $(CORE_STAMP)
 
+define matrix_venv
+$(call matrix_stamp,$(1)): requirements-matrix.txt
+	test -x $(MATRIX)/$(1)/bin/python || $(call matrix_python,$(1)) -m venv $(MATRIX)/$(1)
+	$(MATRIX)/$(1)/bin/python -m pip install --quiet --upgrade pip
+	$(MATRIX)/$(1)/bin/python -m pip install --quiet -r requirements-matrix.txt bpy==$(1)
+	rm -f $(MATRIX)/$(1)/.installed-*
+	touch $$@
+endef
+$(foreach v,$(MATRIX_VERSIONS),$(eval $(call matrix_venv,$(v))))
+
 venv: $(STAMP)
 
 demo: $(STAMP)
@@ -38,6 +56,10 @@ test: $(STAMP) $(CORE_STAMP)
 
 test-core: $(CORE_STAMP)
 	cd tests && ../$(CORE_PY) -m pytest -q -m core
+
+# The whole suite on every Blender version above; one line `bpy <version>: N passed` each.
+test-matrix: $(foreach v,$(MATRIX_VERSIONS),$(call matrix_stamp,$(v)))
+	$(PYTHON) scripts/run_matrix.py $(MATRIX_VERSIONS)
 
 bench: $(STAMP)
 	$(PY) bench/run.py

@@ -1,7 +1,10 @@
 """Finding an armature's F-curves across Blender versions.
 
-Blender 4.4+ keeps F-curves in a channelbag per action slot (``Action.fcurves`` is gone in 5.0);
-4.2 and 4.3 only have ``action.fcurves``. Everything else in the extension goes through here.
+From Blender 4.4 on, F-curves live in a channelbag per action slot; ``Action.fcurves`` is kept in
+4.4 and 4.5 only as a legacy view of the first slot (writing through it creates a slot nobody
+plays) and is gone in 5.0. 4.2 and 4.3 only have ``action.fcurves``. So wherever actions have
+slots, the extension reads and writes the channelbag of the slot the armature plays; everything
+else in the extension goes through here.
 """
 
 from __future__ import annotations
@@ -27,22 +30,38 @@ def _slot_for(action: bpy.types.Action, obj: bpy.types.Object):
     return slots[0] if len(slots) else None
 
 
+def _ensure_channelbag(action: bpy.types.Action, slot):
+    """The channelbag for ``slot``, made if missing (``anim_utils`` has a helper from 5.0 on;
+    4.4 and 4.5 take the same steps here: first layer, first keyframe strip, its channelbag)."""
+    from bpy_extras import anim_utils
+
+    ensure = getattr(anim_utils, "action_ensure_channelbag_for_slot", None)
+    if ensure is not None:
+        return ensure(action, slot)
+    layer = action.layers[0] if len(action.layers) else action.layers.new("Layer")
+    strip = layer.strips[0] if len(layer.strips) else layer.strips.new(type="KEYFRAME")
+    return strip.channelbag(slot, ensure=True)
+
+
 def fcurve_collection(action: bpy.types.Action, obj: bpy.types.Object, create: bool = False):
     """The F-curve collection of ``obj``'s slot in ``action`` (or None if there is none)."""
-    if hasattr(action, "layers") and not hasattr(action, "fcurves"):
-        from bpy_extras import anim_utils
+    if not hasattr(action, "slots"):
+        return action.fcurves
+    from bpy_extras import anim_utils
 
-        slot = _slot_for(action, obj)
-        if slot is None:
-            if not create:
-                return None
-            slot = action.slots.new(id_type="OBJECT", name=obj.name)
-        if create:
-            bag = anim_utils.action_ensure_channelbag_for_slot(action, slot)
-        else:
-            bag = anim_utils.action_get_channelbag_for_slot(action, slot)
-        return bag.fcurves if bag is not None else None
-    return action.fcurves
+    slot = _slot_for(action, obj)
+    if slot is None:
+        if not create:
+            return None
+        slot = action.slots.new(id_type="OBJECT", name=obj.name)
+        anim = obj.animation_data
+        if anim is not None and anim.action == action and anim.action_slot is None:
+            anim.action_slot = slot  # so that obj plays the curves written into it
+    if create:
+        bag = _ensure_channelbag(action, slot)
+    else:
+        bag = anim_utils.action_get_channelbag_for_slot(action, slot)
+    return bag.fcurves if bag is not None else None
 
 
 def find_fcurve(action: bpy.types.Action, obj: bpy.types.Object, data_path: str,

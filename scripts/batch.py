@@ -12,6 +12,7 @@ the JSON), 1 when an armature was refused or failed, 2 for bad arguments.
 from __future__ import annotations
 
 import argparse
+import atexit
 import importlib.util
 import json
 import sys
@@ -34,6 +35,18 @@ def ensure_extension() -> None:
         sys.modules["ikd"] = module
         spec.loader.exec_module(module)
     module.register()
+    if not bpy.app.binary_path:
+        # The bpy module shuts Blender down from an exit hook it installs on import; Python
+        # handlers still registered then crash it on some versions (signal 11 on 4.2). Exit
+        # hooks run last-in first-out, so this one unregisters IKD before that shutdown.
+        atexit.register(_unregister_at_exit, module)
+
+
+def _unregister_at_exit(module) -> None:
+    import bpy
+
+    if hasattr(bpy.types.Object, "ikd"):
+        module.unregister()
 
 
 def _solving():

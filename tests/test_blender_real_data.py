@@ -50,11 +50,20 @@ def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: flo
     assert np.linalg.norm(world_tail(obj, bone) - keyed) < 1e-4
 
 
+def clip_action(obj, clip: str):
+    """The action of a glTF clip on ``obj``: the importer makes one action per clip with a slot
+    per object where actions have slots (Blender 4.4 on), one per clip and object named
+    ``<clip>_<object>`` before."""
+    action = bpy.data.actions.get(clip) or bpy.data.actions.get(f"{clip}_{obj.name}")
+    assert action is not None, f"no action for the clip {clip!r} on {obj.name}"
+    return action
+
+
 def test_gltf_robot_punch(ikd):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=str(DATA / "RobotExpressive.glb"))
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    punch = bpy.data.actions["Punch"]
+    punch = clip_action(obj, "Punch")
     assign_action(obj, punch)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = (int(f) for f in punch.frame_range)

@@ -10,6 +10,7 @@ pytestmark = pytest.mark.blender
 
 fc = import_extension_module("ikd_addon.fcurves")
 fio = import_extension_module("operators.fcurve_io")
+channels = import_extension_module("operators.channels")
 
 SEED = 20250215
 EPS32 = float(np.finfo(np.float32).eps)
@@ -17,10 +18,11 @@ HANDLE_TYPES = ["FREE", "ALIGNED", "VECTOR", "AUTO", "AUTO_CLAMPED"]
 
 
 @pytest.fixture
-def channelbag():
-    """A fresh scene with an armature whose action has a channelbag for its slot."""
+def fcurve_bag():
+    """A fresh scene with an armature and an action, and the F-curve collection the armature
+    plays (the action's channelbag for its slot from Blender 4.4 on, ``action.fcurves``
+    before)."""
     import bpy
-    from bpy_extras import anim_utils
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     arm = bpy.data.armatures.new("IKDFcArm")
@@ -35,18 +37,16 @@ def channelbag():
     action = bpy.data.actions.new("IKDFcAction")
     ob.animation_data_create()
     ob.animation_data.action = action
-    slot = ob.animation_data.action_slot
-    if slot is None:  # 5.0 does not create a slot on assignment for an empty action
-        slot = action.slots.new(id_type="OBJECT", name="IKDFcArm")
-        ob.animation_data.action_slot = slot
-    cb = anim_utils.action_ensure_channelbag_for_slot(action, slot)
-    yield ob, cb
+    bag = channels.fcurve_collection(action, ob, create=True)
+    if hasattr(ob.animation_data, "action_slot"):
+        assert ob.animation_data.action_slot is not None, "the armature must play the new slot"
+    yield ob, bag
     bpy.ops.wm.read_factory_settings(use_empty=True)
 
 
-def _random_blender_curve(cb, rng, path, index, ipos, n=None, update=None):
+def _random_blender_curve(bag, rng, path, index, ipos, n=None, update=None):
     """Keys set one by one through the API as an animator's file may hold them."""
-    fcurve = cb.fcurves.new(path, index=index)
+    fcurve = bag.new(path, index=index)
     n = int(rng.integers(1, 8)) if n is None else n
     x = np.cumsum(rng.uniform(0.7, 12.0, n)) - 20.0
     y = rng.normal(0.0, 2.0, n)
@@ -113,8 +113,8 @@ def test_enum_codes_match_blender():
     assert tuple(i.identifier for i in items) == fc.EXTRAPOLATIONS
 
 
-def test_evaluate_matches_blender(channelbag):
-    _, cb = channelbag
+def test_evaluate_matches_blender(fcurve_bag):
+    _, bag = fcurve_bag
     rng = np.random.default_rng(SEED)
     all_types = list(fc.INTERPOLATIONS)
     worst64 = worst32 = 0.0
@@ -125,7 +125,7 @@ def test_evaluate_matches_blender(channelbag):
             if trial % 3 == 0
             else (["BEZIER", "LINEAR"] if trial % 3 == 1 else all_types)
         )
-        fcurve = _random_blender_curve(cb, rng, "location", trial % 3, ipos)
+        fcurve = _random_blender_curve(bag, rng, "location", trial % 3, ipos)
         keys = fio.read_keys(fcurve)
         seen_types.update(fc.names(keys.interpolation, fc.INTERPOLATIONS))
         frames = _grid(keys)
@@ -142,19 +142,19 @@ def test_evaluate_matches_blender(channelbag):
         tol = _frame_precision_tol(keys, frames, ref)
         assert np.all(err <= tol), (trial, float((err / tol).max()))
         worst64 = max(worst64, float((err / scale).max()))
-        cb.fcurves.remove(fcurve)
+        bag.remove(fcurve)
     assert seen_types == set(all_types)
     print(f"max relative error: float32 mimic {worst32:.2e}, float64 {worst64:.2e}")
 
 
-def test_evaluate_handles_on_the_wrong_side(channelbag):
+def test_evaluate_handles_on_the_wrong_side(fcurve_bag):
     """Handles past their key (possible from Python without update()): x(u) is not monotonic
     and Blender takes the first root its cubic solver finds; the float32 mimic follows it."""
-    _, cb = channelbag
+    _, bag = fcurve_bag
     rng = np.random.default_rng(SEED + 5)
     worst = worst32 = 0.0
     for _ in range(60):
-        fcurve = cb.fcurves.new("location", index=0)
+        fcurve = bag.new("location", index=0)
         x = np.cumsum(rng.uniform(1.0, 10.0, 4))
         y = rng.normal(0.0, 2.0, 4)
         kp = fcurve.keyframe_points
@@ -170,14 +170,14 @@ def test_evaluate_handles_on_the_wrong_side(channelbag):
         scale = max(1.0, float(np.abs(ref).max()))
         worst32 = max(worst32, float(np.abs(fc.evaluate(keys, frames, float32=True) - ref).max()))
         worst = max(worst, float(np.abs(fc.evaluate(keys, frames) - ref).max() / scale))
-        cb.fcurves.remove(fcurve)
+        bag.remove(fcurve)
     assert worst32 < 1e-6  # measured 0 (bit for bit)
     assert worst < 1e-4  # measured 2.4e-5
 
 
-def test_evaluate_empty_and_single_key(channelbag):
-    _, cb = channelbag
-    fcurve = cb.fcurves.new("location", index=0)
+def test_evaluate_empty_and_single_key(fcurve_bag):
+    _, bag = fcurve_bag
+    fcurve = bag.new("location", index=0)
     keys = fio.read_keys(fcurve, default_value=0.25)
     assert len(keys) == 0 and keys.default_value == 0.25
     assert fc.evaluate(keys, [3.0])[0] == 0.25
@@ -196,13 +196,13 @@ def test_evaluate_empty_and_single_key(channelbag):
     np.testing.assert_allclose(fc.evaluate(keys, frames), _blender_eval(fcurve, frames), atol=1e-6)
 
 
-def test_round_trip_is_bit_exact(channelbag):
-    _, cb = channelbag
+def test_round_trip_is_bit_exact(fcurve_bag):
+    _, bag = fcurve_bag
     rng = np.random.default_rng(SEED + 1)
     for trial in range(40):
-        src = _random_blender_curve(cb, rng, "rotation_euler", trial % 3, list(fc.INTERPOLATIONS))
+        src = _random_blender_curve(bag, rng, "rotation_euler", trial % 3, list(fc.INTERPOLATIONS))
         keys = fio.read_keys(src)
-        dst = cb.fcurves.new("scale", index=trial % 3)
+        dst = bag.new("scale", index=trial % 3)
         dst.keyframe_points.add(int(rng.integers(0, 9)))  # any previous content is replaced
         fio.write_keys(dst, keys)
         back = fio.read_keys(dst)
@@ -214,14 +214,14 @@ def test_round_trip_is_bit_exact(channelbag):
         assert k.handle_left_type == fc.names(keys.handle_left_type[-1:], fc.HANDLE_TYPES)[0]
         assert k.interpolation == fc.names(keys.interpolation[-1:], fc.INTERPOLATIONS)[0]
         assert tuple(k.co) == tuple(keys.co[-1].astype(np.float32))
-        cb.fcurves.remove(src)
-        cb.fcurves.remove(dst)
+        bag.remove(src)
+        bag.remove(dst)
 
 
-def test_write_keeps_explicit_handles(channelbag):
+def test_write_keeps_explicit_handles(fcurve_bag):
     """Handles written are not recalculated, even stale AUTO ones; restoring is bit for bit."""
-    _, cb = channelbag
-    fcurve = cb.fcurves.new("location", index=0)
+    _, bag = fcurve_bag
+    fcurve = bag.new("location", index=0)
     keys = fc.FCurveKeys.from_points(
         [0.0, 10.0, 20.0],
         [0.0, 1.0, 0.0],
@@ -256,11 +256,11 @@ class _Channel:
         )
 
 
-def test_evaluate_channels_model_and_blender_fallback(channelbag):
+def test_evaluate_channels_model_and_blender_fallback(fcurve_bag):
     """One evaluate_many call for the model channels; flagged ones go through FCurve.evaluate."""
-    _, cb = channelbag
+    _, bag = fcurve_bag
     rng = np.random.default_rng(SEED + 3)
-    curves = [_random_blender_curve(cb, rng, "location", i, ["BEZIER", "LINEAR"], n=6)
+    curves = [_random_blender_curve(bag, rng, "location", i, ["BEZIER", "LINEAR"], n=6)
               for i in range(3)]  # fmt: skip
     curves[1].modifiers.new("NOISE")
     keys = [fio.read_keys(c) for c in curves]
@@ -293,13 +293,13 @@ def _bump(center, half_width, amplitude):
     return delta, delta_slope
 
 
-def test_with_offset_in_blender(channelbag):
-    _, cb = channelbag
+def test_with_offset_in_blender(fcurve_bag):
+    _, bag = fcurve_bag
     rng = np.random.default_rng(SEED + 2)
     worst_out = worst_in = worst_update = 0.0
     short_handles = 0
     for trial in range(60):
-        fcurve = _random_blender_curve(cb, rng, "location", trial % 3, ["BEZIER", "LINEAR"])
+        fcurve = _random_blender_curve(bag, rng, "location", trial % 3, ["BEZIER", "LINEAR"])
         keys = fio.read_keys(fcurve)
         frames = _grid(keys, extra=15.0, count=3001)
         before = _blender_eval(fcurve, frames)
@@ -350,19 +350,19 @@ def test_with_offset_in_blender(channelbag):
         fio.write_keys(fcurve, keys)
         assert fio.read_keys(fcurve).same_data(keys)
         np.testing.assert_array_equal(_blender_eval(fcurve, frames), before)
-        cb.fcurves.remove(fcurve)
+        bag.remove(fcurve)
     print(
         f"outside {worst_out:.2e}, inside {worst_in:.2e}, after update() {worst_update:.2e}"
         f" ({short_handles} curves with handles < 0.001 frame)"
     )
 
 
-def test_with_offset_on_unkeyed_channel_drives_the_pose(channelbag):
+def test_with_offset_on_unkeyed_channel_drives_the_pose(fcurve_bag):
     import bpy
 
-    ob, cb = channelbag
+    ob, bag = fcurve_bag
     path = 'pose.bones["Bone"].location'
-    fcurve = cb.fcurves.new(path, index=2)
+    fcurve = bag.new(path, index=2)
     keys = fio.read_keys(fcurve, default_value=0.0)
     delta, dslope = _bump(14.0, 4.0, 0.3)
     new = fc.with_offset(keys, 10.0, 18.0, delta, dslope, np.arange(11, 18), label="Bone Z")
@@ -377,9 +377,9 @@ def test_with_offset_on_unkeyed_channel_drives_the_pose(channelbag):
     assert ob.pose.bones["Bone"].location.z == pytest.approx(float(delta(14.5)), abs=2e-3 * 0.3)
 
 
-def test_unsupported_interpolation_message(channelbag):
-    _, cb = channelbag
-    fcurve = cb.fcurves.new("location", index=1)
+def test_unsupported_interpolation_message(fcurve_bag):
+    _, bag = fcurve_bag
+    fcurve = bag.new("location", index=1)
     for frame, value in ((0.0, 0.0), (10.0, 1.0), (20.0, 0.0)):
         fcurve.keyframe_points.insert(frame, value)
     fcurve.keyframe_points[1].interpolation = "CONSTANT"
@@ -390,13 +390,13 @@ def test_unsupported_interpolation_message(channelbag):
     assert fio.read_keys(fcurve).same_data(keys)
 
 
-def test_with_offset_tolerance_in_blender(channelbag):
+def test_with_offset_tolerance_in_blender(fcurve_bag):
     """With ``tolerance`` the corrected curve is original + delta to ~1e-5 in Blender too."""
-    _, cb = channelbag
+    _, bag = fcurve_bag
     rng = np.random.default_rng(SEED + 2)
     worst = 0.0
     for trial in range(30):
-        fcurve = _random_blender_curve(cb, rng, "location", trial % 3, ["BEZIER", "LINEAR"])
+        fcurve = _random_blender_curve(bag, rng, "location", trial % 3, ["BEZIER", "LINEAR"])
         keys = fio.read_keys(fcurve)
         frames = _grid(keys, extra=15.0, count=3001)
         before = _blender_eval(fcurve, frames)
@@ -415,18 +415,18 @@ def test_with_offset_tolerance_in_blender(channelbag):
         # handles) that leaves up to ~2e-5.
         assert np.all(err <= 2e-5 * scale + _frame_precision_tol(keys, frames, before)[inside])
         worst = max(worst, float(err.max() / scale))
-        cb.fcurves.remove(fcurve)
+        bag.remove(fcurve)
     print(f"inside with tolerance=5e-6: {worst:.2e}")
 
 
-def test_trajectory_sample_is_channel_by_channel(channelbag):
+def test_trajectory_sample_is_channel_by_channel(fcurve_bag):
     """``ActionTrajectory.sample`` (all channels in one call, bones grouped by rotation mode)
     gives what evaluating each channel and converting each bone on its own gives."""
     import bpy
 
     sd = import_extension_module("operators.scene_data")
     rm = import_extension_module("ikd_addon.rotation_modes")
-    ob, _ = channelbag
+    ob, _ = fcurve_bag
     bpy.ops.object.mode_set(mode="EDIT")
     for i in range(1, 6):
         eb = ob.data.edit_bones.new(f"B{i}")

@@ -271,7 +271,8 @@ def test_split_segment_shortens_neighbour_handle_along_same_direction():
     assert new.frames[0] == 0 and new.frames[1] == 4 and new.frames[-1] == 12
     d_old = k.handle_right[0] - k.co[0]
     d_new = new.handle_right[0] - new.co[0]
-    assert np.cross(d_old, d_new) == pytest.approx(0.0, abs=1e-12)
+    # Same direction: the 2-D cross product (z of the 3-D one) vanishes.
+    assert d_old[0] * d_new[1] - d_old[1] * d_new[0] == pytest.approx(0.0, abs=1e-12)
     assert 0 < d_new[0] < d_old[0]
     assert new.handle_right_type[0] == fc.HD_FREE
 

@@ -1,0 +1,68 @@
+"""Run the whole suite on every Blender version of the matrix (``make test-matrix``).
+
+    python scripts/run_matrix.py 4.2.23 4.5.17 5.0.1 5.3.1
+
+Each version runs in its own venv ``.venv-matrix/<version>/`` (the Makefile creates them); the
+full pytest output goes to ``.venv-matrix/<version>/pytest.log``. Prints one line per version,
+``bpy <version>: N passed``, and exits non-zero if any version has a failure.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MATRIX = ROOT / ".venv-matrix"
+COUNT = re.compile(r"(\d+) (passed|failed|errors?|skipped|xfailed|xpassed|deselected)")
+
+
+def outcome_counts(output: str) -> dict[str, int]:
+    """The counts of pytest's closing line (``3 failed, 180 passed, 2 errors in 60.1s``)."""
+    lines = [line for line in output.splitlines() if COUNT.search(line) and " in " in line]
+    if not lines:
+        return {}
+    return {kind.rstrip("s") if kind.startswith("error") else kind: int(n)
+            for n, kind in COUNT.findall(lines[-1])}
+
+
+def run_version(version: str) -> tuple[bool, dict[str, int], list[str]]:
+    python = MATRIX / version / "bin" / "python"
+    out = subprocess.run([str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider"],
+                         cwd=ROOT / "tests", capture_output=True, text=True, check=False)
+    (MATRIX / version / "pytest.log").write_text(out.stdout + out.stderr)
+    problems = [line for line in out.stdout.splitlines()
+                if line.startswith(("FAILED ", "ERROR "))]
+    counts = outcome_counts(out.stdout)
+    ok = out.returncode == 0 and counts.get("passed", 0) > 0
+    return ok, counts, problems
+
+
+def main(versions: list[str]) -> int:
+    if not versions:
+        print("give the bpy versions to run", file=sys.stderr)
+        return 2
+    total: dict[str, int] = {}
+    failed_versions = []
+    for version in versions:
+        ok, counts, problems = run_version(version)
+        for kind, n in counts.items():
+            total[kind] = total.get(kind, 0) + n
+        shown = ", ".join(f"{n} {kind}" for kind, n in counts.items()) or "no test ran"
+        print(f"bpy {version}: {shown}", flush=True)
+        if not ok:
+            failed_versions.append(version)
+            for line in problems:
+                print(f"    {line}")
+            print(f"    log: {(MATRIX / version / 'pytest.log').relative_to(ROOT)}", flush=True)
+    failed = total.get("failed", 0) + total.get("error", 0)
+    print(f"matrix: {total.get('passed', 0)} passed, {failed} failed")
+    if failed_versions:
+        print(f"failing on bpy {', '.join(failed_versions)}", file=sys.stderr)
+    return 1 if failed_versions else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
