@@ -212,6 +212,11 @@ def test_constraint_add_uses_active_bone_frame_and_selected_empty(punch):
     assert len(obj.ikd.constraints) == 0
 
 
+def operator_type(name: str):
+    """The RNA type of the registered operator ``ikd.<name>`` (KeyError when there is none)."""
+    return getattr(bpy.ops.ikd, name).get_rna_type()
+
+
 def test_sidebar_panels_and_list_are_registered(punch):
     for name in ("IKD_PT_main", "IKD_PT_dynamics", "IKD_PT_solver", "IKD_PT_constraints",
                  "IKD_UL_constraints"):
@@ -221,7 +226,11 @@ def test_sidebar_panels_and_list_are_registered(punch):
             assert cls.poll(bpy.context)
     for op in ("solve", "clear", "bake", "constraint_add", "constraint_remove",
                "apply_dynamics"):
-        assert hasattr(bpy.ops.ikd, op)
+        # hasattr(bpy.ops.ikd, op) is True for any name; the RNA type exists only if registered.
+        assert operator_type(op).identifier == f"IKD_OT_{op}"
+        assert getattr(bpy.types, f"IKD_OT_{op}").bl_idname == f"ikd.{op}"
+    with pytest.raises(KeyError, match="IKD_OT_solvee"):
+        operator_type("solvee")
     tooltip = punch[0].ikd.bl_rna.properties["window"].description
     assert "3 / (damping" in tooltip
 

@@ -88,11 +88,14 @@ def test_lag_then_follow_through_decays_with_its_damping():
     times = np.arange(0.0, 2.5, 1.0 / 240.0)
     window = 3.0  # long enough that every frame sees the whole history
     pose = KDSimulator(rig, KDSettings(window)).evaluate(traj, times)
-    keyed_world = quat_multiply(traj.sample(times).rotation[:, 0], [1.0, 0.0, 0.0, 0.0])
+    # The keyed parent follows its keys exactly (it swings the full 1.2 rad), so the child's
+    # local rotation is its lag behind the parent.
+    keyed_parent = traj.sample(times).rotation[:, 0]
+    assert np.max(quat_angle_between(pose.local_rotation[:, 0], keyed_parent)) < 1e-12
+    assert quat_angle_between(keyed_parent[-1], [1.0, 0.0, 0.0, 0.0]) == pytest.approx(1.2)
     # Signed lag about the swing axis (z): the child trails the parent while it accelerates.
     rel = quat_multiply(pose.local_rotation[:, 1], [1.0, 0.0, 0.0, 0.0])
     signed = 2.0 * np.arctan2(rel[:, 3], rel[:, 0])
-    assert keyed_world.shape[0] == len(times)
     accelerating = (times > 0.05) & (times < 0.2)
     assert np.all(signed[accelerating] < 0.0), "the child must lag behind the parent"
     assert np.max(signed[(times > 0.3) & (times < 0.8)]) > 0.05, "and then overshoot"

@@ -307,13 +307,11 @@ def test_unsupported_interpolation_raises_and_changes_nothing(ipo):
 
 
 def test_input_not_mutated():
-    rng = np.random.default_rng(SEED + 9)
     for keys, f0, f1 in random_cases(30, SEED + 9):
         before = keys.copy()
         delta, dslope = bump(0.5 * (f0 + f1), 0.5 * (f1 - f0))
         fc.with_offset(keys, f0, f1, delta, dslope, np.arange(np.ceil(f0), f1))
         assert keys.same_data(before)
-    assert rng is not None
 
 
 def test_zero_delta_keeps_curve():

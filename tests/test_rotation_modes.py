@@ -157,6 +157,10 @@ def test_broadcasting_and_shapes() -> None:
         r = ref if mode in rm.EULER_MODES else np.array([0.1, 0.2, 0.3, 0.4])
         chans = rm.quaternion_to_channels(mode, q, r)
         assert chans.shape == (3, 4, rm.channel_count(mode))
-        assert rm.channels_to_quaternion(mode, chans).shape == (3, 4, 4)
-        single = rm.quaternion_to_channels(mode, q[1, 2], r)
-        np.testing.assert_allclose(single, chans[1, 2], atol=1e-15)
+        # Every element of the batch is what converting it on its own gives.
+        for index in np.ndindex(3, 4):
+            single = rm.quaternion_to_channels(mode, q[index], r)
+            np.testing.assert_allclose(single, chans[index], atol=1e-15)
+        back = rm.channels_to_quaternion(mode, chans)
+        assert back.shape == (3, 4, 4)
+        assert same_rotation_error(back, q).max() < 1e-12
