@@ -110,17 +110,6 @@ class Rig:
         """Armature-space points ``[..., 3]`` to world space."""
         return quat_rotate(self.world_rotation, points) * self.world_scale + self.world_translation
 
-    def vectors_to_world(self, vectors: np.ndarray) -> np.ndarray:
-        """Armature-space vectors (velocities) to world space."""
-        return quat_rotate(self.world_rotation, vectors) * self.world_scale
-
-    def to_armature(self, points: np.ndarray) -> np.ndarray:
-        """World-space points ``[..., 3]`` to armature space."""
-        inv = quat_conjugate(self.world_rotation)
-        return quat_rotate(inv, np.asarray(points, float) - self.world_translation) / (
-            self.world_scale
-        )
-
     def ancestors(self, bone: int) -> list[int]:
         """Parent, grandparent, ... of ``bone``."""
         out = []
