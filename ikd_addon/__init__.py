@@ -4,9 +4,10 @@ Pure numpy (never imports bpy or mathutils), so it runs under plain pytest, in p
 inside Blender alike. Times are in seconds, angles in radians, positions in armature units.
 """
 
-from .constraints import Constraint, ConstraintError
+from .constraints import Constraint
 from .correction import CorrectedTrajectory, Correction
-from .rig import Rig, RigError
+from .errors import ConstraintError, FCurveError, IKDError, RigError
+from .rig import Rig
 from .simulation import KDPose, KDSettings, KDSimulator, recommended_window
 from .solver import SolveReport, SolverSettings, solve
 from .trajectory import FunctionTrajectory, PoseSamples, SampledTrajectory
@@ -16,7 +17,9 @@ __all__ = [
     "ConstraintError",
     "CorrectedTrajectory",
     "Correction",
+    "FCurveError",
     "FunctionTrajectory",
+    "IKDError",
     "KDPose",
     "KDSettings",
     "KDSimulator",

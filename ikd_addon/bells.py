@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .errors import ConstraintError
+
 SHAPES = ("POLY", "GAUSS")
 _GAUSS_EDGE = float(np.exp(-4.5))
 _POLY_ODD_PEAK = (1.0 / np.sqrt(7.0)) * (6.0 / 7.0) ** 3
@@ -46,11 +48,11 @@ class Bell:
 
     def __post_init__(self) -> None:
         if self.shape not in SHAPES:
-            raise ValueError(f"Unknown bell shape '{self.shape}' (use POLY or GAUSS)")
+            raise ConstraintError(f"Unknown bell shape '{self.shape}' (use POLY or GAUSS)")
         if not (self.width > 0.0 and np.isfinite(self.width)):
-            raise ValueError("The correction width must be greater than 0")
+            raise ConstraintError("The correction width must be greater than 0")
         if self.width_after < 0.0 or not np.isfinite(self.width_after):
-            raise ValueError("The width after the peak must be 0 (same) or positive")
+            raise ConstraintError("The width after the peak must be 0 (same) or positive")
 
     @property
     def after(self) -> float:

@@ -7,12 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bells import SHAPES
+from .errors import ConstraintError
 
 KINDS = ("POSE", "LOCATION", "VELOCITY")
-
-
-class ConstraintError(ValueError):
-    """A constraint that cannot be solved as given (message meant for the animator)."""
 
 
 @dataclass

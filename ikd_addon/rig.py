@@ -10,13 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import RigError
 from .rotations import matrix_to_quat, quat_conjugate, quat_multiply, quat_rotate
 
 STANDARD_GRAVITY = (0.0, 0.0, -9.81)
-
-
-class RigError(ValueError):
-    """A rig description the simulation cannot run (message meant for the animator)."""
 
 
 @dataclass

@@ -6,10 +6,10 @@ import bpy
 import numpy as np
 
 from ..ikd_addon import rotation_modes
+from ..ikd_addon.errors import IKDError
 from . import channels
 from .fcurve_io import write_samples
 from .kd_pose import kd_frames
-from .scene_data import IKDError
 from .solving import animated_action
 
 

@@ -17,11 +17,12 @@ import numpy as np
 
 from ..ikd_addon import rotation_modes
 from ..ikd_addon.correction import Correction
+from ..ikd_addon.errors import IKDError
 from ..ikd_addon.fcurves import FCurveKeys, with_offset
 from ..ikd_addon.rotations import quat_from_rotvec, quat_multiply
 from . import channels
 from .fcurve_io import read_keys, write_keys
-from .scene_data import ActionTrajectory, IKDError, read_trajectory
+from .scene_data import ActionTrajectory, read_trajectory
 
 ORIGINAL_SUFFIX = ".IKD_original"
 _SLOPE_STEP = 1e-3  # frames
@@ -83,10 +84,7 @@ def corrected_keys(trajectory: ActionTrajectory, correction: Correction
                             - channel_values(x - _SLOPE_STEP)[..., k]) / (2 * _SLOPE_STEP)
 
                 label = f"'{curves.name}' {curve.channel.prop}[{i}]"
-                try:
-                    keys = with_offset(keys, f0, f1, offset, offset_slope, frames, label=label)
-                except ValueError as exc:
-                    raise IKDError(str(exc)) from None
+                keys = with_offset(keys, f0, f1, offset, offset_slope, frames, label=label)
             out[(curve.channel.data_path, curve.channel.index)] = keys
     return out
 

@@ -1,4 +1,7 @@
-"""The IKD operators: thin wrappers that check the context, call one module, and report."""
+"""The IKD operators: thin wrappers that check the context, call one module, and report.
+
+Every refusal is an ``IKDError`` (the core's and the Blender side's alike); ``_IKDOperator``
+turns it into ``self.report`` and ``{'CANCELLED'}`` in one place."""
 
 from __future__ import annotations
 
@@ -7,60 +10,64 @@ import logging
 import bpy
 from bpy.props import BoolProperty, StringProperty
 
+from ..ikd_addon.errors import IKDError
 from . import preview
 from .baking import bake_armature
-from .scene_data import IKDError
 from .solving import active_armature, clear_armature, solve_armature
 
 log = logging.getLogger(__name__)
 
 
-class _ArmatureOperator:
+class _IKDOperator:
+    """Runs ``run``; an ``IKDError`` becomes an error report and the operator is cancelled."""
+
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
         obj = context.active_object
         return obj is not None and obj.type == "ARMATURE"
 
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            return self.run(context)
+        except IKDError as exc:
+            log.info("%s refused: %s", self.bl_idname, exc)
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
 
-class IKD_OT_solve(_ArmatureOperator, bpy.types.Operator):
+    def run(self, context: bpy.types.Context) -> set[str]:
+        raise NotImplementedError
+
+
+class IKD_OT_solve(_IKDOperator, bpy.types.Operator):
     """Correct the keys so the dynamic motion hits every enabled IKD target"""
 
     bl_idname = "ikd.solve"
     bl_label = "Solve IKD"
     bl_options = {"REGISTER", "UNDO"}
 
-    def execute(self, context: bpy.types.Context) -> set[str]:
-        try:
-            outcome = solve_armature(active_armature(context), context)
-        except IKDError as exc:
-            log.info("ikd.solve refused: %s", exc)
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+    def run(self, context: bpy.types.Context) -> set[str]:
+        outcome = solve_armature(active_armature(context), context)
         preview.invalidate()
         level = "INFO" if outcome.status == "CONVERGED" else "WARNING"
         self.report({level}, outcome.summary())
         return {"FINISHED"}
 
 
-class IKD_OT_clear(_ArmatureOperator, bpy.types.Operator):
+class IKD_OT_clear(_IKDOperator, bpy.types.Operator):
     """Remove every IKD correction: the action's keys are exactly the animator's again"""
 
     bl_idname = "ikd.clear"
     bl_label = "Clear IKD"
     bl_options = {"REGISTER", "UNDO"}
 
-    def execute(self, context: bpy.types.Context) -> set[str]:
-        try:
-            count = clear_armature(active_armature(context))
-        except IKDError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+    def run(self, context: bpy.types.Context) -> set[str]:
+        count = clear_armature(active_armature(context))
         preview.invalidate()
         self.report({"INFO"}, f"IKD corrections removed from {count} channel(s)")
         return {"FINISHED"}
 
 
-class IKD_OT_bake(_ArmatureOperator, bpy.types.Operator):
+class IKD_OT_bake(_IKDOperator, bpy.types.Operator):
     """Write the dynamic motion into a new action, one key per frame (the source is kept)"""
 
     bl_idname = "ikd.bake"
@@ -72,33 +79,28 @@ class IKD_OT_bake(_ArmatureOperator, bpy.types.Operator):
     assign: BoolProperty(name="Assign", description="Play the baked action on the armature",
                          default=False)
 
-    def execute(self, context: bpy.types.Context) -> set[str]:
-        try:
-            obj = active_armature(context)
-            baked = bake_armature(obj, context.scene, self.action_name, self.assign)
-        except IKDError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
+    def run(self, context: bpy.types.Context) -> set[str]:
+        obj = active_armature(context)
+        baked = bake_armature(obj, context.scene, self.action_name, self.assign)
         scene = context.scene
         self.report({"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-"
                               f"{scene.frame_end})")
         return {"FINISHED"}
 
 
-class IKD_OT_constraint_add(_ArmatureOperator, bpy.types.Operator):
+class IKD_OT_constraint_add(_IKDOperator, bpy.types.Operator):
     """Add a target for the active bone at the current frame (a selected Empty is the target)"""
 
     bl_idname = "ikd.constraint_add"
     bl_label = "Add IKD Constraint"
     bl_options = {"REGISTER", "UNDO"}
 
-    def execute(self, context: bpy.types.Context) -> set[str]:
-        obj = context.active_object
+    def run(self, context: bpy.types.Context) -> set[str]:
+        obj = active_armature(context)
         bone = context.active_pose_bone or (obj.data.bones.active and
                                             obj.pose.bones.get(obj.data.bones.active.name))
         if bone is None:
-            self.report({"ERROR"}, "Make a bone active first")
-            return {"CANCELLED"}
+            raise IKDError("Make a bone active first")
         frame = context.scene.frame_current
         item = obj.ikd.constraints.add()
         item.bone = bone.name
@@ -111,36 +113,34 @@ class IKD_OT_constraint_add(_ArmatureOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class IKD_OT_constraint_remove(_ArmatureOperator, bpy.types.Operator):
+class IKD_OT_constraint_remove(_IKDOperator, bpy.types.Operator):
     """Remove the active IKD constraint (its correction goes at the next Solve or Clear)"""
 
     bl_idname = "ikd.constraint_remove"
     bl_label = "Remove IKD Constraint"
     bl_options = {"REGISTER", "UNDO"}
 
-    def execute(self, context: bpy.types.Context) -> set[str]:
-        settings = context.active_object.ikd
+    def run(self, context: bpy.types.Context) -> set[str]:
+        settings = active_armature(context).ikd
         index = settings.active_constraint_index
         if not 0 <= index < len(settings.constraints):
-            self.report({"ERROR"}, "No constraint selected")
-            return {"CANCELLED"}
+            raise IKDError("No constraint selected")
         settings.constraints.remove(index)
         settings.active_constraint_index = max(0, min(index, len(settings.constraints) - 1))
         return {"FINISHED"}
 
 
-class IKD_OT_apply_dynamics(_ArmatureOperator, bpy.types.Operator):
+class IKD_OT_apply_dynamics(_IKDOperator, bpy.types.Operator):
     """Copy the active bone's dynamics settings to every selected bone"""
 
     bl_idname = "ikd.apply_dynamics"
     bl_label = "Apply to Selected"
     bl_options = {"REGISTER", "UNDO"}
 
-    def execute(self, context: bpy.types.Context) -> set[str]:
+    def run(self, context: bpy.types.Context) -> set[str]:
         source = context.active_pose_bone
         if source is None:
-            self.report({"ERROR"}, "Make a bone active first")
-            return {"CANCELLED"}
+            raise IKDError("Make a bone active first")
         count = 0
         for pb in context.selected_pose_bones or []:
             if pb != source:

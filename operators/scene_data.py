@@ -13,16 +13,13 @@ import bpy
 import numpy as np
 
 from ..ikd_addon import rotation_modes
+from ..ikd_addon.errors import IKDError
 from ..ikd_addon.fcurves import FCurveKeys, evaluate
 from ..ikd_addon.rig import Rig
 from ..ikd_addon.trajectory import PoseSamples
 from . import channels
 from .channels import Channel
 from .fcurve_io import evaluate_channels, read_keys
-
-
-class IKDError(ValueError):
-    """Bad input: the operator reports the message and changes nothing."""
 
 
 def scene_fps(scene: bpy.types.Scene) -> float:

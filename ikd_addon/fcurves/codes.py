@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import FCurveError
+
 # Blender's RNA enum values (checked against bpy 5.0.1: Keyframe.bl_rna enum_items).
 INTERPOLATIONS: dict[str, int] = {
     "CONSTANT": 0,
@@ -69,11 +71,11 @@ def _codes(values: object, table: dict[str, int], n: int, what: str) -> np.ndarr
     hi = len(table) - 1
     if isinstance(values, np.ndarray) and values.dtype.char == "b" and values.shape == (n,):
         if n and _max_byte(values) > hi:
-            raise ValueError(f"invalid {what} code {int(values[(values < 0) | (values > hi)][0])}")
+            raise FCurveError(f"invalid {what} code {int(values[(values < 0) | (values > hi)][0])}")
         return values.copy()
     if isinstance(values, str):
         if values not in table:
-            raise ValueError(f"unknown {what} {values!r}; expected one of {list(table)}")
+            raise FCurveError(f"unknown {what} {values!r}; expected one of {list(table)}")
         return np.full(n, table[values], dtype=np.int8)
     arr = np.asarray(values)
     if arr.ndim == 0:
@@ -83,18 +85,18 @@ def _codes(values: object, table: dict[str, int], n: int, what: str) -> np.ndarr
             arr = np.array([table[str(v)] for v in arr.reshape(-1)], dtype=np.int8)
         except KeyError as exc:
             known = list(table)
-            raise ValueError(f"unknown {what} {exc.args[0]!r}; expected one of {known}") from None
+            raise FCurveError(f"unknown {what} {exc.args[0]!r}; expected one of {known}") from None
     elif arr.dtype.char == "b":
         arr = arr.reshape(-1).copy()
     else:
         wide = arr.reshape(-1).astype(np.int64)
         if wide.size and (wide.min() < 0 or wide.max() > hi):
-            raise ValueError(f"invalid {what} code {int(wide[(wide < 0) | (wide > hi)][0])}")
+            raise FCurveError(f"invalid {what} code {int(wide[(wide < 0) | (wide > hi)][0])}")
         arr = wide.astype(np.int8)
     if arr.shape != (n,):
-        raise ValueError(f"{what}: expected {n} values, got {arr.shape[0]}")
+        raise FCurveError(f"{what}: expected {n} values, got {arr.shape[0]}")
     if n and _max_byte(arr) > hi:
-        raise ValueError(f"invalid {what} code {int(arr[(arr < 0) | (arr > hi)][0])}")
+        raise FCurveError(f"invalid {what} code {int(arr[(arr < 0) | (arr > hi)][0])}")
     return arr
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import FCurveError
 from .codes import (
     _AUTO_EASE_OUT,
     AUTO,
@@ -176,7 +177,7 @@ def _ease(ipo: int, mode: int, t, b, c, d, back, amp, per):
         if mode == EASE_OUT:
             return c * np.sin(t / d * (np.pi / 2)) + b
         return -c / 2 * (np.cos(np.pi * t / d) - 1) + b
-    raise ValueError(f"not an easing interpolation: {ipo}")
+    raise FCurveError(f"not an easing interpolation: {ipo}")
 
 
 def _resolve_easing(ipo: np.ndarray, easing: np.ndarray) -> np.ndarray:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import FCurveError
 from .codes import (
     DEFAULT_AMPLITUDE,
     DEFAULT_BACK,
@@ -51,13 +52,13 @@ class FCurveKeys:
         for name in ("handle_left", "handle_right"):
             arr = np.array(getattr(self, name), dtype=np.float64).reshape(-1, 2)
             if arr.shape != (n, 2):
-                raise ValueError(f"{name}: expected shape ({n}, 2), got {arr.shape}")
+                raise FCurveError(f"{name}: expected shape ({n}, 2), got {arr.shape}")
             setattr(self, name, arr)
         for name in ("back", "amplitude", "period"):
             arr = np.array(getattr(self, name), dtype=np.float64)
             arr = np.full(n, float(arr)) if arr.ndim == 0 else arr.reshape(-1)
             if arr.shape != (n,):
-                raise ValueError(f"{name}: expected {n} values, got {arr.shape[0]}")
+                raise FCurveError(f"{name}: expected {n} values, got {arr.shape[0]}")
             setattr(self, name, arr)
         self.interpolation = _codes(self.interpolation, INTERPOLATIONS, n, "interpolation")
         self.easing = _codes(self.easing, EASINGS, n, "easing")
@@ -65,7 +66,7 @@ class FCurveKeys:
         self.handle_right_type = _codes(self.handle_right_type, HANDLE_TYPES, n, "handle type")
         self.type = _codes(self.type, KEYFRAME_TYPES, n, "keyframe type")
         if self.extrapolation not in EXTRAPOLATIONS:
-            raise ValueError(f"extrapolation must be one of {EXTRAPOLATIONS}")
+            raise FCurveError(f"extrapolation must be one of {EXTRAPOLATIONS}")
         self.default_value = float(self.default_value)
 
     @classmethod
@@ -114,7 +115,7 @@ class FCurveKeys:
     def empty(cls, value: float = 0.0, extrapolation: str = "CONSTANT") -> FCurveKeys:
         """A curve without keys that stands for a channel with the constant ``value``."""
         if extrapolation not in EXTRAPOLATIONS:
-            raise ValueError(f"extrapolation must be one of {EXTRAPOLATIONS}")
+            raise FCurveError(f"extrapolation must be one of {EXTRAPOLATIONS}")
         z2 = np.zeros((0, 2))
         z = np.zeros(0)
         codes = np.zeros(0, dtype=np.int8)
@@ -147,9 +148,9 @@ class FCurveKeys:
         x = np.asarray(frames, dtype=np.float64).reshape(-1)
         y = np.asarray(values, dtype=np.float64).reshape(-1)
         if x.shape != y.shape:
-            raise ValueError("frames and values differ in length")
+            raise FCurveError("frames and values differ in length")
         if x.size > 1 and np.any(np.diff(x) <= 0):
-            raise ValueError("frames must be strictly increasing")
+            raise FCurveError("frames must be strictly increasing")
         gap = np.diff(x) / 3.0 if x.size > 1 else np.ones(0)
         left_gap = np.concatenate(([gap[0] if gap.size else 1.0], gap))
         right_gap = np.concatenate((gap, [gap[-1] if gap.size else 1.0]))

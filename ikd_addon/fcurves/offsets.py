@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import FCurveError
 from .bezier import _bez, _bez_d1, _flat_segments, _segment_controls, _solve_u
 from .codes import (
     _INTERP_TO_NAME,
@@ -174,11 +175,11 @@ def _check_supported(keys: FCurveKeys, f0: float, f1: float, label: str) -> None
     for i in np.flatnonzero((x[:-1] < f1) & (x[1:] > f0)):
         ipo = int(keys.interpolation[i])
         if x[i + 1] <= x[i]:
-            raise ValueError(
+            raise FCurveError(
                 f"Keys on {label} at frame {x[i]:g} share a frame; IKD needs one key per frame"
             )
         if ipo not in (BEZIER, LINEAR):
-            raise ValueError(
+            raise FCurveError(
                 f"Keys on {label} between frames {x[i]:g} and {x[i + 1]:g} use "
                 f"{_interp_label(ipo)} interpolation; IKD needs Bezier or Linear keys there"
             )
@@ -241,12 +242,12 @@ def with_offset(
     f0 = float(f0)
     f1 = float(f1)
     if not (np.isfinite(f0) and np.isfinite(f1) and f0 < f1):
-        raise ValueError(f"invalid correction range {f0!r}..{f1!r}")
+        raise FCurveError(f"invalid correction range {f0!r}..{f1!r}")
     x = keys.co[:, 0]
     f0 = _snap_to_key(x, f0)
     f1 = _snap_to_key(x, f1)
     if not f0 < f1:
-        raise ValueError(f"correction range {f0:g}..{f1:g} is shorter than {KEY_TOLERANCE} frames")
+        raise FCurveError(f"correction range {f0:g}..{f1:g} is shorter than {KEY_TOLERANCE} frames")
     _check_supported(keys, f0, f1, label)
     new_type = KEYFRAME_TYPES[new_key_type]
     kf = _clean_key_frames(key_frames, f0, f1, x)

@@ -6,6 +6,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from ..errors import FCurveError
 from .bezier import _bez_d1, _bez_d2, _bez_d3, _flat_segments, _segment_controls, _segment_u
 from .codes import BEZIER, CONSTANT, LINEAR
 from .easing import _eval_easing
@@ -45,7 +46,7 @@ def slope(
     keys with broken handles or changing interpolation). Continuous curve (no 1e-4 key snap).
     """
     if side not in ("left", "right"):
-        raise ValueError("side must be 'left' or 'right'")
+        raise FCurveError("side must be 'left' or 'right'")
     f_in = np.asarray(frames, dtype=np.float64)
     f = f_in.reshape(-1)
     n = len(keys)
