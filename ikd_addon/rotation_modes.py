@@ -328,3 +328,29 @@ def quaternion_to_channels(mode: str, quats: ArrayLike, reference: ArrayLike) ->
     if mode == "AXIS_ANGLE":
         return _quat_to_axis_angle(q, ref)
     return _quat_to_euler(mode, q, ref)
+
+
+def quaternions_to_bone_channels(modes: list[str], quats: ArrayLike,
+                                 references: list[ArrayLike]) -> list[FloatArray]:
+    """Channel values of several bones, each in its own rotation mode.
+
+    ``quats`` is ``[..., n, 4]`` (bone axis second to last), ``modes`` and ``references`` one per
+    bone (``references[k]`` ``[..., channel_count(modes[k])]``, e.g. the keyed channels, so the
+    result stays continuous with them). Bones of one mode are converted in one call: the
+    conversion is per element, so the result is what converting each bone on its own gives.
+    """
+    quats = np.asarray(quats, dtype=np.float64)
+    if quats.shape[-2] != len(modes) or len(references) != len(modes):
+        raise ValueError(f"{len(modes)} modes for {quats.shape[-2]} bones and "
+                         f"{len(references)} references")
+    out: list[FloatArray] = [np.empty(0)] * len(modes)
+    by_mode: dict[str, list[int]] = {}
+    for k, mode in enumerate(modes):
+        by_mode.setdefault(mode, []).append(k)
+    for mode, ks in by_mode.items():
+        converted = quaternion_to_channels(
+            mode, quats[..., ks, :], np.stack([np.asarray(references[k], float) for k in ks],
+                                              axis=-2))
+        for col, k in enumerate(ks):
+            out[k] = np.ascontiguousarray(converted[..., col, :])
+    return out

@@ -9,12 +9,9 @@ data would no longer read back bit for bit.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from typing import Protocol
-
 import numpy as np
 
-from ..ikd_addon.fcurves import HANDLE_TYPES, INTERPOLATIONS, FCurveKeys, evaluate_many
+from ..ikd_addon.fcurves import HANDLE_TYPES, INTERPOLATIONS, FCurveKeys
 
 _FLOAT2 = ("co", "handle_left", "handle_right")
 _FLOAT1 = ("back", "amplitude", "period")
@@ -114,34 +111,3 @@ def write_samples(fcurve, frames: np.ndarray, values: np.ndarray) -> None:
     free = np.full(n, HANDLE_TYPES["FREE"], np.int32)
     kp.foreach_set("handle_left_type", free)
     kp.foreach_set("handle_right_type", free)
-
-
-class EvaluableChannel(Protocol):
-    """What ``evaluate_channels`` needs of a channel (``scene_data.ChannelCurve``)."""
-
-    keys: FCurveKeys
-    fcurve: object | None
-    use_blender: bool
-
-    def evaluate(self, frames: np.ndarray) -> np.ndarray: ...
-
-
-def evaluate_channels(curves: Sequence[EvaluableChannel], frames: np.ndarray) -> np.ndarray:
-    """Values ``[len(curves), *frames.shape]`` of channels at ``frames``.
-
-    Why: one ``evaluate_many`` call for every channel the model can evaluate (the bulk of the
-    cost of sampling a trajectory); a channel flagged ``use_blender`` (modifiers, or checking
-    against Blender) still goes through its own ``evaluate``, i.e. ``FCurve.evaluate``.
-    """
-    frames = np.asarray(frames, dtype=np.float64)
-    blender = [i for i, c in enumerate(curves) if c.use_blender and c.fcurve is not None]
-    if not blender:
-        return evaluate_many([c.keys for c in curves], frames)
-    out = np.empty((len(curves), *frames.shape))
-    own = set(blender)
-    model = [i for i in range(len(curves)) if i not in own]
-    if model:
-        out[model] = evaluate_many([curves[i].keys for i in model], frames)
-    for i in blender:
-        out[i] = curves[i].evaluate(frames)
-    return out

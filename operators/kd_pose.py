@@ -32,17 +32,9 @@ def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
     frames = np.asarray(frames, float)
     pose = sim.evaluate(trajectory, frames / trajectory.fps)
     dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
-    references = trajectory.rotation_values(dynamic, frames)
-    values: list[np.ndarray] = [np.empty(0)] * len(dynamic)
-    by_mode: dict[str, list[int]] = {}
-    for k, b in enumerate(dynamic):
-        by_mode.setdefault(trajectory.bones[b].mode, []).append(k)
-    for mode, ks in by_mode.items():  # one conversion per rotation mode, not per bone
-        rows = [dynamic[k] for k in ks]
-        converted = rotation_modes.quaternion_to_channels(
-            mode, pose.local_rotation[:, rows], np.stack([references[k] for k in ks], axis=1))
-        for col, k in enumerate(ks):
-            values[k] = np.ascontiguousarray(converted[:, col])
-    bones = [trajectory.bones[b].name for b in dynamic]
     modes = [trajectory.bones[b].mode for b in dynamic]
+    references = trajectory.rotation_values(dynamic, frames)
+    values = rotation_modes.quaternions_to_bone_channels(
+        modes, pose.local_rotation[:, dynamic], references)
+    bones = [trajectory.bones[b].name for b in dynamic]
     return KDFrames(frames, bones, modes, values)

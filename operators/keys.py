@@ -10,83 +10,16 @@ never moved or deleted.
 from __future__ import annotations
 
 import json
-import math
 
 import bpy
-import numpy as np
 
-from ..ikd_addon import rotation_modes
-from ..ikd_addon.correction import Correction
 from ..ikd_addon.errors import IKDError
-from ..ikd_addon.fcurves import FCurveKeys, with_offset
-from ..ikd_addon.rotations import quat_from_rotvec, quat_multiply
+from ..ikd_addon.fcurves import FCurveKeys
 from . import channels
 from .fcurve_io import read_keys, write_keys
 from .scene_data import ActionTrajectory, read_trajectory
 
 ORIGINAL_SUFFIX = ".IKD_original"
-_SLOPE_STEP = 1e-3  # frames
-
-
-def merged_intervals(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
-    out: list[list[float]] = []
-    for start, end in sorted(intervals):
-        if out and start <= out[-1][1]:
-            out[-1][1] = max(out[-1][1], end)
-        else:
-            out.append([start, end])
-    return [(a, b) for a, b in out]
-
-
-def corrected_keys(trajectory: ActionTrajectory, correction: Correction
-                   ) -> dict[tuple[str, int], FCurveKeys]:
-    """New keys for every rotation channel the correction touches, keyed by (path, index)."""
-    fps = trajectory.fps
-    count = trajectory.bone_count
-    out: dict[tuple[str, int], FCurveKeys] = {}
-    for bone in correction.bones:
-        curves = trajectory.bones[bone]
-        mode = curves.mode
-
-        memo: dict[bytes, np.ndarray] = {}
-
-        def channel_values(frames: np.ndarray, b: int = bone, m: str = mode,
-                           memo: dict = memo) -> np.ndarray:
-            """Corrected minus original channel values; every channel of a bone asks for the
-            same frames, so each set is computed once."""
-            key = frames.tobytes()
-            if key not in memo:
-                original = trajectory.channel_values(b, frames)
-                rv = correction.rotvec(frames / fps, count)[..., b, :]
-                q = quat_multiply(rotation_modes.channels_to_quaternion(m, original),
-                                  quat_from_rotvec(rv))
-                memo[key] = rotation_modes.quaternion_to_channels(m, q, original) - original
-            return memo[key]
-
-        spans = merged_intervals([(a * fps, b * fps) for a, b in correction.bone_support(bone)])
-        for i, curve in enumerate(curves.rotation):
-            if curve.fcurve is not None and len(curve.fcurve.modifiers):
-                raise IKDError(f"'{curves.name}' {curve.channel.prop}[{i}] has F-curve modifiers;"
-                               " IKD cannot correct it (apply or remove the modifiers)")
-            keys = curve.keys
-            for start, end in spans:
-                f0, f1 = math.floor(start), math.ceil(end)
-                existing = set(np.round(keys.co[:, 0], 6)) if len(keys) else set()
-                frames = np.array([f for f in range(f0 + 1, f1) if round(f, 6) not in existing],
-                                  float)
-
-                def offset(x: np.ndarray, k: int = i) -> np.ndarray:
-                    return channel_values(np.asarray(x, float))[..., k]
-
-                def offset_slope(x: np.ndarray, k: int = i) -> np.ndarray:
-                    x = np.asarray(x, float)
-                    return (channel_values(x + _SLOPE_STEP)[..., k]
-                            - channel_values(x - _SLOPE_STEP)[..., k]) / (2 * _SLOPE_STEP)
-
-                label = f"'{curves.name}' {curve.channel.prop}[{i}]"
-                keys = with_offset(keys, f0, f1, offset, offset_slope, frames, label=label)
-            out[(curve.channel.data_path, curve.channel.index)] = keys
-    return out
 
 
 def written_channels(action: bpy.types.Action) -> list[tuple[str, int, bool]]:

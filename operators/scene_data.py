@@ -1,135 +1,26 @@
-"""Armature and action to the core's rig and kinematic trajectory, and back to frames.
+"""Armature and action to the core's rig and kinematic trajectory.
 
-Keys are read once in bulk and evaluated with the numpy model of Blender's F-curve evaluation,
-so sampling every substep of every window costs a few array operations per channel. Curves the
-model cannot represent (modifiers) fall back to ``FCurve.evaluate``.
+Keys are read once in bulk; sampling them (``ikd_addon.action_trajectory``) is numpy only, so
+every substep of every window costs a few array operations per channel. Curves the model cannot
+represent (modifiers) keep their live F-curve and are evaluated through ``FCurve.evaluate``.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import bpy
 import numpy as np
 
-from ..ikd_addon import rotation_modes
+from ..ikd_addon.action_trajectory import ActionTrajectory, BoneCurves, ChannelCurve
 from ..ikd_addon.errors import IKDError
-from ..ikd_addon.fcurves import FCurveKeys, evaluate
+from ..ikd_addon.fcurves import FCurveKeys
 from ..ikd_addon.rig import Rig
-from ..ikd_addon.trajectory import PoseSamples
 from . import channels
 from .channels import Channel
-from .fcurve_io import evaluate_channels, read_keys
+from .fcurve_io import read_keys
 
 
 def scene_fps(scene: bpy.types.Scene) -> float:
     return scene.render.fps / scene.render.fps_base
-
-
-@dataclass
-class ChannelCurve:
-    """One channel: its keys (or constant value), and the live F-curve if there is one."""
-
-    channel: Channel
-    keys: FCurveKeys
-    fcurve: object | None
-    use_blender: bool = False
-
-    def evaluate(self, frames: np.ndarray) -> np.ndarray:
-        if self.use_blender and self.fcurve is not None:
-            flat = frames.ravel()
-            ev = self.fcurve.evaluate
-            return np.fromiter((ev(float(f)) for f in flat), float, len(flat)).reshape(
-                frames.shape)
-        return evaluate(self.keys, frames)
-
-
-@dataclass
-class BoneCurves:
-    name: str
-    mode: str
-    rotation: list[ChannelCurve]
-    location: list[ChannelCurve]
-
-    @property
-    def keyed(self) -> bool:
-        return any(c.fcurve is not None and len(c.keys) for c in self.rotation)
-
-
-class ActionTrajectory:
-    """The kinematic trajectory an action gives an armature, as Blender evaluates it."""
-
-    def __init__(self, bones: list[BoneCurves], fps: float) -> None:
-        self.bones = bones
-        self.fps = fps
-
-    @property
-    def bone_count(self) -> int:
-        return len(self.bones)
-
-    @property
-    def thread_safe(self) -> bool:
-        """Sampling runs in numpy only (no curve is evaluated through Blender's API)."""
-        return not any(c.use_blender and c.fcurve is not None
-                       for bone in self.bones for c in (*bone.rotation, *bone.location))
-
-    def sample(self, times: np.ndarray) -> PoseSamples:
-        """Keyed local poses at ``times`` (seconds): all channels in one model evaluation."""
-        frames = np.asarray(times, float) * self.fps
-        bones = self.bones
-        curves = [c for bone in bones for c in (*bone.rotation, *bone.location)]
-        values = evaluate_channels(curves, frames)  # [channels, *frames.shape], bone by bone
-        values = np.moveaxis(values, 0, -1)
-        rot = np.empty((*frames.shape, len(bones), 4))
-        loc = np.empty((*frames.shape, len(bones), 3))
-        # Bones of one rotation mode are converted together (the conversion is per element).
-        modes: dict[str, tuple[list[int], list[int], list[int]]] = {}
-        row = 0
-        for b, bone in enumerate(bones):
-            idx, rot_rows, loc_rows = modes.setdefault(bone.mode, ([], [], []))
-            idx.append(b)
-            rot_rows.extend(range(row, row + len(bone.rotation)))
-            row += len(bone.rotation)
-            loc_rows.extend(range(row, row + len(bone.location)))
-            row += len(bone.location)
-        for mode, (idx, rot_rows, loc_rows) in modes.items():
-            chans = values[..., rot_rows].reshape(*frames.shape, len(idx), -1)
-            q = rotation_modes.channels_to_quaternion(mode, chans)
-            t = values[..., loc_rows].reshape(*frames.shape, len(idx), 3)
-            # Runs of consecutive bones go in as slices (a list index on this axis is slow).
-            run = 0
-            for i in range(1, len(idx) + 1):
-                if i == len(idx) or idx[i] != idx[i - 1] + 1:
-                    rot[..., idx[run] : idx[i - 1] + 1, :] = q[..., run:i, :]
-                    loc[..., idx[run] : idx[i - 1] + 1, :] = t[..., run:i, :]
-                    run = i
-        return PoseSamples(rot, loc)
-
-    def channel_values(self, bone: int, frames: np.ndarray) -> np.ndarray:
-        """Rotation channel values ``[..., n]`` of one bone at ``frames``."""
-        return self.rotation_values([bone], frames)[0]
-
-    def rotation_values(self, bones: list[int], frames: np.ndarray) -> list[np.ndarray]:
-        """Rotation channel values ``[..., n]`` of several bones, in one evaluation."""
-        curves = [c for b in bones for c in self.bones[b].rotation]
-        values = np.moveaxis(evaluate_channels(curves, np.asarray(frames, float)), 0, -1)
-        out, start = [], 0
-        for b in bones:
-            n = len(self.bones[b].rotation)
-            out.append(np.ascontiguousarray(values[..., start:start + n]))
-            start += n
-        return out
-
-    def with_keys(self, replaced: dict[tuple[str, int], FCurveKeys]) -> ActionTrajectory:
-        """The same trajectory with some channels' keys replaced (data path, index) -> keys."""
-        bones = []
-        for bone in self.bones:
-            rotation = []
-            for c in bone.rotation:
-                new = replaced.get((c.channel.data_path, c.channel.index))
-                rotation.append(c if new is None else ChannelCurve(c.channel, new, c.fcurve))
-            bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
-        return ActionTrajectory(bones, self.fps)
 
 
 def ordered_bones(obj: bpy.types.Object) -> list[bpy.types.Bone]:
@@ -155,7 +46,8 @@ def _curve(curves: dict, channel: Channel, default: float, use_blender: bool) ->
     if not (np.all(np.isfinite(keys.co)) and np.all(np.isfinite(keys.handle_left))
             and np.all(np.isfinite(keys.handle_right))):
         raise IKDError(f"Keys of '{channel.bone}' ({channel.prop}) contain NaN or infinite values")
-    return ChannelCurve(channel, keys, fcurve, use_blender or len(fcurve.modifiers) > 0)
+    modifiers = len(fcurve.modifiers) > 0
+    return ChannelCurve(channel, keys, fcurve, use_blender or modifiers, modifiers)
 
 
 def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,

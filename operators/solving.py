@@ -16,6 +16,7 @@ import numpy as np
 
 from ..ikd_addon.constraints import Constraint, ConstraintError
 from ..ikd_addon.correction import Correction
+from ..ikd_addon.correction_keys import corrected_keys
 from ..ikd_addon.rig import RigError
 from ..ikd_addon.simulation import KDSettings, KDSimulator, recommended_window
 from ..ikd_addon.solver import SolveReport, SolverSettings, constraint_errors, refine, solve
@@ -174,7 +175,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
         tag = b"".join(t.amplitude.tobytes() for t in correction.terms)
         if tag not in written:
             written.clear()
-            written[tag] = keys.corrected_keys(trajectory, correction)
+            written[tag] = corrected_keys(trajectory, correction)
         return written[tag]
 
     correction, errors = refine(sim, report, lambda c: trajectory.with_keys(keys_for(c)),

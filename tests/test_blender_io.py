@@ -44,6 +44,7 @@ def keyed_two_bone(mode: str) -> bpy.types.Object:
 
 @pytest.mark.parametrize("mode", ROTATION_MODES)
 def test_every_rotation_mode_round_trips(ikd, mode):
+    from ikd.ikd_addon.correction_keys import corrected_keys
     from ikd.operators import keys, scene_data
 
     obj = keyed_two_bone(mode)
@@ -57,7 +58,7 @@ def test_every_rotation_mode_round_trips(ikd, mode):
     # Correct and write.
     correction = Correction([BellTerm(Bell(15 / FPS, 6 / FPS), (0, 1),
                                       np.array([[0.2, -0.1, 0.15], [-0.05, 0.3, 0.1]]))])
-    keys.write_correction(action, obj, keys.corrected_keys(trajectory, correction))
+    keys.write_correction(action, obj, corrected_keys(trajectory, correction))
     # Re-read through Blender: the corrected values at every frame, the original elsewhere.
     reread = scene_data.read_trajectory(obj, action, use_blender=True).sample(frames / FPS)
     expected = correction.apply(trajectory).sample(frames / FPS)

@@ -11,6 +11,7 @@ pytestmark = pytest.mark.blender
 fc = import_extension_module("ikd_addon.fcurves")
 fio = import_extension_module("operators.fcurve_io")
 channels = import_extension_module("operators.channels")
+at = import_extension_module("ikd_addon.action_trajectory")
 
 SEED = 20250215
 EPS32 = float(np.finfo(np.float32).eps)
@@ -244,18 +245,6 @@ def test_write_keeps_explicit_handles(fcurve_bag):
     assert fio.read_keys(fcurve).same_data(back)
 
 
-class _Channel:
-    """The part of ``scene_data.ChannelCurve`` that ``evaluate_channels`` uses."""
-
-    def __init__(self, keys, fcurve, use_blender):
-        self.keys, self.fcurve, self.use_blender = keys, fcurve, use_blender
-
-    def evaluate(self, frames):
-        return np.array([self.fcurve.evaluate(float(f)) for f in frames.ravel()]).reshape(
-            frames.shape
-        )
-
-
 def test_evaluate_channels_model_and_blender_fallback(fcurve_bag):
     """One evaluate_many call for the model channels; flagged ones go through FCurve.evaluate."""
     _, bag = fcurve_bag
@@ -265,19 +254,21 @@ def test_evaluate_channels_model_and_blender_fallback(fcurve_bag):
     curves[1].modifiers.new("NOISE")
     keys = [fio.read_keys(c) for c in curves]
     assert all(k.co.dtype == np.float64 and k.interpolation.dtype == np.int8 for k in keys)
-    chans = [_Channel(k, c, i == 1) for i, (k, c) in enumerate(zip(keys, curves, strict=True))]
-    chans.append(_Channel(fc.FCurveKeys.empty(0.75), None, True))  # unkeyed: its static value
+    chans = [at.ChannelCurve(None, k, c, use_blender=i == 1)
+             for i, (k, c) in enumerate(zip(keys, curves, strict=True))]
+    # Unkeyed: its static value.
+    chans.append(at.ChannelCurve(None, fc.FCurveKeys.empty(0.75), None, use_blender=True))
     frames = np.linspace(-30.0, 60.0, 91).reshape(7, 13)
-    values = fio.evaluate_channels(chans, frames)
+    values = at.evaluate_channels(chans, frames)
     assert values.shape == (4, 7, 13)
     for i in (0, 2):
         np.testing.assert_array_equal(values[i], fc.evaluate(keys[i], frames))
     np.testing.assert_array_equal(values[1], chans[1].evaluate(frames))
     assert not np.allclose(values[1], fc.evaluate(keys[1], frames))  # the noise is there
     np.testing.assert_array_equal(values[3], 0.75)
-    model = [_Channel(k, c, False) for k, c in zip(keys, curves, strict=True)]
+    model = [at.ChannelCurve(None, k, c, False) for k, c in zip(keys, curves, strict=True)]
     np.testing.assert_array_equal(
-        fio.evaluate_channels(model, frames), fc.evaluate_many(keys, frames)
+        at.evaluate_channels(model, frames), fc.evaluate_many(keys, frames)
     )
 
 

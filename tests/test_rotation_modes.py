@@ -164,3 +164,18 @@ def test_broadcasting_and_shapes() -> None:
         back = rm.channels_to_quaternion(mode, chans)
         assert back.shape == (3, 4, 4)
         assert same_rotation_error(back, q).max() < 1e-12
+
+
+def test_bone_channels_by_mode_are_each_bone_converted_on_its_own() -> None:
+    rng = np.random.default_rng(SEED + 5)
+    modes = ["XYZ", "QUATERNION", "ZXY", "XYZ", "AXIS_ANGLE", "QUATERNION"]
+    q = random_unit_quats(rng, 7 * len(modes)).reshape(7, len(modes), 4)
+    refs = [random_channels(rng, mode, 7) for mode in modes]
+    out = rm.quaternions_to_bone_channels(modes, q, refs)
+    assert len(out) == len(modes)
+    for k, mode in enumerate(modes):
+        np.testing.assert_array_equal(out[k], rm.quaternion_to_channels(mode, q[:, k], refs[k]))
+        assert same_rotation_error(rm.channels_to_quaternion(mode, out[k]), q[:, k]).max() < 1e-12
+    assert rm.quaternions_to_bone_channels([], q[:, :0], []) == []
+    with pytest.raises(ValueError, match="6 modes for 5 bones"):
+        rm.quaternions_to_bone_channels(modes, q[:, :5], refs)
