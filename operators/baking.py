@@ -8,9 +8,9 @@ import numpy as np
 from ..ikd_addon import rotation_modes
 from ..ikd_addon.errors import IKDError
 from . import channels
+from .checks import animated_action
 from .fcurve_io import write_samples
 from .kd_pose import kd_frames
-from .solving import animated_action
 
 
 def bake_armature(obj: bpy.types.Object, scene: bpy.types.Scene, name: str = "",

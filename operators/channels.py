@@ -101,8 +101,3 @@ def location_channels(pose_bone: bpy.types.PoseBone) -> list[Channel]:
 
 def current_value(pose_bone: bpy.types.PoseBone, channel: Channel) -> float:
     return float(getattr(pose_bone, channel.prop)[channel.index])
-
-
-def action_editable(action: bpy.types.Action) -> bool:
-    """False for linked (library) actions that cannot be written."""
-    return action.library is None and not getattr(action, "override_library", None)

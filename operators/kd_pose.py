@@ -9,8 +9,9 @@ import bpy
 import numpy as np
 
 from ..ikd_addon import rotation_modes
+from .checks import animated_action
 from .scene_data import ActionTrajectory, read_trajectory
-from .solving import animated_action, simulator
+from .solving import simulator
 
 
 @dataclass

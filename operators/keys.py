@@ -13,9 +13,9 @@ import json
 
 import bpy
 
-from ..ikd_addon.errors import IKDError
 from ..ikd_addon.fcurves import FCurveKeys
 from . import channels
+from .checks import require_editable
 from .fcurve_io import read_keys, write_keys
 from .scene_data import ActionTrajectory, read_trajectory
 
@@ -95,8 +95,7 @@ def clear(action: bpy.types.Action, obj: bpy.types.Object) -> int:
 def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
                      new_keys: dict[tuple[str, int], FCurveKeys]) -> None:
     """Replace the previous correction with ``new_keys``; on any failure nothing changes."""
-    if not channels.action_editable(action):
-        raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
+    require_editable(action)
     ensure_original(action)
     snapshot = _snapshot(action, obj)
     try:

@@ -13,7 +13,8 @@ from bpy.props import BoolProperty, StringProperty
 from ..ikd_addon.errors import IKDError
 from . import preview
 from .baking import bake_armature
-from .solving import active_armature, clear_armature, solve_armature
+from .checks import active_armature, armature_or_none
+from .solving import clear_armature, solve_armature
 
 log = logging.getLogger(__name__)
 
@@ -23,8 +24,7 @@ class _IKDOperator:
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        obj = context.active_object
-        return obj is not None and obj.type == "ARMATURE"
+        return armature_or_none(context) is not None
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         try:

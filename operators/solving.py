@@ -20,7 +20,8 @@ from ..ikd_addon.correction_keys import corrected_keys
 from ..ikd_addon.rig import RigError
 from ..ikd_addon.simulation import KDSettings, KDSimulator, recommended_window
 from ..ikd_addon.solver import SolveReport, SolverSettings, constraint_errors, refine, solve
-from . import channels, keys
+from . import keys
+from .checks import animated_action, require_editable
 from .scene_data import (
     ActionTrajectory,
     IKDError,
@@ -48,20 +49,6 @@ class SolveOutcome:
         return (f"IKD {self.status.lower()}: {len(self.errors)} constraint(s), "
                 f"{self.report.iterations} iteration(s), max error {worst * 1e3:.4f} mm "
                 f"(re-read from the keys), {self.seconds * 1e3:.0f} ms")
-
-
-def active_armature(context: bpy.types.Context) -> bpy.types.Object:
-    obj = context.active_object
-    if obj is None or obj.type != "ARMATURE":
-        raise IKDError("Select an armature (the active object is not one)")
-    return obj
-
-
-def animated_action(obj: bpy.types.Object) -> bpy.types.Action:
-    anim = obj.animation_data
-    if anim is None or anim.action is None:
-        raise IKDError(f"'{obj.name}' has no action to work on")
-    return anim.action
 
 
 def recommended_window_frames(obj: bpy.types.Object, scene: bpy.types.Scene) -> int:
@@ -151,9 +138,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     """Solve every enabled constraint of ``obj`` and write the correction into its action."""
     started = time.perf_counter()
     scene = context.scene
-    action = animated_action(obj)
-    if not channels.action_editable(action):
-        raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
+    action = require_editable(animated_action(obj))
     base_action = action.ikd.original or action
     trajectory = keys.animator_trajectory(obj, action)
     fps = trajectory.fps
@@ -208,9 +193,7 @@ def _fill(items: list, report: SolveReport, errors: np.ndarray,
 
 
 def clear_armature(obj: bpy.types.Object) -> int:
-    action = animated_action(obj)
-    if not channels.action_editable(action):
-        raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
+    action = require_editable(animated_action(obj))
     count = keys.clear(action, obj)
     for item in obj.ikd.constraints:
         item.status = "NONE"

@@ -188,6 +188,7 @@ def test_linked_action_is_refused(punch, tmp_path):
     if slot is not None:
         obj.animation_data.action_slot = slot
     refused(obj, "linked")
+    refused(obj, "linked", bpy.ops.ikd.clear)
 
 
 def test_failed_write_leaves_keys_untouched(punch, monkeypatch):

@@ -4,12 +4,8 @@ from __future__ import annotations
 
 import bpy
 
+from ..operators.checks import armature_or_none as _armature
 from ..operators.solving import recommended_window_frames
-
-
-def _armature(context: bpy.types.Context) -> bpy.types.Object | None:
-    obj = context.active_object
-    return obj if obj is not None and obj.type == "ARMATURE" else None
 
 
 class IKD_UL_constraints(bpy.types.UIList):

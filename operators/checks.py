@@ -1,0 +1,43 @@
+"""The checks every entry point shares: an active armature, an action, one that can be edited.
+
+Operators, the sidebar and the batch command all come through here, so a refusal reads the same
+wherever it happens.
+"""
+
+from __future__ import annotations
+
+import bpy
+
+from ..ikd_addon.errors import IKDError
+
+
+def armature_or_none(context: bpy.types.Context) -> bpy.types.Object | None:
+    """The active object if it is an armature (for ``poll`` and the sidebar)."""
+    obj = context.active_object
+    return obj if obj is not None and obj.type == "ARMATURE" else None
+
+
+def active_armature(context: bpy.types.Context) -> bpy.types.Object:
+    obj = armature_or_none(context)
+    if obj is None:
+        raise IKDError("Select an armature (the active object is not one)")
+    return obj
+
+
+def animated_action(obj: bpy.types.Object) -> bpy.types.Action:
+    anim = obj.animation_data
+    if anim is None or anim.action is None:
+        raise IKDError(f"'{obj.name}' has no action to work on")
+    return anim.action
+
+
+def action_editable(action: bpy.types.Action) -> bool:
+    """False for linked (library) actions that cannot be written."""
+    return action.library is None and not getattr(action, "override_library", None)
+
+
+def require_editable(action: bpy.types.Action) -> bpy.types.Action:
+    """``action``, refused if it is linked from a library (IKD would have to write into it)."""
+    if not action_editable(action):
+        raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
+    return action
