@@ -9,13 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from ikd_addon.bells import Bell
 from ikd_addon.constraints import Constraint, ConstraintError
+from ikd_addon.correction import BellTerm, Correction
 from ikd_addon.demo_rigs import punch_arm, smoothstep
 from ikd_addon.rig import Rig
 from ikd_addon.rotations import quat_angle_between, quat_from_rotvec
 from ikd_addon.simulation import KDSettings, KDSimulator
 from ikd_addon.solver import SolverSettings, solve
 from ikd_addon.trajectory import FunctionTrajectory, PoseSamples
+
+pytestmark = pytest.mark.core
 
 FPS = 24.0
 PUNCH_WINDOW = 5.0 / FPS
@@ -160,8 +164,10 @@ def test_passive_chain_tip_meets_a_reachable_target():
     rig, traj = ponytail()
     sim = KDSimulator(rig, KDSettings(0.6))
     t = 0.9
-    start = tail_at(sim, traj, "Tail3", t)
-    target = start + np.array([0.03, -0.02, 0.02])
+    # Reachable by construction: where a known bell on the head puts the tip.
+    known = Correction([BellTerm(Bell(t, 0.4), (0,), np.array([[0.15, -0.1, 0.1]]))])
+    target = tail_at(sim, known.apply(traj), "Tail3", t)
+    assert np.linalg.norm(target - tail_at(sim, traj, "Tail3", t)) > 0.02
     con = Constraint("Tail3", "LOCATION", t, 0.4, target=target)
     report = solve(sim, traj, [con], TIGHT)
     assert report.status == "CONVERGED", report.message
