@@ -77,6 +77,132 @@ def punch_arm(
     return PunchScene(rig, FunctionTrajectory(3, motion), key_times[1], fps, (0, 36))
 
 
+def _solve_smoothstep(fraction: float) -> float:
+    """The x in [0, 1] where ``smoothstep(x) == fraction`` (bisection: smoothstep is monotone)."""
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if smoothstep(np.array(mid)) < fraction else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+HARD_PUNCH_WINDOW = 0.5  # seconds: the relaxed arms below need about this much to settle
+_CLAVICLE = np.array([[0.1, 0.0, -0.15], [-0.05, 0.0, 0.25], [0.05, 0.0, 0.0]])
+
+
+def relaxed_punch(
+    frequency: float,
+    damping_ratio: float,
+    extension_seconds: float = 10.0 / PUNCH_FPS,
+    contact_fraction: float = 1.0,
+    travel: float = 1.0,
+    clavicle: bool = False,
+    wrist: float = 1.5,
+    fps: float = PUNCH_FPS,
+) -> PunchScene:
+    """A loose punch: the arm of :func:`punch_arm` held chambered, then extended in
+    ``extension_seconds`` and recovered; no gravity. Contact is where the keys have covered
+    ``contact_fraction`` of the extension (1 = full extension, the hand at rest); ``travel``
+    scales the chambered pose's distance from the extended one. The hand is held firmer than
+    the arm, at ``wrist`` times its frequency and a damping ratio of at least 0.5.
+
+    With ``clavicle`` a keyed, non-dynamic ``Clavicle`` bone carries the arm and shrugs
+    forward during the punch; it is one of the corrected bones (chain length 3).
+    """
+    names: tuple[str, ...] = ("UpperArm", "Forearm", "Hand")
+    parents = [-1, 0, 1]
+    length = [0.30, 0.28, 0.09]
+    offsets = [[0.0, 0.0, 1.4], [0.0, 0.30, 0.0], [0.0, 0.28, 0.0]]
+    dynamic = [True, True, True]
+    key_poses = [_UPPER, _FORE, _HAND]
+    if clavicle:
+        names = ("Clavicle", *names)
+        parents = [-1, 0, 1, 2]
+        length = [0.15, *length]
+        offsets = [[0.0, -0.15, 1.4], [0.0, 0.15, 0.0], *offsets[1:]]
+        dynamic = [False, *dynamic]
+        key_poses = [_CLAVICLE, *key_poses]
+    count = len(names)
+    rig = Rig(
+        names=names,
+        parents=np.array(parents),
+        rest_rotation=np.tile([1.0, 0.0, 0.0, 0.0], (count, 1)),
+        rest_offset=np.array(offsets),
+        length=np.array(length),
+        dynamic=np.array(dynamic),
+        keyed=np.ones(count, bool),
+        frequency=np.where(np.array(names) == "Hand", wrist * frequency, frequency),
+        damping_ratio=np.where(np.array(names) == "Hand", max(damping_ratio, 0.5),
+                               damping_ratio),
+        gravity_factor=0.0,
+    )
+    start = HARD_PUNCH_WINDOW + 4.0 / PUNCH_FPS
+    end = start + extension_seconds
+    hold = 2.0 / PUNCH_FPS
+    recovery = 12.0 / PUNCH_FPS
+    poses = np.stack(key_poses, axis=1)  # [key, bone, 3]
+    poses[0] = poses[1] + travel * (poses[0] - poses[1])
+
+    def motion(times: np.ndarray) -> PoseSamples:
+        t = np.asarray(times, float)
+        a = smoothstep((t - start) / extension_seconds)[..., None, None]
+        b = smoothstep((t - end - hold) / recovery)[..., None, None]
+        rv = poses[0] * (1 - a) + poses[1] * a
+        rv = rv * (1 - b) + poses[2] * b
+        return PoseSamples(quat_from_rotvec(rv), np.zeros((*t.shape, count, 3)))
+
+    contact = start + extension_seconds * _solve_smoothstep(contact_fraction)
+    last = int(np.ceil((end + hold + recovery + 0.25) * fps))
+    return PunchScene(rig, FunctionTrajectory(count, motion), contact, fps, (0, last))
+
+
+def punch_2hz() -> PunchScene:
+    """Relaxed arm, 2 Hz, damping ratio 0.3 (uncorrected miss 34 cm)."""
+    return relaxed_punch(2.0, 0.3, travel=0.6)
+
+
+def punch_1p5hz() -> PunchScene:
+    """Very loose arm, 1.5 Hz, damping ratio 0.2 (miss 29 cm)."""
+    return relaxed_punch(1.5, 0.2, travel=0.8)
+
+
+def punch_1p5hz_clavicle() -> PunchScene:
+    """The 1.5 Hz / 0.2 arm on a keyed, non-dynamic clavicle that is corrected too (25 cm)."""
+    return relaxed_punch(1.5, 0.2, travel=0.8, clavicle=True)
+
+
+def punch_2hz_early_contact() -> PunchScene:
+    """The 2 Hz / 0.3 arm meeting its target at 80% of the extension, the keyed hand still
+    moving at 4.2 m/s (miss 20 cm)."""
+    return relaxed_punch(2.0, 0.3, contact_fraction=0.8)
+
+
+def punch_2p5hz_fast() -> PunchScene:
+    """2.5 Hz / 0.4, a fast extension met at 92%, the keyed hand at 4.8 m/s (miss 23 cm)."""
+    return relaxed_punch(2.5, 0.4, extension_seconds=0.24, contact_fraction=0.92)
+
+
+def punch_3hz() -> PunchScene:
+    """3 Hz, damping ratio 0.5 (miss 34 cm)."""
+    return relaxed_punch(3.0, 0.5)
+
+
+HARD_PUNCHES = {
+    "2 Hz / 0.3": punch_2hz,
+    "1.5 Hz / 0.2": punch_1p5hz,
+    "1.5 Hz / 0.2 + clavicle": punch_1p5hz_clavicle,
+    "2 Hz / 0.3, contact at 80%": punch_2hz_early_contact,
+    "2.5 Hz / 0.4, 4.8 m/s": punch_2p5hz_fast,
+    "3 Hz / 0.5": punch_3hz,
+}
+"""The six hard punches of the benchmark and the tests, by label."""
+
+
+def hard_punch_chain(scene: PunchScene) -> int:
+    """Keyed ancestors of the hand corrected with it: the whole arm (and the clavicle)."""
+    return scene.rig.bone_count - 1
+
+
 def chain_rig(
     chains: int,
     depth: int,
