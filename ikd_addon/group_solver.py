@@ -20,12 +20,15 @@ from .correction import BellTerm, apply_variants
 from .joint_model import JointModel
 from .rotations import quat_conjugate, quat_multiply, quat_to_rotvec
 from .simulation import KDSimulator
-from .step_planner import model_jacobian, plan_step
+from .step_planner import Plan, model_jacobian, plan_step, shortened
 from .trajectory import PoseSamples, Trajectory
 
 _FALLBACK_SCALE = 0.25  # the fallback plan's trust radius, relative to the step's
 _LINEAR_ENOUGH = 0.02  # joints within 2% of the prediction: secant updates will do
 _MIN_RADIUS = 1e-4  # radians
+_MODEL_MET = 1.0  # scaled cost: the model meets every tolerance
+_SLOW_GAIN = 0.1  # cost decrease of a slow iteration (the error falls less than 5%)
+_FAR = 10.0  # errors beyond this many tolerances are far from the target
 _SECANT_MIN = 1e-5  # radians: shorter secants are mostly finite-difference noise
 _HOPELESS_GAIN = 0.3  # an iteration that improves the cost less than this...
 _HOPELESS_MARGIN = 1.5  # ...while even the model's best stays this far above the tolerance
@@ -191,6 +194,11 @@ class _Iterate:
         self.jz = np.zeros((self.model.size, n))
         self.cost = np.inf
         self.errors = np.zeros(len(group.constraints))
+        self.target: np.ndarray | None = None  # where the last plan wanted to go
+
+    def remaining(self) -> np.ndarray | None:
+        """The rest of the last plan from the current point: the next plan's first guess."""
+        return None if self.target is None else self.target - self.params
 
     def accept(self, params: np.ndarray, sim: Simulated, row: int) -> None:
         """Move to a simulated point and re-linearise around it."""
@@ -277,9 +285,9 @@ def solve_group(group: Group, settings: StepSettings,
     history = [float(np.max(state.errors))]
     iterations = 0
     stalls = 0
+    slow = 0
     refresh = True
     message = ""
-    floor = None
     cap = settings.max_amplitude
     damping = settings.step_damping
     while not np.all(state.errors <= tol):
@@ -288,9 +296,13 @@ def solve_group(group: Group, settings: StepSettings,
             break
         iterations += 1
         full = plan_step(state.model, state.params, state.jz, state.radius, cap,
-                         start=None if floor is None else floor.change)
-        fallback = plan_step(state.model, state.params, state.jz,
-                             state.radius * _FALLBACK_SCALE, cap, start=full.change)
+                         start=state.remaining())
+        if full.cost > _MODEL_MET and not np.any(np.abs(full.change) > _MIN_RADIUS):
+            # The model's best is where we are, and it misses.
+            message = "even the largest allowed correction misses"
+            break
+        fallback = Plan(shortened(state.params, full.change, _FALLBACK_SCALE * state.radius),
+                        full.raw, state.cost, full.at_cap)
         plans = (full, fallback)
         steps = [damping * full.change, damping * fallback.change]
         points = [state.params + step for step in steps]
@@ -321,16 +333,25 @@ def solve_group(group: Group, settings: StepSettings,
             progress(iterations, history[-1])
         if np.all(state.errors <= tol):
             break
+        slow = slow + 1 if gain < _SLOW_GAIN else 0
+        if slow >= 2 and np.any(state.errors > _FAR * tol):
+            message = "two iterations in a row barely moved the tip, far from the target"
+            break
         # Hopeless: the model, freshly linearised, says even its best within the amplitude
         # limit misses (pinned at the limit, or the target out of the chain's reach), and the
         # last step gained little.
-        floor = plan_step(state.model, state.params, state.jz, None, cap, start=full.change)
-        floor_errors = np.linalg.norm(floor.raw, axis=-1)
-        pinned = bool(floor.at_cap.any()) or beyond_reach
-        if (accepted and pinned and gain < _HOPELESS_GAIN and iterations >= 2
-                and np.any(floor_errors > _HOPELESS_MARGIN * tol)):
-            message = "even the largest allowed correction misses"
-            break
+        if full.cost > _MODEL_MET or not accepted:
+            floor = plan_step(state.model, state.params, state.jz, None, cap,
+                              start=state.remaining())
+            state.target = state.params + floor.change
+            floor_errors = np.linalg.norm(floor.raw, axis=-1)
+            pinned = bool(floor.at_cap.any()) or beyond_reach
+            if (accepted and pinned and gain < _HOPELESS_GAIN and iterations >= 2
+                    and np.any(floor_errors > _HOPELESS_MARGIN * tol)):
+                message = "even the largest allowed correction misses"
+                break
+        else:
+            state.target = points[0] if accepted and best == 0 else state.params + full.change
         if stalls >= 3 or np.all(state.radius <= _MIN_RADIUS):
             message = "no further progress"
             break

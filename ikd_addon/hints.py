@@ -65,6 +65,11 @@ def explain(group: Group, outcome: Outcome, settings: SolverSettings) -> list[st
                 continue
             out.append("the corrections are at their limit; try a wider bell or a longer chain")
             continue
+        if outcome.errors[k] > 10.0 * tol[k]:
+            out.append(f"{outcome.message}; a wider bell or a longer chain gives the"
+                       " correction more leverage" if outcome.message else
+                       "far from the target; try a wider bell or a longer chain")
+            continue
         out.append(outcome.message or "not met")
     return out
 

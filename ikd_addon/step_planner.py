@@ -20,7 +20,7 @@ import numpy as np
 from .joint_model import JointModel
 
 _FD_STEP = 1e-7  # radians, on the model (no simulation noise)
-_MODEL_GOAL = 1e-4  # scaled cost: errors at 1% of the tolerance count as met in the model
+_MODEL_GOAL = 1e-2  # scaled cost: errors at 10% of the tolerance count as met in the model
 _HESSIAN_STEP = 1e-4  # radians
 _NEWTON_DAMPING = (1e-4, 1e-3, 1e-2, 1e-1)  # relative to the Hessian's largest eigenvalue
 
@@ -90,8 +90,10 @@ def plan_step(model: JointModel, amplitudes: np.ndarray, jz: np.ndarray,
         if costs[k] > max(cost, _MODEL_GOAL) or (not met.size and costs[k] >= cost):
             break
         moved = float(np.max(np.abs(steps[k])))
+        was_met = cost <= _MODEL_GOAL
         change, raw, cost = trials[k], raw_t[k], float(costs[k])
-        if moved < 1e-10 or (cost < _MODEL_GOAL and moved < 1e-6):
+        # Met, and projected to the smallest correction (or tried to, once): done.
+        if moved < 1e-10 or (cost <= _MODEL_GOAL and (k == 0 or was_met)):
             break
     total = np.linalg.norm((amplitudes + change).reshape(-1, 3), axis=1)
     return Plan(change, raw, cost, total >= cap * (1.0 - 1e-6))
@@ -137,6 +139,14 @@ def _inside_both(amplitudes: np.ndarray, change: np.ndarray, step: np.ndarray,
             t = min(t, _ball_limit(moved[b], out[b], float(radius[b])))
         out[b] *= t
     return out.ravel()
+
+
+def shortened(amplitudes: np.ndarray, change: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """``change`` scaled down as a whole (same direction) until every block is within its
+    ``radius``: the fallback step."""
+    size = np.linalg.norm(change.reshape(-1, 3), axis=1)
+    t = float(np.min(np.where(size > radius, radius / np.maximum(size, 1e-300), 1.0)))
+    return t * change
 
 
 def _inside(amplitudes: np.ndarray, change: np.ndarray, radius: np.ndarray | None,
