@@ -167,7 +167,7 @@ def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
     if not channels.action_editable(action):
         raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
     ensure_original(action)
-    snapshot = _snapshot(action, obj)
+    saved = snapshot(action, obj, new_keys)
     try:
         restore(action, obj)
         curves = channels.fcurve_collection(action, obj, create=True)
@@ -182,26 +182,40 @@ def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
             written.append((path, index, created))
         action.ikd.written = json.dumps(written)
     except Exception:
-        _restore_snapshot(action, obj, snapshot)
+        restore_snapshot(action, obj, saved)
         raise
 
 
-def _snapshot(action: bpy.types.Action, obj: bpy.types.Object) -> dict:
+def snapshot(action: bpy.types.Action, obj: bpy.types.Object,
+             new_keys: dict[tuple[str, int], FCurveKeys] | None = None) -> dict:
+    """The keys of every channel a correction can touch: those IKD wrote before and those
+    in ``new_keys`` (all channels when None), to put back with :func:`restore_snapshot`."""
     curves = channels.fcurve_collection(action, obj)
-    data = {}
+    data: dict[tuple[str, int], FCurveKeys | None] = {}
     if curves is not None:
-        for fc in curves:
-            data[(fc.data_path, fc.array_index)] = read_keys(fc)
-    return {"curves": data, "written": action.ikd.written}
+        if new_keys is None:
+            wanted = [(fc.data_path, fc.array_index) for fc in curves]
+        else:
+            wanted = [*new_keys, *((p, i) for p, i, _ in written_channels(action))]
+        for path, index in wanted:
+            fc = curves.find(path, index=index)
+            data[(path, index)] = read_keys(fc) if fc is not None else None
+    return {"curves": data, "written": action.ikd.written, "all": new_keys is None}
 
 
-def _restore_snapshot(action: bpy.types.Action, obj: bpy.types.Object, snapshot: dict) -> None:
+def restore_snapshot(action: bpy.types.Action, obj: bpy.types.Object, saved: dict) -> None:
+    """Put the channels of a :func:`snapshot` back exactly (curves it did not have removed)."""
     curves = channels.fcurve_collection(action, obj, create=True)
-    for fc in list(curves):
-        key = (fc.data_path, fc.array_index)
-        if key not in snapshot["curves"]:
-            curves.remove(fc)
-    for (path, index), keys in snapshot["curves"].items():
-        fc = curves.find(path, index=index) or curves.new(path, index=index)
+    if saved["all"]:
+        for fc in list(curves):
+            if (fc.data_path, fc.array_index) not in saved["curves"]:
+                curves.remove(fc)
+    for (path, index), keys in saved["curves"].items():
+        fc = curves.find(path, index=index)
+        if keys is None:
+            if fc is not None:
+                curves.remove(fc)
+            continue
+        fc = fc or curves.new(path, index=index)
         write_keys(fc, keys)
-    action.ikd.written = snapshot["written"]
+    action.ikd.written = saved["written"]

@@ -114,6 +114,9 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
     error: FloatProperty(name="Error", description="Distance to the target after the last"
                          " solve (m, rad or m/s)", default=0.0)
     iterations: IntProperty(name="Iterations", default=0)
+    message: StringProperty(
+        name="Message", description="What the last solve says about an unmet target, and what"
+        " to try", default="")
 
 
 class IKD_PG_settings(bpy.types.PropertyGroup):

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
+from ..ikd_addon import status as st
 from ..ikd_addon.constraints import Constraint, ConstraintError
 from ..ikd_addon.correction import Correction
 from ..ikd_addon.rig import RigError
@@ -42,11 +43,12 @@ class SolveOutcome:
     channels_written: int
     status: str = "NONE"
 
+    message: str = ""
+
     def summary(self) -> str:
         worst = float(np.max(self.reread_errors)) if self.reread_errors.size else 0.0
-        return (f"IKD {self.status.lower()}: {len(self.errors)} constraint(s), "
-                f"{self.report.iterations} iteration(s), max error {worst * 1e3:.4f} mm "
-                f"(re-read from the keys), {self.seconds * 1e3:.0f} ms")
+        return st.summary(self.status, len(self.errors), self.report.iterations, worst,
+                          self.seconds, self.message, source="re-read from the keys")
 
 
 def active_armature(context: bpy.types.Context) -> bpy.types.Object:
@@ -74,7 +76,8 @@ def solver_settings(obj: bpy.types.Object) -> SolverSettings:
     s = obj.ikd
     return SolverSettings(tolerance_location=s.tolerance, tolerance_rotation=s.tolerance,
                           tolerance_velocity=10.0 * s.tolerance,
-                          max_iterations=s.max_iterations, step_damping=s.step_damping)
+                          max_iterations=s.max_iterations, step_damping=s.step_damping,
+                          fps=scene_fps(bpy.context.scene))
 
 
 def simulator(obj: bpy.types.Object, trajectory: ActionTrajectory) -> KDSimulator:
@@ -163,7 +166,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
         report = solve(sim, trajectory, cons, settings)
     except (ConstraintError, RigError) as exc:
         raise IKDError(str(exc)) from None
-    if report.status == "FAILED":
+    if report.status == st.FAILED:
         _fill(items, report, np.array([r.error for r in report.results]), settings)
         raise IKDError(f"IKD solve failed: {report.message}; the keys were left untouched")
 
@@ -179,31 +182,70 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
 
     correction, errors = refine(sim, report, lambda c: trajectory.with_keys(keys_for(c)),
                                 settings)
+    initial = np.array([r.initial_error for r in report.results])
+    _refuse_if_worse(cons, errors, initial, settings, "would miss")
     new_keys = keys_for(correction)
+    had_original = action.ikd.original is not None
+    snapshot = keys.snapshot(action, obj, new_keys)
     keys.write_correction(action, obj, new_keys)
     log.debug("IKD wrote %d channel(s) of '%s'", len(new_keys), action.name)
     reread = read_trajectory(obj, action, use_blender=True)
     reread_errors = constraint_errors(sim, reread, cons, report.targets, settings)
+    try:
+        _refuse_if_worse(cons, reread_errors, initial, settings, "miss")
+    except IKDError:
+        keys.restore_snapshot(action, obj, snapshot)
+        if not had_original:
+            keys.clear(action, obj)
+        raise
     report.correction = correction
     _fill(items, report, reread_errors, settings)
-    statuses = {item.status for item in items}
-    status = next((s for s in ("FAILED", "UNREACHABLE") if s in statuses), "CONVERGED")
+    status = st.combined(item.status for item in items)
+    message = next((f"{item.name or item.bone}: {item.message}" for item in items
+                    if item.message), "")
     return SolveOutcome(report, errors, reread_errors, time.perf_counter() - started,
-                        len(new_keys), status)
+                        len(new_keys), status, message)
+
+
+def _refuse_if_worse(cons: list[Constraint], errors: np.ndarray, initial: np.ndarray,
+                     settings: SolverSettings, verb: str) -> None:
+    """Keys that do worse than the uncorrected motion are never written (the file is left
+    as it was): typically a bell narrower than the frames the keys sit on."""
+    for con, error, before in zip(cons, errors, initial, strict=True):
+        allowed = max(before, settings.tolerance(con.kind))
+        if error > allowed * (1.0 + 1e-6) + 1e-12:
+            unit, scale = _UNITS[con.kind]
+            after = con.width_after if con.width_after > 0.0 else con.width
+            side, narrow = ("width", con.width) if con.width <= after else ("width after",
+                                                                             after)
+            raise IKDError(
+                f"Constraint '{con.name or con.bone}': the correction written as keys {verb} by"
+                f" {error * scale:.3g} {unit}, more than the uncorrected {before * scale:.3g}"
+                f" {unit}, so nothing was written (the {side} is {narrow * settings.fps:.3g}"
+                " frames; keys sit on frames, so a bell needs at least 1 frame each side)")
+
+
+_UNITS = {"LOCATION": ("mm", 1e3), "POSE": ("mrad", 1e3), "VELOCITY": ("mm/s", 1e3)}
 
 
 def _fill(items: list, report: SolveReport, errors: np.ndarray,
           settings: SolverSettings) -> None:
-    """Results onto the constraint items. ``errors`` are the re-read ones, so a constraint only
-    shows CONVERGED if the keys as Blender plays them meet it."""
+    """Results onto the constraint items. ``errors`` are the re-read ones: the status comes
+    from them, so a constraint is CONVERGED exactly when the keys as Blender plays them meet
+    it."""
+    failed = report.status == st.FAILED
     for item, result, error in zip(items, report.results, errors, strict=True):
-        met = error <= settings.tolerance(item.kind) * (1.0 + 1e-6)
-        status = result.status
-        if status == "CONVERGED" and not met:
-            status = "UNREACHABLE"
+        status = st.from_error(float(error), settings.tolerance(item.kind), failed)
+        message = result.message if status != st.CONVERGED else ""
+        if status == st.UNREACHABLE and result.status == st.CONVERGED:
+            message = ("the solve met it, but the keys as Blender plays them do not (try a"
+                       " smaller tolerance or a wider bell)")
+        if failed:
+            message = report.message
         item.status = status
         item.error = float(error)
         item.iterations = result.iterations
+        item.message = message
 
 
 def clear_armature(obj: bpy.types.Object) -> int:
@@ -212,7 +254,8 @@ def clear_armature(obj: bpy.types.Object) -> int:
         raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
     count = keys.clear(action, obj)
     for item in obj.ikd.constraints:
-        item.status = "NONE"
+        item.status = st.NONE
         item.error = 0.0
         item.iterations = 0
+        item.message = ""
     return count

@@ -53,7 +53,7 @@ def armature_report(obj, outcome=None, baked=None, error: str = "") -> dict:
         "constraints": [
             {"name": c.name, "enabled": c.enabled, "bone": c.bone, "kind": c.kind,
              "frame": c.frame, "width": c.width, "status": c.status, "error": c.error,
-             "iterations": c.iterations}
+             "iterations": c.iterations, "message": c.message}
             for c in obj.ikd.constraints
         ],
         "error": error,
@@ -71,6 +71,7 @@ def armature_report(obj, outcome=None, baked=None, error: str = "") -> dict:
             "reread_errors": [float(e) for e in outcome.reread_errors],
             "channels_written": outcome.channels_written,
             "summary": outcome.summary(),
+            "message": outcome.message,
         }
     if baked is not None:
         out["baked_action"] = baked.name

@@ -12,6 +12,18 @@ def _armature(context: bpy.types.Context) -> bpy.types.Object | None:
     return obj if obj is not None and obj.type == "ARMATURE" else None
 
 
+def _wrapped(text: str, width: int) -> list[str]:
+    """Lines of at most about ``width`` characters (a label does not wrap by itself)."""
+    lines, line = [], ""
+    for word in text.split():
+        if line and len(line) + 1 + len(word) > width:
+            lines.append(line)
+            line = word
+        else:
+            line = f"{line} {word}" if line else word
+    return [*lines, line] if line else lines
+
+
 class IKD_UL_constraints(bpy.types.UIList):
     """One row per constraint: enabled, name, kind, frame, last result."""
 
@@ -124,6 +136,10 @@ class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
         if item.status != "NONE":
             unit = {"LOCATION": "mm", "POSE": "mrad", "VELOCITY": "mm/s"}[item.kind]
             box.label(text=f"Error {item.error * 1e3:.4f} {unit}, {item.iterations} iterations")
+        if item.message:
+            col = box.column(align=True)
+            for line in _wrapped(item.message, 40):
+                col.label(text=line)
 
 
 classes = (IKD_UL_constraints, IKD_PT_main, IKD_PT_dynamics, IKD_PT_solver, IKD_PT_constraints)
