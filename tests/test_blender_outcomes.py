@@ -61,6 +61,7 @@ def test_tiny_width_writes_nothing_and_says_why(punch, field):
 
 def test_unreachable_message_reaches_item_summary_and_batch_report(punch):
     from ikd.operators.solving import solve_armature
+
     from scripts import batch
 
     obj = punch
