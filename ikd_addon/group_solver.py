@@ -29,6 +29,7 @@ _MIN_RADIUS = 1e-4  # radians
 _MODEL_MET = 1.0  # scaled cost: the model meets every tolerance
 _SLOW_GAIN = 0.1  # cost decrease of a slow iteration (the error falls less than 5%)
 _FAR = 10.0  # errors beyond this many tolerances are far from the target
+_SMALL_RADIUS = 0.1  # radians
 _SECANT_MIN = 1e-5  # radians: shorter secants are mostly finite-difference noise
 _HOPELESS_GAIN = 0.3  # an iteration that improves the cost less than this...
 _HOPELESS_MARGIN = 1.5  # ...while even the model's best stays this far above the tolerance
@@ -196,6 +197,13 @@ class _Iterate:
         self.errors = np.zeros(len(group.constraints))
         self.target: np.ndarray | None = None  # where the last plan wanted to go
 
+    def model_plan(self, change: np.ndarray) -> Plan:
+        """What the model predicts for an amplitude change."""
+        raw, res = self.model.residuals((self.jz @ change)[None])
+        total = np.linalg.norm((self.params + change).reshape(-1, 3), axis=1)
+        return Plan(change, raw[0], float(res[0] @ res[0]),
+                    total >= self.settings.max_amplitude * (1.0 - 1e-6))
+
     def remaining(self) -> np.ndarray | None:
         """The rest of the last plan from the current point: the next plan's first guess."""
         return None if self.target is None else self.target - self.params
@@ -301,8 +309,8 @@ def solve_group(group: Group, settings: StepSettings,
             # The model's best is where we are, and it misses.
             message = "even the largest allowed correction misses"
             break
-        fallback = Plan(shortened(state.params, full.change, _FALLBACK_SCALE * state.radius),
-                        full.raw, state.cost, full.at_cap)
+        fallback = state.model_plan(
+            shortened(state.params, full.change, _FALLBACK_SCALE * state.radius))
         plans = (full, fallback)
         steps = [damping * full.change, damping * fallback.change]
         points = [state.params + step for step in steps]
@@ -316,9 +324,12 @@ def solve_group(group: Group, settings: StepSettings,
         accepted = bool(costs[best] < before)
         mismatch = state.update_jacobian(sim, steps, best if accepted else None, refresh)
         if accepted:
-            predicted = plans[best].cost if damping >= 1.0 else before
-            ratio = (before - costs[best]) / max(before - predicted, 1e-300)
-            state.adapt_radius(steps[best], ratio)
+            promised = before - (plans[best].cost if damping >= 1.0 else 0.0)
+            ratio = (before - costs[best]) / promised if promised > 0.0 else 1.0
+            # Taking the fallback means the planned step went too far: shrink as for a
+            # rejection of it.
+            state.adapt_radius(steps[0], 0.0) if best == 1 else state.adapt_radius(
+                steps[0], ratio)
             state.accept(points[best], sim, best)
             gain = (before - state.cost) / before
             stalls = stalls + 1 if gain < 1e-4 else 0
@@ -333,7 +344,10 @@ def solve_group(group: Group, settings: StepSettings,
             progress(iterations, history[-1])
         if np.all(state.errors <= tol):
             break
-        slow = slow + 1 if gain < _SLOW_GAIN else 0
+        # A rejected step only counts once the trust region is already small: rejections
+        # while it adapts are part of the method.
+        small = bool(np.all(state.radius < _SMALL_RADIUS))
+        slow = slow + 1 if gain < _SLOW_GAIN and (accepted or small) else 0
         if slow >= 2 and np.any(state.errors > _FAR * tol):
             message = "two iterations in a row barely moved the tip, far from the target"
             break
