@@ -1,8 +1,8 @@
 """IKD benchmark: run with ``make bench``. Prints the tables of DESIGN.md section 8.
 
 Core tables (numpy only): the paper's convergence table, the target grid, solve time per width,
-KD evaluation time. With ``--blender`` (the default when bpy imports) it adds the Blender-side
-timings from bench/blender_bench.py.
+the six hard punches, KD evaluation time. With ``--blender`` (the default when bpy imports) it
+adds the Blender-side timings from bench/blender_bench.py.
 """
 
 from __future__ import annotations
@@ -18,7 +18,13 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from ikd_addon.constraints import Constraint  # noqa: E402
-from ikd_addon.demo_rigs import chain_rig, punch_arm  # noqa: E402
+from ikd_addon.demo_rigs import (  # noqa: E402
+    HARD_PUNCH_WINDOW,
+    HARD_PUNCHES,
+    chain_rig,
+    hard_punch_chain,
+    punch_arm,
+)
 from ikd_addon.simulation import KDSettings, KDSimulator  # noqa: E402
 from ikd_addon.solver import SolverSettings, solve  # noqa: E402
 
@@ -106,6 +112,55 @@ def solve_times() -> None:
               f"{report.window_simulations:>11}")
 
 
+class SimulationClock:
+    """Time spent in a simulator's batched evaluations (the rest of a solve is planning)."""
+
+    def __init__(self, sim: KDSimulator) -> None:
+        self.seconds = 0.0
+        self.batches = 0
+        inner = sim.evaluate_variants
+
+        def timed(*args, **kwargs):
+            start = time.perf_counter()
+            try:
+                return inner(*args, **kwargs)
+            finally:
+                self.seconds += time.perf_counter() - start
+                self.batches += 1
+
+        sim.evaluate_variants = timed
+
+
+def hard_punches(widths: tuple[float, ...] = (0.25, 0.4, 0.1), repeats: int = 3) -> None:
+    """The six loose, fast punches: iterations, final error and time per width."""
+    settings = SolverSettings(max_iterations=10)
+    print("\n## Hard punches (window 0.5 s, no gravity, LOCATION on the hand, whole arm"
+          " corrected; target: 1e-4 m within 8 iterations at 0.25 and 0.4 s, hopeless"
+          " widths flagged within 4; time best of 3)")
+    print(f"{'rig':<28} {'miss cm':>7} {'width s':>7} {'status':>11} {'iters':>5} "
+          f"{'error mm':>9} {'ms':>6} {'sim ms':>6} {'batches':>7}  message")
+    for name, build in HARD_PUNCHES.items():
+        scene = build()
+        sim = KDSimulator(scene.rig, KDSettings(HARD_PUNCH_WINDOW))
+        clock = SimulationClock(sim)
+        for width in widths:
+            con = Constraint("Hand", "LOCATION", scene.contact_time, width,
+                             chain_length=hard_punch_chain(scene))
+            best, sim_part, report = float("inf"), 0.0, None
+            for _ in range(repeats):
+                clock.seconds, clock.batches = 0.0, 0
+                start = time.perf_counter()
+                report = solve(sim, scene.trajectory, [con], settings)
+                took = time.perf_counter() - start
+                if took < best:
+                    best, sim_part = took, clock.seconds
+            result = report.results[0]
+            print(f"{name:<28} {result.initial_error * 100:>7.1f} {width:>7.2f} "
+                  f"{report.status:>11} {report.iterations:>5} {result.error * 1e3:>9.4f} "
+                  f"{best * 1e3:>6.0f} {sim_part * 1e3:>6.0f} {clock.batches:>7}  "
+                  f"{result.message}")
+
+
 def evaluation_time() -> None:
     rig, trajectory = chain_rig(10, 10)
     window = 8.0 / FPS
@@ -127,6 +182,7 @@ def main() -> None:
     convergence_table()
     target_grid()
     solve_times()
+    hard_punches()
     evaluation_time()
     if not args.core_only:
         try:

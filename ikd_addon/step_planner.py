@@ -22,6 +22,7 @@ from .joint_model import JointModel
 _FD_STEP = 1e-7  # radians, on the model (no simulation noise)
 _MODEL_GOAL = 1e-2  # scaled cost: errors at 10% of the tolerance count as met in the model
 _HESSIAN_STEP = 1e-4  # radians
+_CRAWL = 0.02  # an inner iteration that lowers the model's cost by less than this stops it
 _NEWTON_DAMPING = (1e-4, 1e-3, 1e-2, 1e-1)  # relative to the Hessian's largest eigenvalue
 
 
@@ -91,7 +92,10 @@ def plan_step(model: JointModel, amplitudes: np.ndarray, jz: np.ndarray,
             break
         moved = float(np.max(np.abs(steps[k])))
         was_met = cost <= _MODEL_GOAL
+        crawling = costs[k] > (1.0 - _CRAWL) * cost
         change, raw, cost = trials[k], raw_t[k], float(costs[k])
+        if crawling and not cost <= _MODEL_GOAL:
+            break  # sliding along the amplitude limit: the rest is not worth the time
         # Met, and projected to the smallest correction (or tried to, once): done.
         if moved < 1e-10 or (cost <= _MODEL_GOAL and (k == 0 or was_met)):
             break
