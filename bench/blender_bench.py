@@ -70,10 +70,37 @@ def main() -> None:
     solve = best_of(3, lambda: bpy.ops.ikd.solve())
     rows.append(("ikd.solve, punch (3 bones, width 8): read, solve, write, re-read", solve, ""))
 
+    data = ROOT.parent / "shared" / "data" / "cmu_131_01.bvh"
+    if data.exists():
+        for copies in (1, 3):
+            seconds, frames = long_capture_solve(str(data), copies)
+            rows.append((f"ikd.solve, CMU walk x{copies} ({frames} frames at 120 fps), relaxed"
+                         " arm", seconds, "read and sampled: the windows' span only"))
+
     print("\n## Blender side (bpy 5.0.1, best of 3)")
     print(f"{'what':<72} {'ms':>9}  note")
     for what, seconds, note in rows:
         print(f"{what:<72} {seconds * 1e3:>9.2f}  {note}")
+
+
+def long_capture_solve(path: str, copies: int) -> tuple[float, int]:
+    """Best-of-3 ``ikd.solve`` of one hand constraint on a capture tiled ``copies`` times,
+    at the same moment of the walk in the last copy (so the work is the same)."""
+    import bpy
+
+    from scripts.scenes import tiled_capture
+
+    obj = tiled_capture(path, copies)
+    for name in ("RightShoulder", "RightElbow", "RightWrist", "rhand"):
+        ikd = obj.pose.bones[name].ikd
+        ikd.dynamic, ikd.frequency, ikd.damping_ratio, ikd.gravity_factor = True, 2.0, 0.4, 0.0
+    obj.ikd.window = 72
+    item = obj.ikd.constraints.add()
+    item.bone, item.width, item.chain_length = "rhand", 36.0, 3
+    item.frame = 283.0 + (copies - 1) * 994
+    bpy.context.view_layer.objects.active = obj
+    scene = bpy.context.scene
+    return best_of(3, lambda: bpy.ops.ikd.solve()), scene.frame_end - scene.frame_start + 1
 
 
 if __name__ == "__main__":

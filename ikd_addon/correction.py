@@ -79,7 +79,14 @@ def apply_variants(
     ``bell_values [C, T]`` are the bells at the sample times, ``amplitudes [P, C, B, 3]`` the
     per-variant amplitudes; returns rotation ``[P, T, B, 4]`` and location ``[P, T, B, 3]``.
     """
-    rv = np.einsum("ct,pcbx->ptbx", bell_values, amplitudes)
-    rot = quat_multiply(base.rotation[None], quat_from_rotvec(rv))
-    loc = np.broadcast_to(base.location[None], (amplitudes.shape[0], *base.location.shape))
+    variants = amplitudes.shape[0]
+    rot = np.empty((variants, *base.rotation.shape))
+    rot[...] = base.rotation[None]
+    # Only corrected bones are composed (a real rig has many bones and few corrected ones);
+    # the others keep their samples unchanged.
+    bones = np.flatnonzero(np.any(amplitudes != 0.0, axis=(0, 1, 3)))
+    if bones.size:
+        rv = np.einsum("ct,pcbx->ptbx", bell_values, amplitudes[:, :, bones])
+        rot[:, :, bones] = quat_multiply(base.rotation[None, :, bones], quat_from_rotvec(rv))
+    loc = np.broadcast_to(base.location[None], (variants, *base.location.shape))
     return PoseSamples(rot, loc)

@@ -335,6 +335,46 @@ class FCurveKeys:
         return out
 
 
+def key_range(keys: FCurveKeys, start: int, stop: int) -> FCurveKeys:
+    """Keys ``start:stop`` of a curve (views, not copies), with its extrapolation."""
+    pick = slice(start, stop)
+    return FCurveKeys.unchecked(
+        keys.co[pick], keys.handle_left[pick], keys.handle_right[pick],
+        keys.interpolation[pick], keys.easing[pick], keys.back[pick], keys.amplitude[pick],
+        keys.period[pick], keys.handle_left_type[pick], keys.handle_right_type[pick],
+        keys.type[pick], extrapolation=keys.extrapolation, default_value=keys.default_value)
+
+
+def joined(parts: Sequence[FCurveKeys]) -> FCurveKeys:
+    """Consecutive key ranges of one curve as one curve (the first part's extrapolation)."""
+    names = ("co", "handle_left", "handle_right", "interpolation", "easing", "back",
+             "amplitude", "period", "handle_left_type", "handle_right_type", "type")
+    arrays = [np.concatenate([getattr(p, name) for p in parts]) for name in names]
+    return FCurveKeys.unchecked(*arrays, extrapolation=parts[0].extrapolation,
+                                default_value=parts[0].default_value)
+
+
+def deciding_keys(keys: FCurveKeys, first: float, last: float) -> tuple[int, int]:
+    """Index range ``[start, stop)`` of the keys that decide a curve on ``[first, last]``
+    (frames): those inside and one on each side. Every segment there depends on its two end
+    keys only, so evaluating those keys alone gives the curve's values bit for bit; beyond an
+    end of the curve the end key stays, and with it the extrapolation."""
+    n = len(keys)
+    frames = keys.co[:, 0]
+    start = max(int(np.searchsorted(frames, first, side="right")) - 1, 0)
+    stop = min(int(np.searchsorted(frames, last, side="left")) + 1, n - 1)
+    return start, max(stop + 1, start)
+
+
+def cropped(keys: FCurveKeys, first: float, last: float) -> FCurveKeys:
+    """The curve reduced to the keys that decide it on ``[first, last]`` (see
+    :func:`deciding_keys`): a long capture is sampled at the cost of that span."""
+    if len(keys) < 3:
+        return keys
+    start, stop = deciding_keys(keys, first, last)
+    return keys if (start, stop) == (0, len(keys)) else key_range(keys, start, stop)
+
+
 # ------------------------------------------------------------------------------------------------
 # Bezier segment geometry (after Blender's handle correction)
 # ------------------------------------------------------------------------------------------------

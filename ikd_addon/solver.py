@@ -96,6 +96,17 @@ def _influence_window(sim: KDSimulator) -> float:
     return sim.settings.window
 
 
+def sample_span(constraints: list[Constraint], window: float) -> tuple[float, float]:
+    """The time range (seconds) of keys a solve of ``constraints`` reads: every window that
+    ends at a measured time (``window``: the longest of any chain) and every bell."""
+    starts, ends = [], []
+    for con in constraints:
+        times = con.query_times
+        starts.append(min(float(times.min()) - window, con.support[0]))
+        ends.append(max(float(times.max()), con.support[1]))
+    return min(starts), max(ends)
+
+
 def _chain_for(rig: Rig, con: Constraint) -> tuple[int, ...]:
     """Bones whose keys a constraint corrects: the bone if keyed, plus keyed ancestors."""
     bone = rig.index(con.bone)

@@ -119,7 +119,7 @@ def write_samples(fcurve, frames: np.ndarray, values: np.ndarray) -> None:
 class EvaluableChannel(Protocol):
     """What ``evaluate_channels`` needs of a channel (``scene_data.ChannelCurve``)."""
 
-    keys: FCurveKeys
+    sampled_keys: FCurveKeys
     fcurve: object | None
     use_blender: bool
 
@@ -136,12 +136,12 @@ def evaluate_channels(curves: Sequence[EvaluableChannel], frames: np.ndarray) ->
     frames = np.asarray(frames, dtype=np.float64)
     blender = [i for i, c in enumerate(curves) if c.use_blender and c.fcurve is not None]
     if not blender:
-        return evaluate_many([c.keys for c in curves], frames)
+        return evaluate_many([c.sampled_keys for c in curves], frames)
     out = np.empty((len(curves), *frames.shape))
     own = set(blender)
     model = [i for i in range(len(curves)) if i not in own]
     if model:
-        out[model] = evaluate_many([curves[i].keys for i in model], frames)
+        out[model] = evaluate_many([curves[i].sampled_keys for i in model], frames)
     for i in blender:
         out[i] = curves[i].evaluate(frames)
     return out

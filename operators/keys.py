@@ -17,7 +17,7 @@ import numpy as np
 
 from ..ikd_addon import rotation_modes
 from ..ikd_addon.correction import Correction
-from ..ikd_addon.fcurves import FCurveKeys, with_offset
+from ..ikd_addon.fcurves import FCurveKeys, deciding_keys, joined, key_range, with_offset
 from ..ikd_addon.rotations import quat_from_rotvec, quat_multiply
 from . import channels
 from .fcurve_io import read_keys, write_keys
@@ -83,10 +83,16 @@ def corrected_keys(trajectory: ActionTrajectory, correction: Correction
                             - channel_values(x - _SLOPE_STEP)[..., k]) / (2 * _SLOPE_STEP)
 
                 label = f"'{curves.name}' {curve.channel.prop}[{i}]"
+                # Only the keys deciding [f0, f1] go through with_offset and are spliced
+                # back: a long capture costs the span of the bell.
+                first, stop = deciding_keys(keys, f0, f1)
                 try:
-                    keys = with_offset(keys, f0, f1, offset, offset_slope, frames, label=label)
+                    part = with_offset(key_range(keys, first, stop), f0, f1, offset,
+                                       offset_slope, frames, label=label)
                 except ValueError as exc:
                     raise IKDError(str(exc)) from None
+                keys = joined([key_range(keys, 0, first), part,
+                               key_range(keys, stop, len(keys))])
             out[(curve.channel.data_path, curve.channel.index)] = keys
     return out
 
@@ -95,21 +101,27 @@ def written_channels(action: bpy.types.Action) -> list[tuple[str, int, bool]]:
     return [tuple(x) for x in json.loads(action.ikd.written or "[]")]
 
 
-def animator_trajectory(obj: bpy.types.Object, action: bpy.types.Action) -> ActionTrajectory:
+def animator_trajectory(obj: bpy.types.Object, action: bpy.types.Action,
+                        bones: set[str] | None = None,
+                        span: tuple[float, float] | None = None) -> ActionTrajectory:
     """The animator's motion: the action as it is now, with IKD's channels as they were.
 
     Edits made after a solve on other channels count; channels IKD wrote are read from the kept
-    original (a channel IKD created held the constant its boundary keys carry).
+    original. ``bones`` and ``span`` limit what is read and sampled (see
+    ``read_trajectory``); Blender evaluates every curve, and reads the keys of only the
+    channels a correction writes.
     """
-    trajectory = read_trajectory(obj, action)
+    trajectory = read_trajectory(obj, action, use_blender=True, bones=bones, span=span)
     original = action.ikd.original
     if original is None:
         return trajectory
-    replaced = {}
+    # The channels IKD wrote come from the kept original, evaluated the same way (a channel
+    # IKD created held the constant its boundary keys carry).
+    replaced: dict[tuple[str, int], FCurveKeys | object] = {}
     for path, index, created in written_channels(action):
         source = None if created else channels.find_fcurve(original, obj, path, index)
         if source is not None:
-            replaced[(path, index)] = read_keys(source)
+            replaced[(path, index)] = source
             continue
         current = channels.find_fcurve(action, obj, path, index)
         points = current.keyframe_points if current is not None else []
@@ -162,8 +174,9 @@ def clear(action: bpy.types.Action, obj: bpy.types.Object) -> int:
 
 
 def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
-                     new_keys: dict[tuple[str, int], FCurveKeys]) -> None:
-    """Replace the previous correction with ``new_keys``; on any failure nothing changes."""
+                     new_keys: dict[tuple[str, int], FCurveKeys]) -> dict:
+    """Replace the previous correction with ``new_keys``; on any failure nothing changes.
+    Returns the channels as they were (for :func:`restore_snapshot`)."""
     if not channels.action_editable(action):
         raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
     ensure_original(action)
@@ -184,6 +197,7 @@ def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
     except Exception:
         restore_snapshot(action, obj, saved)
         raise
+    return saved
 
 
 def snapshot(action: bpy.types.Action, obj: bpy.types.Object,
@@ -196,7 +210,8 @@ def snapshot(action: bpy.types.Action, obj: bpy.types.Object,
         if new_keys is None:
             wanted = [(fc.data_path, fc.array_index) for fc in curves]
         else:
-            wanted = [*new_keys, *((p, i) for p, i, _ in written_channels(action))]
+            wanted = list(dict.fromkeys([*new_keys,
+                                         *((p, i) for p, i, _ in written_channels(action))]))
         for path, index in wanted:
             fc = curves.find(path, index=index)
             data[(path, index)] = read_keys(fc) if fc is not None else None

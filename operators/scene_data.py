@@ -13,7 +13,7 @@ import bpy
 import numpy as np
 
 from ..ikd_addon import rotation_modes
-from ..ikd_addon.fcurves import FCurveKeys, evaluate
+from ..ikd_addon.fcurves import FCurveKeys, cropped, evaluate
 from ..ikd_addon.rig import Rig
 from ..ikd_addon.trajectory import PoseSamples
 from . import channels
@@ -29,14 +29,38 @@ def scene_fps(scene: bpy.types.Scene) -> float:
     return scene.render.fps / scene.render.fps_base
 
 
-@dataclass
 class ChannelCurve:
-    """One channel: its keys (or constant value), and the live F-curve if there is one."""
+    """One channel: its keys (or constant value), and the live F-curve if there is one.
 
-    channel: Channel
-    keys: FCurveKeys
-    fcurve: object | None
-    use_blender: bool = False
+    ``keys`` None: Blender evaluates the curve (``use_blender``) and its keys are read only if
+    asked for (a solve writes few channels; a long capture is then never read in full).
+    ``span`` (frames) limits sampling to the keys around that range (``sampled_keys``); ``keys``
+    stay complete for writing. ``keyed``: the F-curve has keys.
+    """
+
+    def __init__(self, channel: Channel, keys: FCurveKeys | None, fcurve: object | None,
+                 use_blender: bool = False, span: tuple[float, float] | None = None,
+                 default: float = 0.0) -> None:
+        self.channel = channel
+        self.fcurve = fcurve
+        self.use_blender = use_blender or keys is None
+        self.span = span
+        self.default = default
+        self._keys = keys
+        self._sampled: FCurveKeys | None = None
+        self.keyed = fcurve is not None and (keys is None or len(keys) > 0)
+
+    @property
+    def keys(self) -> FCurveKeys:
+        if self._keys is None:
+            self._keys = checked_keys(self.fcurve, self.channel, self.default)
+        return self._keys
+
+    @property
+    def sampled_keys(self) -> FCurveKeys:
+        if self._sampled is None:
+            self._sampled = self.keys if self.span is None else cropped(self.keys, *self.span)
+        return self._sampled
 
     def evaluate(self, frames: np.ndarray) -> np.ndarray:
         if self.use_blender and self.fcurve is not None:
@@ -44,7 +68,16 @@ class ChannelCurve:
             ev = self.fcurve.evaluate
             return np.fromiter((ev(float(f)) for f in flat), float, len(flat)).reshape(
                 frames.shape)
-        return evaluate(self.keys, frames)
+        return evaluate(self.sampled_keys, frames)
+
+
+def checked_keys(fcurve, channel: Channel, default: float) -> FCurveKeys:
+    """The curve's keys, refused with a clear message if any is NaN or infinite."""
+    keys = read_keys(fcurve, default)
+    if not (np.all(np.isfinite(keys.co)) and np.all(np.isfinite(keys.handle_left))
+            and np.all(np.isfinite(keys.handle_right))):
+        raise IKDError(f"Keys of '{channel.bone}' ({channel.prop}) contain NaN or infinite values")
+    return keys
 
 
 @dataclass
@@ -56,15 +89,17 @@ class BoneCurves:
 
     @property
     def keyed(self) -> bool:
-        return any(c.fcurve is not None and len(c.keys) for c in self.rotation)
+        return any(c.keyed for c in self.rotation)
 
 
 class ActionTrajectory:
     """The kinematic trajectory an action gives an armature, as Blender evaluates it."""
 
-    def __init__(self, bones: list[BoneCurves], fps: float) -> None:
+    def __init__(self, bones: list[BoneCurves], fps: float,
+                 span: tuple[float, float] | None = None) -> None:
         self.bones = bones
         self.fps = fps
+        self.span = span
 
     @property
     def bone_count(self) -> int:
@@ -123,16 +158,24 @@ class ActionTrajectory:
             start += n
         return out
 
-    def with_keys(self, replaced: dict[tuple[str, int], FCurveKeys]) -> ActionTrajectory:
-        """The same trajectory with some channels' keys replaced (data path, index) -> keys."""
+    def with_keys(self, replaced: dict[tuple[str, int], FCurveKeys | object]
+                  ) -> ActionTrajectory:
+        """The same trajectory with some rotation channels replaced, (data path, index) to
+        new keys or to another F-curve (evaluated by Blender, keys read if asked for)."""
         bones = []
         for bone in self.bones:
             rotation = []
             for c in bone.rotation:
                 new = replaced.get((c.channel.data_path, c.channel.index))
-                rotation.append(c if new is None else ChannelCurve(c.channel, new, c.fcurve))
+                if new is None:
+                    rotation.append(c)
+                elif isinstance(new, FCurveKeys):
+                    rotation.append(ChannelCurve(c.channel, new, c.fcurve, span=self.span))
+                else:
+                    rotation.append(ChannelCurve(c.channel, None, new, True, self.span,
+                                                 c.default))
             bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
-        return ActionTrajectory(bones, self.fps)
+        return ActionTrajectory(bones, self.fps, self.span)
 
 
 def ordered_bones(obj: bpy.types.Object) -> list[bpy.types.Bone]:
@@ -150,33 +193,54 @@ def ordered_bones(obj: bpy.types.Object) -> list[bpy.types.Bone]:
     return out
 
 
-def _curve(curves: dict, channel: Channel, default: float, use_blender: bool) -> ChannelCurve:
+def _curve(curves: dict, channel: Channel, default: float, use_blender: bool,
+           span: tuple[float, float] | None) -> ChannelCurve:
     fcurve = curves.get((channel.data_path, channel.index))
     if fcurve is None or len(fcurve.keyframe_points) == 0:
         return ChannelCurve(channel, FCurveKeys.empty(default), None)
-    keys = read_keys(fcurve, default)
-    if not (np.all(np.isfinite(keys.co)) and np.all(np.isfinite(keys.handle_left))
-            and np.all(np.isfinite(keys.handle_right))):
-        raise IKDError(f"Keys of '{channel.bone}' ({channel.prop}) contain NaN or infinite values")
-    return ChannelCurve(channel, keys, fcurve, use_blender or len(fcurve.modifiers) > 0)
+    if use_blender:  # Blender evaluates it: its keys are read only if asked for
+        return ChannelCurve(channel, None, fcurve, True, span, default)
+    return ChannelCurve(channel, checked_keys(fcurve, channel, default), fcurve,
+                        len(fcurve.modifiers) > 0, span)
 
 
 def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
-                    use_blender: bool = False) -> ActionTrajectory:
-    """Kinematic trajectory of every bone of ``obj`` from ``action`` (bulk key reads)."""
+                    use_blender: bool = False, bones: set[str] | None = None,
+                    span: tuple[float, float] | None = None) -> ActionTrajectory:
+    """Kinematic trajectory of the bones of ``obj`` from ``action`` (bulk key reads).
+
+    ``bones``: only these are read (the others hold their current pose, which is right for
+    anything that does not depend on them); ``span`` (frames): sampling uses only the keys
+    around it. ``use_blender``: every keyed channel is evaluated by Blender itself, and its
+    keys are read only if asked for.
+    """
     fps = scene_fps(bpy.context.scene)
     collection = channels.fcurve_collection(action, obj) if action is not None else None
     # One pass over the curves: looking each channel up with find() is linear per call.
     curves = {(fc.data_path, fc.array_index): fc for fc in collection or []}
-    bones = []
+    out = []
     for bone in ordered_bones(obj):
         pb = obj.pose.bones[bone.name]
-        rot = [_curve(curves, ch, channels.current_value(pb, ch), use_blender)
+        source = curves if bones is None or bone.name in bones else {}
+        rot = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span)
                for ch in channels.rotation_channels(pb)]
-        loc = [_curve(curves, ch, channels.current_value(pb, ch), use_blender)
+        loc = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span)
                for ch in channels.location_channels(pb)]
-        bones.append(BoneCurves(bone.name, pb.rotation_mode, rot, loc))
-    return ActionTrajectory(bones, fps)
+        out.append(BoneCurves(bone.name, pb.rotation_mode, rot, loc))
+    return ActionTrajectory(out, fps, span)
+
+
+def influencing_bones(obj: bpy.types.Object, bones: list[str]) -> set[str]:
+    """``bones``, every dynamic bone, and all their ancestors: the bones whose keys a solve
+    for constraints on ``bones`` can depend on."""
+    out: set[str] = set()
+    wanted = [*bones, *(pb.name for pb in obj.pose.bones if pb.ikd.dynamic)]
+    for name in wanted:
+        bone = obj.data.bones.get(name)
+        while bone is not None and bone.name not in out:
+            out.add(bone.name)
+            bone = bone.parent
+    return out
 
 
 def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory) -> Rig:

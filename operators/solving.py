@@ -19,17 +19,27 @@ from ..ikd_addon.constraints import Constraint, ConstraintError
 from ..ikd_addon.correction import Correction
 from ..ikd_addon.rig import RigError
 from ..ikd_addon.simulation import KDSettings, KDSimulator, recommended_window
-from ..ikd_addon.solver import SolveReport, SolverSettings, constraint_errors, refine, solve
+from ..ikd_addon.solver import (
+    SolveReport,
+    SolverSettings,
+    constraint_errors,
+    refine,
+    sample_span,
+    solve,
+)
 from . import channels, keys
 from .scene_data import (
     ActionTrajectory,
     IKDError,
     build_rig,
+    influencing_bones,
     read_trajectory,
     scene_fps,
 )
 
 log = logging.getLogger(__name__)
+
+_SPAN_MARGIN = 2.0  # frames of keys read beyond what the windows and bells touch
 
 
 @dataclass
@@ -157,9 +167,14 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     if not channels.action_editable(action):
         raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
     base_action = action.ikd.original or action
-    trajectory = keys.animator_trajectory(obj, action)
-    fps = trajectory.fps
+    fps = scene_fps(scene)
     items, cons = core_constraints(obj, scene, base_action, fps)
+    # Only the keys the solve can depend on are read and sampled: a long capture costs what
+    # its constraint windows touch.
+    bones = influencing_bones(obj, [item.bone for item in items])
+    first, last = sample_span(cons, obj.ikd.window / fps)
+    span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
+    trajectory = keys.animator_trajectory(obj, action, bones, span)
     sim = simulator(obj, trajectory)
     settings = solver_settings(obj)
     try:
@@ -186,10 +201,9 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     _refuse_if_worse(cons, errors, initial, settings, "would miss")
     new_keys = keys_for(correction)
     had_original = action.ikd.original is not None
-    snapshot = keys.snapshot(action, obj, new_keys)
-    keys.write_correction(action, obj, new_keys)
+    snapshot = keys.write_correction(action, obj, new_keys)
     log.debug("IKD wrote %d channel(s) of '%s'", len(new_keys), action.name)
-    reread = read_trajectory(obj, action, use_blender=True)
+    reread = read_trajectory(obj, action, use_blender=True, bones=bones)
     reread_errors = constraint_errors(sim, reread, cons, report.targets, settings)
     try:
         _refuse_if_worse(cons, reread_errors, initial, settings, "miss")

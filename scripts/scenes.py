@@ -140,3 +140,40 @@ def chain_scene(chains: int, depth: int, frames: int = 250, key_every: int = 10,
     obj.ikd.window = 8
     scene.frame_start, scene.frame_end = 0, frames - 1
     return obj
+
+
+def tiled_capture(path: str, copies: int) -> bpy.types.Object:
+    """A long capture: the BVH at ``path`` (CMU units) with every curve's keys repeated
+    ``copies`` times back to back, as linear keys; the scene range covers it all."""
+    from ikd_addon.fcurves import INTERPOLATIONS
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_anim.bvh(filepath=path, rotate_mode="NATIVE", update_scene_fps=True,
+                            update_scene_duration=True, global_scale=0.056444)
+    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    action = obj.animation_data.action
+    anim = obj.animation_data
+    slot = getattr(anim, "action_slot", None)
+    if slot is not None:
+        from bpy_extras import anim_utils
+
+        curves = anim_utils.action_get_channelbag_for_slot(action, slot).fcurves
+    else:
+        curves = action.fcurves
+    for fc in curves:
+        points = fc.keyframe_points
+        n = len(points)
+        co = np.empty(2 * n, np.float32)
+        points.foreach_get("co", co)
+        co = co.reshape(n, 2)
+        period = co[-1, 0] - co[0, 0] + 1.0
+        shift = np.array([period, 0.0])
+        tiled = np.concatenate([co + k * shift for k in range(copies)])
+        points.add(n * (copies - 1))
+        points.foreach_set("co", tiled.ravel())
+        points.foreach_set("interpolation",
+                           np.full(len(tiled), INTERPOLATIONS["LINEAR"], np.int32))
+        fc.update()
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = (int(f) for f in action.frame_range)
+    return obj

@@ -249,6 +249,7 @@ class _Channel:
 
     def __init__(self, keys, fcurve, use_blender):
         self.keys, self.fcurve, self.use_blender = keys, fcurve, use_blender
+        self.sampled_keys = keys
 
     def evaluate(self, frames):
         return np.array([self.fcurve.evaluate(float(f)) for f in frames.ravel()]).reshape(
