@@ -70,7 +70,7 @@ def main() -> None:
     solve = best_of(3, lambda: bpy.ops.ikd.solve())
     rows.append(("ikd.solve, punch (3 bones, width 8): read, solve, write, re-read", solve, ""))
 
-    data = ROOT.parent / "shared" / "data" / "cmu_131_01.bvh"
+    data = ROOT / "tests" / "data" / "cmu_131_01.bvh"
     if data.exists():
         for copies in (1, 3):
             seconds, frames = long_capture_solve(str(data), copies)

@@ -10,13 +10,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .errors import RigError
 from .rotations import matrix_to_quat, quat_conjugate, quat_multiply, quat_rotate
 
 STANDARD_GRAVITY = (0.0, 0.0, -9.81)
-
-
-class RigError(ValueError):
-    """A rig description the simulation cannot run (message meant for the animator)."""
 
 
 @dataclass
@@ -109,17 +106,6 @@ class Rig:
     def to_world(self, points: np.ndarray) -> np.ndarray:
         """Armature-space points ``[..., 3]`` to world space."""
         return quat_rotate(self.world_rotation, points) * self.world_scale + self.world_translation
-
-    def vectors_to_world(self, vectors: np.ndarray) -> np.ndarray:
-        """Armature-space vectors (velocities) to world space."""
-        return quat_rotate(self.world_rotation, vectors) * self.world_scale
-
-    def to_armature(self, points: np.ndarray) -> np.ndarray:
-        """World-space points ``[..., 3]`` to armature space."""
-        inv = quat_conjugate(self.world_rotation)
-        return quat_rotate(inv, np.asarray(points, float) - self.world_translation) / (
-            self.world_scale
-        )
 
     def ancestors(self, bone: int) -> list[int]:
         """Parent, grandparent, ... of ``bone``."""

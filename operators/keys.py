@@ -17,11 +17,12 @@ import numpy as np
 
 from ..ikd_addon import rotation_modes
 from ..ikd_addon.correction import Correction
+from ..ikd_addon.errors import IKDError
 from ..ikd_addon.fcurves import FCurveKeys, deciding_keys, joined, key_range, with_offset
 from ..ikd_addon.rotations import quat_from_rotvec, quat_multiply
 from . import channels
 from .fcurve_io import read_keys, write_keys
-from .scene_data import ActionTrajectory, IKDError, read_trajectory
+from .scene_data import ActionTrajectory, read_trajectory
 
 ORIGINAL_SUFFIX = ".IKD_original"
 _SLOPE_STEP = 1e-3  # frames
@@ -86,11 +87,8 @@ def corrected_keys(trajectory: ActionTrajectory, correction: Correction
                 # Only the keys deciding [f0, f1] go through with_offset and are spliced
                 # back: a long capture costs the span of the bell.
                 first, stop = deciding_keys(keys, f0, f1)
-                try:
-                    part = with_offset(key_range(keys, first, stop), f0, f1, offset,
-                                       offset_slope, frames, label=label)
-                except ValueError as exc:
-                    raise IKDError(str(exc)) from None
+                part = with_offset(key_range(keys, first, stop), f0, f1, offset, offset_slope,
+                                   frames, label=label)
                 keys = joined([key_range(keys, 0, first), part,
                                key_range(keys, stop, len(keys))])
             out[(curve.channel.data_path, curve.channel.index)] = keys

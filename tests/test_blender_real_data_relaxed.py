@@ -13,7 +13,7 @@ from scripts.scenes import assign_action, world_tail
 
 pytestmark = [pytest.mark.blender, pytest.mark.realdata]
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+DATA = Path(__file__).resolve().parent / "data"
 
 
 def relaxed_solve(obj, hand: str, frame: int, dynamic: list[str], window: int,

@@ -8,6 +8,8 @@ import pytest
 
 from ikd_addon import fcurves as fc
 
+pytestmark = pytest.mark.core
+
 SEED = 20250214
 
 
@@ -269,7 +271,8 @@ def test_split_segment_shortens_neighbour_handle_along_same_direction():
     assert new.frames[0] == 0 and new.frames[1] == 4 and new.frames[-1] == 12
     d_old = k.handle_right[0] - k.co[0]
     d_new = new.handle_right[0] - new.co[0]
-    assert np.cross(d_old, d_new) == pytest.approx(0.0, abs=1e-12)
+    # Same direction: the 2-D cross product (z of the 3-D one) vanishes.
+    assert d_old[0] * d_new[1] - d_old[1] * d_new[0] == pytest.approx(0.0, abs=1e-12)
     assert 0 < d_new[0] < d_old[0]
     assert new.handle_right_type[0] == fc.HD_FREE
 
@@ -304,13 +307,11 @@ def test_unsupported_interpolation_raises_and_changes_nothing(ipo):
 
 
 def test_input_not_mutated():
-    rng = np.random.default_rng(SEED + 9)
     for keys, f0, f1 in random_cases(30, SEED + 9):
         before = keys.copy()
         delta, dslope = bump(0.5 * (f0 + f1), 0.5 * (f1 - f0))
         fc.with_offset(keys, f0, f1, delta, dslope, np.arange(np.ceil(f0), f1))
         assert keys.same_data(before)
-    assert rng is not None
 
 
 def test_zero_delta_keeps_curve():
