@@ -59,10 +59,13 @@ class JointModel:
             q += len(con.query_times)
         self.query_count = q
         self.world_q = to_cm(rig.world_rotation)
+        self._identity_world = bool(np.array_equal(rig.world_rotation, [1.0, 0.0, 0.0, 0.0]))
+        self._needs_local = any(con.kind == "POSE" for con in constraints)
         self.local0 = np.zeros((4, self.query_count, self.bones.size))
         self.offset = np.zeros((3, self.query_count, self.bones.size))
         self.outer_q = np.zeros((4, self.query_count, self.bones.size))
         self.outer_p = np.zeros((3, self.query_count, self.bones.size))
+        self.rest_local = np.zeros((4, self.query_count, self.bones.size))
 
     @property
     def size(self) -> int:
@@ -89,6 +92,8 @@ class JointModel:
         # Each joint's head in its parent's frame (location keys included), fixed by the keys.
         self.offset = qrot(qconj(outer_q), pos[:, :, bones] - outer_p)
         self.outer_q, self.outer_p = outer_q, outer_p
+        # rest * local at the base, so a modelled joint is one product away: rest_local exp(z).
+        self.rest_local = qmul(self.rest[:, None, :], self.local0)
 
     def joint_offsets(self, measured: Measured) -> np.ndarray:
         """``z [P, size]`` of measured variants relative to the linearisation point."""
@@ -99,8 +104,10 @@ class JointModel:
         """Raw ``[P, C, 3]`` and scaled ``[P, 3C]`` residuals for joint vectors ``z [P, size]``."""
         count = z.shape[0]
         zc = np.moveaxis(z.reshape(count, self.query_count, self.bones.size, 3), -1, 0)
-        local = qmul(self.local0[:, None], qexp(zc))  # [4, P, Q, J]
-        world = np.empty_like(local)
+        turn = qexp(zc)  # [4, P, Q, J]
+        local = qmul(self.local0[:, None], turn) if self._needs_local else None
+        joint = qmul(self.rest_local[:, None], turn)  # rest * local, per joint
+        world = np.empty_like(joint)
         head = np.empty((3, count, self.query_count, self.bones.size))
         for j, pc in enumerate(self.parent_col):
             if pc >= 0:
@@ -108,8 +115,7 @@ class JointModel:
             else:
                 parent_q = np.broadcast_to(self.outer_q[:, None, :, j], world.shape[:-1])
                 parent_p = np.broadcast_to(self.outer_p[:, None, :, j], head.shape[:-1])
-            world[:, :, :, j] = qmul(qmul(parent_q, self.rest[:, j, None, None]),
-                                     local[:, :, :, j])
+            world[:, :, :, j] = qmul(parent_q, joint[:, :, :, j])
             head[:, :, :, j] = parent_p + qrot(parent_q, self.offset[:, None, :, j])
         raw = np.empty((count, len(self.constraints), 3))
         for c, (kind, j, q) in enumerate(self.columns):
@@ -133,8 +139,9 @@ class JointModel:
         y[1] = self.length[j]
         tail = head + qrot(world, y)
         rig = self.rig
-        out = qrot(np.broadcast_to(self.world_q[:, None], world.shape), tail)
-        return np.moveaxis(out * rig.world_scale, 0, -1) + rig.world_translation
+        if not self._identity_world:
+            tail = qrot(np.broadcast_to(self.world_q[:, None], world.shape), tail)
+        return np.moveaxis(tail * rig.world_scale, 0, -1) + rig.world_translation
 
     def chain_reach(self, constraint: int, top_bone: int) -> tuple[float, float]:
         """For a LOCATION constraint: the distance from ``top_bone``'s head (which the

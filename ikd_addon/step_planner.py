@@ -134,15 +134,9 @@ def _inside_both(amplitudes: np.ndarray, change: np.ndarray, step: np.ndarray,
                  radius: np.ndarray | None, cap: float) -> np.ndarray:
     """``step`` with each block shortened so the change stays in its trust radius and the
     total under the cap."""
-    out = step.reshape(-1, 3).copy()
-    total = (amplitudes + change).reshape(-1, 3)
-    moved = change.reshape(-1, 3)
-    for b in range(out.shape[0]):
-        t = _ball_limit(total[b], out[b], cap)
-        if radius is not None:
-            t = min(t, _ball_limit(moved[b], out[b], float(radius[b])))
-        out[b] *= t
-    return out.ravel()
+    out = step.reshape(-1, 3)
+    t = _block_limits(amplitudes + change, step, radius, change, cap)
+    return (out * t[:, None]).ravel()
 
 
 def shortened(amplitudes: np.ndarray, change: np.ndarray, radius: np.ndarray) -> np.ndarray:
@@ -156,27 +150,31 @@ def shortened(amplitudes: np.ndarray, change: np.ndarray, radius: np.ndarray) ->
 def _inside(amplitudes: np.ndarray, change: np.ndarray, radius: np.ndarray | None,
             cap: float) -> np.ndarray:
     """``change`` with each block shortened until it is inside both balls."""
-    out = change.reshape(-1, 3).copy()
-    base = amplitudes.reshape(-1, 3)
-    for b in range(out.shape[0]):
-        t = _ball_limit(base[b], out[b], cap)
-        if radius is not None:
-            t = min(t, _ball_limit(np.zeros(3), out[b], float(radius[b])))
-        out[b] *= t
-    return out.ravel()
+    t = _block_limits(amplitudes, change, radius, np.zeros_like(change), cap)
+    return (change.reshape(-1, 3) * t[:, None]).ravel()
 
 
-def _ball_limit(start: np.ndarray, step: np.ndarray, limit: float) -> float:
-    """Largest t in [0, 1] with ``|start + t step| <= limit`` (``start`` inside)."""
-    vv = float(step @ step)
-    if vv == 0.0:
-        return 1.0
-    sv = float(start @ step)
-    room = limit * limit - float(start @ start)
-    if room <= 0.0:
-        return 0.0
-    t = (-sv + np.sqrt(sv * sv + vv * room)) / vv
-    return min(1.0, float(t))
+def _block_limits(total: np.ndarray, step: np.ndarray, radius: np.ndarray | None,
+                  change: np.ndarray, cap: float) -> np.ndarray:
+    """Per block, the largest t in [0, 1] with ``|total_b + t step_b| <= cap`` and (with a
+    radius) ``|change_b + t step_b| <= radius_b``."""
+    t = _ball_limits(total.reshape(-1, 3), step.reshape(-1, 3), cap)
+    if radius is not None:
+        t = np.minimum(t, _ball_limits(change.reshape(-1, 3), step.reshape(-1, 3), radius))
+    return t
+
+
+def _ball_limits(start: np.ndarray, step: np.ndarray, limit: float | np.ndarray
+                 ) -> np.ndarray:
+    """Per row, the largest t in [0, 1] with ``|start + t step| <= limit`` (``start``
+    inside; 0 if it is not)."""
+    vv = np.einsum("ij,ij->i", step, step)
+    sv = np.einsum("ij,ij->i", start, step)
+    room = np.asarray(limit, float) ** 2 - np.einsum("ij,ij->i", start, start)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (-sv + np.sqrt(sv * sv + vv * np.maximum(room, 0.0))) / vv
+    t = np.where(vv == 0.0, 1.0, np.where(room <= 0.0, 0.0, t))
+    return np.minimum(t, 1.0)
 
 
 def _constrained_step(jac: np.ndarray, res: np.ndarray, total: np.ndarray, change: np.ndarray,
@@ -206,13 +204,7 @@ def _constrained_step(jac: np.ndarray, res: np.ndarray, total: np.ndarray, chang
             step[free] = vt.T @ (gain * (u.T @ (jac[:, free] @ xf - r_eff))) - xf
         else:
             step[free] = -(vt.T @ (gain * (u.T @ r_eff)))
-        limits = np.ones(blocks)
-        for b in np.flatnonzero(~fixed):
-            sl = slice(3 * b, 3 * b + 3)
-            t = _ball_limit(total[sl], step[sl], cap)
-            if radius is not None:
-                t = min(t, _ball_limit(change[sl], step[sl], float(radius[b])))
-            limits[b] = t
+        limits = np.where(fixed, 1.0, _block_limits(total, step, radius, change, cap))
         over = ~fixed & (limits < 1.0 - 1e-9)
         if not over.any():
             break
