@@ -30,6 +30,7 @@ _MODEL_MET = 1.0  # scaled cost: the model meets every tolerance
 _SLOW_GAIN = 0.1  # cost decrease of a slow iteration (the error falls less than 5%)
 _FAR = 10.0  # errors beyond this many tolerances are far from the target
 _SMALL_RADIUS = 0.1  # radians
+_TWO_STEP_FALL = 0.8  # two iterations that leave more than this of the error, far from it
 _SECANT_MIN = 1e-5  # radians: shorter secants are mostly finite-difference noise
 _HOPELESS_GAIN = 0.3  # an iteration that improves the cost less than this...
 _HOPELESS_MARGIN = 1.5  # ...while even the model's best stays this far above the tolerance
@@ -348,8 +349,10 @@ def solve_group(group: Group, settings: StepSettings,
         # while it adapts are part of the method.
         small = bool(np.all(state.radius < _SMALL_RADIUS))
         slow = slow + 1 if gain < _SLOW_GAIN and (accepted or small) else 0
-        if slow >= 2 and np.any(state.errors > _FAR * tol):
-            message = "two iterations in a row barely moved the tip, far from the target"
+        far = bool(np.any(state.errors > _FAR * tol))
+        if far and (slow >= 2 or (iterations >= 2
+                                  and history[-1] > _TWO_STEP_FALL * history[-3])):
+            message = "two iterations barely moved the tip, far from the target"
             break
         # Hopeless: the model, freshly linearised, says even its best within the amplitude
         # limit misses (pinned at the limit, or the target out of the chain's reach), and the
