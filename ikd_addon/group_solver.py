@@ -27,6 +27,8 @@ _FALLBACK_SCALE = 0.25  # the fallback plan's trust radius, relative to the step
 _LINEAR_ENOUGH = 0.02  # joints within 2% of the prediction: secant updates will do
 _MIN_RADIUS = 1e-4  # radians
 _MODEL_MET = 1.0  # scaled cost: the model meets every tolerance
+_MODEL_GOAL = 1e-2  # scaled cost a plan aims for at least: 10% of every tolerance
+_MODEL_ACCURACY = 0.01  # a plan aims for 1% of the current error (the model is no better)
 _SLOW_GAIN = 0.1  # cost decrease of a slow iteration (the error falls less than 5%)
 _FAR = 10.0  # errors beyond this many tolerances are far from the target
 _SMALL_RADIUS = 0.1  # radians
@@ -304,8 +306,11 @@ def solve_group(group: Group, settings: StepSettings,
             message = f"not converged within {settings.max_iterations} iterations"
             break
         iterations += 1
+        # The model is good to a few percent of the step at best: solving it far finer than
+        # that is wasted work.
+        goal = max(_MODEL_GOAL, _MODEL_ACCURACY ** 2 * state.cost)
         full = plan_step(state.model, state.params, state.jz, state.radius, cap,
-                         start=state.remaining())
+                         start=state.remaining(), goal=goal)
         if full.cost > _MODEL_MET and not np.any(np.abs(full.change) > _MIN_RADIUS):
             # The model's best is where we are, and it misses.
             message = "even the largest allowed correction misses"
@@ -357,9 +362,10 @@ def solve_group(group: Group, settings: StepSettings,
         # Hopeless: the model, freshly linearised, says even its best within the amplitude
         # limit misses (pinned at the limit, or the target out of the chain's reach), and the
         # last step gained little.
-        if full.cost > _MODEL_MET or not accepted:
+        if full.cost > max(goal, _MODEL_MET) or not accepted:
             floor = plan_step(state.model, state.params, state.jz, None, cap,
-                              start=state.remaining())
+                              start=state.remaining(),
+                              goal=max(_MODEL_GOAL, _MODEL_ACCURACY ** 2 * state.cost))
             state.target = state.params + floor.change
             floor_errors = np.linalg.norm(floor.raw, axis=-1)
             pinned = bool(floor.at_cap.any()) or beyond_reach

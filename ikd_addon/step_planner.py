@@ -64,11 +64,12 @@ def _derivatives(model: JointModel, jz: np.ndarray, change: np.ndarray
 
 def plan_step(model: JointModel, amplitudes: np.ndarray, jz: np.ndarray,
               radius: np.ndarray | None, cap: float, iterations: int = 12,
-              start: np.ndarray | None = None) -> Plan:
+              start: np.ndarray | None = None, goal: float = _MODEL_GOAL) -> Plan:
     """Minimise the model's cost over the change ``d`` of ``amplitudes`` (blocks of 3 per
     corrected bone), with ``|d_b| <= radius[b]`` (None: no trust region) and
     ``|amplitudes_b + d_b| <= cap``. ``start`` (a change, e.g. another plan's) is pulled
-    into the balls and used as a first guess when it beats no change."""
+    into the balls and used as a first guess when it beats no change. ``goal``: the scaled
+    cost that counts as met (finer than the model's own accuracy is wasted work)."""
     n = amplitudes.size
     change = np.zeros(n)
     guesses = [change]
@@ -79,25 +80,25 @@ def plan_step(model: JointModel, amplitudes: np.ndarray, jz: np.ndarray,
     k = int(np.argmin(costs))
     change, raw, cost = guesses[k], raw_g[k], float(costs[k])
     for _ in range(iterations):
-        if cost < 1e-2 * _MODEL_GOAL:
+        if cost < 1e-2 * goal:
             break
         _, r, jac, hessian = _derivatives(model, jz, change)
         steps = _candidates(jac, r, hessian, amplitudes, change, radius, cap)
         trials = change[None] + steps
         raw_t, res_t = model.residuals(trials @ jz.T)
         costs = np.einsum("ij,ij->i", res_t, res_t)
-        met = np.flatnonzero(costs <= _MODEL_GOAL)
+        met = np.flatnonzero(costs <= goal)
         k = int(met[0]) if met.size else int(np.argmin(costs))
-        if costs[k] > max(cost, _MODEL_GOAL) or (not met.size and costs[k] >= cost):
+        if costs[k] > max(cost, goal) or (not met.size and costs[k] >= cost):
             break
         moved = float(np.max(np.abs(steps[k])))
-        was_met = cost <= _MODEL_GOAL
+        was_met = cost <= goal
         crawling = costs[k] > (1.0 - _CRAWL) * cost
         change, raw, cost = trials[k], raw_t[k], float(costs[k])
-        if crawling and not cost <= _MODEL_GOAL:
+        if crawling and not cost <= goal:
             break  # sliding along the amplitude limit: the rest is not worth the time
         # Met, and projected to the smallest correction (or tried to, once): done.
-        if moved < 1e-10 or (cost <= _MODEL_GOAL and (k == 0 or was_met)):
+        if moved < 1e-10 or (cost <= goal and (k == 0 or was_met)):
             break
     total = np.linalg.norm((amplitudes + change).reshape(-1, 3), axis=1)
     return Plan(change, raw, cost, total >= cap * (1.0 - 1e-6))
