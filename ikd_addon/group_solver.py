@@ -242,6 +242,8 @@ class _Iterate:
         eps = self.settings.fd_step
         rows = [0, 1, *range(2, 2 + n)] if refreshed else [0, 1]
         z = self.model.joint_offsets(self.model.reduce(sim.local[rows], sim.raw[rows]))
+        if not np.all(np.isfinite(z)):
+            return 1.0  # a trial blew up: learn nothing from it, keep the Jacobian
         mismatch = 1.0
         if accepted is not None:
             predicted = self.jz @ steps[accepted]
