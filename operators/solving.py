@@ -252,8 +252,8 @@ def _fill(items: list, report: SolveReport, errors: np.ndarray,
         status = st.from_error(float(error), settings.tolerance(item.kind), failed)
         message = result.message if status != st.CONVERGED else ""
         if status == st.UNREACHABLE and result.status == st.CONVERGED:
-            message = ("the solve met it, but the keys as Blender plays them do not (try a"
-                       " smaller tolerance or a wider bell)")
+            message = ("the solve met it, but the keys as Blender plays them do not (keys"
+                       " sit on frames: a wider bell is carried more exactly)")
         if failed:
             message = report.message
         item.status = status
