@@ -17,6 +17,7 @@ import numpy as np
 from ..ikd_addon import status as st
 from ..ikd_addon.constraints import Constraint, ConstraintError
 from ..ikd_addon.correction import Correction
+from ..ikd_addon.correction_keys import corrected_keys
 from ..ikd_addon.rig import RigError
 from ..ikd_addon.simulation import KDSettings, KDSimulator, recommended_window
 from ..ikd_addon.solver import (
@@ -27,7 +28,8 @@ from ..ikd_addon.solver import (
     sample_span,
     solve,
 )
-from . import channels, keys
+from . import keys
+from .checks import animated_action, require_editable
 from .scene_data import (
     ActionTrajectory,
     IKDError,
@@ -52,27 +54,12 @@ class SolveOutcome:
     seconds: float
     channels_written: int
     status: str = "NONE"
-
     message: str = ""
 
     def summary(self) -> str:
         worst = float(np.max(self.reread_errors)) if self.reread_errors.size else 0.0
         return st.summary(self.status, len(self.errors), self.report.iterations, worst,
                           self.seconds, self.message, source="re-read from the keys")
-
-
-def active_armature(context: bpy.types.Context) -> bpy.types.Object:
-    obj = context.active_object
-    if obj is None or obj.type != "ARMATURE":
-        raise IKDError("Select an armature (the active object is not one)")
-    return obj
-
-
-def animated_action(obj: bpy.types.Object) -> bpy.types.Action:
-    anim = obj.animation_data
-    if anim is None or anim.action is None:
-        raise IKDError(f"'{obj.name}' has no action to work on")
-    return anim.action
 
 
 def recommended_window_frames(obj: bpy.types.Object, scene: bpy.types.Scene) -> int:
@@ -163,9 +150,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     """Solve every enabled constraint of ``obj`` and write the correction into its action."""
     started = time.perf_counter()
     scene = context.scene
-    action = animated_action(obj)
-    if not channels.action_editable(action):
-        raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
+    action = require_editable(animated_action(obj))
     base_action = action.ikd.original or action
     fps = scene_fps(scene)
     items, cons = core_constraints(obj, scene, base_action, fps)
@@ -192,7 +177,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
         tag = b"".join(t.amplitude.tobytes() for t in correction.terms)
         if tag not in written:
             written.clear()
-            written[tag] = keys.corrected_keys(trajectory, correction)
+            written[tag] = corrected_keys(trajectory, correction)
         return written[tag]
 
     correction, errors = refine(sim, report, lambda c: trajectory.with_keys(keys_for(c)),
@@ -263,9 +248,7 @@ def _fill(items: list, report: SolveReport, errors: np.ndarray,
 
 
 def clear_armature(obj: bpy.types.Object) -> int:
-    action = animated_action(obj)
-    if not channels.action_editable(action):
-        raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
+    action = require_editable(animated_action(obj))
     count = keys.clear(action, obj)
     for item in obj.ikd.constraints:
         item.status = st.NONE

@@ -7,6 +7,7 @@ import pytest
 
 from ikd_addon import fcurves as fc
 from ikd_addon.constraints import Constraint
+from ikd_addon.correction_keys import offset_span
 from ikd_addon.solver import sample_span
 
 pytestmark = pytest.mark.core
@@ -41,7 +42,8 @@ def test_cropped_curve_evaluates_bit_for_bit_on_its_span(seed):
     rng = np.random.default_rng(seed)
     keys = long_curve(rng, 3000)
     x = keys.frames
-    for first in (x[0] - 5.0, float(rng.uniform(x[0], x[-1] - 60.0)), x[-1] - 20.0):
+    for first in (x[0] - 5.0, x[0] - 80.0, float(rng.uniform(x[0], x[-1] - 60.0)),
+                  x[-1] - 20.0, x[-1] + 10.0):
         last = first + 50.0
         part = fc.cropped(keys, first, last)
         assert len(part) < 80
@@ -51,18 +53,16 @@ def test_cropped_curve_evaluates_bit_for_bit_on_its_span(seed):
 
 @pytest.mark.parametrize("seed", range(6))
 def test_offset_of_the_deciding_keys_spliced_back_is_the_whole_curves_offset(seed):
+    """Inside the curve, and across either end (then it goes through whole)."""
     rng = np.random.default_rng(seed)
     keys = long_curve(rng, 2000)
     x = keys.frames
-    f0 = float(rng.uniform(x[5], x[-40]))
+    f0 = (float(rng.uniform(x[5], x[-40])), float(x[-1] - 10.0), float(x[0] - 30.0))[seed % 3]
     f1 = f0 + 24.0
     delta, slope = bump(0.5 * (f0 + f1), 12.0)
     frames = np.arange(np.ceil(f0), f1)
     whole = fc.with_offset(keys, f0, f1, delta, slope, frames)
-    start, stop = fc.deciding_keys(keys, f0, f1)
-    part = fc.with_offset(fc.key_range(keys, start, stop), f0, f1, delta, slope, frames)
-    spliced = fc.joined([fc.key_range(keys, 0, start), part,
-                         fc.key_range(keys, stop, len(keys))])
+    spliced = offset_span(keys, f0, f1, delta, slope, frames, "test")
     assert spliced.same_data(whole)
 
 

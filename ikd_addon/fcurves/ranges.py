@@ -18,11 +18,13 @@ _ARRAYS = ("co", "handle_left", "handle_right", "interpolation", "easing", "back
            "period", "handle_left_type", "handle_right_type", "type")
 
 
-def key_range(keys: FCurveKeys, start: int, stop: int) -> FCurveKeys:
-    """Keys ``start:stop`` of a curve (views, not copies), with its extrapolation."""
+def key_range(keys: FCurveKeys, start: int, stop: int,
+              extrapolation: str | None = None) -> FCurveKeys:
+    """Keys ``start:stop`` of a curve (views, not copies), with its extrapolation or the one
+    given (``'CONSTANT'`` for a piece cut out of the middle: it has no ends of its own)."""
     pick = slice(start, stop)
     return FCurveKeys.unchecked(*(getattr(keys, name)[pick] for name in _ARRAYS),
-                                extrapolation=keys.extrapolation,
+                                extrapolation=extrapolation or keys.extrapolation,
                                 default_value=keys.default_value)
 
 
@@ -35,13 +37,19 @@ def joined(parts: Sequence[FCurveKeys]) -> FCurveKeys:
 
 def deciding_keys(keys: FCurveKeys, first: float, last: float) -> tuple[int, int]:
     """Index range ``[start, stop)`` of the keys that decide a curve on ``[first, last]``
-    (frames): those inside and one on each side; beyond an end of the curve the end key
-    stays, and with it the extrapolation."""
+    (frames): those inside and one on each side. Where the range passes an end of the curve,
+    the two end keys stay: linear extrapolation takes its slope from them."""
     n = len(keys)
+    if n == 0:
+        return 0, 0
     frames = keys.co[:, 0]
-    start = max(int(np.searchsorted(frames, first, side="right")) - 1, 0)
-    stop = min(int(np.searchsorted(frames, last, side="left")) + 1, n - 1)
-    return start, max(stop + 1, start)
+    lo = max(int(np.searchsorted(frames, first, side="right")) - 1, 0)
+    hi = min(int(np.searchsorted(frames, last, side="left")), n - 1)
+    if last > frames[-1]:
+        lo = min(lo, max(n - 2, 0))
+    if first < frames[0]:
+        hi = max(hi, min(1, n - 1))
+    return lo, max(hi, lo) + 1
 
 
 def cropped(keys: FCurveKeys, first: float, last: float) -> FCurveKeys:
