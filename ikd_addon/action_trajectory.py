@@ -9,14 +9,14 @@ only reads the keys; everything here is numpy.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from . import rotation_modes
-from .fcurves import FCurveKeys, evaluate, evaluate_many
+from .fcurves import FCurveKeys, cropped, evaluate, evaluate_many
 from .trajectory import PoseSamples
 
 
@@ -31,20 +31,45 @@ class ChannelRef(Protocol):
     def data_path(self) -> str: ...
 
 
-@dataclass
 class ChannelCurve:
     """One channel: its keys (or constant value), and the live curve if there is one.
 
     ``use_blender``: evaluate through ``fcurve.evaluate`` (modifiers, or to check the model
     against Blender). ``has_modifiers``: the curve has F-curve modifiers, so IKD cannot write a
-    correction into its keys.
+    correction into its keys. ``keys`` None: Blender evaluates the curve and its keys are read
+    by ``reader`` only if asked for (a solve writes few channels, so a long capture is never
+    read in full). ``span`` (frames) limits model sampling to the keys deciding that range
+    (``sampled_keys``); ``keys`` stay whole for writing. ``keyed``: the curve has keys.
     """
 
-    channel: ChannelRef
-    keys: FCurveKeys
-    fcurve: object | None
-    use_blender: bool = False
-    has_modifiers: bool = False
+    def __init__(self, channel: ChannelRef | None, keys: FCurveKeys | None,
+                 fcurve: object | None, use_blender: bool = False, has_modifiers: bool = False,
+                 span: tuple[float, float] | None = None,
+                 reader: Callable[[], FCurveKeys] | None = None) -> None:
+        if keys is None and reader is None:
+            raise ValueError("a channel without keys needs a reader for them")
+        self.channel = channel
+        self.fcurve = fcurve
+        self.use_blender = use_blender or keys is None
+        self.has_modifiers = has_modifiers
+        self.span = span
+        self.reader = reader
+        self._keys = keys
+        self._sampled: FCurveKeys | None = None
+        self.keyed = fcurve is not None and (keys is None or len(keys) > 0)
+
+    @property
+    def keys(self) -> FCurveKeys:
+        if self._keys is None:
+            self._keys = self.reader()
+        return self._keys
+
+    @property
+    def sampled_keys(self) -> FCurveKeys:
+        """The keys model sampling uses: those deciding ``span``, or all of them."""
+        if self._sampled is None:
+            self._sampled = self.keys if self.span is None else cropped(self.keys, *self.span)
+        return self._sampled
 
     def evaluate(self, frames: np.ndarray) -> np.ndarray:
         if self.use_blender and self.fcurve is not None:
@@ -52,7 +77,7 @@ class ChannelCurve:
             ev = self.fcurve.evaluate
             return np.fromiter((ev(float(f)) for f in flat), float, len(flat)).reshape(
                 frames.shape)
-        return evaluate(self.keys, frames)
+        return evaluate(self.sampled_keys, frames)
 
 
 def evaluate_channels(curves: Sequence[ChannelCurve], frames: np.ndarray) -> np.ndarray:
@@ -65,12 +90,12 @@ def evaluate_channels(curves: Sequence[ChannelCurve], frames: np.ndarray) -> np.
     frames = np.asarray(frames, dtype=np.float64)
     blender = [i for i, c in enumerate(curves) if c.use_blender and c.fcurve is not None]
     if not blender:
-        return evaluate_many([c.keys for c in curves], frames)
+        return evaluate_many([c.sampled_keys for c in curves], frames)
     out = np.empty((len(curves), *frames.shape))
     own = set(blender)
     model = [i for i in range(len(curves)) if i not in own]
     if model:
-        out[model] = evaluate_many([curves[i].keys for i in model], frames)
+        out[model] = evaluate_many([curves[i].sampled_keys for i in model], frames)
     for i in blender:
         out[i] = curves[i].evaluate(frames)
     return out
@@ -87,15 +112,17 @@ class BoneCurves:
 
     @property
     def keyed(self) -> bool:
-        return any(c.fcurve is not None and len(c.keys) for c in self.rotation)
+        return any(c.keyed for c in self.rotation)
 
 
 class ActionTrajectory:
     """The kinematic trajectory an action gives an armature, as Blender evaluates it."""
 
-    def __init__(self, bones: list[BoneCurves], fps: float) -> None:
+    def __init__(self, bones: list[BoneCurves], fps: float,
+                 span: tuple[float, float] | None = None) -> None:
         self.bones = bones
         self.fps = fps
+        self.span = span  # frames: model sampling uses only the keys deciding it
 
     @property
     def bone_count(self) -> int:
@@ -154,14 +181,21 @@ class ActionTrajectory:
             start += n
         return out
 
-    def with_keys(self, replaced: dict[tuple[str, int], FCurveKeys]) -> ActionTrajectory:
-        """The same trajectory with some channels' keys replaced (data path, index) -> keys."""
+    def with_keys(self, replaced: dict[tuple[str, int], FCurveKeys | ChannelCurve]
+                  ) -> ActionTrajectory:
+        """The same trajectory with some rotation channels replaced, (data path, index) to
+        new keys or to another curve (a ``ChannelCurve``, e.g. a kept original)."""
         bones = []
         for bone in self.bones:
             rotation = []
             for c in bone.rotation:
                 new = replaced.get((c.channel.data_path, c.channel.index))
-                rotation.append(c if new is None else ChannelCurve(
-                    c.channel, new, c.fcurve, has_modifiers=c.has_modifiers))
+                if new is None:
+                    rotation.append(c)
+                elif isinstance(new, ChannelCurve):
+                    rotation.append(new)
+                else:
+                    rotation.append(ChannelCurve(c.channel, new, c.fcurve,
+                                                 has_modifiers=c.has_modifiers, span=self.span))
             bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
-        return ActionTrajectory(bones, self.fps)
+        return ActionTrajectory(bones, self.fps, self.span)

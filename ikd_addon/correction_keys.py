@@ -16,7 +16,7 @@ from . import rotation_modes
 from .action_trajectory import ActionTrajectory
 from .correction import Correction
 from .errors import FCurveError
-from .fcurves import FCurveKeys, with_offset
+from .fcurves import FCurveKeys, deciding_keys, joined, key_range, with_offset
 from .rotations import quat_from_rotvec, quat_multiply
 
 _SLOPE_STEP = 1e-3  # frames
@@ -79,6 +79,20 @@ def corrected_keys(trajectory: ActionTrajectory, correction: Correction
                             - channel_values(x - _SLOPE_STEP)[..., k]) / (2 * _SLOPE_STEP)
 
                 label = f"'{curves.name}' {curve.channel.prop}[{i}]"
-                keys = with_offset(keys, f0, f1, offset, offset_slope, frames, label=label)
+                keys = offset_span(keys, f0, f1, offset, offset_slope, frames, label)
             out[(curve.channel.data_path, curve.channel.index)] = keys
     return out
+
+
+def offset_span(keys: FCurveKeys, f0: float, f1: float, offset, offset_slope,
+                 frames: np.ndarray, label: str) -> FCurveKeys:
+    """``with_offset`` on the keys deciding [f0, f1] only, spliced back into the curve: a long
+    capture costs the span of the bell. A span reaching an end of the curve goes through
+    whole (the correction keeps the curve's extrapolation there); a piece cut out of the
+    middle has no ends of its own, so it goes in without extrapolation."""
+    start, stop = deciding_keys(keys, f0, f1)
+    if start == 0 or stop == len(keys):
+        return with_offset(keys, f0, f1, offset, offset_slope, frames, label=label)
+    part = with_offset(key_range(keys, start, stop, "CONSTANT"), f0, f1, offset,
+                       offset_slope, frames, label=label)
+    return joined([key_range(keys, 0, start), part, key_range(keys, stop, len(keys))])

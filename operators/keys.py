@@ -13,11 +13,12 @@ import json
 
 import bpy
 
+from ..ikd_addon.action_trajectory import ChannelCurve
 from ..ikd_addon.fcurves import FCurveKeys
 from . import channels
 from .checks import require_editable
 from .fcurve_io import read_keys, write_keys
-from .scene_data import ActionTrajectory, read_trajectory
+from .scene_data import ActionTrajectory, live_curve, read_trajectory
 
 ORIGINAL_SUFFIX = ".IKD_original"
 
@@ -26,21 +27,28 @@ def written_channels(action: bpy.types.Action) -> list[tuple[str, int, bool]]:
     return [tuple(x) for x in json.loads(action.ikd.written or "[]")]
 
 
-def animator_trajectory(obj: bpy.types.Object, action: bpy.types.Action) -> ActionTrajectory:
+def animator_trajectory(obj: bpy.types.Object, action: bpy.types.Action,
+                        bones: set[str] | None = None,
+                        span: tuple[float, float] | None = None) -> ActionTrajectory:
     """The animator's motion: the action as it is now, with IKD's channels as they were.
 
-    Edits made after a solve on other channels count; channels IKD wrote are read from the kept
-    original (a channel IKD created held the constant its boundary keys carry).
+    Edits made after a solve on other channels count; channels IKD wrote come from the kept
+    original (a channel IKD created held the constant its boundary keys carry). ``bones`` and
+    ``span`` limit what is read and sampled (see ``read_trajectory``); Blender evaluates every
+    curve, and the keys of only the channels a correction writes are read.
     """
-    trajectory = read_trajectory(obj, action)
+    trajectory = read_trajectory(obj, action, use_blender=True, bones=bones, span=span)
     original = action.ikd.original
     if original is None:
         return trajectory
-    replaced = {}
+    by_path = {(c.channel.data_path, c.channel.index): c
+               for bone in trajectory.bones for c in bone.rotation}
+    replaced: dict[tuple[str, int], FCurveKeys | ChannelCurve] = {}
     for path, index, created in written_channels(action):
         source = None if created else channels.find_fcurve(original, obj, path, index)
-        if source is not None:
-            replaced[(path, index)] = read_keys(source)
+        here = by_path.get((path, index))
+        if source is not None and here is not None:
+            replaced[(path, index)] = live_curve(source, here.channel, 0.0, span)
             continue
         current = channels.find_fcurve(action, obj, path, index)
         points = current.keyframe_points if current is not None else []
@@ -93,11 +101,12 @@ def clear(action: bpy.types.Action, obj: bpy.types.Object) -> int:
 
 
 def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
-                     new_keys: dict[tuple[str, int], FCurveKeys]) -> None:
-    """Replace the previous correction with ``new_keys``; on any failure nothing changes."""
+                     new_keys: dict[tuple[str, int], FCurveKeys]) -> dict:
+    """Replace the previous correction with ``new_keys``; on any failure nothing changes.
+    Returns the channels as they were (for :func:`restore_snapshot`)."""
     require_editable(action)
     ensure_original(action)
-    snapshot = _snapshot(action, obj)
+    saved = snapshot(action, obj, new_keys)
     try:
         restore(action, obj)
         curves = channels.fcurve_collection(action, obj, create=True)
@@ -112,26 +121,42 @@ def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
             written.append((path, index, created))
         action.ikd.written = json.dumps(written)
     except Exception:
-        _restore_snapshot(action, obj, snapshot)
+        restore_snapshot(action, obj, saved)
         raise
+    return saved
 
 
-def _snapshot(action: bpy.types.Action, obj: bpy.types.Object) -> dict:
+def snapshot(action: bpy.types.Action, obj: bpy.types.Object,
+             new_keys: dict[tuple[str, int], FCurveKeys] | None = None) -> dict:
+    """The keys of every channel a correction can touch: those IKD wrote before and those
+    in ``new_keys`` (all channels when None), to put back with :func:`restore_snapshot`."""
     curves = channels.fcurve_collection(action, obj)
-    data = {}
+    data: dict[tuple[str, int], FCurveKeys | None] = {}
     if curves is not None:
-        for fc in curves:
-            data[(fc.data_path, fc.array_index)] = read_keys(fc)
-    return {"curves": data, "written": action.ikd.written}
+        if new_keys is None:
+            wanted = [(fc.data_path, fc.array_index) for fc in curves]
+        else:
+            wanted = list(dict.fromkeys([*new_keys,
+                                         *((p, i) for p, i, _ in written_channels(action))]))
+        for path, index in wanted:
+            fc = curves.find(path, index=index)
+            data[(path, index)] = read_keys(fc) if fc is not None else None
+    return {"curves": data, "written": action.ikd.written, "all": new_keys is None}
 
 
-def _restore_snapshot(action: bpy.types.Action, obj: bpy.types.Object, snapshot: dict) -> None:
+def restore_snapshot(action: bpy.types.Action, obj: bpy.types.Object, saved: dict) -> None:
+    """Put the channels of a :func:`snapshot` back exactly (curves it did not have removed)."""
     curves = channels.fcurve_collection(action, obj, create=True)
-    for fc in list(curves):
-        key = (fc.data_path, fc.array_index)
-        if key not in snapshot["curves"]:
-            curves.remove(fc)
-    for (path, index), keys in snapshot["curves"].items():
-        fc = curves.find(path, index=index) or curves.new(path, index=index)
+    if saved["all"]:
+        for fc in list(curves):
+            if (fc.data_path, fc.array_index) not in saved["curves"]:
+                curves.remove(fc)
+    for (path, index), keys in saved["curves"].items():
+        fc = curves.find(path, index=index)
+        if keys is None:
+            if fc is not None:
+                curves.remove(fc)
+            continue
+        fc = fc or curves.new(path, index=index)
         write_keys(fc, keys)
-    action.ikd.written = snapshot["written"]
+    action.ikd.written = saved["written"]

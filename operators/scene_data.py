@@ -2,7 +2,9 @@
 
 Keys are read once in bulk; sampling them (``ikd_addon.action_trajectory``) is numpy only, so
 every substep of every window costs a few array operations per channel. Curves the model cannot
-represent (modifiers) keep their live F-curve and are evaluated through ``FCurve.evaluate``.
+represent (modifiers) keep their live F-curve and are evaluated through ``FCurve.evaluate``. A
+solve reads only the bones and the span its windows need, and lets Blender evaluate the curves
+(``use_blender``), reading the keys of only the channels it writes.
 """
 
 from __future__ import annotations
@@ -38,34 +40,71 @@ def ordered_bones(obj: bpy.types.Object) -> list[bpy.types.Bone]:
     return out
 
 
-def _curve(curves: dict, channel: Channel, default: float, use_blender: bool) -> ChannelCurve:
-    fcurve = curves.get((channel.data_path, channel.index))
-    if fcurve is None or len(fcurve.keyframe_points) == 0:
-        return ChannelCurve(channel, FCurveKeys.empty(default), None)
+def checked_keys(fcurve, channel: Channel, default: float) -> FCurveKeys:
+    """The curve's keys, refused with a clear message if any is NaN or infinite."""
     keys = read_keys(fcurve, default)
     if not (np.all(np.isfinite(keys.co)) and np.all(np.isfinite(keys.handle_left))
             and np.all(np.isfinite(keys.handle_right))):
         raise IKDError(f"Keys of '{channel.bone}' ({channel.prop}) contain NaN or infinite values")
+    return keys
+
+
+def live_curve(fcurve, channel: Channel, default: float,
+               span: tuple[float, float] | None = None) -> ChannelCurve:
+    """A keyed channel Blender evaluates, its keys read only if asked for."""
+    return ChannelCurve(channel, None, fcurve, True, len(fcurve.modifiers) > 0, span,
+                        reader=lambda: checked_keys(fcurve, channel, default))
+
+
+def _curve(curves: dict, channel: Channel, default: float, use_blender: bool,
+           span: tuple[float, float] | None) -> ChannelCurve:
+    fcurve = curves.get((channel.data_path, channel.index))
+    if fcurve is None or len(fcurve.keyframe_points) == 0:
+        return ChannelCurve(channel, FCurveKeys.empty(default), None)
+    if use_blender:
+        return live_curve(fcurve, channel, default, span)
+    keys = checked_keys(fcurve, channel, default)
     modifiers = len(fcurve.modifiers) > 0
-    return ChannelCurve(channel, keys, fcurve, use_blender or modifiers, modifiers)
+    return ChannelCurve(channel, keys, fcurve, modifiers, modifiers, span)
 
 
 def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
-                    use_blender: bool = False) -> ActionTrajectory:
-    """Kinematic trajectory of every bone of ``obj`` from ``action`` (bulk key reads)."""
+                    use_blender: bool = False, bones: set[str] | None = None,
+                    span: tuple[float, float] | None = None) -> ActionTrajectory:
+    """Kinematic trajectory of the bones of ``obj`` from ``action`` (bulk key reads).
+
+    ``bones``: only these are read (the others hold their current pose, which is right for
+    anything that does not depend on them); ``span`` (frames): model sampling uses only the
+    keys deciding it. ``use_blender``: every keyed channel is evaluated by Blender itself, and
+    its keys are read only if asked for.
+    """
     fps = scene_fps(bpy.context.scene)
     collection = channels.fcurve_collection(action, obj) if action is not None else None
     # One pass over the curves: looking each channel up with find() is linear per call.
     curves = {(fc.data_path, fc.array_index): fc for fc in collection or []}
-    bones = []
+    out = []
     for bone in ordered_bones(obj):
         pb = obj.pose.bones[bone.name]
-        rot = [_curve(curves, ch, channels.current_value(pb, ch), use_blender)
+        source = curves if bones is None or bone.name in bones else {}
+        rot = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span)
                for ch in channels.rotation_channels(pb)]
-        loc = [_curve(curves, ch, channels.current_value(pb, ch), use_blender)
+        loc = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span)
                for ch in channels.location_channels(pb)]
-        bones.append(BoneCurves(bone.name, pb.rotation_mode, rot, loc))
-    return ActionTrajectory(bones, fps)
+        out.append(BoneCurves(bone.name, pb.rotation_mode, rot, loc))
+    return ActionTrajectory(out, fps, span)
+
+
+def influencing_bones(obj: bpy.types.Object, bones: list[str]) -> set[str]:
+    """``bones``, every dynamic bone, and all their ancestors: the bones whose keys a solve
+    for constraints on ``bones`` can depend on."""
+    out: set[str] = set()
+    wanted = [*bones, *(pb.name for pb in obj.pose.bones if pb.ikd.dynamic)]
+    for name in wanted:
+        bone = obj.data.bones.get(name)
+        while bone is not None and bone.name not in out:
+            out.add(bone.name)
+            bone = bone.parent
+    return out
 
 
 def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None) -> Rig:

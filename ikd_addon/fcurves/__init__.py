@@ -15,7 +15,8 @@ Modules, by subject:
 - ``easing``: the easing interpolations (Back, Bounce, Elastic, ...);
 - ``evaluate``: ``evaluate`` and ``evaluate_many``, extrapolation included;
 - ``slopes``: ``slope``, d value / d frame;
-- ``offsets``: ``with_offset``, a curve plus a smooth bump, exact outside the bump.
+- ``offsets``: ``with_offset``, a curve plus a smooth bump, exact outside the bump;
+- ``ranges``: the keys that decide a frame range (``cropped``), slices and joins.
 
 The public names are importable from here (``from ikd_addon.fcurves import FCurveKeys``). This
 package must never import ``bpy`` or ``mathutils``.
@@ -61,6 +62,7 @@ from .codes import (
 from .evaluate import evaluate, evaluate_many
 from .keys import FCurveKeys
 from .offsets import with_offset
+from .ranges import cropped, deciding_keys, joined, key_range
 from .slopes import slope
 
 __all__ = [
@@ -97,8 +99,12 @@ __all__ = [
     "QUINT",
     "SINE",
     "FCurveKeys",
+    "cropped",
+    "deciding_keys",
     "evaluate",
     "evaluate_many",
+    "joined",
+    "key_range",
     "names",
     "slope",
     "with_offset",
