@@ -17,6 +17,7 @@ import numpy as np
 
 from . import rotation_modes
 from .fcurves import FCurveKeys, cropped, evaluate, evaluate_many
+from .played import PlayedOffsets
 from .trajectory import PoseSamples
 
 
@@ -116,13 +117,19 @@ class BoneCurves:
 
 
 class ActionTrajectory:
-    """The kinematic trajectory an action gives an armature, as Blender evaluates it."""
+    """The kinematic trajectory an action gives an armature, as Blender evaluates it.
+
+    ``offsets``: what Blender plays besides the keys (constraints, drivers, NLA...), composed
+    onto the keyed local poses; corrections of the keys pass through them unchanged.
+    """
 
     def __init__(self, bones: list[BoneCurves], fps: float,
-                 span: tuple[float, float] | None = None) -> None:
+                 span: tuple[float, float] | None = None,
+                 offsets: PlayedOffsets | None = None) -> None:
         self.bones = bones
         self.fps = fps
         self.span = span  # frames: model sampling uses only the keys deciding it
+        self.offsets = offsets
 
     @property
     def bone_count(self) -> int:
@@ -164,6 +171,8 @@ class ActionTrajectory:
                     rot[..., idx[run] : idx[i - 1] + 1, :] = q[..., run:i, :]
                     loc[..., idx[run] : idx[i - 1] + 1, :] = t[..., run:i, :]
                     run = i
+        if self.offsets is not None:
+            self.offsets.apply(frames / self.fps, rot, loc)
         return PoseSamples(rot, loc)
 
     def channel_values(self, bone: int, frames: np.ndarray) -> np.ndarray:
@@ -198,4 +207,8 @@ class ActionTrajectory:
                     rotation.append(ChannelCurve(c.channel, new, c.fcurve,
                                                  has_modifiers=c.has_modifiers, span=self.span))
             bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
-        return ActionTrajectory(bones, self.fps, self.span)
+        return ActionTrajectory(bones, self.fps, self.span, self.offsets)
+
+    def with_offsets(self, offsets: PlayedOffsets | None) -> ActionTrajectory:
+        """The same keys with what Blender plays besides them (None: the keys alone)."""
+        return ActionTrajectory(self.bones, self.fps, self.span, offsets)

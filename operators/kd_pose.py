@@ -10,8 +10,9 @@ import numpy as np
 
 from ..ikd_addon import rotation_modes
 from .checks import animated_action
+from .played import check_dynamic_bones, check_not_editing, play_report, played
 from .scene_data import ActionTrajectory, read_trajectory
-from .solving import simulator
+from .solving import longest_window, simulator
 
 
 @dataclass
@@ -22,15 +23,28 @@ class KDFrames:
     bones: list[str]
     modes: list[str]
     values: list[np.ndarray]  # per bone [F, n]
+    keyed: list[np.ndarray]  # per bone [n]: which rotation channels a key sets
+
+
+def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory:
+    """The kinematic input of ``frames``' windows as Blender plays it (keys and the rest)."""
+    check_not_editing(obj)
+    report = play_report(obj)
+    check_dynamic_bones(obj, report)
+    trajectory = read_trajectory(obj, animated_action(obj))
+    reach = longest_window(obj, trajectory.fps) * trajectory.fps
+    result = played(obj, trajectory, float(np.min(frames)) - reach, float(np.max(frames)),
+                    report=report)
+    result.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
+    return result.trajectory
 
 
 def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
               trajectory: ActionTrajectory | None = None) -> KDFrames:
     """KD local rotations of the dynamic bones at ``frames`` as channel values."""
-    action = animated_action(obj)
-    trajectory = trajectory or read_trajectory(obj, action)
-    sim = simulator(obj, trajectory)
     frames = np.asarray(frames, float)
+    trajectory = trajectory or kd_trajectory(obj, frames)
+    sim = simulator(obj, trajectory)
     pose = sim.evaluate(trajectory, frames / trajectory.fps)
     dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
     modes = [trajectory.bones[b].mode for b in dynamic]
@@ -38,4 +52,5 @@ def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
     values = rotation_modes.quaternions_to_bone_channels(
         modes, pose.local_rotation[:, dynamic], references)
     bones = [trajectory.bones[b].name for b in dynamic]
-    return KDFrames(frames, bones, modes, values)
+    keyed = [np.array([c.keyed for c in trajectory.bones[b].rotation]) for b in dynamic]
+    return KDFrames(frames, bones, modes, values, keyed)

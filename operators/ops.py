@@ -47,7 +47,6 @@ class IKD_OT_solve(_IKDOperator, bpy.types.Operator):
 
     def run(self, context: bpy.types.Context) -> set[str]:
         outcome = solve_armature(active_armature(context), context)
-        preview.invalidate()
         level = "INFO" if outcome.status == "CONVERGED" else "WARNING"
         self.report({level}, outcome.summary())
         return {"FINISHED"}

@@ -2,13 +2,20 @@
 
 The whole scene range is computed in one batch (the same computation as ``ikd.bake``) and
 cached per armature; a frame change only copies cached channel values onto the pose bones.
-The cache is dropped when keys or IKD settings change. Nothing is written into the action, and
-switching the preview off re-evaluates the keys so no stale pose stays behind.
+The cache is dropped when keys or IKD settings change. Nothing is written into the action.
+
+Looking never changes the animator's data: the preview writes the rotation of dynamic bones,
+and where no key sets a channel (a tail, hair) that value would be the bone's static pose. So
+the static rotation is kept aside in ``PoseBone.ikd`` when the preview first writes a bone,
+read as the static pose meanwhile, and put back when the preview is switched off, before the
+file is saved (and shown again after), and when the extension is disabled.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import bpy
@@ -26,10 +33,15 @@ class _Cache:
     bones: list[str]
     props: list[str]
     values: list[np.ndarray]
+    keyed: list[np.ndarray]  # per bone: which rotation channels a key sets
 
 
 _caches: dict[str, _Cache] = {}
 _applying = False
+_suspended = 0
+# (object, bone) -> the rotation the preview last wrote, to tell an animator's edit of an
+# unkeyed channel (it becomes the new static value) from the preview's own value.
+_written: dict[tuple[str, str], tuple[float, ...]] = {}
 
 
 def invalidate(obj_name: str | None = None) -> None:
@@ -48,7 +60,7 @@ def _build(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
     result = kd_frames(obj, frames)
     props = [data_path(mode) for mode in result.modes]
     return _Cache(scene.frame_start, scene.frame_end, obj.animation_data.action.name,
-                  result.bones, props, result.values)
+                  result.bones, props, result.values, result.keyed)
 
 
 def _cache_for(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
@@ -77,9 +89,79 @@ def apply(obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
     else:
         values = [v[k] for v in cache.values]
     bones = obj.pose.bones
-    for name, prop, value in zip(cache.bones, cache.props, values, strict=True):
-        setattr(bones[name], prop, value)
+    for name, prop, value, keyed in zip(cache.bones, cache.props, values, cache.keyed,
+                                        strict=True):
+        pb = bones[name]
+        _keep_static(obj, pb, prop, keyed)
+        setattr(pb, prop, value)
+        _written[(obj.name, name)] = tuple(getattr(pb, prop))
     return True
+
+
+def _keep_static(obj: bpy.types.Object, pb: bpy.types.PoseBone, prop: str,
+                 keyed: np.ndarray) -> None:
+    """Keep the bone's static rotation before the preview first writes it; an unkeyed value
+    that differs from what the preview last wrote was set by the animator: it is the new
+    static value."""
+    current = tuple(getattr(pb, prop))
+    settings = pb.ikd
+    if not settings.static_kept:
+        settings.static_rotation = (*current, 0.0)[:4] if len(current) == 3 else current
+        settings.static_kept = True
+        return
+    last = _written.get((obj.name, pb.name))
+    if last is None or len(last) != len(current):
+        return
+    static = list(settings.static_rotation)
+    changed = False
+    for i, (now, before) in enumerate(zip(current, last, strict=True)):
+        if not keyed[i] and now != before:
+            static[i] = now
+            changed = True
+    if changed:
+        settings.static_rotation = static
+
+
+def restore_static(obj: bpy.types.Object) -> bool:
+    """Put back the static rotation of every bone the preview wrote. True if any."""
+    from ..ikd_addon.rotation_modes import data_path
+
+    restored = False
+    for pb in obj.pose.bones:
+        settings = getattr(pb, "ikd", None)
+        if settings is None or not settings.static_kept:
+            continue
+        value = getattr(pb, data_path(pb.rotation_mode))
+        value[:] = tuple(settings.static_rotation)[:len(value)]
+        settings.static_kept = False
+        _written.pop((obj.name, pb.name), None)
+        restored = True
+    return restored
+
+
+def _armatures() -> list[bpy.types.Object]:
+    return [o for o in bpy.data.objects if o.type == "ARMATURE"]
+
+
+@contextmanager
+def suspended() -> Iterator[None]:
+    """Blender's own pose while inside: the preview's handlers hold back and the static pose
+    of the bones it wrote is back in place. Frame changes made inside (a solve samples what
+    Blender plays) neither show nor rebuild the preview; call :func:`refresh` after."""
+    global _suspended
+    _suspended += 1
+    try:
+        if _suspended == 1:
+            for obj in _armatures():
+                restore_static(obj)
+        yield
+    finally:
+        _suspended -= 1
+
+
+def refresh(scene: bpy.types.Scene | None = None) -> None:
+    """Show the preview of the current frame again (after a suspension or a save)."""
+    on_frame_change(scene or bpy.context.scene)
 
 
 def _previewed(scene: bpy.types.Scene) -> list[bpy.types.Object]:
@@ -89,7 +171,7 @@ def _previewed(scene: bpy.types.Scene) -> list[bpy.types.Object]:
 @persistent
 def on_frame_change(scene: bpy.types.Scene, depsgraph=None) -> None:
     global _applying
-    if _applying:
+    if _applying or _suspended:
         return
     _applying = True
     try:
@@ -104,7 +186,7 @@ def on_frame_change(scene: bpy.types.Scene, depsgraph=None) -> None:
 
 @persistent
 def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
-    if _applying or not _caches:
+    if _applying or _suspended or not _caches:
         return
     for update in depsgraph.updates:
         if isinstance(update.id, bpy.types.Action):
@@ -116,9 +198,28 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
 def on_data_reloaded(*_args: object) -> None:
     """Undo, redo and file loads replace the data wholesale: forget every cached pose."""
     invalidate()
+    _written.clear()
+
+
+@persistent
+def on_save_pre(*_args: object) -> None:
+    """The file gets the animator's static pose, never the preview's."""
+    global _suspended
+    for obj in _armatures():
+        restore_static(obj)
+    _suspended += 1
+
+
+@persistent
+def on_save_post(*_args: object) -> None:
+    global _suspended
+    _suspended = max(0, _suspended - 1)
+    if bpy.context.scene is not None:
+        refresh(bpy.context.scene)
 
 
 _RELOAD_HANDLERS = ("undo_post", "redo_post", "load_post")
+_SAVE_HANDLERS = (("save_pre", on_save_pre), ("save_post", on_save_post))
 
 
 def on_toggle(obj: bpy.types.Object) -> None:
@@ -128,6 +229,7 @@ def on_toggle(obj: bpy.types.Object) -> None:
     if obj.ikd.live_preview:
         on_frame_change(scene)
     else:
+        restore_static(obj)
         scene.frame_set(scene.frame_current, subframe=scene.frame_subframe)
 
 
@@ -140,13 +242,24 @@ def register() -> None:
         handlers = getattr(bpy.app.handlers, name)
         if on_data_reloaded not in handlers:
             handlers.append(on_data_reloaded)
+    for name, fn in _SAVE_HANDLERS:
+        handlers = getattr(bpy.app.handlers, name)
+        if fn not in handlers:
+            handlers.append(fn)
 
 
 def unregister() -> None:
     pairs = [(bpy.app.handlers.frame_change_post, on_frame_change),
              (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)]
     pairs += [(getattr(bpy.app.handlers, name), on_data_reloaded) for name in _RELOAD_HANDLERS]
+    pairs += [(getattr(bpy.app.handlers, name), fn) for name, fn in _SAVE_HANDLERS]
     for handlers, fn in pairs:
         while fn in handlers:
             handlers.remove(fn)
+    try:
+        for obj in _armatures():
+            restore_static(obj)
+    except (AttributeError, RuntimeError) as exc:  # data not reachable while Blender quits
+        log.debug("IKD preview: static pose not restored on unregister: %s", exc)
     invalidate()
+    _written.clear()

@@ -71,6 +71,10 @@ class IKD_PG_bone(bpy.types.PropertyGroup):
         description="How much gravity pulls the bone down (0 = weightless)",
         default=1.0, soft_min=0.0, soft_max=2.0, update=_settings_changed,
     )
+    # The bone's static rotation while the live preview shows its dynamic pose (the preview
+    # writes the pose channels; these keep the animator's values to put back).
+    static_kept: BoolProperty(name="Static Pose Kept", default=False)
+    static_rotation: FloatVectorProperty(name="Static Rotation", size=4)
 
 
 class IKD_PG_constraint(bpy.types.PropertyGroup):

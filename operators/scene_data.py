@@ -107,9 +107,11 @@ def influencing_bones(obj: bpy.types.Object, bones: list[str]) -> set[str]:
     return out
 
 
-def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None) -> Rig:
+def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None,
+              uncorrectable: set[str] | None = None) -> Rig:
     """The core rig of an armature object: rest frames, dynamics settings, world placement
-    (without a trajectory no bone counts as keyed, which only the solver asks)."""
+    (without a trajectory no bone counts as keyed, which only the solver asks; nor do the
+    ``uncorrectable`` bones, which no key can move)."""
     bones = ordered_bones(obj)
     index = {b.name: i for i, b in enumerate(bones)}
     loc, rot, scale = obj.matrix_world.decompose()
@@ -129,8 +131,8 @@ def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None) -> Rig
         rest_matrices=np.array([np.array(b.matrix_local) for b in bones]),
         length=[b.length for b in bones],
         dynamic=[s.dynamic for s in settings],
-        keyed=([bc.keyed for bc in trajectory.bones] if trajectory is not None
-               else [False] * len(bones)),
+        keyed=([bc.keyed and bc.name not in (uncorrectable or ()) for bc in trajectory.bones]
+               if trajectory is not None else [False] * len(bones)),
         frequency=[s.frequency for s in settings],
         damping_ratio=[s.damping_ratio for s in settings],
         gravity_factor=[s.gravity_factor for s in settings],
@@ -139,6 +141,19 @@ def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None) -> Rig
         world_scale=float(sum(scale) / 3.0),
         gravity=gravity,
     )
+
+
+def rig_rest(obj: bpy.types.Object) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Parents, rest rotations and rest offsets of the bones (parents first, rig convention)."""
+    bones = ordered_bones(obj)
+    index = {b.name: i for i, b in enumerate(bones)}
+    rig = Rig.from_rest_matrices(
+        names=[b.name for b in bones],
+        parents=[index[b.parent.name] if b.parent else -1 for b in bones],
+        rest_matrices=np.array([np.array(b.matrix_local) for b in bones]),
+        length=[b.length for b in bones], dynamic=[False] * len(bones),
+        keyed=[False] * len(bones), frequency=1.0, damping_ratio=1.0, gravity_factor=0.0)
+    return rig.parents, rig.rest_rotation, rig.rest_offset
 
 
 def rod_length(bone: bpy.types.Bone) -> float:

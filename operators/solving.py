@@ -17,6 +17,7 @@ from ..ikd_addon import status as st
 from ..ikd_addon.constraints import Constraint, ConstraintError
 from ..ikd_addon.correction import Correction
 from ..ikd_addon.correction_keys import corrected_keys
+from ..ikd_addon.played_refine import refine_played
 from ..ikd_addon.rig import RigError
 from ..ikd_addon.simulation import KDSettings, KDSimulator, make_plan
 from ..ikd_addon.solver import (
@@ -27,8 +28,9 @@ from ..ikd_addon.solver import (
     sample_span,
     solve,
 )
-from . import keys
+from . import keys, preview
 from .checks import animated_action, require_editable
+from .played import PlayReport, check_dynamic_bones, check_not_editing, play_report, played
 from .scene_data import (
     ActionTrajectory,
     IKDError,
@@ -110,9 +112,13 @@ def solver_settings(obj: bpy.types.Object) -> SolverSettings:
                           fps=scene_fps(bpy.context.scene))
 
 
-def simulator(obj: bpy.types.Object, trajectory: ActionTrajectory) -> KDSimulator:
+def simulator(obj: bpy.types.Object, trajectory: ActionTrajectory,
+              uncorrectable: set[str] | None = None) -> KDSimulator:
+    """The simulator of ``obj``; ``uncorrectable`` bones count as unkeyed for the solver (no
+    key can move them, so it corrects the next keyed bone up the chain instead)."""
     try:
-        return KDSimulator(build_rig(obj, trajectory), kd_settings(obj, trajectory.fps))
+        return KDSimulator(build_rig(obj, trajectory, uncorrectable),
+                           kd_settings(obj, trajectory.fps))
     except RigError as exc:
         raise IKDError(str(exc)) from None
 
@@ -178,10 +184,25 @@ def target_positions(scene: bpy.types.Scene, items: list) -> dict:
 
 
 def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
-    """Solve every enabled constraint of ``obj`` and write the correction into its action."""
+    """Solve every enabled constraint of ``obj`` and write the correction into its action.
+
+    The preview is held back meanwhile: the solve reads what Blender plays frame by frame,
+    and those frame changes neither show nor rebuild it."""
+    try:
+        with preview.suspended():
+            return _solve(obj, context)
+    finally:
+        preview.invalidate(obj.name)
+        preview.refresh(context.scene)
+
+
+def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     started = time.perf_counter()
     scene = context.scene
+    check_not_editing(obj)
     action = require_editable(animated_action(obj))
+    report_play = play_report(obj)
+    check_dynamic_bones(obj, report_play)
     base_action = action.ikd.original or action
     fps = scene_fps(scene)
     items, cons = core_constraints(obj, scene, base_action, fps)
@@ -190,13 +211,18 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     bones = influencing_bones(obj, [item.bone for item in items])
     first, last = sample_span(cons, longest_window(obj, fps))
     span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
-    trajectory = keys.animator_trajectory(obj, action, bones, span)
-    sim = simulator(obj, trajectory)
+    playing = played(obj, keys.animator_trajectory(obj, action, bones, span), *span,
+                     bones=bones, report=report_play)
+    playing.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
+    playing.refuse_scaled([i.bone for i in items if i.kind != "POSE"], "Constrained bone")
+    trajectory = playing.trajectory
+    _cap_chains(obj, items, cons, trajectory, report_play)
+    sim = simulator(obj, trajectory, set(report_play.unkeyable))
     settings = solver_settings(obj)
     try:
         report = solve(sim, trajectory, cons, settings)
     except (ConstraintError, RigError) as exc:
-        raise IKDError(str(exc)) from None
+        raise IKDError(_with_unkeyable(str(exc), report_play)) from None
     if report.status == st.FAILED:
         _fill(items, report, np.array([r.error for r in report.results]), settings)
         raise IKDError(f"IKD solve failed: {report.message}; the keys were left untouched")
@@ -215,16 +241,31 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
                                 settings)
     initial = np.array([r.initial_error for r in report.results])
     _refuse_if_worse(cons, errors, initial, settings, "would miss")
-    new_keys = keys_for(correction)
     had_original = action.ikd.original is not None
-    snapshot = keys.write_correction(action, obj, new_keys)
-    log.debug("IKD wrote %d channel(s) of '%s'", len(new_keys), action.name)
-    reread = read_trajectory(obj, action, use_blender=True, bones=bones)
-    reread_errors = constraint_errors(sim, reread, cons, report.targets, settings)
+    snapshot: dict | None = None
+
+    def realize(c: Correction):
+        """Write the keys of ``c`` and read back what Blender plays."""
+        nonlocal snapshot
+        saved = keys.write_correction(action, obj, keys_for(c))
+        snapshot = snapshot or saved
+        reread = read_trajectory(obj, action, use_blender=True, bones=bones)
+        return played(obj, reread, *span, bones=bones, report=report_play).trajectory
+
     try:
+        blender_played = realize(correction)
+        if blender_played.offsets is not None:
+            correction, _, _ = refine_played(sim, report, correction, realize, settings,
+                                             blender_played)
+            # A played trajectory reads the live curves: read the kept correction again.
+            blender_played = realize(correction)
+        new_keys = keys_for(correction)
+        log.debug("IKD wrote %d channel(s) of '%s'", len(new_keys), action.name)
+        reread_errors = constraint_errors(sim, blender_played, cons, report.targets, settings)
         _refuse_if_worse(cons, reread_errors, initial, settings, "miss")
-    except IKDError:
-        keys.restore_snapshot(action, obj, snapshot)
+    except Exception:
+        if snapshot is not None:
+            keys.restore_snapshot(action, obj, snapshot)
         if not had_original:
             keys.clear(action, obj)
         raise
@@ -235,6 +276,43 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
                     if item.message), "")
     return SolveOutcome(report, errors, reread_errors, time.perf_counter() - started,
                         len(new_keys), status, message)
+
+
+def _cap_chains(obj: bpy.types.Object, items: list, cons: list[Constraint],
+                trajectory: ActionTrajectory, report: PlayReport) -> None:
+    """Each constraint corrects keyed bones up to the first one whose keys do not drive it
+    directly (a constraint, an IK chain or a driver between keys and pose): what a
+    correction above it does to the pose is not what the solver could know. A constraint
+    left with no bone to correct is refused, naming what drives the bones."""
+    keyed = {bc.name for bc in trajectory.bones if bc.keyed}
+    for item, con in zip(items, cons, strict=True):
+        bone = obj.data.bones[item.bone]
+        own = bone.name in keyed and bone.name not in report.unkeyable
+        blocked = report.unkeyable.get(bone.name)
+        blocker = bone.name if blocked else ""
+        count = 0
+        wanted = con.chain_length if own else max(con.chain_length, 1)
+        parent = bone.parent
+        while parent is not None and count < wanted and not blocked:
+            if parent.name in report.unkeyable:
+                blocked, blocker = report.unkeyable[parent.name], parent.name
+                break
+            if parent.name in keyed:
+                count += 1
+            parent = parent.parent
+        if not own and count == 0:
+            why = f": '{blocker}' follows {blocked}" if blocked else ""
+            raise IKDError(f"Constraint '{item.name or item.bone}': no bone whose keys drive"
+                           f" it directly is left to correct{why}")
+        con.chain_length = min(con.chain_length, count) if own else count
+
+
+def _with_unkeyable(message: str, report: PlayReport) -> str:
+    """A refusal for want of keys names the bones no key can move, and what moves them."""
+    if "no keys to correct" not in message or not report.unkeyable:
+        return message
+    named = "; ".join(f"'{b}' follows {why}" for b, why in report.unkeyable.items())
+    return f"{message} ({named})"
 
 
 def _refuse_if_worse(cons: list[Constraint], errors: np.ndarray, initial: np.ndarray,
