@@ -201,8 +201,13 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     scene = context.scene
     check_not_editing(obj)
     action = require_editable(animated_action(obj))
+    keys.check_not_shared(action, obj)
     report_play = play_report(obj)
     check_dynamic_bones(obj, report_play)
+    book = keys.ledger(action, obj)
+    for item in obj.ikd.constraints:  # constraints follow a renamed bone as the keys do
+        if item.bone in book.renames:
+            item.bone = book.renames[item.bone]
     base_action = action.ikd.original or action
     fps = scene_fps(scene)
     items, cons = core_constraints(obj, scene, base_action, fps)
@@ -211,7 +216,7 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     bones = influencing_bones(obj, [item.bone for item in items])
     first, last = sample_span(cons, longest_window(obj, fps))
     span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
-    playing = played(obj, keys.animator_trajectory(obj, action, bones, span), *span,
+    playing = played(obj, keys.animator_trajectory(obj, action, bones, span, book), *span,
                      bones=bones, report=report_play)
     playing.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
     playing.refuse_scaled([i.bone for i in items if i.kind != "POSE"], "Constrained bone")
@@ -274,6 +279,10 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     status = st.combined(item.status for item in items)
     message = next((f"{item.name or item.bone}: {item.message}" for item in items
                     if item.message), "")
+    if book.edited:
+        kept = ", ".join(book.edited_labels)
+        message = f"{message}; " if message else ""
+        message += f"your edits since the last solve were kept as the original of: {kept}"
     return SolveOutcome(report, errors, reread_errors, time.perf_counter() - started,
                         len(new_keys), status, message)
 
