@@ -67,8 +67,8 @@ class CorrectedTrajectory:
         if not self.correction.terms:
             return samples
         rv = self.correction.rotvec(times, self.bone_count)
-        return PoseSamples(quat_multiply(samples.rotation, quat_from_rotvec(rv)),
-                           samples.location)
+        return samples.with_pose(quat_multiply(samples.rotation, quat_from_rotvec(rv)),
+                                 samples.location)
 
 
 def apply_variants(
@@ -89,4 +89,4 @@ def apply_variants(
         rv = np.einsum("ct,pcbx->ptbx", bell_values, amplitudes[:, :, bones])
         rot[:, :, bones] = quat_multiply(base.rotation[None, :, bones], quat_from_rotvec(rv))
     loc = np.broadcast_to(base.location[None], (variants, *base.location.shape))
-    return PoseSamples(rot, loc)
+    return base.with_pose(rot, loc)

@@ -87,6 +87,7 @@ class Simulated:
     local: np.ndarray
     rotation: np.ndarray
     head: np.ndarray
+    placement: tuple[np.ndarray, np.ndarray, float]  # object rotation [Q, 4], location, scale
 
 
 class Group:
@@ -133,27 +134,28 @@ class Group:
         times = np.tile(self.query_times, count)
         pose = self.sim.evaluate_variants(self._sampler(params), variant, times)
         shape = (count, q, self.rig.bone_count)
-        tail = pose.tail.reshape(*shape, 3)
+        tail = pose.world_tail.reshape(*shape, 3)
         local = pose.local_rotation.reshape(*shape, 4)
+        placement = (pose.object_rotation[:q], pose.object_location[:q], pose.object_scale)
         return Simulated(self.measure(tail, local), local, pose.rotation.reshape(*shape, 4),
-                         pose.head.reshape(*shape, 3))
+                         pose.head.reshape(*shape, 3), placement)
 
     def residuals(self, params: np.ndarray) -> np.ndarray:
         """Raw residual vectors ``[P, C, 3]`` for parameter sets ``params [P, n]``."""
         return self.simulate(params).raw
 
     def measure(self, tail: np.ndarray, local: np.ndarray) -> np.ndarray:
-        """Residuals from tails ``[P, Q, B, 3]`` and local rotations ``[P, Q, B, 4]``."""
+        """Residuals from world tails ``[P, Q, B, 3]`` and local rotations ``[P, Q, B, 4]``."""
         out = np.empty((tail.shape[0], len(self.constraints), 3))
         col = 0
         for c, (con, target) in enumerate(zip(self.constraints, self.targets, strict=True)):
             bone = self.rig.index(con.bone)
             if con.kind == "LOCATION":
-                out[:, c] = self.rig.to_world(tail[:, col, bone]) - target
+                out[:, c] = tail[:, col, bone] - target
                 col += 1
             elif con.kind == "VELOCITY":
-                before = self.rig.to_world(tail[:, col, bone])
-                after = self.rig.to_world(tail[:, col + 1, bone])
+                before = tail[:, col, bone]
+                after = tail[:, col + 1, bone]
                 out[:, c] = (after - before) / (2.0 * con.velocity_step) - target
                 col += 2
             else:
@@ -214,7 +216,7 @@ class _Iterate:
     def accept(self, params: np.ndarray, sim: Simulated, row: int) -> None:
         """Move to a simulated point and re-linearise around it."""
         self.params = params
-        self.model.set_base(sim.rotation[row], sim.head[row], sim.local[row])
+        self.model.set_base(sim.rotation[row], sim.head[row], sim.local[row], sim.placement)
         res = self.group.scaled(sim.raw[row:row + 1])[0]
         self.cost = float(res @ res)
         self.errors = self.group.errors(sim.raw[row:row + 1])[0]

@@ -58,8 +58,10 @@ class JointModel:
             self.columns.append((con.kind, col[rig.index(con.bone)], q))
             q += len(con.query_times)
         self.query_count = q
-        self.world_q = to_cm(rig.world_rotation)
-        self._identity_world = bool(np.array_equal(rig.world_rotation, [1.0, 0.0, 0.0, 0.0]))
+        # The armature's world placement per query time (set with the base pose).
+        self.place_q = np.tile(to_cm(rig.world_rotation)[:, None], (1, q))
+        self.place_t = np.tile(rig.world_translation[:, None], (1, q))
+        self.place_s = rig.world_scale
         self._needs_local = any(con.kind == "POSE" for con in constraints)
         self.local0 = np.zeros((4, self.query_count, self.bones.size))
         self.offset = np.zeros((3, self.query_count, self.bones.size))
@@ -76,8 +78,13 @@ class JointModel:
         """Keep the joints of simulated local rotations ``[P, Q, B, 4]`` and the residuals."""
         return Measured(to_cm(local[:, :, self.bones]), raw)
 
-    def set_base(self, rotation: np.ndarray, head: np.ndarray, local: np.ndarray) -> None:
-        """Linearise around one simulated pose (arrays ``[Q, B, k]``, armature space)."""
+    def set_base(self, rotation: np.ndarray, head: np.ndarray, local: np.ndarray,
+                 placement: tuple[np.ndarray, np.ndarray, float] | None = None) -> None:
+        """Linearise around one simulated pose (arrays ``[Q, B, k]``, armature space), with
+        the armature's world placement at each query time (rotation [Q, 4], location, scale)."""
+        if placement is not None:
+            self.place_q, self.place_t = to_cm(placement[0]), to_cm(placement[1])
+            self.place_s = float(placement[2])
         bones = self.bones
         self.local0 = to_cm(local[:, bones])
         rot = to_cm(rotation)
@@ -123,7 +130,7 @@ class JointModel:
                 target = to_cm(self.targets[c])[:, None]
                 raw[:, c] = np.moveaxis(qlog(qmul(qconj(target), local[:, :, q, j])), 0, -1)
                 continue
-            tails = [self._world_tail(world[:, :, q + k, j], head[:, :, q + k, j], j)
+            tails = [self._world_tail(world[:, :, q + k, j], head[:, :, q + k, j], j, q + k)
                      for k in range(2 if kind == "VELOCITY" else 1)]
             if kind == "LOCATION":
                 raw[:, c] = tails[0] - self.targets[c]
@@ -133,15 +140,15 @@ class JointModel:
         scaled = (raw * self.scales[None, :, None]).reshape(count, -1)
         return raw, scaled
 
-    def _world_tail(self, world: np.ndarray, head: np.ndarray, j: int) -> np.ndarray:
-        """World tail ``[P, 3]`` of joint ``j`` from its armature rotation and head ``[k, P]``."""
+    def _world_tail(self, world: np.ndarray, head: np.ndarray, j: int, query: int
+                    ) -> np.ndarray:
+        """World tail ``[P, 3]`` of joint ``j`` from its armature rotation and head ``[k, P]``
+        at query time ``query``."""
         y = np.zeros_like(head)
         y[1] = self.length[j]
         tail = head + qrot(world, y)
-        rig = self.rig
-        if not self._identity_world:
-            tail = qrot(np.broadcast_to(self.world_q[:, None], world.shape), tail)
-        return np.moveaxis(tail * rig.world_scale, 0, -1) + rig.world_translation
+        tail = qrot(np.broadcast_to(self.place_q[:, query, None], world.shape), tail)
+        return np.moveaxis(tail * self.place_s, 0, -1) + self.place_t[:, query]
 
     def chain_reach(self, constraint: int, top_bone: int) -> tuple[float, float]:
         """For a LOCATION constraint: the distance from ``top_bone``'s head (which the
@@ -151,11 +158,11 @@ class JointModel:
         col = {int(b): k for k, b in enumerate(self.bones)}
         k = col[top_bone]
         head = qrot(self.outer_q[:, q, k], self.offset[:, q, k]) + self.outer_p[:, q, k]
-        world_head = qrot(self.world_q, head) * self.rig.world_scale + self.rig.world_translation
+        world_head = qrot(self.place_q[:, q], head) * self.place_s + self.place_t[:, q]
         span = float(self.length[j])
         walk = j
         while walk != k and walk >= 0:
             span += float(np.linalg.norm(self.offset[:, q, walk]))
             walk = int(self.parent_col[walk])
-        span *= self.rig.world_scale
+        span *= self.place_s
         return float(np.linalg.norm(self.targets[constraint] - world_head)), span

@@ -26,7 +26,7 @@ from .chains import ChainStructure, chain_structure
 from .echo import ChainDynamics, chain_dynamics
 from .integrator import GroupParams, integrate
 from .rig import Rig, RigError
-from .rotations import qaxis_y, qconj, qmul, qnormalize, qrot, to_aos, to_cm
+from .rotations import qaxis_y, qconj, qmul, qnormalize, qrot, quat_rotate, to_aos, to_cm
 from .stencils import MIN_SAMPLES
 from .trajectory import PoseSamples, Trajectory
 
@@ -77,13 +77,38 @@ class KDSettings:
 
 @dataclass
 class KDPose:
-    """KD poses at the query times, armature space. Arrays are ``[Q, B, ...]``."""
+    """KD poses at the query times, armature space. Arrays are ``[Q, B, ...]``.
+
+    ``object_rotation [Q, 4]``, ``object_location [Q, 3]`` and ``object_scale`` place the
+    armature in the world at each query time (``world_tail`` / ``world_head`` apply them).
+    """
 
     times: np.ndarray
     rotation: np.ndarray
     head: np.ndarray
     tail: np.ndarray
     local_rotation: np.ndarray
+    object_rotation: np.ndarray | None = None
+    object_location: np.ndarray | None = None
+    object_scale: float = 1.0
+
+    def to_world(self, points: np.ndarray) -> np.ndarray:
+        """Armature-space points ``[Q, ..., 3]`` (one row per query) in world space."""
+        points = np.asarray(points, float)
+        if self.object_rotation is None:
+            return points
+        shape = (len(self.times),) + (1,) * (points.ndim - 2) + (4,)
+        rot = self.object_rotation.reshape(shape)
+        loc = self.object_location.reshape(shape[:-1] + (3,))
+        return quat_rotate(rot, points) * self.object_scale + loc
+
+    @property
+    def world_tail(self) -> np.ndarray:
+        return self.to_world(self.tail)
+
+    @property
+    def world_head(self) -> np.ndarray:
+        return self.to_world(self.head)
 
 
 @dataclass(frozen=True)
@@ -196,10 +221,11 @@ def _group_params(rig: Rig, structure: ChainStructure, members: np.ndarray, dt: 
     assert np.all(np.diff(levels) >= 0), "group columns go by dynamic depth"
     edges = np.searchsorted(levels, np.arange(int(levels.max()) + 2))
     w0 = 2.0 * np.pi * rig.frequency[bones]
-    gravity = rig.gravity_in_armature()[:, None] * rig.gravity_factor[bones][None, :]
+    gravity = rig.gravity[:, None] * rig.gravity_factor[bones][None, :]  # world space
     return GroupParams(
         stiffness=(w0 * w0)[:, None], damping=(2.0 * rig.damping_ratio[bones] * w0)[:, None],
-        pivot=(1.5 / rig.rod_length[bones])[:, None], gravity=gravity[:, :, None],
+        pivot=(1.5 / (rig.rod_length[bones] * rig.world_scale))[:, None],
+        gravity=gravity[:, :, None],
         driver=driver,
         levels=tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(edges)),
         dt=dt, steps=steps)
@@ -274,17 +300,58 @@ def evaluate_plan(plan: KDPlan, sampler: VariantSampler, variant: np.ndarray,
     variants, j_count = rot.shape[0], rot.shape[1]
     local_q = qnormalize(to_cm(rot.reshape(variants * j_count, -1, 4)))
     local_t = to_cm(loc.reshape(variants * j_count, -1, 3))
+    placement = _placement(plan.rig, samples, variants, j_count)
     flat_all = variant[:, None] * j_count + inverse
     state = np.empty((4, len(times), plan.structure.count))
     if plan.groups:
-        world_q, world_p = kinematics.forward_kinematics(plan.rig, list(plan.levels), local_q,
-                                                         local_t, plan.needed)
+        arm_q, arm_p = kinematics.forward_kinematics(plan.rig, list(plan.levels), local_q,
+                                                     local_t, plan.needed)
+        world_q, world_p = placement.to_world(arm_q, arm_p)
         column = 1
         for group, grid in zip(plan.groups, grids, strict=True):
             flat = flat_all[:, column:column + grid.shape[1]]
             column += grid.shape[1]
             state[:, :, group.members] = _simulate_group(plan, group, world_q, world_p, flat)
-    return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times)
+    return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times, placement)
+
+
+@dataclass(frozen=True)
+class Placement:
+    """The armature object's world placement per sample, component-major: rotation [4, N],
+    location [3, N], and the (constant, uniform) scale. The simulation runs in world space."""
+
+    rotation: np.ndarray
+    location: np.ndarray
+    scale: float
+
+    def to_world(self, q: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Armature-space rotations [4, N, B] and points [3, N, B] in world space."""
+        rot = np.empty_like(q)
+        rot[...] = self.rotation[:, :, None]
+        world_p = qrot(rot[:, :, :p.shape[2]], p)
+        world_p *= self.scale
+        world_p += self.location[:, :, None]
+        return qmul(rot, q), world_p
+
+    def take(self, samples: np.ndarray) -> Placement:
+        return Placement(self.rotation.take(samples, axis=1),
+                         self.location.take(samples, axis=1), self.scale)
+
+
+def _placement(rig: Rig, samples: PoseSamples, variants: int, count: int) -> Placement:
+    """Per-sample placement from the samples' object motion, or the rig's fixed one."""
+    if samples.object_rotation is None:
+        rotation = np.broadcast_to(rig.world_rotation, (variants * count, 4))
+        location = np.broadcast_to(rig.world_translation, (variants * count, 3))
+    else:
+        rotation = np.broadcast_to(np.asarray(samples.object_rotation, float),
+                                   (variants, count, 4)).reshape(-1, 4)
+        location = np.broadcast_to(np.asarray(samples.object_location, float),
+                                   (variants, count, 3)).reshape(-1, 3)
+        if not (np.all(np.isfinite(rotation)) and np.all(np.isfinite(location))):
+            raise RigError("The armature object's motion has NaN or infinite values")
+        rotation = rotation / np.linalg.norm(rotation, axis=-1, keepdims=True)
+    return Placement(to_cm(rotation), to_cm(location), rig.world_scale)
 
 
 def _simulate_group(plan: KDPlan, group: GroupPlan, world_q: np.ndarray, world_p: np.ndarray,
@@ -310,15 +377,21 @@ def _simulate_group(plan: KDPlan, group: GroupPlan, world_q: np.ndarray, world_p
 
 
 def _final_pose(plan: KDPlan, local_q: np.ndarray, local_t: np.ndarray, sample: np.ndarray,
-                state: np.ndarray, times: np.ndarray) -> KDPose:
-    """Forward kinematics at the query times, dynamic bones taken from the simulated state."""
+                state: np.ndarray, times: np.ndarray, placement: Placement) -> KDPose:
+    """Forward kinematics at the query times, dynamic bones taken from the simulated (world)
+    state; the pose is in armature space, with the placement at each query time."""
     rig = plan.rig
     s_count, b_count = len(sample), rig.bone_count
+    at = placement.take(sample)
     simulated = np.zeros(b_count, dtype=bool)
     for g in plan.groups:
         simulated[plan.structure.bones[g.members]] = True
     state_col = np.full(b_count, -1)
     state_col[plan.structure.bones] = np.arange(plan.structure.count)
+    if simulated.any():
+        inv = np.empty((4, s_count, plan.structure.count))
+        inv[...] = qconj(at.rotation)[:, :, None]
+        state = qmul(inv, state)  # world to armature
     lq = local_q.take(sample, axis=1)
     lt = local_t.take(sample, axis=1)
     rot = np.empty((4, s_count, b_count))
@@ -346,7 +419,8 @@ def _final_pose(plan: KDPlan, local_q: np.ndarray, local_t: np.ndarray, sample: 
             rot[:, :, bones[dyn_at]] = q
             local[:, :, bones[dyn_at]] = qnormalize(qmul(qconj(base.take(dyn_at, axis=2)), q))
     tail = head + qaxis_y(rot) * rig.length[None, None, :]
-    return KDPose(times, to_aos(rot), to_aos(head), to_aos(tail), to_aos(local))
+    return KDPose(times, to_aos(rot), to_aos(head), to_aos(tail), to_aos(local),
+                  to_aos(at.rotation), to_aos(at.location), at.scale)
 
 
 class KDSimulator:
@@ -403,14 +477,19 @@ class KDSimulator:
 
             def sampler(t: np.ndarray) -> PoseSamples:
                 idx = np.searchsorted(needed, t)
-                return PoseSamples(samples.rotation[idx][None], samples.location[idx][None])
+                obj_rot, obj_loc = samples.object_rotation, samples.object_location
+                return PoseSamples(samples.rotation[idx][None], samples.location[idx][None],
+                                   None if obj_rot is None else np.asarray(obj_rot)[idx],
+                                   None if obj_loc is None else np.asarray(obj_loc)[idx])
 
         chunks = np.array_split(np.arange(len(times)), workers)
         with ThreadPoolExecutor(workers) as pool:
             parts = list(pool.map(lambda c: self.evaluate_variants(
                 sampler, np.zeros(len(c), dtype=int), times[c]), chunks))
         return KDPose(times, *(np.concatenate([getattr(p, name) for p in parts])
-                               for name in ("rotation", "head", "tail", "local_rotation")))
+                               for name in ("rotation", "head", "tail", "local_rotation",
+                                            "object_rotation", "object_location")),
+                      parts[0].object_scale)
 
     def evaluate_variants(self, sampler: VariantSampler, variant: np.ndarray,
                           times: np.ndarray) -> KDPose:
@@ -423,6 +502,6 @@ class KDSimulator:
 def _single(trajectory: Trajectory) -> VariantSampler:
     def sampler(t: np.ndarray) -> PoseSamples:
         s = trajectory.sample(t)
-        return PoseSamples(np.asarray(s.rotation)[None], np.asarray(s.location)[None])
+        return s.with_pose(np.asarray(s.rotation)[None], np.asarray(s.location)[None])
 
     return sampler

@@ -173,7 +173,7 @@ def default_targets(sim: KDSimulator, trajectory: Trajectory,
             continue
         pose = kin.evaluate(trajectory, [con.time])
         if con.kind == "LOCATION":
-            out.append(sim.rig.to_world(pose.tail[0, bone]))
+            out.append(pose.world_tail[0, bone])
         else:
             out.append(pose.local_rotation[0, bone])
     return out
