@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import FA, FQ, FV, FW, ROWS
+from .kinematics import FA, FQ, FV, FW, ROWS, ROWS_ANIMATED, SC, SG, SK
 from .rotations import qlog, qmul, qmul_conj
 
 # A bone never turns more than this (radians) in one step. Motion that fast cannot be
@@ -127,11 +127,12 @@ def _spin(w: np.ndarray, q: np.ndarray) -> np.ndarray:
 
 
 def derivative(p: GroupParams, kin: np.ndarray, q: np.ndarray, w: np.ndarray,
-               moving: bool = True) -> tuple[np.ndarray, np.ndarray]:
+               moving: bool = True, animated: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """``(dq/dt, dw/dt)`` for all windows, from the packed kinematic rows ``kin`` [ROWS, D, S]
     at the stage time and the stage state (bone-major: each bone's windows are contiguous).
     ``moving`` False skips the head velocity and acceleration of driven bones (all zero: no
-    location keys, no keyed bones in between)."""
+    location keys, no keyed bones in between); ``animated`` takes the spring, damper and
+    gravity factor from the keyed-settings rows instead of the constants."""
     n0 = p.tops
     rot = _matrix(q)
     u = rot[:, 1]  # the bone axis (Y)
@@ -158,11 +159,16 @@ def derivative(p: GroupParams, kin: np.ndarray, q: np.ndarray, w: np.ndarray,
             spun += vec[3]
         acc[:, n0:] = spun
     theta = qlog(qmul_conj(q, target))
-    free = _cross(u, p.gravity)
+    if animated:
+        stiffness, damping = kin[SK], kin[SC]
+        free = _cross(u, p.gravity * kin[SG])
+    else:
+        stiffness, damping = p.stiffness, p.damping
+        free = _cross(u, p.gravity)
     free *= p.pivot
-    free -= p.stiffness * theta
+    free -= stiffness * theta
     w_rel = w - target_w
-    w_rel *= p.damping
+    w_rel *= damping
     free -= w_rel
     # Pivot accelerations and angular accelerations down the chains, one level at a time.
     alpha = np.empty_like(w)
@@ -193,7 +199,8 @@ def integrate(p: GroupParams, kin: np.ndarray, edges: np.ndarray, flat: np.ndarr
     the sample of each half step of each window; ``q0`` [4, D, S] and ``w0`` [3, D, S] the
     starting state.
     """
-    assert kin.shape[0] == ROWS
+    assert kin.shape[0] in (ROWS, ROWS_ANIMATED)
+    animated = kin.shape[0] == ROWS_ANIMATED
     n0 = p.tops
     moving = bool(np.any(kin[FV.start:FA.stop, n0:]) or np.any(edges[:, FV.start:FA.stop, n0:]))
     s_count = flat.shape[0]
@@ -202,12 +209,13 @@ def integrate(p: GroupParams, kin: np.ndarray, edges: np.ndarray, flat: np.ndarr
     for first in range(0, s_count, block):
         sims = slice(first, min(first + block, s_count))
         out[:, :, sims] = _integrate_block(p, kin, edges[..., sims], flat[sims], q0[..., sims],
-                                           w0[..., sims], moving)
+                                           w0[..., sims], moving, animated)
     return out
 
 
 def _integrate_block(p: GroupParams, kin: np.ndarray, edges: np.ndarray, flat: np.ndarray,
-                     q0: np.ndarray, w0: np.ndarray, moving: bool) -> np.ndarray:
+                     q0: np.ndarray, w0: np.ndarray, moving: bool, animated: bool
+                     ) -> np.ndarray:
     m = flat.shape[1]
     h = p.dt
     q, w = q0.copy(), w0.copy()
@@ -224,10 +232,12 @@ def _integrate_block(p: GroupParams, kin: np.ndarray, edges: np.ndarray, flat: n
     for step in range(p.steps):
         k = 2 * step
         mid, end = rows(k + 1), rows(k + 2)
-        dq1, dw1 = derivative(p, start, q, w, moving)
-        dq2, dw2 = derivative(p, mid, q + (0.5 * h) * dq1, w + (0.5 * h) * dw1, moving)
-        dq3, dw3 = derivative(p, mid, q + (0.5 * h) * dq2, w + (0.5 * h) * dw2, moving)
-        dq4, dw4 = derivative(p, end, q + h * dq3, w + h * dw3, moving)
+        dq1, dw1 = derivative(p, start, q, w, moving, animated)
+        dq2, dw2 = derivative(p, mid, q + (0.5 * h) * dq1, w + (0.5 * h) * dw1, moving,
+                              animated)
+        dq3, dw3 = derivative(p, mid, q + (0.5 * h) * dq2, w + (0.5 * h) * dw2, moving,
+                              animated)
+        dq4, dw4 = derivative(p, end, q + h * dq3, w + h * dw3, moving, animated)
         start = end
         dq2 += dq3
         dq2 *= 2.0

@@ -21,6 +21,9 @@ from .rotations import qlog, qmul, qmul_conj, qrot
 # angular velocity, the head's velocity and acceleration (all in the driver's frame).
 FQ, FT, FW, FV, FA = slice(0, 4), slice(4, 7), slice(7, 10), slice(10, 13), slice(13, 16)
 ROWS = 16
+# With keyed dynamics settings three more rows follow: w0^2, 2 zeta w0 and the gravity factor.
+SK, SC, SG = 16, 17, 18
+ROWS_ANIMATED = 19
 
 
 def bone_levels(rig: Rig) -> list[np.ndarray]:
@@ -82,11 +85,15 @@ def ancestors_mask(rig: Rig, bones: np.ndarray) -> np.ndarray:
 
 
 def driver_frames(structure: ChainStructure, members: np.ndarray, world_q: np.ndarray,
-                  world_p: np.ndarray) -> np.ndarray:
-    """Packed kinematic rows [ROWS, N, D] with the frames filled in (rates left empty)."""
+                  world_p: np.ndarray, settings: np.ndarray | None = None) -> np.ndarray:
+    """Packed kinematic rows [ROWS, N, D] with the frames filled in (rates left empty); with
+    keyed ``settings`` [3, N, B] (w0^2, 2 zeta w0, gravity factor) [ROWS_ANIMATED, N, D]."""
     bones = structure.bones[members]
     drivers = structure.driver[members]
-    out = np.empty((ROWS, world_q.shape[1], members.size))
+    out = np.empty((ROWS if settings is None else ROWS_ANIMATED, world_q.shape[1],
+                    members.size))
+    if settings is not None:
+        out[SK:] = settings.take(bones, axis=2)
     out[FQ] = world_q.take(bones, axis=2)
     out[FT] = world_p.take(bones, axis=2)
     driven = np.flatnonzero(drivers >= 0)
@@ -125,10 +132,11 @@ def edge_rates(kin: np.ndarray, flat: np.ndarray, h: float) -> np.ndarray:
     with one-sided stencils over the window's own samples ``flat`` [S, m]."""
     m = flat.shape[1]
     positions = stencils.edge_positions(m)
-    out = np.empty((len(positions), ROWS, flat.shape[0], kin.shape[2]))
+    out = np.empty((len(positions), kin.shape[0], flat.shape[0], kin.shape[2]))
     for e, pos in enumerate(positions):
         here = kin.take(flat[:, pos], axis=1)
         out[e, 0:7] = here[0:7]
+        out[e, ROWS:] = here[ROWS:]
         c1, first1 = stencils.edge_stencil(pos, m, 1)
         c2, first2 = stencils.edge_stencil(pos, m, 2)
         ft = [kin[FT].take(flat[:, first2 + j], axis=1) for j in range(len(c2))]

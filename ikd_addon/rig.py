@@ -6,7 +6,7 @@ sit under a scaled parent), so the physics runs in world units whatever the rig'
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -23,6 +23,9 @@ class Rig:
     ``rest_rotation[i]`` and ``rest_offset[i]`` are the bone's rest frame relative to its parent's
     rest frame (Blender's ``parent.matrix_local.inverted() @ bone.matrix_local``); for a root bone
     they are relative to the armature. ``keyed`` marks bones whose rotation is animated.
+    ``keyed_range`` ``[B, 3]`` (lowest and highest frequency, lowest damping ratio over the
+    shot), for bones whose dynamics settings are keyed: the plan takes each chain's window from
+    the loosest and its substep rate from the stiffest values.
     """
 
     names: tuple[str, ...]
@@ -40,6 +43,7 @@ class Rig:
     world_scale: float = 1.0
     gravity: np.ndarray = field(default_factory=lambda: np.array(STANDARD_GRAVITY))
     rod_length: np.ndarray | None = None
+    keyed_range: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.names)
@@ -97,6 +101,23 @@ class Rig:
         if np.any(self.damping_ratio[dyn] < 0.0):
             bad = self.names[int(np.flatnonzero(dyn & (self.damping_ratio < 0.0))[0])]
             raise RigError(f"Dynamic bone '{bad}' has a negative damping ratio")
+        if self.keyed_range is not None:
+            check_keyed_settings(self, self.keyed_range[None, :, [0, 2, 2]])
+            check_keyed_settings(self, self.keyed_range[None, :, [1, 2, 2]])
+
+    def loosest(self) -> Rig:
+        """The rig with each keyed bone at its lowest frequency and damping (for windows)."""
+        return self._with_range(0)
+
+    def stiffest(self) -> Rig:
+        """The rig with each keyed bone at its highest frequency (for substep rates)."""
+        return self._with_range(1)
+
+    def _with_range(self, column: int) -> Rig:
+        if self.keyed_range is None:
+            return self
+        return replace(self, frequency=self.keyed_range[:, column].copy(),
+                       damping_ratio=self.keyed_range[:, 2].copy(), keyed_range=None)
 
     def gravity_in_armature(self) -> np.ndarray:
         """World gravity expressed in armature units and axes."""
@@ -139,3 +160,21 @@ class Rig:
                 rel_t[i] = quat_rotate(inv, heads[i] - heads[p])
         return cls(names=tuple(names), parents=parents, rest_rotation=rel_q, rest_offset=rel_t,
                    length=length, **kwargs)
+
+
+def check_keyed_settings(rig: Rig, settings: np.ndarray) -> None:
+    """Refuse keyed dynamics settings ``[T, B, 3]`` (frequency, damping ratio, gravity factor)
+    that the simulation cannot run: NaN, or a dynamic bone's frequency at or below 0 Hz or
+    damping below 0."""
+    settings = np.asarray(settings, float)
+    if not np.all(np.isfinite(settings)):
+        raise RigError("The keyed dynamics settings have NaN or infinite values")
+    dyn = rig.dynamic
+    for column, label in ((0, "keyed frequency must stay above 0 Hz"),
+                          (1, "keyed damping ratio must stay at 0 or above")):
+        values = settings[..., dyn, column]
+        bad = values <= 0.0 if column == 0 else values < 0.0
+        if np.any(bad):
+            bone = rig.names[int(np.flatnonzero(dyn)[np.flatnonzero(np.any(bad.reshape(
+                -1, values.shape[-1]), axis=0))[0]])]
+            raise RigError(f"Dynamic bone '{bone}': the {label}")

@@ -25,7 +25,7 @@ from . import kinematics
 from .chains import ChainStructure, chain_structure
 from .echo import ChainDynamics, chain_dynamics
 from .integrator import GroupParams, integrate
-from .rig import Rig, RigError
+from .rig import Rig, RigError, check_keyed_settings
 from .rotations import qaxis_y, qconj, qmul, qnormalize, qrot, quat_rotate, to_aos, to_cm
 from .stencils import MIN_SAMPLES
 from .trajectory import PoseSamples, Trajectory
@@ -185,8 +185,14 @@ def _chain_plan(rig: Rig, structure: ChainStructure, chain: int, settings: KDSet
                 ) -> ChainPlan:
     members = structure.members(chain)
     needs_dynamics = settings.auto_window or settings.window > 0.0
-    dynamics = (chain_dynamics(rig, structure, chain, settings.echo_tolerance)
-                if needs_dynamics else None)
+    dynamics = None
+    if needs_dynamics:
+        # Keyed settings: the window from the loosest values, the rate from the stiffest.
+        loose = chain_dynamics(rig.loosest(), structure, chain, settings.echo_tolerance)
+        stiff = (loose if rig.keyed_range is None else
+                 chain_dynamics(rig.stiffest(), structure, chain, settings.echo_tolerance))
+        dynamics = ChainDynamics(loose.settle_time, max(loose.fastest_mode, stiff.fastest_mode),
+                                 loose.depth)
     if settings.auto_window:
         assert dynamics is not None
         window = dynamics.settle_time
@@ -201,11 +207,12 @@ def _chain_plan(rig: Rig, structure: ChainStructure, chain: int, settings: KDSet
     steps, dt = _steps(window, rate, settings.frame_rate)
     if fastest * dt > STABILITY_LIMIT:
         bones = structure.bones[members]
-        stiff = int(bones[int(np.argmax(rig.frequency[bones]))])
+        stiff = int(bones[int(np.argmax(rig.stiffest().frequency[bones]))])
         needed = fastest / STABILITY_LIMIT
         raise RigError(
             f"Bone '{rig.names[stiff]}' is too stiff for {1.0 / dt:.0f} substeps per second "
-            f"({rig.frequency[stiff]:.1f} Hz): its chain needs at least {needed:.0f} substeps "
+            f"({rig.stiffest().frequency[stiff]:.1f} Hz): its chain needs at least {needed:.0f} "
+            "substeps "
             f"per second (raise the substep rate, or set it to 0 for automatic)")
     return ChainPlan(members, steps * dt, steps, dt, dynamics)
 
@@ -301,6 +308,7 @@ def evaluate_plan(plan: KDPlan, sampler: VariantSampler, variant: np.ndarray,
     local_q = qnormalize(to_cm(rot.reshape(variants * j_count, -1, 4)))
     local_t = to_cm(loc.reshape(variants * j_count, -1, 3))
     placement = _placement(plan.rig, samples, variants, j_count)
+    keyed_settings = _keyed_settings(plan.rig, samples, variants, j_count)
     flat_all = variant[:, None] * j_count + inverse
     state = np.empty((4, len(times), plan.structure.count))
     if plan.groups:
@@ -311,7 +319,8 @@ def evaluate_plan(plan: KDPlan, sampler: VariantSampler, variant: np.ndarray,
         for group, grid in zip(plan.groups, grids, strict=True):
             flat = flat_all[:, column:column + grid.shape[1]]
             column += grid.shape[1]
-            state[:, :, group.members] = _simulate_group(plan, group, world_q, world_p, flat)
+            state[:, :, group.members] = _simulate_group(plan, group, world_q, world_p, flat,
+                                                         keyed_settings)
     return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times, placement)
 
 
@@ -338,6 +347,24 @@ class Placement:
                          self.location.take(samples, axis=1), self.scale)
 
 
+def _keyed_settings(rig: Rig, samples: PoseSamples, variants: int, count: int
+                    ) -> np.ndarray | None:
+    """Keyed dynamics settings as the integrator's constants per sample, component-major
+    [3, N, B]: w0^2, 2 zeta w0 and the gravity factor (None when nothing is keyed)."""
+    if samples.dynamics is None:
+        return None
+    values = np.asarray(samples.dynamics, float)
+    values = np.broadcast_to(values, (variants, count, *values.shape[-2:]))
+    values = values.reshape(variants * count, -1, 3)
+    check_keyed_settings(rig, values)
+    w0 = 2.0 * np.pi * values[..., 0]
+    out = np.empty((3, *w0.shape))
+    np.multiply(w0, w0, out=out[0])
+    np.multiply(2.0 * values[..., 1], w0, out=out[1])
+    out[2] = values[..., 2]
+    return out
+
+
 def _placement(rig: Rig, samples: PoseSamples, variants: int, count: int) -> Placement:
     """Per-sample placement from the samples' object motion, or the rig's fixed one."""
     if samples.object_rotation is None:
@@ -355,13 +382,14 @@ def _placement(rig: Rig, samples: PoseSamples, variants: int, count: int) -> Pla
 
 
 def _simulate_group(plan: KDPlan, group: GroupPlan, world_q: np.ndarray, world_p: np.ndarray,
-                    flat: np.ndarray) -> np.ndarray:
+                    flat: np.ndarray, keyed_settings: np.ndarray | None) -> np.ndarray:
     """World rotations [4, S, D] of the group's bones at the end of each window."""
     used, local = np.unique(flat, return_inverse=True)
     local = local.reshape(flat.shape)
     half = 0.5 * group.params.dt
-    kin = kinematics.driver_frames(plan.structure, group.members, world_q.take(used, axis=1),
-                                   world_p.take(used, axis=1))
+    kin = kinematics.driver_frames(
+        plan.structure, group.members, world_q.take(used, axis=1), world_p.take(used, axis=1),
+        None if keyed_settings is None else keyed_settings.take(used, axis=1))
     kinematics.central_rates(kin, _neighbours(local, used.size), half)
     edges = kinematics.edge_rates(kin, local, half)
     bones = plan.structure.bones[group.members]

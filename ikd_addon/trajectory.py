@@ -20,16 +20,20 @@ class PoseSamples:
     ``object_rotation [T, 4]`` and ``object_location [T, 3]``, when given, are the armature
     object's world placement at each sample (an animated armature object): its world motion
     then drives the dynamics. Without them the rig's fixed world placement is used.
+    ``dynamics [T, B, 3]``, when given, are keyed dynamics settings per bone and sample
+    (frequency in Hz, damping ratio, gravity factor): tension and relaxation over the shot.
     """
 
     rotation: np.ndarray
     location: np.ndarray
     object_rotation: np.ndarray | None = None
     object_location: np.ndarray | None = None
+    dynamics: np.ndarray | None = None
 
     def with_pose(self, rotation: np.ndarray, location: np.ndarray) -> PoseSamples:
-        """The same samples (object placement included) with other local poses."""
-        return PoseSamples(rotation, location, self.object_rotation, self.object_location)
+        """The same samples (object placement and settings included) with other poses."""
+        return PoseSamples(rotation, location, self.object_rotation, self.object_location,
+                           self.dynamics)
 
 
 class Trajectory(Protocol):
