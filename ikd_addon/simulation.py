@@ -164,7 +164,7 @@ def recommended_window(frequency: float, damping_ratio: float) -> float:
     return 3.0 / (max(damping_ratio, 1e-3) * 2.0 * math.pi * frequency)
 
 
-def _steps(window: float, rate: float, frame_rate: float) -> tuple[int, float]:
+def window_steps(window: float, rate: float, frame_rate: float) -> tuple[int, float]:
     """Step count and step (seconds) for a window at a rate of at least ``rate``: with a
     frame rate and a whole-frame window, an integer number of steps per frame."""
     if window == 0.0:
@@ -204,7 +204,7 @@ def _chain_plan(rig: Rig, structure: ChainStructure, chain: int, settings: KDSet
         return ChainPlan(members, 0.0, 0, 0.0, dynamics)
     fastest = dynamics.fastest_mode
     rate = settings.substep_hz or max(MIN_RATE_HZ, RATE_PER_MODE_HZ * fastest / (2.0 * math.pi))
-    steps, dt = _steps(window, rate, settings.frame_rate)
+    steps, dt = window_steps(window, rate, settings.frame_rate)
     if fastest * dt > STABILITY_LIMIT:
         bones = structure.bones[members]
         stiff = int(bones[int(np.argmax(rig.stiffest().frequency[bones]))])
