@@ -171,9 +171,13 @@ class ActionTrajectory:
                     rot[..., idx[run] : idx[i - 1] + 1, :] = q[..., run:i, :]
                     loc[..., idx[run] : idx[i - 1] + 1, :] = t[..., run:i, :]
                     run = i
-        if self.offsets is not None:
-            self.offsets.apply(frames / self.fps, rot, loc)
-        return PoseSamples(rot, loc)
+        if self.offsets is None:
+            return PoseSamples(rot, loc)
+        self.offsets.apply(frames / self.fps, rot, loc)
+        placement = self.offsets.placement(frames / self.fps)
+        if placement is None:
+            return PoseSamples(rot, loc)
+        return PoseSamples(rot, loc, *placement)
 
     def channel_values(self, bone: int, frames: np.ndarray) -> np.ndarray:
         """Rotation channel values ``[..., n]`` of one bone at ``frames``."""

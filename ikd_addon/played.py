@@ -36,15 +36,29 @@ class PlayedOffsets:
     bones: np.ndarray
     rotation: np.ndarray  # [F, n, 4]
     location: np.ndarray  # [F, n, 3]
+    # The armature object's world placement per frame, when it moves (None: it stands still).
+    object_rotation: np.ndarray | None = None  # [F, 4]
+    object_location: np.ndarray | None = None  # [F, 3]
+    object_scale: float = 1.0
 
     def __post_init__(self) -> None:
         self.bones = np.asarray(self.bones, dtype=int)
         self._spline = SampledTrajectory(self.first_frame / self.fps, 1.0 / self.fps,
-                                         self.rotation, self.location)
+                                         self.rotation, self.location, self.object_rotation,
+                                         self.object_location)
 
     @property
     def empty(self) -> bool:
-        return self.bones.size == 0
+        return self.bones.size == 0 and self.object_rotation is None
+
+    def placement(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The object's world rotation ``[*times.shape, 4]`` and location at ``times``."""
+        if self.object_rotation is None:
+            return None
+        flat = np.asarray(times, float).ravel()
+        s = self._spline.sample(flat)
+        shape = np.shape(times)
+        return s.object_rotation.reshape(*shape, 4), s.object_location.reshape(*shape, 3)
 
     @property
     def frame_range(self) -> tuple[float, float]:
@@ -52,7 +66,7 @@ class PlayedOffsets:
 
     def apply(self, times: np.ndarray, rotation: np.ndarray, location: np.ndarray) -> None:
         """Compose the offsets onto keyed local poses ``[*times.shape, B, 4 | 3]`` in place."""
-        if self.empty:
+        if self.bones.size == 0:
             return
         flat = np.asarray(times, float).ravel()
         s = self._spline.sample(flat)
@@ -91,9 +105,19 @@ def played_local_poses(matrices: np.ndarray, parents: np.ndarray, rest_rotation:
     return local_q, local_t
 
 
+def object_placement(world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rotations ``[F, 4]``, locations ``[F, 3]`` and per-axis scales ``[F, 3]`` of world
+    matrices ``[F, 4, 4]``."""
+    m = np.asarray(world, float)
+    scale = np.linalg.norm(m[:, :3, :3], axis=-2)
+    return matrix_to_quat(m[:, :3, :3] / scale[:, None, :]), m[:, :3, 3].copy(), scale
+
+
 def offsets_between(first_frame: float, fps: float, played: tuple[np.ndarray, np.ndarray],
                     keyed: tuple[np.ndarray, np.ndarray], candidates: np.ndarray,
-                    size: float) -> PlayedOffsets:
+                    size: float,
+                    world: tuple[np.ndarray, np.ndarray, float] | None = None
+                    ) -> PlayedOffsets:
     """Offsets from keyed to played local poses (both ``[F, B, ...]``) for the ``candidates``
     whose played pose differs from the keys beyond Blender's rounding (``size``: the rig's
     extent, for the location threshold)."""
@@ -106,4 +130,6 @@ def offsets_between(first_frame: float, fps: float, played: tuple[np.ndarray, np
     moved_rot = np.max(np.abs(rot - (1.0, 0.0, 0.0, 0.0)), axis=(0, 2)) > ROTATION_NOISE
     moved_loc = np.max(np.abs(loc), axis=(0, 2)) > LOCATION_NOISE * max(size, 1e-9)
     keep = np.flatnonzero(moved_rot | moved_loc)
-    return PlayedOffsets(first_frame, fps, candidates[keep], rot[:, keep], loc[:, keep])
+    obj_rot, obj_loc, obj_scale = world if world is not None else (None, None, 1.0)
+    return PlayedOffsets(first_frame, fps, candidates[keep], rot[:, keep], loc[:, keep],
+                         obj_rot, obj_loc, obj_scale)

@@ -22,7 +22,12 @@ import numpy as np
 
 from ..ikd_addon.action_trajectory import ActionTrajectory
 from ..ikd_addon.errors import IKDError
-from ..ikd_addon.played import PlayedOffsets, offsets_between, played_local_poses
+from ..ikd_addon.played import (
+    PlayedOffsets,
+    object_placement,
+    offsets_between,
+    played_local_poses,
+)
 from . import channels
 from .scene_data import ordered_bones
 
@@ -228,7 +233,7 @@ class Played:
     """A trajectory as Blender plays it, and the armature's world matrix over the shot."""
 
     trajectory: ActionTrajectory
-    world: np.ndarray | None  # 4x4, the same at every frame read (None: not read)
+    world: np.ndarray | None  # 4x4 at the first frame read (None: not read)
     report: PlayReport
     scaled: dict[str, float] = field(default_factory=dict)  # bone -> largest scale - 1 seen
 
@@ -256,11 +261,15 @@ def played(obj: bpy.types.Object, trajectory: ActionTrajectory, first: float, la
     frames = np.arange(np.floor(first) - 1.0, np.ceil(last) + 2.0)
     mats, world = sample_pose(obj, frames)
     moving = np.max(np.abs(world - world[0])) > _WORLD_NOISE * (1.0 + np.max(np.abs(world[0])))
+    placement = None
     if moving:
-        raise IKDError(
-            f"'{obj.name}' moves during the shot ({report.world or 'its own animation'}): the"
-            " dynamics of a moving armature object are not simulated yet; key the motion on"
-            " the root bone instead, or bake the object's motion into it")
+        obj_rot, obj_loc, obj_scale = object_placement(world)
+        if np.max(np.abs(obj_scale - obj_scale[0, 0])) > _SCALE_NOISE * obj_scale[0, 0]:
+            raise IKDError(
+                f"'{obj.name}' changes its scale, or is scaled unevenly, during the shot"
+                f" ({report.world or 'its own animation'}): IKD simulates an armature at one"
+                " uniform scale; key the scale off the object")
+        placement = (obj_rot, obj_loc, float(np.mean(obj_scale[0])))
     names = [b.name for b in ordered_bones(obj)]
     axis_scale = np.linalg.norm(mats[..., :3, :3], axis=-2)
     worst = np.max(np.abs(axis_scale - 1.0), axis=(0, 2))
@@ -275,6 +284,6 @@ def played(obj: bpy.types.Object, trajectory: ActionTrajectory, first: float, la
     size = float(np.max(np.abs(rest_t))) if rest_t.size else 1.0
     offsets: PlayedOffsets = offsets_between(float(frames[0]), trajectory.fps, played_pose,
                                              (keyed.rotation, keyed.location), candidates,
-                                             size)
+                                             size, placement)
     return Played(trajectory.with_offsets(None if offsets.empty else offsets), world[0],
                   report, scaled)

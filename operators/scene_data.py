@@ -115,6 +115,11 @@ def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None,
     bones = ordered_bones(obj)
     index = {b.name: i for i, b in enumerate(bones)}
     loc, rot, scale = obj.matrix_world.decompose()
+    offsets = trajectory.offsets if trajectory is not None else None
+    if offsets is not None and offsets.object_rotation is not None:
+        # A moving object: one fixed placement (its first frame read), not the playhead's.
+        rot, loc = offsets.object_rotation[0], offsets.object_location[0]
+        scale = (offsets.object_scale,) * 3
     if max(scale) - min(scale) > 1e-4 * max(abs(max(scale)), 1e-12):
         raise IKDError(f"'{obj.name}' has non-uniform scale {tuple(round(s, 4) for s in scale)};"
                        " apply the scale first")

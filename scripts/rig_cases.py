@@ -139,6 +139,12 @@ def _object_rotation(obj: bpy.types.Object) -> None:
         obj.keyframe_insert("rotation_euler", frame=frame)
 
 
+def _object_scale(obj: bpy.types.Object) -> None:
+    for frame, s in ((0, 1.0), (18, 1.3), (36, 1.0)):
+        obj.scale = (s, s, s)
+        obj.keyframe_insert("scale", frame=frame)
+
+
 def _bone_scale(obj: bpy.types.Object) -> None:
     pb = obj.pose.bones["UpperArm"]
     for frame, s in ((0, 1.0), (8, 1.2), (16, 0.9), (36, 1.0)):
@@ -154,6 +160,7 @@ CASES: dict[str, tuple[str, Callable[[bpy.types.Object], None]]] = {
     "nla": ("NLA strip under the action", _nla),
     "object_rotation": ("armature object rotation keys", _object_rotation),
     "bone_scale": ("bone scale keys", _bone_scale),
+    "object_scale": ("armature object scale keys", _object_scale),
 }
 
 

@@ -11,7 +11,8 @@ from scripts import rig_cases
 
 pytestmark = pytest.mark.blender
 
-SOLVED = ("copy_rotation", "inherit_rotation_off", "ik_half", "driver", "nla")
+SOLVED = ("copy_rotation", "inherit_rotation_off", "ik_half", "driver", "nla",
+          "object_rotation")
 
 
 @pytest.mark.parametrize("case", SOLVED)
@@ -56,7 +57,7 @@ def test_a_constraint_with_no_directly_keyed_bone_left_is_refused(ikd):
 
 
 @pytest.mark.parametrize(("case", "message"), [
-    ("object_rotation", "moves during the shot"),
+    ("object_scale", "changes its scale"),
     ("bone_scale", "Dynamic bone 'Forearm' is shown scaled"),
 ])
 def test_what_ikd_cannot_simulate_is_refused_and_nothing_changes(ikd, case, message):
@@ -80,10 +81,11 @@ def test_a_dynamic_bone_moved_by_a_driver_is_refused(ikd):
     assert file_state() == before
 
 
-def test_the_result_does_not_depend_on_the_playhead(ikd):
+@pytest.mark.parametrize("case", ["ik_half", "object_rotation"])
+def test_the_result_does_not_depend_on_the_playhead(ikd, case):
     results = []
     for frame in (12, 30, 0):
-        obj, _ = rig_cases.case_scene("ik_half")
+        obj, _ = rig_cases.case_scene(case)
         bpy.context.scene.frame_set(frame)
         assert bpy.ops.ikd.solve() == {"FINISHED"}
         results.append((obj.ikd.constraints[0].error, file_state()["actions"]))
