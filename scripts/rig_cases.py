@@ -30,10 +30,14 @@ def _quat(axis: tuple[float, float, float], angle: float) -> tuple[float, float,
     return (float(np.cos(0.5 * angle)), *(float(v) for v in a * s))
 
 
+TAIL = ("Tail.0", "Tail.1", "Tail.2")
+
+
 def arm_scene(name: str = "ArmRig", reset: bool = True, dynamic: tuple[str, ...] = (
-        "Forearm", "Hand")) -> bpy.types.Object:
+        "Forearm", "Hand"), tail: bool = False) -> bpy.types.Object:
     """The arm of this module, keyed, with ``dynamic`` bones at 5 Hz / 0.5 and a 5-frame
-    window; the scene runs frames 0 to 36."""
+    window; the scene runs frames 0 to 36. ``tail``: an unkeyed dynamic chain of three bones
+    hangs from the hand (a ribbon: no key, a static pose of its own)."""
     scene = empty_scene() if reset else bpy.context.scene
     spec = [("Shoulder", None, (0.0, -0.1, 1.4), (0.0, 0.0, 1.4)),
             ("Ctrl", None, (0.3, 0.0, 1.0), (0.3, 0.1, 1.0))]
@@ -41,6 +45,10 @@ def arm_scene(name: str = "ArmRig", reset: bool = True, dynamic: tuple[str, ...]
     for bone, length in ARM:
         spec.append((bone, parent, (0.0, y, 1.4), (0.0, y + length, 1.4)))
         parent, y = bone, y + length
+    if tail:
+        for bone in TAIL:
+            spec.append((bone, parent, (0.0, y, 1.4), (0.0, y + 0.08, 1.4)))
+            parent, y = bone, y + 0.08
     obj = add_armature(name, spec)
     poses = punch_arm().trajectory.sample(np.array(KEY_FRAMES, float) / 24.0).rotation
     for pb in obj.pose.bones:
@@ -56,6 +64,11 @@ def arm_scene(name: str = "ArmRig", reset: bool = True, dynamic: tuple[str, ...]
             pb = obj.pose.bones[bone]
             pb.rotation_quaternion = poses[k, b]
             pb.keyframe_insert("rotation_quaternion", frame=frame, group=bone)
+    if tail:
+        for k, bone in enumerate(TAIL):
+            pb = obj.pose.bones[bone]
+            pb.rotation_quaternion = _quat((1.0, 0.2, 0.0), 0.3 + 0.1 * k)  # its static pose
+            dynamic = (*dynamic, bone)
     for bone in dynamic:
         settings = obj.pose.bones[bone].ikd
         settings.dynamic, settings.frequency, settings.damping_ratio = True, 5.0, 0.5
