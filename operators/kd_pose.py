@@ -10,8 +10,14 @@ import numpy as np
 
 from ..ikd_addon import rotation_modes
 from .checks import animated_action
-from .played import check_dynamic_bones, check_not_editing, play_report, played
-from .scene_data import ActionTrajectory, read_trajectory
+from .played import (
+    check_dynamic_bones,
+    check_followers,
+    check_not_editing,
+    play_report,
+    played,
+)
+from .scene_data import ActionTrajectory, influencing_bones, read_trajectory
 from .solving import longest_window, simulator
 
 
@@ -31,6 +37,7 @@ def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory
     check_not_editing(obj)
     report = play_report(obj)
     check_dynamic_bones(obj, report)
+    check_followers(obj, influencing_bones(obj, []))
     trajectory = read_trajectory(obj, animated_action(obj))
     reach = longest_window(obj, trajectory.fps) * trajectory.fps
     result = played(obj, trajectory, float(np.min(frames)) - reach, float(np.max(frames)),

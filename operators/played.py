@@ -34,6 +34,8 @@ from .scene_data import ordered_bones
 _BONE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)')
 _TRANSFORM_PROPS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle",
                     "scale")
+# Constraints that only touch scale: a correction of the rotation keys passes them unchanged.
+_SCALE_ONLY = {"COPY_SCALE", "LIMIT_SCALE", "MAINTAIN_VOLUME"}
 _WORLD_NOISE = 1e-6
 _SCALE_NOISE = 1e-5
 
@@ -150,11 +152,10 @@ def play_report(obj: bpy.types.Object) -> PlayReport:
         for con in pb.constraints:
             if _active(con) and con.type not in ("IK", "SPLINE_IK"):
                 report.add(pb.name, _constraint_label(con))
-                report.unkeyable.setdefault(pb.name, _constraint_label(con))
+                if con.type not in _SCALE_ONLY:
+                    report.unkeyable.setdefault(pb.name, _constraint_label(con))
         if not bone.use_inherit_rotation:
             report.add(pb.name, "inherit rotation off")
-        if bone.inherit_scale != "FULL":
-            report.add(pb.name, f"inherit scale {bone.inherit_scale.lower()}")
         if not bone.use_local_location:
             report.add(pb.name, "local location off")
         if np.max(np.abs(np.array(pb.scale) - 1.0)) > 1e-6:
@@ -188,6 +189,25 @@ def check_dynamic_bones(obj: bpy.types.Object, report: PlayReport | None = None)
                 f"Dynamic bone '{pb.name}' is also moved by {own[0]}: the dynamics set its"
                 " rotation, which that would override. Make the bone non-dynamic, or give the"
                 " dynamics to a bone its keys alone move")
+
+
+def check_followers(obj: bpy.types.Object, bones: set[str]) -> None:
+    """Refuse a bone the simulation composes (``bones``) whose constraint follows a dynamic
+    bone or a bone below one: Blender would carry the dynamics through the constraint, the
+    simulation cannot, so the two would show different poses."""
+    dynamic_tree: set[str] = set()
+    for pb in obj.pose.bones:
+        if pb.ikd.dynamic:
+            dynamic_tree.update(b.name for b in (pb.bone, *pb.bone.children_recursive))
+    for name in bones:
+        pb = obj.pose.bones.get(name)
+        for con in (pb.constraints if pb is not None else []):
+            target = getattr(con, "subtarget", "")
+            if _active(con) and getattr(con, "target", None) == obj and target in dynamic_tree:
+                raise IKDError(
+                    f"Bone '{name}' follows '{target}', which the dynamics move, through"
+                    f" {_constraint_label(con)[4:]}: Blender would carry the dynamics through"
+                    " the constraint and IKD cannot; follow a bone above the dynamic ones")
 
 
 def check_not_editing(obj: bpy.types.Object) -> None:

@@ -30,7 +30,14 @@ from ..ikd_addon.solver import (
 )
 from . import keys, preview
 from .checks import animated_action, require_editable
-from .played import PlayReport, check_dynamic_bones, check_not_editing, play_report, played
+from .played import (
+    PlayReport,
+    check_dynamic_bones,
+    check_followers,
+    check_not_editing,
+    play_report,
+    played,
+)
 from .scene_data import (
     ActionTrajectory,
     IKDError,
@@ -214,6 +221,7 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     # Only the keys the solve can depend on are read and sampled: a long capture costs what
     # its constraint windows touch.
     bones = influencing_bones(obj, [item.bone for item in items])
+    check_followers(obj, bones)
     first, last = sample_span(cons, longest_window(obj, fps))
     span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
     playing = played(obj, keys.animator_trajectory(obj, action, bones, span, book), *span,
