@@ -166,6 +166,7 @@ def _bone_scale(obj: bpy.types.Object) -> None:
 
 
 CASES: dict[str, tuple[str, Callable[[bpy.types.Object], None]]] = {
+    "plain": ("the keys alone", lambda obj: None),
     "copy_rotation": ("Copy Rotation on the upper arm", _copy_rotation),
     "inherit_rotation_off": ("inherit rotation off", _inherit_rotation_off),
     "ik_half": ("IK constraint, influence 0.5", _ik_half),
@@ -177,9 +178,10 @@ CASES: dict[str, tuple[str, Callable[[bpy.types.Object], None]]] = {
 }
 
 
-def case_scene(case: str) -> tuple[bpy.types.Object, bpy.types.Object]:
-    """The arm with ``case`` applied, a target Empty and a LOCATION constraint on the hand."""
-    obj = arm_scene()
+def case_scene(case: str, tail: bool = False) -> tuple[bpy.types.Object, bpy.types.Object]:
+    """The arm with ``case`` applied, a target Empty and a LOCATION constraint on the hand
+    (``tail``: with the unkeyed dynamic tail of :func:`arm_scene`)."""
+    obj = arm_scene(tail=tail)
     CASES[case][1](obj)
     scene = bpy.context.scene
     scene.frame_set(CONTACT)
