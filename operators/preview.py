@@ -2,7 +2,10 @@
 
 The whole scene range is computed in one batch (the same computation as ``ikd.bake``) and
 cached per armature; a frame change only copies cached channel values onto the pose bones.
-The cache is dropped when keys or IKD settings change. Nothing is written into the action.
+The cache is dropped when keys, IKD settings, the object's placement (moved by hand), gravity,
+the frame rate, the frame range, the rest pose or the static pose of an unkeyed dynamic bone
+change; a solve's own frame changes neither show nor rebuild it. Nothing is written into the
+action.
 
 Looking never changes the animator's data: the preview writes the rotation of dynamic bones,
 and where no key sets a channel (a tail, hair) that value would be the bone's static pose. So
@@ -34,6 +37,7 @@ class _Cache:
     props: list[str]
     values: list[np.ndarray]
     keyed: list[np.ndarray]  # per bone: which rotation channels a key sets
+    inputs: tuple = ()  # what else the poses depend on (see _inputs)
 
 
 _caches: dict[str, _Cache] = {}
@@ -60,15 +64,25 @@ def _build(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
     result = kd_frames(obj, frames)
     props = [data_path(mode) for mode in result.modes]
     return _Cache(scene.frame_start, scene.frame_end, obj.animation_data.action.name,
-                  result.bones, props, result.values, result.keyed)
+                  result.bones, props, result.values, result.keyed, _inputs(obj, scene))
+
+
+def _inputs(obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple:
+    """What the cached poses depend on besides keys and IKD settings (those drop the cache
+    through their own updates): gravity, frame rate and the rest pose."""
+    bones = obj.data.bones
+    rest = np.empty(len(bones) * 16, np.float32)
+    bones.foreach_get("matrix_local", rest)
+    return (tuple(scene.gravity), scene.use_gravity, scene.render.fps, scene.render.fps_base,
+            rest.tobytes())
 
 
 def _cache_for(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
     cache = _caches.get(obj.name)
     action = obj.animation_data.action.name if obj.animation_data and obj.animation_data.action \
         else ""
-    if cache is None or (cache.frame_start, cache.frame_end, cache.action) != (
-            scene.frame_start, scene.frame_end, action):
+    if cache is None or (cache.frame_start, cache.frame_end, cache.action, cache.inputs) != (
+            scene.frame_start, scene.frame_end, action, _inputs(obj, scene)):
         cache = _build(obj, scene)
         _caches[obj.name] = cache
     return cache
@@ -89,29 +103,33 @@ def apply(obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
     else:
         values = [v[k] for v in cache.values]
     bones = obj.pose.bones
-    for name, prop, value, keyed in zip(cache.bones, cache.props, values, cache.keyed,
-                                        strict=True):
+    edited = False
+    for name, prop, keyed in zip(cache.bones, cache.props, cache.keyed, strict=True):
+        edited |= _keep_static(obj, bones[name], prop, keyed)
+    if edited:  # the animator moved an unkeyed bone: its static pose is an input
+        invalidate(obj.name)
+        return apply(obj, scene)
+    for name, prop, value in zip(cache.bones, cache.props, values, strict=True):
         pb = bones[name]
-        _keep_static(obj, pb, prop, keyed)
         setattr(pb, prop, value)
         _written[(obj.name, name)] = tuple(getattr(pb, prop))
     return True
 
 
 def _keep_static(obj: bpy.types.Object, pb: bpy.types.PoseBone, prop: str,
-                 keyed: np.ndarray) -> None:
+                 keyed: np.ndarray) -> bool:
     """Keep the bone's static rotation before the preview first writes it; an unkeyed value
     that differs from what the preview last wrote was set by the animator: it is the new
-    static value."""
+    static value (True then)."""
     current = tuple(getattr(pb, prop))
     settings = pb.ikd
     if not settings.static_kept:
         settings.static_rotation = (*current, 0.0)[:4] if len(current) == 3 else current
         settings.static_kept = True
-        return
+        return False
     last = _written.get((obj.name, pb.name))
     if last is None or len(last) != len(current):
-        return
+        return False
     static = list(settings.static_rotation)
     changed = False
     for i, (now, before) in enumerate(zip(current, last, strict=True)):
@@ -120,6 +138,8 @@ def _keep_static(obj: bpy.types.Object, pb: bpy.types.PoseBone, prop: str,
             changed = True
     if changed:
         settings.static_rotation = static
+        _written[(obj.name, pb.name)] = current
+    return changed
 
 
 def restore_static(obj: bpy.types.Object) -> bool:
@@ -192,6 +212,8 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
         if isinstance(update.id, bpy.types.Action):
             invalidate()
             return
+        if isinstance(update.id, bpy.types.Object) and update.is_updated_transform:
+            invalidate(update.id.name)  # moved by hand: the placement drives the dynamics
 
 
 @persistent

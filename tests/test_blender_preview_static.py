@@ -113,3 +113,31 @@ def test_disabling_the_extension_puts_the_static_pose_back(tail_rig):
     finally:
         ikd.register()
         ensure_extension()
+
+
+@pytest.mark.parametrize("change", ["gravity", "fps", "move", "rest", "static"])
+def test_the_preview_never_shows_a_stale_frame(tail_rig, change):
+    obj = tail_rig
+    scene = bpy.context.scene
+    obj.ikd.live_preview = True
+    scene.frame_set(14)
+    if change == "gravity":
+        scene.gravity = (0.0, 3.0, -9.81)
+    elif change == "fps":
+        scene.render.fps = 30
+    elif change == "move":
+        obj.rotation_euler.z += 0.7
+    elif change == "rest":
+        bpy.ops.object.mode_set(mode="EDIT")
+        obj.data.edit_bones["Tail.2"].tail.z -= 0.05
+        bpy.ops.object.mode_set(mode="OBJECT")
+    else:
+        obj.pose.bones["Tail.0"].rotation_quaternion = (0.9, 0.0, 0.0, 0.43)
+    bpy.context.view_layer.update()
+    scene.frame_set(15)
+    scene.frame_set(14)
+    shown = {b: np.array(obj.pose.bones[b].rotation_quaternion) for b in rig_cases.TAIL}
+    obj.ikd.live_preview = False
+    baked = baked_rotations(obj, 14)
+    for bone in rig_cases.TAIL:
+        assert np.max(np.abs(shown[bone] - baked[bone])) < 1e-6, bone
