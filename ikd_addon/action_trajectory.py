@@ -125,11 +125,22 @@ class ActionTrajectory:
 
     def __init__(self, bones: list[BoneCurves], fps: float,
                  span: tuple[float, float] | None = None,
-                 offsets: PlayedOffsets | None = None) -> None:
+                 offsets: PlayedOffsets | None = None,
+                 cycle: tuple[float, float] | None = None) -> None:
         self.bones = bones
         self.fps = fps
         self.span = span  # frames: model sampling uses only the keys deciding it
         self.offsets = offsets
+        # A loop (frames): times outside it are read from inside, so the window before the
+        # first frame reaches into the end of the cycle.
+        self.cycle = cycle
+
+    def wrapped(self, frames: np.ndarray) -> np.ndarray:
+        """``frames`` brought into the cycle ``[start, end)`` (unchanged without one)."""
+        if self.cycle is None:
+            return frames
+        start, end = self.cycle
+        return start + np.mod(frames - start, end - start)
 
     @property
     def bone_count(self) -> int:
@@ -143,7 +154,7 @@ class ActionTrajectory:
 
     def sample(self, times: np.ndarray) -> PoseSamples:
         """Keyed local poses at ``times`` (seconds): all channels in one model evaluation."""
-        frames = np.asarray(times, float) * self.fps
+        frames = self.wrapped(np.asarray(times, float) * self.fps)
         bones = self.bones
         curves = [c for bone in bones for c in (*bone.rotation, *bone.location)]
         values = evaluate_channels(curves, frames)  # [channels, *frames.shape], bone by bone
@@ -186,7 +197,8 @@ class ActionTrajectory:
     def rotation_values(self, bones: list[int], frames: np.ndarray) -> list[np.ndarray]:
         """Rotation channel values ``[..., n]`` of several bones, in one evaluation."""
         curves = [c for b in bones for c in self.bones[b].rotation]
-        values = np.moveaxis(evaluate_channels(curves, np.asarray(frames, float)), 0, -1)
+        values = np.moveaxis(evaluate_channels(curves, self.wrapped(np.asarray(frames, float))),
+                             0, -1)
         out, start = [], 0
         for b in bones:
             n = len(self.bones[b].rotation)
@@ -211,8 +223,8 @@ class ActionTrajectory:
                     rotation.append(ChannelCurve(c.channel, new, c.fcurve,
                                                  has_modifiers=c.has_modifiers, span=self.span))
             bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
-        return ActionTrajectory(bones, self.fps, self.span, self.offsets)
+        return ActionTrajectory(bones, self.fps, self.span, self.offsets, self.cycle)
 
     def with_offsets(self, offsets: PlayedOffsets | None) -> ActionTrajectory:
         """The same keys with what Blender plays besides them (None: the keys alone)."""
-        return ActionTrajectory(self.bones, self.fps, self.span, offsets)
+        return ActionTrajectory(self.bones, self.fps, self.span, offsets, self.cycle)

@@ -240,7 +240,9 @@ def animator_trajectory(obj: bpy.types.Object, action: bpy.types.Action,
                       or channels.find_fcurve(original, obj, old_path, index))
         here = by_path.get((path, index))
         if source is not None and here is not None:
-            replaced[(path, index)] = live_curve(source, here.channel, 0.0, span)
+            kept = live_curve(source, here.channel, 0.0, span)
+            kept.has_modifiers = here.has_modifiers  # a loop's Cycles modifier is no obstacle
+            replaced[(path, index)] = kept
             continue
         current = channels.find_fcurve(action, obj, path, index)
         points = current.keyframe_points if current is not None else []

@@ -278,6 +278,8 @@ def played(obj: bpy.types.Object, trajectory: ActionTrajectory, first: float, la
     report = report or play_report(obj)
     if not report.touches(bones):
         return Played(trajectory.with_offsets(None), None, report)
+    if trajectory.cycle is not None:  # wrapped times read the loop only
+        first, last = trajectory.cycle
     frames = np.arange(np.floor(first) - 1.0, np.ceil(last) + 2.0)
     mats, world = sample_pose(obj, frames)
     moving = np.max(np.abs(world - world[0])) > _WORLD_NOISE * (1.0 + np.max(np.abs(world[0])))

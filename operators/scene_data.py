@@ -56,15 +56,48 @@ def live_curve(fcurve, channel: Channel, default: float,
                         reader=lambda: checked_keys(fcurve, channel, default))
 
 
+def _plain_cycles(fcurve) -> bool:
+    """The curve's only modifier is a Cycles that repeats its keys forever both ways."""
+    mods = list(fcurve.modifiers)
+    if len(mods) != 1 or mods[0].type != "CYCLES":
+        return False
+    m = mods[0]
+    return (m.mode_before == m.mode_after == "REPEAT" and m.cycles_before == 0
+            and m.cycles_after == 0 and not m.use_restricted_range and not m.mute
+            and not m.use_influence)
+
+
+def cycle_of(action: bpy.types.Action | None, curves: list) -> tuple[float, float] | None:
+    """The loop an action plays, in frames: its manual frame range marked Cyclic Animation,
+    or the one key range every keyed curve repeats with a plain Cycles modifier."""
+    if action is None:
+        return None
+    if (getattr(action, "use_frame_range", False) and getattr(action, "use_cyclic", False)
+            and action.frame_end > action.frame_start):
+        return float(action.frame_start), float(action.frame_end)
+    keyed = [fc for fc in curves if len(fc.keyframe_points) >= 2]
+    if not keyed or not all(_plain_cycles(fc) for fc in keyed):
+        return None
+    ranges = {(fc.keyframe_points[0].co[0], fc.keyframe_points[-1].co[0]) for fc in keyed}
+    if len(ranges) != 1:
+        return None
+    start, end = ranges.pop()
+    return (float(start), float(end)) if end > start else None
+
+
 def _curve(curves: dict, channel: Channel, default: float, use_blender: bool,
-           span: tuple[float, float] | None) -> ChannelCurve:
+           span: tuple[float, float] | None, cyclic: bool = False) -> ChannelCurve:
     fcurve = curves.get((channel.data_path, channel.index))
     if fcurve is None or len(fcurve.keyframe_points) == 0:
         return ChannelCurve(channel, FCurveKeys.empty(default), None)
+    # In a loop, a plain Cycles modifier is the loop itself: the trajectory wraps the times,
+    # so the keys model the curve and corrections can be written into them.
+    modifiers = len(fcurve.modifiers) > 0 and not (cyclic and _plain_cycles(fcurve))
     if use_blender:
-        return live_curve(fcurve, channel, default, span)
+        curve = live_curve(fcurve, channel, default, span)
+        curve.has_modifiers = modifiers
+        return curve
     keys = checked_keys(fcurve, channel, default)
-    modifiers = len(fcurve.modifiers) > 0
     return ChannelCurve(channel, keys, fcurve, modifiers, modifiers, span)
 
 
@@ -82,16 +115,20 @@ def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
     collection = channels.fcurve_collection(action, obj) if action is not None else None
     # One pass over the curves: looking each channel up with find() is linear per call.
     curves = {(fc.data_path, fc.array_index): fc for fc in collection or []}
+    cycle = cycle_of(action, list(curves.values()))
+    if cycle is not None:
+        span = None  # wrapped times read the whole loop
     out = []
     for bone in ordered_bones(obj):
         pb = obj.pose.bones[bone.name]
         source = curves if bones is None or bone.name in bones else {}
-        rot = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span)
+        cyclic = cycle is not None
+        rot = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span, cyclic)
                for ch in channels.rotation_channels(pb)]
-        loc = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span)
+        loc = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span, cyclic)
                for ch in channels.location_channels(pb)]
         out.append(BoneCurves(bone.name, pb.rotation_mode, rot, loc))
-    return ActionTrajectory(out, fps, span)
+    return ActionTrajectory(out, fps, span, cycle=cycle)
 
 
 def influencing_bones(obj: bpy.types.Object, bones: list[str]) -> set[str]:

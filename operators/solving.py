@@ -230,6 +230,7 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     playing.refuse_scaled([i.bone for i in items if i.kind != "POSE"], "Constrained bone")
     trajectory = playing.trajectory
     _cap_chains(obj, items, cons, trajectory, report_play)
+    _check_loop(items, cons, trajectory)
     sim = simulator(obj, trajectory, set(report_play.unkeyable))
     settings = solver_settings(obj)
     try:
@@ -322,6 +323,22 @@ def _cap_chains(obj: bpy.types.Object, items: list, cons: list[Constraint],
             raise IKDError(f"Constraint '{item.name or item.bone}': no bone whose keys drive"
                            f" it directly is left to correct{why}")
         con.chain_length = min(con.chain_length, count) if own else count
+
+
+def _check_loop(items: list, cons: list[Constraint], trajectory: ActionTrajectory) -> None:
+    """In a loop the keys of one cycle play forever: a bell must fit inside it (one crossing
+    the loop point would need keys at both ends)."""
+    if trajectory.cycle is None:
+        return
+    start, end = trajectory.cycle
+    fps = trajectory.fps
+    for item, con in zip(items, cons, strict=True):
+        first, last = con.support[0] * fps, con.support[1] * fps
+        if first < start - 1e-6 or last > end + 1e-6:
+            raise IKDError(
+                f"Constraint '{item.name or item.bone}': its bell (frames {first:g} to"
+                f" {last:g}) crosses the loop point of the cycle ({start:g} to {end:g}); move"
+                " the constraint or narrow the bell so it fits inside one cycle")
 
 
 def _with_unkeyable(message: str, report: PlayReport) -> str:

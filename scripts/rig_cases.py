@@ -210,3 +210,37 @@ def viewport_miss(obj: bpy.types.Object, target: bpy.types.Object, frame: int = 
     miss = float(np.linalg.norm(world_tail(obj, bone) - np.array(target.matrix_world.translation)))
     obj.ikd.live_preview = was
     return miss
+
+
+LOOP_FRAMES = 24
+
+
+def loop_scene(loop: str) -> bpy.types.Object:
+    """The arm swinging in a 24-frame cycle (the pose at frame 24 is the pose at 0), as a game
+    cycle is keyed. ``loop``: "range" (the action's manual frame range with Cyclic Animation),
+    "cycles" (a Cycles modifier on every curve) or "none" (keys only: no loop)."""
+    obj = arm_scene()
+    action = obj.animation_data.action
+    from ikd.operators import channels
+
+    curves = channels.fcurve_collection(action, obj)
+    for fc in list(curves):
+        curves.remove(fc)
+    for frame in range(0, LOOP_FRAMES + 1, 6):
+        phase = 2.0 * np.pi * frame / LOOP_FRAMES
+        for bone, axis, amplitude in (("Shoulder", (0, 0, 1), 0.3), ("UpperArm", (1, 0, 0), 0.8),
+                                      ("Forearm", (1, 0, 0), 0.6), ("Hand", (1, 0, 0), 0.3)):
+            pb = obj.pose.bones[bone]
+            pb.rotation_quaternion = _quat(axis, amplitude * np.sin(phase))
+            pb.keyframe_insert("rotation_quaternion", frame=frame, group=bone)
+    if loop == "range":
+        action.use_frame_range = True
+        action.frame_start, action.frame_end = 0, LOOP_FRAMES
+        action.use_cyclic = True
+    elif loop == "cycles":
+        for fc in channels.fcurve_collection(action, obj):
+            fc.modifiers.new("CYCLES")
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = 0, LOOP_FRAMES
+    scene.frame_set(0)
+    return obj
