@@ -25,6 +25,8 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
+from . import preview_refill
+
 log = logging.getLogger(__name__)
 
 
@@ -38,6 +40,13 @@ class _Cache:
     values: list[np.ndarray]
     keyed: list[np.ndarray]  # per bone: which rotation channels a key sets
     inputs: tuple = ()  # what else the poses depend on (see _inputs)
+    dirty: np.ndarray | None = None  # per frame: an edit reached it, compute it again
+    keys: dict | None = None  # the keys the values were made from (None: refill all on edit)
+    window_frames: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.dirty is None:
+            self.dirty = np.zeros(self.frame_end - self.frame_start + 1, dtype=bool)
 
 
 _caches: dict[str, _Cache] = {}
@@ -58,13 +67,79 @@ def invalidate(obj_name: str | None = None) -> None:
 
 def _build(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
     from ..ikd_addon.rotation_modes import data_path
-    from .kd_pose import kd_frames
+    from .kd_pose import kd_frames, kd_trajectory
+    from .solving import longest_window
 
     frames = np.arange(scene.frame_start, scene.frame_end + 1, dtype=float)
-    result = kd_frames(obj, frames)
+    trajectory = kd_trajectory(obj, frames)
+    result = kd_frames(obj, frames, trajectory)
     props = [data_path(mode) for mode in result.modes]
+    # Frames an edit reaches are known from the keys alone when only keys move the bones
+    # (what else Blender plays is read over the whole range: refilled whole).
+    incremental = trajectory.offsets is None and trajectory.cycle is None
     return _Cache(scene.frame_start, scene.frame_end, obj.animation_data.action.name,
-                  result.bones, props, result.values, result.keyed, _inputs(obj, scene))
+                  result.bones, props, result.values, result.keyed, _inputs(obj, scene),
+                  keys=preview_refill.key_snapshot(obj) if incremental else None,
+                  window_frames=longest_window(obj, trajectory.fps) * trajectory.fps)
+
+
+def _fill(obj: bpy.types.Object, cache: _Cache, rows: np.ndarray) -> None:
+    """Compute the cached frames ``rows`` (indices from the cache's first frame) again."""
+    from .kd_pose import kd_frames
+
+    result = kd_frames(obj, cache.frame_start + rows.astype(float))
+    if result.bones != cache.bones:  # the dynamic bones changed: nothing cached holds
+        invalidate(obj.name)
+        return
+    for values, new in zip(cache.values, result.values, strict=True):
+        values[rows] = new
+    cache.dirty[rows] = False
+
+
+REFILL_CHUNK = 4  # frames per timer call: a chunk takes well under a frame of playback
+
+
+def refill_step() -> float | None:
+    """One chunk of dirty frames (a ``bpy.app.timers`` callback: 0.0 = call again soon)."""
+    for name, cache in list(_caches.items()):
+        obj = bpy.data.objects.get(name)
+        rows = np.flatnonzero(cache.dirty)[:REFILL_CHUNK]
+        if obj is None or not rows.size:
+            continue
+        try:
+            _fill(obj, cache, rows)
+        except Exception as exc:
+            log.warning("IKD live preview of %s: %s", name, exc)
+            invalidate(name)
+        return 0.0
+    return None
+
+
+def _schedule_refill() -> None:
+    if not bpy.app.timers.is_registered(refill_step):
+        bpy.app.timers.register(refill_step, first_interval=0.0)
+
+
+def _keys_edited(action_name: str) -> bool:
+    """Mark the frames an edit of ``action_name`` reaches; True if any cache changed."""
+    touched = False
+    for name, cache in list(_caches.items()):
+        obj = bpy.data.objects.get(name)
+        if cache.action != action_name:
+            continue
+        touched = True
+        if obj is None or cache.keys is None:
+            invalidate(name)
+            continue
+        after = preview_refill.key_snapshot(obj)
+        mask = preview_refill.edited_frames(cache.keys, after, cache.window_frames,
+                                            cache.frame_start, cache.frame_end)
+        if mask is None:
+            invalidate(name)
+            continue
+        cache.keys = after
+        cache.dirty |= mask
+    return touched
 
 
 def _inputs(obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple:
@@ -101,6 +176,9 @@ def apply(obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
         single = kd_frames(obj, np.array([frame]))
         values = [v[0] for v in single.values]
     else:
+        if cache.dirty[k]:  # the visible frame first: never a stale one
+            _fill(obj, cache, np.array([k]))
+            cache = _caches.get(obj.name) or _cache_for(obj, scene)
         values = [v[k] for v in cache.values]
     bones = obj.pose.bones
     edited = False
@@ -210,8 +288,11 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
         return
     for update in depsgraph.updates:
         if isinstance(update.id, bpy.types.Action):
-            invalidate()
-            return
+            name = getattr(update.id, "original", update.id).name
+            if _keys_edited(name):
+                _schedule_refill()
+                on_frame_change(scene)
+            continue
         if isinstance(update.id, bpy.types.Object) and update.is_updated_transform:
             invalidate(update.id.name)  # moved by hand: the placement drives the dynamics
 
@@ -278,6 +359,8 @@ def unregister() -> None:
     for handlers, fn in pairs:
         while fn in handlers:
             handlers.remove(fn)
+    if bpy.app.timers.is_registered(refill_step):
+        bpy.app.timers.unregister(refill_step)
     try:
         for obj in _armatures():
             restore_static(obj)

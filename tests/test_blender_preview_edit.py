@@ -1,0 +1,84 @@
+"""Tier 2: a preview that keeps up with editing. A key edit marks only the frames it can
+reach (from the key before the edit to the key after it, plus the window); the visible frame
+is computed first, the rest by timer chunks, and no frame ever shows stale."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+import pytest
+
+from scripts.scenes import chain_scene
+
+pytestmark = pytest.mark.blender
+
+KEY_EVERY = 10
+EDITED_KEY = 5  # the key at frame 50
+
+
+@pytest.fixture
+def edited(ikd):
+    obj = chain_scene(2, 3, frames=120, key_every=KEY_EVERY)
+    bpy.context.view_layer.objects.active = obj
+    scene = bpy.context.scene
+    obj.ikd.live_preview = True
+    scene.frame_set(54)
+    from ikd.operators import channels
+
+    fc = channels.find_fcurve(obj.animation_data.action, obj,
+                              channels.bone_path("Chain0.1", "rotation_euler"), 0)
+    point = fc.keyframe_points[EDITED_KEY]
+    assert point.co[0] == EDITED_KEY * KEY_EVERY
+    for attr in ("co", "handle_left", "handle_right"):
+        getattr(point, attr)[1] += 0.3
+    bpy.context.view_layer.update()
+    return obj
+
+
+def shown(obj) -> np.ndarray:
+    return np.array([tuple(pb.rotation_euler) for pb in obj.pose.bones if pb.ikd.dynamic])
+
+
+def baked(obj, frames) -> np.ndarray:
+    from ikd.operators.kd_pose import kd_frames
+
+    return np.stack(kd_frames(obj, np.array(frames, float)).values, axis=1)
+
+
+def test_an_edit_marks_only_the_frames_it_reaches(edited):
+    from ikd.operators import preview
+
+    cache = preview._caches[edited.name]
+    window = edited.ikd.window
+    frames = np.arange(cache.frame_start, cache.frame_end + 1)
+    expected = (frames >= 40) & (frames <= 60 + window)
+    expected[frames == 54] = False  # the visible frame is already computed
+    assert list(frames[cache.dirty]) == list(frames[expected])
+
+
+def test_the_visible_frame_shows_the_edit_at_once(edited):
+    np.testing.assert_allclose(shown(edited), baked(edited, [54])[0], atol=1e-6)
+
+
+def test_no_frame_is_ever_stale(edited):
+    scene = bpy.context.scene
+    after = baked(edited, range(scene.frame_start, scene.frame_end + 1))
+    for frame in (40, 61, 30, 67, 45, 119, 0):
+        scene.frame_set(frame)
+        np.testing.assert_allclose(shown(edited), after[frame - scene.frame_start], atol=1e-6)
+
+
+def test_the_timer_refill_gives_the_full_rebuild_bit_for_bit(edited):
+    from ikd.operators import preview
+
+    steps = 0
+    while preview.refill_step() is not None:
+        steps += 1
+    cache = preview._caches[edited.name]
+    assert not cache.dirty.any()
+    assert steps == int(np.ceil(28 / preview.REFILL_CHUNK))
+    preview.invalidate(edited.name)
+    bpy.context.scene.frame_set(54)
+    fresh = preview._caches[edited.name]
+    for a, b in zip(cache.values, fresh.values, strict=True):
+        np.testing.assert_array_equal(a, b)
