@@ -40,7 +40,55 @@ def case_rows() -> list[tuple[str, str, float, float, float]]:
     return rows
 
 
+def edit_rows() -> list[tuple[str, float]]:
+    """After a key edit under the preview (60 dynamic bones, 250 frames, a 24-frame window):
+    the visible frame, and the whole refill (best of 3)."""
+    import bpy
+
+    from scripts.batch import ensure_extension
+    from scripts.scenes import chain_scene
+
+    ensure_extension()
+    obj = chain_scene(6, 10)
+    obj.ikd.window = 24
+    bpy.context.view_layer.objects.active = obj
+    scene = bpy.context.scene
+    ops_pkg = bpy.types.IKD_OT_solve.__module__.rsplit(".", 1)[0]
+    preview = sys.modules[ops_pkg + ".preview"]
+    channels = sys.modules[ops_pkg + ".channels"]
+    obj.ikd.live_preview = True
+    scene.frame_set(120)
+    fc = channels.find_fcurve(obj.animation_data.action, obj,
+                              channels.bone_path("Chain0.3", "rotation_euler"), 0)
+    first, refill, whole = [], [], []
+    for k in range(3):
+        point = fc.keyframe_points[12]
+        for attr in ("co", "handle_left", "handle_right"):
+            getattr(point, attr)[1] += 0.05 * (1 - 2 * (k % 2))
+        start = time.perf_counter()
+        bpy.context.view_layer.update()  # the edit: marks frames, shows the visible one
+        first.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        while preview.refill_step() is not None:
+            pass
+        refill.append(time.perf_counter() - start)
+        preview.invalidate(obj.name)
+        start = time.perf_counter()
+        scene.frame_set(120)
+        whole.append(time.perf_counter() - start)
+    obj.ikd.live_preview = False
+    dirty = 10 + 10 + 24 + 1
+    return [("live preview after a key edit: the visible frame (60 bones, window 24)",
+             min(first)),
+            (f"  the rest of the {dirty} frames it reaches, in timer chunks", min(refill)),
+            ("  the whole 250-frame cache, rebuilt (before: every edit)", min(whole))]
+
+
 def main() -> None:
+    print("\n## Live preview under editing (issue 10, item 1)")
+    print(f"{'what':<72} {'ms':>9}")
+    for what, seconds in edit_rows():
+        print(f"{what:<72} {seconds * 1e3:>9.1f}")
     rows = case_rows()
     print("\n## Real rigs: the reported error against what Blender shows (issue 9)")
     print(f"{'what also moves the arm':<34} {'status':<48} {'reported mm':>11}"

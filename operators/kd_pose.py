@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 
 from ..ikd_addon import rotation_modes
+from ..ikd_addon.simulation import KDSimulator
 from .checks import animated_action
 from .played import (
     check_dynamic_bones,
@@ -47,11 +48,13 @@ def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory
 
 
 def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
-              trajectory: ActionTrajectory | None = None) -> KDFrames:
-    """KD local rotations of the dynamic bones at ``frames`` as channel values."""
+              trajectory: ActionTrajectory | None = None,
+              sim: KDSimulator | None = None) -> KDFrames:
+    """KD local rotations of the dynamic bones at ``frames`` as channel values (``sim``: a
+    simulator of this rig and its settings made before, which the keys do not change)."""
     frames = np.asarray(frames, float)
     trajectory = trajectory or kd_trajectory(obj, frames)
-    sim = simulator(obj, trajectory)
+    sim = sim or simulator(obj, trajectory)
     pose = sim.evaluate(trajectory, frames / trajectory.fps)
     dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
     modes = [trajectory.bones[b].mode for b in dynamic]

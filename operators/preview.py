@@ -43,6 +43,7 @@ class _Cache:
     dirty: np.ndarray | None = None  # per frame: an edit reached it, compute it again
     keys: dict | None = None  # the keys the values were made from (None: refill all on edit)
     window_frames: float = 0.0
+    sim: object | None = None  # the rig's simulator: keys do not change it
 
     def __post_init__(self) -> None:
         if self.dirty is None:
@@ -68,11 +69,12 @@ def invalidate(obj_name: str | None = None) -> None:
 def _build(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
     from ..ikd_addon.rotation_modes import data_path
     from .kd_pose import kd_frames, kd_trajectory
-    from .solving import longest_window
+    from .solving import simulator
 
     frames = np.arange(scene.frame_start, scene.frame_end + 1, dtype=float)
     trajectory = kd_trajectory(obj, frames)
-    result = kd_frames(obj, frames, trajectory)
+    sim = simulator(obj, trajectory)
+    result = kd_frames(obj, frames, trajectory, sim)
     props = [data_path(mode) for mode in result.modes]
     # Frames an edit reaches are known from the keys alone when only keys move the bones
     # (what else Blender plays is read over the whole range: refilled whole).
@@ -80,14 +82,20 @@ def _build(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
     return _Cache(scene.frame_start, scene.frame_end, obj.animation_data.action.name,
                   result.bones, props, result.values, result.keyed, _inputs(obj, scene),
                   keys=preview_refill.key_snapshot(obj) if incremental else None,
-                  window_frames=longest_window(obj, trajectory.fps) * trajectory.fps)
+                  window_frames=sim.window * trajectory.fps, sim=sim)
 
 
 def _fill(obj: bpy.types.Object, cache: _Cache, rows: np.ndarray) -> None:
     """Compute the cached frames ``rows`` (indices from the cache's first frame) again."""
     from .kd_pose import kd_frames
+    from .scene_data import read_trajectory
 
-    result = kd_frames(obj, cache.frame_start + rows.astype(float))
+    frames = cache.frame_start + rows.astype(float)
+    if cache.keys is not None:  # only keys move the bones: read them, keep the simulator
+        trajectory = read_trajectory(obj, obj.animation_data.action)
+        result = kd_frames(obj, frames, trajectory, cache.sim)
+    else:
+        result = kd_frames(obj, frames)
     if result.bones != cache.bones:  # the dynamic bones changed: nothing cached holds
         invalidate(obj.name)
         return
@@ -96,7 +104,7 @@ def _fill(obj: bpy.types.Object, cache: _Cache, rows: np.ndarray) -> None:
     cache.dirty[rows] = False
 
 
-REFILL_CHUNK = 4  # frames per timer call: a chunk takes well under a frame of playback
+REFILL_CHUNK = 16  # frames per timer call: a window simulation costs its steps, batched or not
 
 
 def refill_step() -> float | None:
