@@ -64,6 +64,15 @@ def fcurve_collection(action: bpy.types.Action, obj: bpy.types.Object, create: b
     return bag.fcurves if bag is not None else None
 
 
+def new_fcurve(curves, data_path: str, index: int, group: str = ""):
+    """A new F-curve in ``curves`` in the group ``group`` (a channelbag's ``new`` takes
+    ``group_name``; 4.2's ``action.fcurves.new`` takes ``action_group``)."""
+    try:
+        return curves.new(data_path, index=index, group_name=group)
+    except TypeError:
+        return curves.new(data_path, index=index, action_group=group)
+
+
 def find_fcurve(action: bpy.types.Action, obj: bpy.types.Object, data_path: str,
                 index: int):
     curves = fcurve_collection(action, obj)

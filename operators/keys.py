@@ -141,7 +141,7 @@ def _copy_curve(source, target, path: str, index: int) -> None:
             target.remove(dst)
         return
     if dst is None:
-        dst = target.new(path, index=index, group_name=_bone_of(path))
+        dst = channels.new_fcurve(target, path, index, _bone_of(path))
     write_keys(dst, read_keys(src))
 
 
@@ -285,6 +285,7 @@ def restore(action: bpy.types.Action, obj: bpy.types.Object,
             write_keys(fcurve, read_keys(source))
         count += 1
     _save(action, book.others)
+    _tag(action)
     return count
 
 
@@ -317,7 +318,7 @@ def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
             fcurve = curves.find(path, index=index)
             created = fcurve is None
             if created:
-                fcurve = curves.new(path, index=index, group_name=_bone_of(path))
+                fcurve = channels.new_fcurve(curves, path, index, _bone_of(path))
             else:
                 # The animator's keys of this channel as they are now are its original
                 # (the copy may predate them: another slot's solve made it, or an edit).
@@ -326,6 +327,7 @@ def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
             written.append(Entry(slot, path, index, created, digest(fcurve),
                                  _rest(obj, _bone_of(path))))
         _save(action, book.others + written)
+        _tag(action)
     except Exception:
         restore_snapshot(action, obj, saved)
         raise
@@ -367,3 +369,10 @@ def restore_snapshot(action: bpy.types.Action, obj: bpy.types.Object, saved: dic
         fc = fc or curves.new(path, index=index)
         write_keys(fc, keys)
     action.ikd.written = saved["written"]
+    _tag(action)
+
+
+def _tag(action: bpy.types.Action) -> None:
+    """Keys written in bulk reach what Blender plays only once the action is tagged (4.2
+    plays its evaluated copy of the action until then)."""
+    action.update_tag()

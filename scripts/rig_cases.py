@@ -130,7 +130,7 @@ def _nla(obj: bpy.types.Object) -> None:
         anim.action_slot = sway_obj_slot
     target = channels.fcurve_collection(sway, obj, create=True)
     for i, keys in enumerate(values):
-        fc = target.new(path, index=i, group_name="Shoulder")
+        fc = channels.new_fcurve(target, path, i, "Shoulder")
         for frame, value in keys:
             fc.keyframe_points.insert(frame, value)
     track = anim.nla_tracks.new()

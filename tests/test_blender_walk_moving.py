@@ -75,4 +75,5 @@ def test_a_moving_walker_meets_the_hand_where_blender_plays_it(ikd, playhead):
     assert item.status == "CONVERGED", item.message
     shown = shown_tail(obj, FRAME, True)
     assert np.linalg.norm(shown - keyed) <= obj.ikd.tolerance
-    assert abs(np.linalg.norm(shown - keyed) - item.error) < 2e-6
+    # The preview reads Blender's float32 pose over the scene range, the solve over its span.
+    assert abs(np.linalg.norm(shown - keyed) - item.error) < 1e-5
