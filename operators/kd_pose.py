@@ -9,6 +9,7 @@ import bpy
 import numpy as np
 
 from ..ikd_addon import rotation_modes
+from . import limits
 from .checks import animated_action
 from .scene_data import ActionTrajectory, read_trajectory
 from .solving import simulator
@@ -31,11 +32,11 @@ def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
     trajectory = trajectory or read_trajectory(obj, action)
     sim = simulator(obj, trajectory)
     frames = np.asarray(frames, float)
-    pose = sim.evaluate(trajectory, frames / trajectory.fps)
+    local = limits.local_rotations(obj, sim, trajectory, frames)
     dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
     modes = [trajectory.bones[b].mode for b in dynamic]
     references = trajectory.rotation_values(dynamic, frames)
     values = rotation_modes.quaternions_to_bone_channels(
-        modes, pose.local_rotation[:, dynamic], references)
+        modes, local[:, dynamic], references)
     bones = [trajectory.bones[b].name for b in dynamic]
     return KDFrames(frames, bones, modes, values)

@@ -12,6 +12,7 @@ from bpy.props import BoolProperty, StringProperty
 
 from ..ikd_addon.errors import IKDError
 from . import preview
+from .bake_targets import BakeOptions
 from .baking import bake_armature
 from .checks import active_armature, armature_or_none
 from .solving import clear_armature, solve_armature
@@ -67,8 +68,8 @@ class IKD_OT_clear(_IKDOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-class IKD_OT_bake(_IKDOperator, bpy.types.Operator):
-    """Write the dynamic motion into a new action, one key per frame (the source is kept)"""
+class IKD_OT_bake(_IKDOperator, BakeOptions, bpy.types.Operator):
+    """Write the dynamic motion into a new action or in place, one key per frame"""
 
     bl_idname = "ikd.bake"
     bl_label = "Bake KD"
@@ -81,10 +82,11 @@ class IKD_OT_bake(_IKDOperator, bpy.types.Operator):
 
     def run(self, context: bpy.types.Context) -> set[str]:
         obj = active_armature(context)
-        baked = bake_armature(obj, context.scene, self.action_name, self.assign)
-        scene = context.scene
-        self.report({"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-"
-                              f"{scene.frame_end})")
+        options = self.bake_settings(obj, context.scene)
+        baked = bake_armature(obj, context.scene, self.action_name, self.assign, **options)
+        first, last = options["frames"]
+        where = " in place" if options["target"] == "IN_PLACE" else ""
+        self.report({"INFO"}, f"Baked '{baked.name}'{where} (frames {first}-{last})")
         return {"FINISHED"}
 
 

@@ -41,6 +41,10 @@ def _settings_changed(self, context) -> None:
     preview.invalidate()
 
 
+def _target_changed(self, context) -> None:
+    self.target_name = self.target.name if self.target is not None else ""
+
+
 def _preview_toggled(self, context) -> None:
     preview.on_toggle(self.id_data)
 
@@ -102,7 +106,10 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
         name="Target", type=bpy.types.Object,
         description="Object whose position is the target (empty: stored location or the keyed"
         " position)",
+        update=_target_changed,
     )
+    # The target's name when it was set: a deleted target reads None, and the solve names it.
+    target_name: StringProperty(name="Target Name", options={"HIDDEN"})
     use_target_location: BoolProperty(
         name="Use Stored Location",
         description="Use the stored location below instead of where the keys put the tip",
@@ -177,6 +184,12 @@ class IKD_PG_action(bpy.types.PropertyGroup):
 
     original: PointerProperty(type=bpy.types.Action, name="Original Keys")
     written: StringProperty(name="Written Channels", default="[]")
+    bake_source: PointerProperty(type=bpy.types.Action, name="Baked From",
+                                 description="The action this one is the KD bake of")
+    before_bake: PointerProperty(type=bpy.types.Action, name="Keys Before the Bake",
+                                 description="The action as it was before an in-place bake")
+    baked: StringProperty(name="Baked Channels", default="",
+                          description="The bones and channels an in-place bake wrote (JSON)")
 
 
 classes = (IKD_PG_bone, IKD_PG_constraint, IKD_PG_settings, IKD_PG_action)

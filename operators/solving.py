@@ -27,7 +27,8 @@ from ..ikd_addon.solver import (
     sample_span,
     solve,
 )
-from . import keys
+from . import keys, limits
+from .bake_record import unbake
 from .checks import animated_action, require_editable
 from .scene_data import (
     ActionTrajectory,
@@ -193,6 +194,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     trajectory = keys.animator_trajectory(obj, action, bones, span)
     sim = simulator(obj, trajectory)
     settings = solver_settings(obj)
+    limits.check_solve(obj, action, items, cons, sim.plan, settings.max_iterations, bones, fps)
     try:
         report = solve(sim, trajectory, cons, settings)
     except (ConstraintError, RigError) as exc:
@@ -280,7 +282,7 @@ def _fill(items: list, report: SolveReport, errors: np.ndarray,
 
 def clear_armature(obj: bpy.types.Object) -> int:
     action = require_editable(animated_action(obj))
-    count = keys.clear(action, obj)
+    count = unbake(obj, action) + keys.clear(action, obj)
     for item in obj.ikd.constraints:
         item.status = st.NONE
         item.error = 0.0

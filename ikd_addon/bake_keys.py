@@ -1,0 +1,37 @@
+"""Keys of a bake written over part of a curve: one linear key per baked frame, and the
+curve's own keys outside the baked range kept as they are (an in-place bake of frames 40-80
+leaves the animator's keys before and after untouched)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .fcurves import FCurveKeys
+
+_FIELDS = ("co", "handle_left", "handle_right", "interpolation", "easing", "back", "amplitude",
+           "period", "handle_left_type", "handle_right_type", "type")
+
+
+def sample_keys(frames: np.ndarray, values: np.ndarray) -> FCurveKeys:
+    """Linear keys at ``frames`` (handles a third of the way to the neighbours, FREE)."""
+    return FCurveKeys.from_points(frames, values, interpolation="LINEAR")
+
+
+def _take(keys: FCurveKeys, mask: np.ndarray) -> list[np.ndarray]:
+    return [getattr(keys, name)[mask] for name in _FIELDS]
+
+
+def spliced_keys(kept: FCurveKeys | None, frames: np.ndarray, values: np.ndarray
+                 ) -> FCurveKeys:
+    """Baked ``values`` at ``frames`` (increasing) with the keys of ``kept`` that lie outside
+    ``[frames[0], frames[-1]]``; the curve keeps ``kept``'s extrapolation when it has keys."""
+    baked = sample_keys(frames, values)
+    if kept is None or len(kept) == 0:
+        return baked
+    first, last = float(frames[0]), float(frames[-1])
+    before = kept.frames < first - 1e-4
+    after = kept.frames > last + 1e-4
+    parts = [_take(kept, before), _take(baked, np.ones(len(baked), bool)), _take(kept, after)]
+    fields = [np.concatenate([part[k] for part in parts]) for k in range(len(_FIELDS))]
+    return FCurveKeys(*fields, extrapolation=kept.extrapolation,
+                      default_value=kept.default_value)
