@@ -65,7 +65,7 @@ class Estimate:
     windows: int
 
     def describe(self) -> str:
-        return f"about {_bytes(self.memory)} and {_seconds(self.seconds)}"
+        return f"{_bytes(self.memory)} and {_seconds(self.seconds)}"
 
     def then(self, other: Estimate) -> Estimate:
         """This and then ``other``: the larger peak, the sum of the times."""
@@ -174,8 +174,11 @@ def solve_estimate(plan: KDPlan, queries: int, unknowns: int, max_iterations: in
     return total
 
 
-def refusal(task: str, estimate: Estimate, budget: Budget, settings: str) -> str:
-    """The message of a refused operation: what it would take, the budget, what to change."""
-    return (f"{task} with {settings} would take {estimate.describe()} ({estimate.windows}"
-            f" window simulations), beyond the budget of {budget.describe()}: shorten the"
-            " window (or use the automatic window) or lower the substep rate (0 = automatic)")
+def refusal(task: str, estimate: Estimate, budget: Budget, settings: str,
+            bound: str = "about") -> str:
+    """The message of a refused operation: what it would take, the budget, what to change
+    (``bound``: "about", or "up to" for a solve that may stop early)."""
+    return (f"{task} with {settings} would take {bound} {estimate.describe()}"
+            f" ({estimate.windows} window simulations); the budget is {budget.describe()}:"
+            " shorten the window (or use the automatic window) or lower the substep rate"
+            " (0 = automatic)")

@@ -68,25 +68,27 @@ def check_key_values(obj: bpy.types.Object, action: bpy.types.Action,
         if bone is None or not len(fcurve.keyframe_points):
             continue
         points = fcurve.keyframe_points
-        co = np.empty(2 * len(points), np.float32)
-        points.foreach_get("co", co)
-        left = np.empty_like(co)
-        right = np.empty_like(co)
-        points.foreach_get("handle_left", left)
-        points.foreach_get("handle_right", right)
-        co = co.reshape(-1, 2)
-        bad = (~np.isfinite(co).all(axis=1) | (np.abs(co[:, 1]) > MAX_KEY_VALUE)
-               | ~np.isfinite(left.reshape(-1, 2)).all(axis=1)
-               | ~np.isfinite(right.reshape(-1, 2)).all(axis=1))
+        arrays = []
+        for attr in ("co", "handle_left", "handle_right"):
+            buf = np.empty(2 * len(points), np.float32)
+            points.foreach_get(attr, buf)
+            arrays.append(buf.reshape(-1, 2).astype(np.float64))
+        data = np.stack(arrays, axis=1)  # [keys, key / left / right, frame / value]
+        finite = np.isfinite(data).all(axis=(1, 2))
+        bad = ~finite | (np.abs(np.nan_to_num(data[:, :, 1])) > MAX_KEY_VALUE).any(axis=1)
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
             prop = fcurve.data_path.rsplit(".", 1)[-1]
-            value = float(co[k, 1])
-            what = (f"is {value:g}, beyond +-{MAX_KEY_VALUE:g}" if np.isfinite(value)
-                    and np.isfinite(co[k, 0]) and abs(value) > MAX_KEY_VALUE
-                    else "has NaN or infinite values (frame, value or handles)")
+            frame, value = data[k, 0]
+            if not finite[k]:
+                what = "has NaN or infinite values (frame, value or handles)"
+            elif abs(value) > MAX_KEY_VALUE:
+                what = f"is {value:g}, beyond +-{MAX_KEY_VALUE:g}"
+            else:
+                handle = float(data[k, 1:, 1][np.argmax(np.abs(data[k, 1:, 1]))])
+                what = f"has a handle at {handle:g}, beyond +-{MAX_KEY_VALUE:g}"
             raise IKDError(f"Key {k + 1} of '{bone}' {prop}[{fcurve.array_index}] at frame"
-                           f" {co[k, 0]:g} {what}: fix or delete it")
+                           f" {frame:g} {what}: fix or delete it")
 
 
 def settings_text(plan: KDPlan, fps: float) -> str:
@@ -94,11 +96,12 @@ def settings_text(plan: KDPlan, fps: float) -> str:
     stepped = [c for c in plan.chains if c.steps]
     if not stepped:
         return "no window"
-    longest = max(stepped, key=lambda c: c.window)
-    fastest = max(1.0 / c.dt for c in stepped)
-    auto = "automatic " if plan.settings.auto_window else ""
-    return (f"{auto}windows of up to {longest.window * fps:.0f} frames at up to"
-            f" {fastest:.0f} substeps per second")
+    window = max(c.window for c in stepped) * fps
+    rate = max(1.0 / c.dt for c in stepped)
+    if plan.settings.auto_window:
+        return (f"automatic windows of up to {window:.0f} frames at up to {rate:.0f} substeps"
+                " per second")
+    return f"a window of {window:.0f} frames at {rate:.0f} substeps per second"
 
 
 def frame_batches(obj: bpy.types.Object, plan: KDPlan, frames: np.ndarray,
@@ -110,7 +113,7 @@ def frame_batches(obj: bpy.types.Object, plan: KDPlan, frames: np.ndarray,
     estimate = costs.frames_estimate(plan, count, fps, limit)
     size = costs.chunk_size(plan, count, fps, limit)
     if size == 0 or estimate.seconds > limit.seconds:
-        task = f"{count} frame(s) of '{obj.name}'"
+        task = f"Computing {count} frame{'s' if count != 1 else ''} of '{obj.name}'"
         raise IKDError(costs.refusal(task, estimate, limit, settings_text(plan, fps)))
     return [frames[i:i + size] for i in range(0, count, size)]
 
@@ -143,5 +146,6 @@ def check_solve(obj: bpy.types.Object, action: bpy.types.Action, items, cons,
                                     float(times.max() - times.min()))
     limit = current_budget()
     if not limit.allows(estimate):
-        task = f"Solving {len(cons)} constraint(s) of '{obj.name}' ({max_iterations} iterations)"
-        raise IKDError(costs.refusal(task, estimate, limit, settings_text(plan, fps)))
+        task = (f"Solving {len(cons)} constraint{'s' if len(cons) != 1 else ''} of"
+                f" '{obj.name}' (up to {max_iterations} iterations)")
+        raise IKDError(costs.refusal(task, estimate, limit, settings_text(plan, fps), "up to"))

@@ -189,12 +189,13 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     # Only the keys the solve can depend on are read and sampled: a long capture costs what
     # its constraint windows touch.
     bones = influencing_bones(obj, [item.bone for item in items])
+    limits.check_solve(obj, action, items, cons, _plan(obj, fps), obj.ikd.max_iterations, bones,
+                       fps)
     first, last = sample_span(cons, longest_window(obj, fps))
     span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
     trajectory = keys.animator_trajectory(obj, action, bones, span)
     sim = simulator(obj, trajectory)
     settings = solver_settings(obj)
-    limits.check_solve(obj, action, items, cons, sim.plan, settings.max_iterations, bones, fps)
     try:
         report = solve(sim, trajectory, cons, settings)
     except (ConstraintError, RigError) as exc:

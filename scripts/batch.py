@@ -1,12 +1,18 @@
-"""Headless batch: solve and bake every armature with IKD constraints in a .blend.
+"""Headless batch: solve every armature with IKD constraints and bake every armature with
+dynamic bones in a .blend.
 
     python scripts/batch.py shot.blend --solve --bake --output out.blend --report out.json
     blender -b shot.blend --python scripts/batch.py -- --solve --bake --output out.blend \
         --report out.json
 
 With the bpy module the extension is loaded from this checkout unless an installed copy is
-already enabled. Exit code 0 when every armature solved (CONVERGED or UNREACHABLE reported in
-the JSON), 1 when an armature was refused or failed, 2 for bad arguments.
+already enabled. The JSON report (``--report``) is written in every case below, with ``ok`` and
+an ``error`` or ``nothing_to_do`` message. Exit codes:
+
+- 0: every armature asked for was solved (CONVERGED or UNREACHABLE, see the JSON) and baked;
+- 1: an armature was refused or failed (its ``error`` in the JSON);
+- 2: bad arguments (neither --solve nor --bake, no file) or a file that cannot be read;
+- 3: nothing to do: no armature has enabled IKD constraints (--solve) or dynamic bones (--bake).
 """
 
 from __future__ import annotations
@@ -91,20 +97,50 @@ def armature_report(obj, outcome=None, baked=None, error: str = "") -> dict:
     return out
 
 
+def _solvable(obj) -> bool:
+    return any(c.enabled for c in obj.ikd.constraints)
+
+
+def _bakeable(obj) -> bool:
+    return any(pb.ikd.dynamic for pb in obj.pose.bones)
+
+
+def _armatures(do_solve: bool, do_bake: bool) -> list:
+    """The armatures with something asked of them: constraints to solve, bones to bake."""
+    import bpy
+
+    return [o for o in bpy.data.objects if o.type == "ARMATURE"
+            and ((do_solve and _solvable(o)) or (do_bake and _bakeable(o)))]
+
+
+def nothing_to_do(do_solve: bool, do_bake: bool) -> list[str]:
+    """What was asked but has nothing to work on in the open file."""
+    import bpy
+
+    armatures = [o for o in bpy.data.objects if o.type == "ARMATURE"]
+    notes = []
+    if do_solve and not any(_solvable(o) for o in armatures):
+        notes.append("--solve: no armature has an enabled IKD constraint")
+    if do_bake and not any(_bakeable(o) for o in armatures):
+        notes.append("--bake: no armature has a dynamic bone")
+    return notes
+
+
 def process(do_solve: bool, do_bake: bool) -> tuple[list[dict], bool]:
-    """Solve and/or bake every armature that has IKD constraints, in the open file."""
+    """Solve every armature with enabled IKD constraints and bake every armature with dynamic
+    bones, in the open file."""
     import bpy
 
     solving, baking = _solving()
     reports, ok = [], True
     context = bpy.context
-    for obj in [o for o in bpy.data.objects if o.type == "ARMATURE" and len(o.ikd.constraints)]:
+    for obj in _armatures(do_solve, do_bake):
         outcome = baked = None
         error = ""
         try:
-            if do_solve:
+            if do_solve and _solvable(obj):
                 outcome = solving.solve_armature(obj, context)
-            if do_bake:
+            if do_bake and _bakeable(obj):
                 baked = baking.bake_armature(obj, context.scene)
         except solving.IKDError as exc:
             error, ok = str(exc), False
@@ -121,35 +157,81 @@ def arguments(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--bake", action="store_true", help="bake the KD motion to <action>.KD")
     parser.add_argument("--output", type=Path, help="save the result here")
     parser.add_argument("--report", type=Path, help="write the JSON report here")
+    parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
+                        help="refuse settings whose solve or bake of one armature would take"
+                        " longer (default 60; 0: no limit); the memory budget stays 2 GB")
     return parser.parse_args(argv)
+
+
+def _write_report(path: Path | None, document: dict) -> None:
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(document, indent=2))
+
+
+def _refused(path: Path | None, blend, message: str, code: int = 2) -> int:
+    """An error before any armature was processed: stderr, and the JSON if asked for."""
+    print(f"error: {message}", file=sys.stderr)
+    _write_report(path, {"file": str(blend) if blend else None, "armatures": [], "ok": False,
+                         "error": message})
+    return code
+
+
+def _budget(seconds: float | None):
+    """The time budget asked for on the command line (a context manager)."""
+    import contextlib
+
+    import bpy
+
+    if seconds is None:
+        return contextlib.nullcontext()
+    name = bpy.types.IKD_OT_solve.__module__.rsplit(".", 1)[0]
+    limits = importlib.import_module(name + ".limits")
+    budget = importlib.import_module(name.rsplit(".", 1)[0] + ".ikd_addon.budget")
+    return limits.budget(budget.Budget(seconds=seconds if seconds > 0 else float("inf")))
 
 
 def main(argv: list[str] | None = None) -> int:
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    args = arguments(argv)
+    try:
+        args = arguments(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2), already printed
+        return int(exc.code or 0)
+    if not (args.solve or args.bake):
+        return _refused(args.report, args.blend, "nothing asked: give --solve, --bake or both")
     import bpy
 
     ensure_extension()
     if args.blend is not None:
         if not args.blend.exists():
-            print(f"error: {args.blend} does not exist", file=sys.stderr)
-            return 2
-        bpy.ops.wm.open_mainfile(filepath=str(args.blend))
+            return _refused(args.report, args.blend, f"{args.blend} does not exist")
+        try:
+            bpy.ops.wm.open_mainfile(filepath=str(args.blend))
+        except RuntimeError as exc:
+            reason = str(exc).strip().removeprefix("Error: ")
+            return _refused(args.report, args.blend, f"{args.blend} cannot be read: {reason}")
     elif not bpy.data.filepath:
-        print("error: give a .blend file", file=sys.stderr)
-        return 2
-    reports, ok = process(args.solve, args.bake)
+        return _refused(args.report, None, "give a .blend file")
+    notes = nothing_to_do(args.solve, args.bake)
+    with _budget(args.time_budget):
+        reports, ok = process(args.solve, args.bake)
     if args.output:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         bpy.ops.wm.save_as_mainfile(filepath=str(args.output.resolve()), copy=True)
-    document = {"file": bpy.data.filepath, "armatures": reports, "ok": ok}
-    if args.report:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        args.report.write_text(json.dumps(document, indent=2))
+    document = {"file": bpy.data.filepath, "armatures": reports, "ok": ok and bool(reports)}
+    if notes:
+        document["nothing_to_do"] = notes
+    _write_report(args.report, document)
     for rep in reports:
-        line = rep.get("solve", {}).get("summary") or rep["error"] or "baked"
-        print(f"{rep['armature']}: {line}")
+        parts = [rep["solve"]["summary"]] if "solve" in rep else []
+        if "baked_action" in rep:
+            parts.append(f"baked '{rep['baked_action']}'")
+        print(f"{rep['armature']}: {rep['error'] or '; '.join(parts)}")
+    for note in notes:
+        print(f"nothing to do: {note}", file=sys.stderr)
+    if not reports:
+        return 3
     return 0 if ok else 1
 
 
