@@ -68,3 +68,85 @@ def test_batch_reports_refused_armatures(ikd, tmp_path):
     report = json.loads(out_json.read_text())
     assert report["ok"] is False
     assert "NoSuchBone" in report["armatures"][0]["error"]
+
+
+def run_batch(*args: str, report: Path | None = None) -> tuple[int, dict | None, str]:
+    """The batch command in a fresh process: exit code, JSON report (if written), stderr."""
+    command = [sys.executable, str(ROOT / "scripts" / "batch.py"), *args]
+    if report is not None:
+        command += ["--report", str(report)]
+    run = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
+    document = json.loads(report.read_text()) if report is not None and report.exists() else None
+    return run.returncode, document, run.stderr
+
+
+def test_batch_bakes_every_armature_with_dynamic_bones(ikd, tmp_path):
+    """A rig with dynamic bones and no constraint is baked and reported; one with constraints
+    is solved too."""
+    obj = punch_scene()
+    item = obj.ikd.constraints.add()
+    item.bone, item.frame, item.width = "Hand", 12.0, 8.0
+    loose = punch_scene(reset=False)
+    loose.name = "LooseRig"
+    shot = tmp_path / "two.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(shot))
+    code, report, _ = run_batch(str(shot), "--solve", "--bake", report=tmp_path / "r.json")
+    assert code == 0
+    by_name = {a["armature"]: a for a in report["armatures"]}
+    assert set(by_name) == {"PunchRig", "LooseRig"}
+    assert by_name["LooseRig"]["baked_action"] == loose.animation_data.action.name + ".KD"
+    assert "solve" not in by_name["LooseRig"]
+    assert by_name["PunchRig"]["solve"]["status"] == "CONVERGED"
+    assert by_name["PunchRig"]["baked_action"] == "PunchRigAction.KD"
+    assert report["ok"] is True and "nothing_to_do" not in report
+
+
+def test_batch_without_a_task_is_a_usage_error(ikd, tmp_path):
+    punch_scene()
+    shot = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(shot))
+    code, report, stderr = run_batch(str(shot), report=tmp_path / "r.json")
+    assert code == 2
+    assert "nothing asked" in stderr and "nothing asked" in report["error"]
+    assert report["ok"] is False
+
+
+@pytest.mark.parametrize("content", [b"not a blend file at all" * 50, b"BLENDER-v500\x00\x01"])
+def test_batch_on_an_unreadable_file_reports_the_error(ikd, tmp_path, content):
+    shot = tmp_path / "broken.blend"
+    shot.write_bytes(content)
+    code, report, stderr = run_batch(str(shot), "--solve", "--bake",
+                                     report=tmp_path / "r.json")
+    assert code == 2
+    assert "cannot be read" in report["error"] and report["ok"] is False
+    assert report["armatures"] == []
+    assert "Traceback" not in stderr
+    code, report, _ = run_batch(str(tmp_path / "missing.blend"), "--bake",
+                                report=tmp_path / "m.json")
+    assert code == 2 and "does not exist" in report["error"]
+
+
+def test_batch_with_nothing_to_do_says_so(ikd, tmp_path):
+    obj = punch_scene()
+    for pb in obj.pose.bones:
+        pb.ikd.dynamic = False
+    shot = tmp_path / "static.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(shot))
+    code, report, stderr = run_batch(str(shot), "--solve", "--bake",
+                                     report=tmp_path / "r.json")
+    assert code == 3
+    assert report["armatures"] == [] and report["ok"] is False
+    assert report["nothing_to_do"] == ["--solve: no armature has an enabled IKD constraint",
+                                       "--bake: no armature has a dynamic bone"]
+    assert "nothing to do: --solve" in stderr and "nothing to do: --bake" in stderr
+
+
+def test_batch_time_budget(ikd, tmp_path):
+    punch_scene()
+    shot = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(shot))
+    code, report, _ = run_batch(str(shot), "--bake", "--time-budget", "0.001",
+                                report=tmp_path / "r.json")
+    assert code == 1
+    (armature,) = report["armatures"]
+    assert "the budget is" in armature["error"] and "baked_action" not in armature
