@@ -44,16 +44,36 @@ GIB = float(2**30)
 
 @dataclass(frozen=True)
 class Budget:
-    """The most one operation may take: peak memory (bytes) and time (seconds)."""
+    """The most one operation may take: peak memory (bytes) and time (seconds).
+
+    Frames of a long shot may take longer in all, as long as each frame costs no more than
+    ``seconds / reference_frames`` (a 10-second shot at 24 fps within the time budget): a big
+    rig over a long shot is work, a window of 10,000 frames is a slip.
+    """
 
     memory: float = 2.0 * GIB
     seconds: float = 60.0
+    reference_frames: int = 250
+
+    @property
+    def seconds_per_frame(self) -> float:
+        return self.seconds / self.reference_frames
 
     def allows(self, estimate: Estimate) -> bool:
         return estimate.memory <= self.memory and estimate.seconds <= self.seconds
 
+    def allows_frames(self, estimate: Estimate, frames: int) -> bool:
+        """For ``frames`` frames: within the memory, and within the time or the time a frame."""
+        return estimate.memory <= self.memory and (
+            estimate.seconds <= self.seconds
+            or estimate.seconds <= self.seconds_per_frame * frames)
+
     def describe(self) -> str:
         return f"{_bytes(self.memory)} and {_seconds(self.seconds)}"
+
+    def describe_frames(self) -> str:
+        return (f"{_bytes(self.memory)} and {_seconds(self.seconds)}, or"
+                f" {_seconds(self.seconds_per_frame)} a frame")
 
 
 @dataclass(frozen=True)
@@ -175,10 +195,17 @@ def solve_estimate(plan: KDPlan, queries: int, unknowns: int, max_iterations: in
 
 
 def refusal(task: str, estimate: Estimate, budget: Budget, settings: str,
-            bound: str = "about") -> str:
+            bound: str = "about", frames: int = 0) -> str:
     """The message of a refused operation: what it would take, the budget, what to change
-    (``bound``: "about", or "up to" for a solve that may stop early)."""
-    return (f"{task} with {settings} would take {bound} {estimate.describe()}"
-            f" ({estimate.windows} window simulations); the budget is {budget.describe()}:"
+    (``bound``: "about", or "up to" for a solve that may stop early; ``frames``: a task over
+    that many frames, which the budget allows by the frame too)."""
+    if frames:
+        cost = (f"{estimate.describe()}, {_seconds(estimate.seconds / frames)} a frame"
+                f" ({estimate.windows} window simulations)")
+        limit = budget.describe_frames()
+    else:
+        cost = f"{estimate.describe()} ({estimate.windows} window simulations)"
+        limit = budget.describe()
+    return (f"{task} with {settings} would take {bound} {cost}; the budget is {limit}:"
             " shorten the window (or use the automatic window) or lower the substep rate"
             " (0 = automatic)")

@@ -112,9 +112,10 @@ def frame_batches(obj: bpy.types.Object, plan: KDPlan, frames: np.ndarray,
     count = len(frames)
     estimate = costs.frames_estimate(plan, count, fps, limit)
     size = costs.chunk_size(plan, count, fps, limit)
-    if size == 0 or estimate.seconds > limit.seconds:
+    if size == 0 or not limit.allows_frames(estimate, count):
         task = f"Computing {count} frame{'s' if count != 1 else ''} of '{obj.name}'"
-        raise IKDError(costs.refusal(task, estimate, limit, settings_text(plan, fps)))
+        raise IKDError(costs.refusal(task, estimate, limit, settings_text(plan, fps),
+                                     frames=count))
     return [frames[i:i + size] for i in range(0, count, size)]
 
 

@@ -75,7 +75,9 @@ def test_a_ten_thousand_frame_window_is_beyond_the_budget_for_a_bake_and_a_solve
     plan = punch_plan(10_000)
     limit = Budget()
     bake = budget.frames_estimate(plan, 37, FPS, limit)
-    assert bake.seconds > limit.seconds
+    assert not limit.allows_frames(bake, 37)
+    one = budget.frames_estimate(plan, 1, FPS, limit)  # the preview's frame, a render
+    assert not limit.allows_frames(one, 1)
     solve = budget.solve_estimate(plan, 1, 9, 10)
     assert not limit.allows(solve)
     assert solve.seconds > bake.seconds and solve.windows == 10 + 10 * 11 + 4
@@ -83,7 +85,24 @@ def test_a_ten_thousand_frame_window_is_beyond_the_budget_for_a_bake_and_a_solve
 
 def test_a_megahertz_substep_rate_is_beyond_the_budget():
     plan = punch_plan(8, substep_hz=1e6)
-    assert budget.frames_estimate(plan, 37, FPS, Budget()).seconds > Budget().seconds
+    assert not Budget().allows_frames(budget.frames_estimate(plan, 37, FPS, Budget()), 37)
+
+
+def test_a_big_rig_over_a_long_shot_is_allowed_by_the_frame():
+    """1,000 dynamic bones x 1,000 frames at a window of 8 takes over a minute, but each frame
+    costs what the budget allows a frame: that is work, not a slip."""
+    rig, _ = chain_rig(100, 10)
+    plan = KDSimulator(rig, KDSettings(8 / FPS, frame_rate=FPS)).plan
+    limit = Budget()
+    estimate = budget.frames_estimate(plan, 1000, FPS, limit)
+    assert estimate.seconds > limit.seconds and limit.allows_frames(estimate, 1000)
+    assert estimate.memory <= limit.memory  # in batches
+
+
+def test_one_frame_of_a_long_window_is_allowed_within_the_time_budget():
+    plan = punch_plan(500)
+    one = budget.frames_estimate(plan, 1, FPS, Budget())
+    assert one.seconds < Budget().seconds and Budget().allows_frames(one, 1)
 
 
 def test_everyday_settings_are_well_within_the_budget():
@@ -125,10 +144,10 @@ def test_batched_evaluation_is_bitwise_the_evaluation_in_one_batch():
 def test_refusal_gives_the_figures_and_what_to_change():
     message = budget.refusal("Computing 37 frames of 'Rig'",
                              budget.Estimate(3.5 * budget.GIB, 64.0, 37), Budget(),
-                             "a window of 10000 frames at 96 substeps per second")
-    for part in ("37 frames", "3.5 GB", "64 s", "2.0 GB", "60 s", "10000 frames",
-                 "shorten the window", "substep rate"):
-        assert part in message
+                             "a window of 10000 frames at 96 substeps per second", frames=37)
+    for part in ("37 frames", "3.5 GB", "64 s", "2 s a frame", "2.0 GB", "60 s",
+                 "240 ms a frame", "10000 frames", "shorten the window", "substep rate"):
+        assert part in message, part
 
 
 def test_sample_keys_are_linear_keys_on_the_frames():
