@@ -17,7 +17,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench import engine_bench  # noqa: E402
+from bench import engine_bench, limits_bench  # noqa: E402
 from ikd_addon.constraints import Constraint  # noqa: E402
 from ikd_addon.demo_rigs import (  # noqa: E402
     HARD_PUNCH_WINDOW,
@@ -173,6 +173,7 @@ def main() -> None:
     solve_times()
     hard_punches()
     engine_bench.main(hair=not args.no_hair)
+    limits_bench.estimate_table()
     if not args.core_only:
         try:
             import bpy  # noqa: F401
@@ -182,6 +183,7 @@ def main() -> None:
         from bench import blender_bench
 
         blender_bench.main()
+        limits_bench.refusal_table()
 
 
 if __name__ == "__main__":
