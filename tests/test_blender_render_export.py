@@ -176,8 +176,10 @@ def test_the_bake_exports_to_gltf_and_back_with_the_same_poses(ikd, tmp_path):
         bpy.ops.object.select_all(action="DESELECT")
         obj.select_set(True)
         path = tmp_path / "kd.glb"
+        # What the scene plays (the bake); "ACTIVE_ACTIONS" does the same from Blender 4.4 on
+        # but exports the source action on 4.2 (docs/blender_api.md).
         bpy.ops.export_scene.gltf(filepath=str(path), use_selection=True,
-                                  export_animation_mode="ACTIVE_ACTIONS")
+                                  export_animation_mode="SCENE")
         bpy.ops.wm.read_factory_settings(use_empty=True)
         addon_utils.enable("io_scene_gltf2", default_set=True)
         bpy.ops.import_scene.gltf(filepath=str(path))
