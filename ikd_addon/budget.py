@@ -13,7 +13,7 @@ The model follows what ``simulation.evaluate_plan`` allocates and runs:
 - time: each RK4 stage costs a fixed overhead per integration block and per dynamic level
   (numpy calls) plus a cost per bone-window, and sampling the keys a cost per bone-sample.
 
-The constants were fitted on the development machine (2 cores; docs/physics.md, "Budget");
+The constants were fitted on the development machine (2 cores; docs/limits.md, "The budget");
 ``make bench`` prints the estimate beside the measured figures. An estimate is good to a
 factor of about two, which is what a refusal needs.
 """
