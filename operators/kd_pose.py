@@ -10,6 +10,7 @@ import numpy as np
 
 from ..ikd_addon import rotation_modes
 from ..ikd_addon.simulation import KDSimulator
+from . import limits
 from .checks import animated_action
 from .played import (
     check_dynamic_bones,
@@ -55,12 +56,12 @@ def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
     frames = np.asarray(frames, float)
     trajectory = trajectory or kd_trajectory(obj, frames)
     sim = sim or simulator(obj, trajectory)
-    pose = sim.evaluate(trajectory, frames / trajectory.fps)
+    local = limits.local_rotations(obj, sim, trajectory, frames)
     dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
     modes = [trajectory.bones[b].mode for b in dynamic]
     references = trajectory.rotation_values(dynamic, frames)
     values = rotation_modes.quaternions_to_bone_channels(
-        modes, pose.local_rotation[:, dynamic], references)
+        modes, local[:, dynamic], references)
     bones = [trajectory.bones[b].name for b in dynamic]
     keyed = [np.array([c.keyed for c in trajectory.bones[b].rotation]) for b in dynamic]
     return KDFrames(frames, bones, modes, values, keyed)

@@ -28,7 +28,8 @@ from ..ikd_addon.solver import (
     sample_span,
     solve,
 )
-from . import keys, preview
+from . import keys, limits, preview
+from .bake_record import unbake
 from .checks import animated_action, require_editable
 from .played import (
     PlayReport,
@@ -222,6 +223,8 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     # its constraint windows touch.
     bones = influencing_bones(obj, [item.bone for item in items])
     check_followers(obj, bones)
+    limits.check_solve(obj, action, items, cons, _plan(obj, fps), obj.ikd.max_iterations, bones,
+                       fps)
     first, last = sample_span(cons, longest_window(obj, fps))
     span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
     playing = played(obj, keys.animator_trajectory(obj, action, bones, span, book), *span,
@@ -392,7 +395,7 @@ def _fill(items: list, report: SolveReport, errors: np.ndarray,
 
 def clear_armature(obj: bpy.types.Object) -> int:
     action = require_editable(animated_action(obj))
-    count = keys.clear(action, obj)
+    count = unbake(obj, action) + keys.clear(action, obj)
     for item in obj.ikd.constraints:
         item.status = st.NONE
         item.error = 0.0
