@@ -1,15 +1,22 @@
-"""The main job (``make demo``): a punch scene built in Blender, solved, baked, saved.
+"""The main job (``make demo``): the paper's examples built in Blender, solved, baked, saved.
 
-Writes into ``--output`` (default ``out/``): ``punch.blend`` (solved action, baked ``.KD``
-action, target Empty), ``report.json`` (every constraint's result, as the batch command writes
-it), ``punch_trajectory.png`` and ``punch_convergence.png``; prints the convergence table.
+Each scene of ``scripts/showcase`` is built procedurally, its uncorrected KD motion baked
+(``<action>.KD_unsolved``), solved and baked again (``<action>.KD``), and saved as
+``<scene>.blend`` with the extension's settings in place. Writes into ``--output`` (default
+``out/``): the blends, ``report.json`` (every constraint's result, as the batch command writes
+it), and the pictures: ``convergence.png`` (the paper's performance figure), and per scene
+``<scene>_path.png`` (end effector over time) and ``<scene>_still.png`` (Workbench still of the
+contact frame). Prints one summary table. ``--images DIR`` also copies the README's pictures
+there (``docs/images``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -17,128 +24,108 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-CONTACT = 12
-TARGET_OFFSET = (0.02, -0.01, -0.03)
+README_IMAGES = ("convergence.png", "punch_widths_path.png", "punch_widths_still.png",
+                 "hat_still.png", "control_panel_still.png", "ymca_c_still.png",
+                 "grasp_still.png", "robot_punch_still.png")
 
 
-def hand_path(obj, frames: range) -> np.ndarray:
+def shot_pictures(output: Path, result) -> list[Path]:
+    """The path plot and the still of one solved shot."""
     import bpy
 
-    from scripts.scenes import world_tail
+    from scripts import pictures
 
-    out = []
-    for frame in frames:
-        bpy.context.scene.frame_set(frame)
-        out.append(world_tail(obj, "Hand"))
-    return np.array(out)
+    shot = result.shot
+    scene = bpy.context.scene
+    arm_name, bone = shot.effector
+    obj = bpy.data.objects[arm_name]
+    frames = np.arange(scene.frame_start, scene.frame_end + 1)
+    actions = {"kinematic": obj.animation_data.action.name,
+               "KD before": result.unsolved[arm_name], "KD after": result.baked[arm_name]}
+    paths = pictures.effector_paths(obj, bone, frames, actions)
+    target = effector_target(obj, bone, shot.contact, paths["kinematic"][shot.contact -
+                                                                         scene.frame_start])
+    written = [pictures.path_plot(output / f"{shot.name}_path.png", frames, paths, target,
+                                  shot.contact, f"{shot.name}: {bone}")]
+    armatures = [(o, {"kinematic": o.animation_data.action.name,
+                      "KD before": result.unsolved[o.name], "KD after": result.baked[o.name]})
+                 for o in shot.armatures]
+    written.append(pictures.still(output / f"{shot.name}_still.png", armatures, shot.contact,
+                                  shot.view, shot.props))
+    return written
 
 
-def pictures(output: Path, frames: range, paths: dict[str, np.ndarray], target: np.ndarray,
-             history: list[float]) -> list[Path]:
-    import matplotlib
+def effector_target(obj, bone: str, frame: int, keyed: np.ndarray) -> np.ndarray:
+    """The LOCATION target of the effector at ``frame`` if it has one, else its keyed
+    position (what POSE and default LOCATION constraints aim for)."""
+    import bpy
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (side, dist) = plt.subplots(1, 2, figsize=(11, 4.5))
-    for label, path in paths.items():
-        side.plot(path[:, 1], path[:, 2], marker=".", label=label)
-        dist.plot(list(frames), np.linalg.norm(path - target, axis=1) * 100, label=label)
-    side.plot(target[1], target[2], "k*", markersize=14, label="target")
-    side.set_xlabel("y (m, forward)")
-    side.set_ylabel("z (m, up)")
-    side.set_title("Hand tail, side view")
-    side.axis("equal")
-    side.legend()
-    dist.axvline(CONTACT, color="k", linestyle=":")
-    dist.set_xlabel("frame")
-    dist.set_ylabel("distance to target (cm)")
-    dist.set_title("Distance to the target (contact at frame 12)")
-    dist.legend()
-    fig.tight_layout()
-    trajectory_png = output / "punch_trajectory.png"
-    fig.savefig(trajectory_png, dpi=110)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.semilogy(range(len(history)), np.array(history) * 100, marker="o")
-    ax.axhline(1e-3, color="k", linestyle=":", label="1e-3 cm")
-    ax.set_xlabel("iteration")
-    ax.set_ylabel("error (cm)")
-    ax.set_title("IKD solve (width 8 frames)")
-    ax.legend()
-    fig.tight_layout()
-    convergence_png = output / "punch_convergence.png"
-    fig.savefig(convergence_png, dpi=110)
-    plt.close(fig)
-    return [trajectory_png, convergence_png]
+    for item in obj.ikd.constraints:
+        if item.bone == bone and item.kind == "LOCATION" and abs(item.frame - frame) < 0.5:
+            if item.target is not None:
+                bpy.context.scene.frame_set(frame)
+                return np.array(item.target.matrix_world.translation)
+            if item.use_target_location:
+                return np.array(item.target_location)
+    return keyed
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--output", type=Path, default=ROOT / "out")
+    parser.add_argument("--scenes", nargs="*", help="only these scenes (default: all)")
+    parser.add_argument("--images", type=Path, help="copy the README's pictures here")
     args = parser.parse_args()
     output = args.output.resolve()
     output.mkdir(parents=True, exist_ok=True)
 
-    from bench.run import convergence_table
-
-    convergence_table(dampings=(1.0,))
-
     import bpy
 
+    from scripts import pictures
     from scripts.batch import armature_report, ensure_extension
-    from scripts.scenes import add_empty, assign_action, punch_scene, world_tail
+    from scripts.showcase import SCENES
+    from scripts.showcase.common import TABLE_HEADER, solve_shot, table_row
 
     ensure_extension()
-    obj = punch_scene()
-    scene = bpy.context.scene
-    frames = range(scene.frame_start, scene.frame_end + 1)
-    keyed_path = hand_path(obj, frames)
-    scene.frame_set(CONTACT)
-    target = add_empty("PunchTarget", world_tail(obj, "Hand") + np.array(TARGET_OFFSET))
-    target.empty_display_type = "SPHERE"
-    target.empty_display_size = 0.02
-    item = obj.ikd.constraints.add()
-    item.name = "Hand hits the target"
-    item.bone, item.kind, item.frame, item.width, item.chain_length = (
-        "Hand", "LOCATION", float(CONTACT), 8.0, 2)
-    item.target = target
-    bpy.context.view_layer.objects.active = obj
-
-    from scripts.batch import _solving
-
-    solving, baking = _solving()
-    source = obj.animation_data.action
-    unsolved = baking.bake_armature(obj, scene, name=source.name + ".KD_unsolved")
-    outcome = solving.solve_armature(obj, bpy.context)
-    print(outcome.summary())
-    baked = baking.bake_armature(obj, scene)
-
-    paths = {"keyed": keyed_path}
-    for label, action in (("KD without IKD", unsolved), ("KD with IKD (baked)", baked)):
-        assign_action(obj, action)
-        paths[label] = hand_path(obj, frames)
-    assign_action(obj, source)
-    target_pos = np.array(target.matrix_world.translation)
-    baked_miss = float(np.linalg.norm(paths["KD with IKD (baked)"][CONTACT] - target_pos))
-    unsolved_miss = float(np.linalg.norm(paths["KD without IKD"][CONTACT] - target_pos))
-    print(f"hand at contact, read back through Blender: {unsolved_miss * 100:.2f} cm from the "
-          f"target without IKD, {baked_miss * 1e3:.4f} mm with IKD (baked action)")
-
-    blend = output / "punch.blend"
-    bpy.ops.wm.save_as_mainfile(filepath=str(blend))
-    report = {
-        "file": str(blend),
-        "armatures": [armature_report(obj, outcome, baked)],
-        "check": {"frame": CONTACT, "target": target_pos.tolist(),
-                  "baked_miss_m": baked_miss, "unsolved_miss_m": unsolved_miss},
-    }
-    (output / "report.json").write_text(json.dumps(report, indent=2))
-    images = pictures(output, frames, paths, target_pos, outcome.report.error_history)
-    for path in (blend, output / "report.json", *images):
+    names = args.scenes or list(SCENES)
+    unknown = sorted(set(names) - set(SCENES))
+    if unknown:
+        raise SystemExit(f"unknown scene(s) {unknown}; the scenes are {list(SCENES)}")
+    written = [pictures.convergence_figure(output / "convergence.png")]
+    rows, reports, failed = [], [], []
+    for name in names:
+        started = time.perf_counter()
+        shot = SCENES[name]()
+        result = solve_shot(shot)
+        blend = output / f"{name}.blend"
+        bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+        written.append(blend)
+        reports.append({"scene": name, "file": str(blend),
+                        "armatures": [armature_report(o, result.outcomes[o.name],
+                                                      bpy.data.actions[result.baked[o.name]])
+                                      for o in shot.armatures]})
+        written += shot_pictures(output, result)
+        rows.append(table_row(result))
+        print(f"{name}: built, solved, baked, saved and pictured in "
+              f"{time.perf_counter() - started:.1f} s", flush=True)
+        if not result.converged:
+            failed.append(name)
+    report = output / "report.json"
+    report.write_text(json.dumps({"scenes": reports}, indent=2))
+    written.append(report)
+    if args.images:
+        args.images.mkdir(parents=True, exist_ok=True)
+        for image in README_IMAGES:
+            if (output / image).exists():
+                shutil.copyfile(output / image, args.images / image)
+    for path in written:
         print(f"wrote {path}")
-    if outcome.status != "CONVERGED" or baked_miss > 1e-4:
-        raise SystemExit("the demo solve did not meet its target")
+    print("\n## Showcase scenes (errors as Blender plays the solved keys)")
+    print(TABLE_HEADER)
+    print("\n".join(rows))
+    if failed:
+        raise SystemExit(f"scene(s) not converged: {', '.join(failed)}")
 
 
 if __name__ == "__main__":

@@ -53,7 +53,7 @@ def build(small: bool = False) -> Shot:
                        target)
     centre = np.mean(buttons, axis=0)
     props.append(add_box("Panel", centre + np.array([0.0, 0.065, 0.0]), (0.2, 0.01, 0.14)))
-    add_sticks(obj, radius=0.03)
+    add_sticks(obj, radius=0.02)
     bpy.context.view_layer.objects.active = obj
     return Shot("control_panel", "One finger, three buttons, six frames apart", [obj],
-                ("PanelArm", "Finger"), PRESSES[1], view=(0.3, -1.0, 0.25), props=props)
+                ("PanelArm", "Finger"), PRESSES[1], view=(1.0, -0.35, 0.3), props=props)

@@ -41,7 +41,7 @@ def build(small: bool = False) -> Shot:
     add_box("Table", grip + np.array([0.0, 0.05, -0.085]), (0.3, 0.3, 0.01))
     add_constraint(obj, "Hand at the cup", "Hand", "LOCATION", GRASP, 10.0, 2, target)
     add_constraint(obj, "Hand at rest", "Hand", "VELOCITY", GRASP, 10.0, 2)
-    add_sticks(obj, radius=0.03)
+    add_sticks(obj, radius=0.02)
     bpy.context.view_layer.objects.active = obj
     return Shot("grasp", "A hand reaches a cup and arrives at rest", [obj],
                 ("GraspArm", "Hand"), GRASP, view=(1.0, 0.0, 0.2), props=[cup])

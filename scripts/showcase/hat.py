@@ -45,8 +45,8 @@ def build(small: bool = False) -> Shot:
     # No target: the keyed (rigid hat) position of the tip at the frame.
     add_constraint(obj, "Hat tip where a rigid hat would be", HAT_BONES[-1], "LOCATION",
                    CONTACT, 16.0, 2)
-    add_sticks(obj, ["Neck", "Head"], radius=0.06)
-    add_sticks(obj, HAT_BONES, radius=0.05)
+    add_sticks(obj, ["Neck", "Head"], radius=0.04)
+    add_sticks(obj, HAT_BONES, radius=0.03)
     bpy.context.view_layer.objects.active = obj
     return Shot("hat", "Passive hat on a nodding head", [obj], ("HatRig", HAT_BONES[-1]),
                 CONTACT, view=(1.0, -0.4, 0.1))

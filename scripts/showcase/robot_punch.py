@@ -40,4 +40,4 @@ def build(small: bool = False) -> Shot:
     add_constraint(obj, "Fist hits the keyed contact", FIST, "LOCATION", CONTACT, 8.0, 3)
     bpy.context.view_layer.objects.active = obj
     return Shot("robot_punch", "RobotExpressive Punch, relaxed right arm", [obj],
-                (obj.name, FIST), CONTACT, view=(1.0, 0.6, 0.15))
+                (obj.name, FIST), CONTACT, view=(0.7, -1.0, 0.2))
