@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from . import ops, preview, properties
+from . import markers, ops, preview, properties, timeline_ops
 
-_modules = (properties, ops, preview)
+_modules = (properties, ops, timeline_ops, preview, markers)
 
 
 def register() -> None:

@@ -14,6 +14,9 @@ from ..ikd_addon.errors import IKDError
 from . import preview
 from .baking import bake_armature
 from .checks import active_armature, armature_or_none
+from .history import clear_histories, store_histories
+from .markers import sync_markers
+from .progress import progress
 from .solving import clear_armature, solve_armature
 
 log = logging.getLogger(__name__)
@@ -46,7 +49,11 @@ class IKD_OT_solve(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        outcome = solve_armature(active_armature(context), context)
+        obj = active_armature(context)
+        sync_markers(obj, context.scene)
+        with progress(context):
+            outcome = solve_armature(obj, context)
+        store_histories(obj, outcome)
         preview.invalidate()
         level = "INFO" if outcome.status == "CONVERGED" else "WARNING"
         self.report({level}, outcome.summary())
@@ -61,7 +68,9 @@ class IKD_OT_clear(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        count = clear_armature(active_armature(context))
+        obj = active_armature(context)
+        count = clear_armature(obj)
+        clear_histories(obj)
         preview.invalidate()
         self.report({"INFO"}, f"IKD corrections removed from {count} channel(s)")
         return {"FINISHED"}
@@ -81,7 +90,8 @@ class IKD_OT_bake(_IKDOperator, bpy.types.Operator):
 
     def run(self, context: bpy.types.Context) -> set[str]:
         obj = active_armature(context)
-        baked = bake_armature(obj, context.scene, self.action_name, self.assign)
+        with progress(context):
+            baked = bake_armature(obj, context.scene, self.action_name, self.assign)
         scene = context.scene
         self.report({"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-"
                               f"{scene.frame_end})")

@@ -45,6 +45,12 @@ def _preview_toggled(self, context) -> None:
     preview.on_toggle(self.id_data)
 
 
+def _marker_changed(self, context) -> None:
+    from .markers import follow_marker
+
+    follow_marker(self, context.scene if context else bpy.context.scene)
+
+
 class IKD_PG_bone(bpy.types.PropertyGroup):
     """Per pose bone dynamics."""
 
@@ -110,6 +116,10 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
     )
     target_location: FloatVectorProperty(name="Target Location", size=3, subtype="TRANSLATION")
     target_velocity: FloatVectorProperty(name="Target Velocity", size=3, subtype="VELOCITY")
+    marker: StringProperty(
+        name="Marker", description="A timeline marker whose frame this constraint follows"
+        " (drag the marker to move the constraint in time; empty: the frame above)",
+        default="", update=_marker_changed)
     status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE")
     error: FloatProperty(name="Error", description="Distance to the target after the last"
                          " solve (m, rad or m/s)", default=0.0)
@@ -117,6 +127,9 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
     message: StringProperty(
         name="Message", description="What the last solve says about an unmet target, and what"
         " to try", default="")
+    error_history: StringProperty(
+        name="Error History", description="The last solve's error per iteration (JSON list,"
+        " in the constraint's units)", default="[]")
 
 
 class IKD_PG_settings(bpy.types.PropertyGroup):
@@ -168,6 +181,11 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
         " there (nothing is written into the action)",
         default=False, update=_preview_toggled,
     )
+    show_overlay: BoolProperty(
+        name="Show Paths",
+        description="Draw each constrained bone's path in the viewport: keyed (grey), dynamic"
+        " before the solve (orange) and after it (blue), the targets and each bell's span",
+        default=False)
     constraints: CollectionProperty(type=IKD_PG_constraint)
     active_constraint_index: IntProperty(name="Active Constraint", default=0)
 

@@ -1,8 +1,17 @@
-"""Sidebar panel and constraint list of IKD."""
+"""Sidebar panel and constraint list, viewport overlay and timeline drawing of IKD."""
 
 from __future__ import annotations
 
-from . import panels
+from . import overlay, panels, timeline
 
-register = panels.register
-unregister = panels.unregister
+_modules = (panels, overlay, timeline)
+
+
+def register() -> None:
+    for module in _modules:
+        module.register()
+
+
+def unregister() -> None:
+    for module in reversed(_modules):
+        module.unregister()

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
 import bpy
 
 from ..operators.checks import armature_or_none as _armature
+from ..operators.history import history
 from ..operators.scene_data import IKDError
 from ..operators.solving import chain_windows
 
@@ -19,6 +22,19 @@ def _wrapped(text: str, width: int) -> list[str]:
         else:
             line = f"{line} {word}" if line else word
     return [*lines, line] if line else lines
+
+
+_BARS = "▁▂▃▄▅▆▇█"
+
+
+def history_text(errors: list[float], scale: float, unit: str) -> str:
+    """Error per iteration in one line: a bar per iteration on a log scale, first and last
+    value ("█▅▂▁ 71 → 0.0003 mm")."""
+    logs = [math.log10(max(e, 1e-15)) for e in errors]
+    low, high = min(logs), max(logs)
+    spread = max(high - low, 1e-9)
+    bars = "".join(_BARS[round((v - low) / spread * (len(_BARS) - 1))] for v in logs)
+    return f"{bars} {errors[0] * scale:.3g} → {errors[-1] * scale:.3g} {unit}"
 
 
 class IKD_UL_constraints(bpy.types.UIList):
@@ -51,7 +67,9 @@ class IKD_PT_main(_IKDPanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         settings = _armature(context).ikd
         layout = self.layout
-        layout.prop(settings, "live_preview", toggle=True, icon="PLAY")
+        row = layout.row(align=True)
+        row.prop(settings, "live_preview", toggle=True, icon="PLAY")
+        row.prop(settings, "show_overlay", toggle=True, icon="CURVE_PATH")
         row = layout.row(align=True)
         row.operator("ikd.solve", icon="CON_KINEMATIC")
         row.operator("ikd.clear", icon="X")
@@ -141,7 +159,13 @@ class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
         col = layout.column()
         col.prop_search(item, "bone", _armature(context).pose, "bones")
         col.prop(item, "kind")
-        col.prop(item, "frame")
+        row = col.row(align=True)
+        row.active = not item.marker
+        row.prop(item, "frame")
+        row.operator("ikd.constraint_jump", icon="TIME", text="").index = index
+        row = col.row(align=True)
+        row.prop_search(item, "marker", context.scene, "timeline_markers", icon="MARKER")
+        row.operator("ikd.constraint_marker", icon="MARKER_HLT", text="")
         if item.kind == "LOCATION":
             col.prop(item, "target")
             if item.target is None:
@@ -159,6 +183,9 @@ class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
         if item.status != "NONE":
             unit = {"LOCATION": "mm", "POSE": "mrad", "VELOCITY": "mm/s"}[item.kind]
             box.label(text=f"Error {item.error * 1e3:.4f} {unit}, {item.iterations} iterations")
+            errors = history(item)
+            if errors:
+                box.label(text=history_text(errors, 1e3, unit), icon="GRAPH")
         if item.message:
             col = box.column(align=True)
             for line in _wrapped(item.message, 40):

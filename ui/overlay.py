@@ -1,0 +1,165 @@
+"""The viewport overlay of the active armature: each constrained bone's keyed path (grey), its
+KD path before the solve (orange) and after it (blue), the part under each bell (thick),
+the targets and the solved tail at each constraint frame.
+
+The geometry is computed once (``operators.overlay_data``) and kept as GPU batches until keys,
+settings or constraints change; a redraw only binds a shader and draws a few batches. No
+handler is added in background mode (there is no viewport to draw into)."""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import bpy
+import gpu
+from bpy.app.handlers import persistent
+from gpu_extras.batch import batch_for_shader
+
+from ..ikd_addon.overlay_geometry import OverlayGeometry
+from ..operators.checks import armature_or_none
+
+log = logging.getLogger(__name__)
+
+COLOURS = {"kinematic": (0.55, 0.55, 0.55, 0.9), "before": (0.95, 0.5, 0.1, 0.9),
+           "after": (0.2, 0.5, 1.0, 1.0), "span": (0.35, 0.75, 1.0, 1.0),
+           "target": (1.0, 0.2, 0.2, 1.0), "contact": (0.2, 0.5, 1.0, 1.0)}
+WIDTHS = {"kinematic": 1.5, "before": 1.5, "after": 2.0, "span": 4.0}
+POINT_SIZE = 8.0
+
+
+@dataclass
+class Batches:
+    """GPU batches of one armature's overlay, by layer."""
+
+    lines: dict[str, object]
+    points: dict[str, object]
+
+
+_cache: dict[str, Batches] = {}
+_handle = None
+
+
+def invalidate() -> None:
+    _cache.clear()
+
+
+def line_shader():
+    return gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
+
+
+def point_shader():
+    return gpu.shader.from_builtin("POINT_UNIFORM_COLOR")
+
+
+def make_batches(geometry: OverlayGeometry) -> Batches:
+    """Batches for every non-empty layer (needs a GPU context)."""
+    lines, points = line_shader(), point_shader()
+    return Batches(
+        {k: batch_for_shader(lines, "LINES", {"pos": v.astype("float32")})
+         for k, v in geometry.lines.items() if len(v)},
+        {k: batch_for_shader(points, "POINTS", {"pos": v.astype("float32")})
+         for k, v in geometry.points.items() if len(v)})
+
+
+def draw_batches(batches: Batches, viewport_size: tuple[float, float]) -> None:
+    """Draw the layers with the current view and projection matrices."""
+    gpu.state.blend_set("ALPHA")
+    gpu.state.depth_test_set("NONE")
+    shader = line_shader()
+    shader.bind()
+    shader.uniform_float("viewportSize", viewport_size)
+    for layer in ("kinematic", "before", "after", "span"):
+        batch = batches.lines.get(layer)
+        if batch is not None:
+            shader.uniform_float("lineWidth", WIDTHS[layer])
+            shader.uniform_float("color", COLOURS[layer])
+            batch.draw(shader)
+    if batches.points:
+        gpu.state.point_size_set(POINT_SIZE)
+        shader = point_shader()
+        shader.bind()
+        for layer, batch in batches.points.items():
+            shader.uniform_float("color", COLOURS[layer])
+            batch.draw(shader)
+    gpu.state.blend_set("NONE")
+
+
+def batches_for(obj: bpy.types.Object, scene: bpy.types.Scene) -> Batches:
+    batches = _cache.get(obj.name)
+    if batches is None:
+        from ..operators.overlay_data import overlay_geometry
+
+        batches = make_batches(overlay_geometry(obj, scene))
+        _cache[obj.name] = batches
+    return batches
+
+
+def draw_viewport() -> None:
+    """The draw handler of the 3D view (POST_VIEW)."""
+    context = bpy.context
+    obj = armature_or_none(context)
+    if obj is None or not obj.ikd.show_overlay:
+        return
+    try:
+        batches = batches_for(obj, context.scene)
+    except Exception as exc:  # a broken overlay must never break the viewport
+        log.warning("IKD overlay of %s: %s", obj.name, exc)
+        _cache[obj.name] = Batches({}, {})
+        return
+    region = context.region
+    draw_batches(batches, (float(region.width), float(region.height)))
+
+
+@persistent
+def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
+    """Keys, settings, constraints or targets changed: rebuild the overlay at the next draw."""
+    if not _cache:
+        return
+    for update in depsgraph.updates:
+        if isinstance(update.id, bpy.types.Action | bpy.types.Object):
+            invalidate()
+            return
+
+
+@persistent
+def on_data_reloaded(*_args: object) -> None:
+    invalidate()
+
+
+def register() -> None:
+    if not bpy.app.background:
+        add_handlers()
+
+
+def unregister() -> None:
+    remove_handlers()
+
+
+def add_handlers() -> None:
+    """The draw handler and the handlers that keep its batches fresh."""
+    global _handle
+    if _handle is not None:
+        return
+    _handle = bpy.types.SpaceView3D.draw_handler_add(draw_viewport, (), "WINDOW", "POST_VIEW")
+    bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+    for name in ("undo_post", "redo_post", "load_post"):
+        getattr(bpy.app.handlers, name).append(on_data_reloaded)
+
+
+def remove_handlers() -> None:
+    global _handle
+    if _handle is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
+        _handle = None
+    handlers = [(bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)]
+    handlers += [(getattr(bpy.app.handlers, n), on_data_reloaded)
+                 for n in ("undo_post", "redo_post", "load_post")]
+    for handler_list, function in handlers:
+        while function in handler_list:
+            handler_list.remove(function)
+    invalidate()
+
+
+def handler_added() -> bool:
+    return _handle is not None
