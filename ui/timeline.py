@@ -17,23 +17,29 @@ COLOURS = {"spans": (0.2, 0.5, 1.0, 0.12), "lines": (0.2, 0.5, 1.0, 0.7),
 _handle = None
 
 
-def draw_geometry(geometry: dict, line_width: float = 2.0) -> None:
+def draw_geometry(geometry: dict, viewport_size: tuple[float, float],
+                  line_width: float = 2.0) -> None:
     """Spans as translucent rectangles, frames as lines, in the region's view coordinates."""
-    shader = gpu.shader.from_builtin("UNIFORM_COLOR")
     gpu.state.blend_set("ALPHA")
-    shader.bind()
     if len(geometry["spans"]):
+        shader = gpu.shader.from_builtin("UNIFORM_COLOR")
+        shader.bind()
         shader.uniform_float("color", COLOURS["spans"])
-        batch_for_shader(shader, "TRIS", {"pos": geometry["spans"].astype("float32")}
-                         ).draw(shader)
-    gpu.state.line_width_set(line_width)
+        batch_for_shader(shader, "TRIS", {"pos": _3d(geometry["spans"])}).draw(shader)
+    shader = gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
+    shader.bind()
+    shader.uniform_float("viewportSize", viewport_size)
+    shader.uniform_float("lineWidth", line_width)
     for layer in ("lines", "active"):
         if len(geometry[layer]):
             shader.uniform_float("color", COLOURS[layer])
-            batch_for_shader(shader, "LINES", {"pos": geometry[layer].astype("float32")}
-                             ).draw(shader)
-    gpu.state.line_width_set(1.0)
+            batch_for_shader(shader, "LINES", {"pos": _3d(geometry[layer])}).draw(shader)
     gpu.state.blend_set("NONE")
+
+
+def _3d(points) -> list:
+    """(frame, y) points with z = 0, as the 3D built-in shaders take them."""
+    return [(float(x), float(y), 0.0) for x, y in points]
 
 
 def draw_timeline() -> None:
@@ -45,7 +51,8 @@ def draw_timeline() -> None:
     region = context.region
     _, bottom = region.view2d.region_to_view(0, 0)
     _, top = region.view2d.region_to_view(0, region.height)
-    draw_geometry(timeline_geometry(overlay_constraints(obj, context.scene), bottom, top))
+    draw_geometry(timeline_geometry(overlay_constraints(obj, context.scene), bottom, top),
+                  (float(region.width), float(region.height)))
 
 
 def add_handlers() -> None:
