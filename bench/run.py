@@ -179,9 +179,10 @@ def main() -> None:
         except ImportError:
             print("\n(bpy not importable: Blender timings skipped)")
             return
-        from bench import blender_bench
+        from bench import blender_bench, overlay_bench
 
         blender_bench.main()
+        overlay_bench.main()
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import bpy
 import gpu
+import numpy as np
 from bpy.app.handlers import persistent
 from gpu_extras.batch import batch_for_shader
 
@@ -24,7 +25,7 @@ log = logging.getLogger(__name__)
 COLOURS = {"kinematic": (0.55, 0.55, 0.55, 0.9), "before": (0.95, 0.5, 0.1, 0.9),
            "after": (0.2, 0.5, 1.0, 1.0), "span": (0.35, 0.75, 1.0, 1.0),
            "target": (1.0, 0.2, 0.2, 1.0), "contact": (0.2, 0.5, 1.0, 1.0)}
-WIDTHS = {"kinematic": 1.5, "before": 1.5, "after": 2.0, "span": 4.0}
+SPAN_WIDTH = 4.0
 POINT_SIZE = 8.0
 
 
@@ -44,6 +45,10 @@ def invalidate() -> None:
     _cache.clear()
 
 
+def path_shader():
+    return gpu.shader.from_builtin("FLAT_COLOR")
+
+
 def line_shader():
     return gpu.shader.from_builtin("POLYLINE_UNIFORM_COLOR")
 
@@ -52,29 +57,47 @@ def point_shader():
     return gpu.shader.from_builtin("POINT_UNIFORM_COLOR")
 
 
+_PATH_LAYERS = ("kinematic", "before", "after")
+
+
 def make_batches(geometry: OverlayGeometry) -> Batches:
-    """Batches for every non-empty layer (needs a GPU context)."""
-    lines, points = line_shader(), point_shader()
-    return Batches(
-        {k: batch_for_shader(lines, "LINES", {"pos": v.astype("float32")})
-         for k, v in geometry.lines.items() if len(v)},
-        {k: batch_for_shader(points, "POINTS", {"pos": v.astype("float32")})
-         for k, v in geometry.points.items() if len(v)})
+    """Batches for every non-empty layer (needs a GPU context). The three paths share one
+    batch of one-pixel lines with a colour per vertex (one draw call; wide lines cost several
+    times more to rasterise); the bell spans are wide lines of their own."""
+    lines: dict[str, object] = {}
+    parts = [(geometry.lines[k], COLOURS[k]) for k in _PATH_LAYERS
+             if len(geometry.lines.get(k, ()))]
+    if parts:
+        pos = np.concatenate([p for p, _ in parts]).astype("float32")
+        colour = np.concatenate([np.tile(np.array(c, "float32"), (len(p), 1))
+                                 for p, c in parts])
+        lines["paths"] = batch_for_shader(path_shader(), "LINES", {"pos": pos,
+                                                                   "color": colour})
+    if len(geometry.lines.get("span", ())):
+        lines["span"] = batch_for_shader(line_shader(), "LINES",
+                                         {"pos": geometry.lines["span"].astype("float32")})
+    points = point_shader()
+    return Batches(lines, {k: batch_for_shader(points, "POINTS", {"pos": v.astype("float32")})
+                           for k, v in geometry.points.items() if len(v)})
 
 
 def draw_batches(batches: Batches, viewport_size: tuple[float, float]) -> None:
     """Draw the layers with the current view and projection matrices."""
     gpu.state.blend_set("ALPHA")
     gpu.state.depth_test_set("NONE")
-    shader = line_shader()
-    shader.bind()
-    shader.uniform_float("viewportSize", viewport_size)
-    for layer in ("kinematic", "before", "after", "span"):
-        batch = batches.lines.get(layer)
-        if batch is not None:
-            shader.uniform_float("lineWidth", WIDTHS[layer])
-            shader.uniform_float("color", COLOURS[layer])
-            batch.draw(shader)
+    paths = batches.lines.get("paths")
+    if paths is not None:
+        shader = path_shader()
+        shader.bind()
+        paths.draw(shader)
+    span = batches.lines.get("span")
+    if span is not None:
+        shader = line_shader()
+        shader.bind()
+        shader.uniform_float("viewportSize", viewport_size)
+        shader.uniform_float("lineWidth", SPAN_WIDTH)
+        shader.uniform_float("color", COLOURS["span"])
+        span.draw(shader)
     if batches.points:
         gpu.state.point_size_set(POINT_SIZE)
         shader = point_shader()
