@@ -91,8 +91,10 @@ def armature_report(obj, outcome=None, baked=None, error: str = "") -> dict:
     return out
 
 
-def process(do_solve: bool, do_bake: bool) -> tuple[list[dict], bool]:
-    """Solve and/or bake every armature that has IKD constraints, in the open file."""
+def process(do_solve: bool, do_bake: bool, pictures: Path | None = None
+            ) -> tuple[list[dict], bool]:
+    """Solve and/or bake every armature that has IKD constraints, in the open file; with
+    ``pictures``, write each solved and baked armature's pictures there."""
     import bpy
 
     solving, baking = _solving()
@@ -101,14 +103,26 @@ def process(do_solve: bool, do_bake: bool) -> tuple[list[dict], bool]:
     for obj in [o for o in bpy.data.objects if o.type == "ARMATURE" and len(o.ikd.constraints)]:
         outcome = baked = None
         error = ""
+        unsolved = None
         try:
+            if pictures is not None and do_solve and do_bake:
+                unsolved = baking.bake_armature(obj, context.scene, name=obj.animation_data
+                                                .action.name + ".KD_unsolved")
             if do_solve:
                 outcome = solving.solve_armature(obj, context)
             if do_bake:
                 baked = baking.bake_armature(obj, context.scene)
         except solving.IKDError as exc:
             error, ok = str(exc), False
-        reports.append(armature_report(obj, outcome, baked, error))
+        report = armature_report(obj, outcome, baked, error)
+        if unsolved is not None:
+            if outcome is not None and baked is not None:
+                from scripts.pictures import armature_pictures
+
+                report["pictures"] = [str(p) for p in armature_pictures(
+                    pictures, obj, outcome.report.error_history, unsolved.name, baked.name)]
+            bpy.data.actions.remove(unsolved)
+        reports.append(report)
     return reports, ok
 
 
@@ -121,6 +135,9 @@ def arguments(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--bake", action="store_true", help="bake the KD motion to <action>.KD")
     parser.add_argument("--output", type=Path, help="save the result here")
     parser.add_argument("--report", type=Path, help="write the JSON report here")
+    parser.add_argument("--pictures", type=Path, metavar="DIR",
+                        help="with --solve --bake: write each armature's convergence plot,"
+                        " end-effector path and contact-frame still (PNG) here")
     return parser.parse_args(argv)
 
 
@@ -139,7 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     elif not bpy.data.filepath:
         print("error: give a .blend file", file=sys.stderr)
         return 2
-    reports, ok = process(args.solve, args.bake)
+    if args.pictures is not None and not (args.solve and args.bake):
+        print("error: --pictures needs --solve and --bake", file=sys.stderr)
+        return 2
+    reports, ok = process(args.solve, args.bake, args.pictures)
     if args.output:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         bpy.ops.wm.save_as_mainfile(filepath=str(args.output.resolve()), copy=True)

@@ -262,3 +262,38 @@ def still(path: Path, armatures: list, frame: int, view, props: list = (),
         scene.render.engine, scene.camera = engine, camera
         scene.frame_set(current)
     return path
+
+
+def armature_pictures(directory: Path, obj, history: list[float], unsolved: str, baked: str
+                      ) -> list[Path]:
+    """``batch.py --pictures``: for one solved armature, its convergence plot (when
+    matplotlib is installed), the path of its first constraint's bone and the still of that
+    constraint's frame."""
+    import bpy
+
+    directory.mkdir(parents=True, exist_ok=True)
+    item = next(c for c in obj.ikd.constraints if c.enabled)
+    frame = int(round(item.frame))
+    actions = {"kinematic": obj.animation_data.action.name, "KD before": unsolved,
+               "KD after": baked}
+    written = []
+    try:
+        import matplotlib
+    except ImportError:
+        matplotlib = None
+    if matplotlib is not None:
+        written.append(history_plot(directory / f"{obj.name}_convergence.png",
+                                    {obj.name: history}, f"{obj.name}: error per iteration",
+                                    1.0, "m, rad or m/s"))
+        scene = bpy.context.scene
+        frames = np.arange(scene.frame_start, scene.frame_end + 1)
+        paths = effector_paths(obj, item.bone, frames, actions)
+        target = paths["kinematic"][min(max(frame - scene.frame_start, 0), len(frames) - 1)]
+        if item.kind == "LOCATION" and item.target is not None:
+            scene.frame_set(frame)
+            target = np.array(item.target.matrix_world.translation)
+        written.append(path_plot(directory / f"{obj.name}_path.png", frames, paths, target,
+                                 frame, f"{obj.name}: {item.bone}"))
+    written.append(still(directory / f"{obj.name}_still.png", [(obj, actions)], frame,
+                         (1.0, -0.5, 0.3)))
+    return written
