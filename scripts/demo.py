@@ -40,18 +40,18 @@ def shot_pictures(output: Path, result) -> list[Path]:
     arm_name, bone = shot.effector
     obj = bpy.data.objects[arm_name]
     frames = np.arange(scene.frame_start, scene.frame_end + 1)
-    actions = {"kinematic": obj.animation_data.action.name,
+    actions = {"kinematic": pictures.animator_action(obj),
                "KD before": result.unsolved[arm_name], "KD after": result.baked[arm_name]}
     paths = pictures.effector_paths(obj, bone, frames, actions)
     target = effector_target(obj, bone, shot.contact, paths["kinematic"][shot.contact -
                                                                          scene.frame_start])
     written = [pictures.path_plot(output / f"{shot.name}_path.png", frames, paths, target,
                                   shot.contact, f"{shot.name}: {bone}")]
-    armatures = [(o, {"kinematic": o.animation_data.action.name,
+    armatures = [(o, {"kinematic": pictures.animator_action(o),
                       "KD before": result.unsolved[o.name], "KD after": result.baked[o.name]})
                  for o in shot.armatures]
     written.append(pictures.still(output / f"{shot.name}_still.png", armatures, shot.contact,
-                                  shot.view, shot.props))
+                                  shot.view, shot.props, focus=shot.focus))
     return written
 
 

@@ -126,6 +126,13 @@ def effector_paths(obj, bone: str, frames: np.ndarray, actions: dict[str, str]
     return out
 
 
+def animator_action(obj) -> str:
+    """The name of the animator's own keys: the untouched copy a solve keeps, or the action
+    itself before any solve (the corrected action is not the kinematic input)."""
+    action = obj.animation_data.action
+    return (action.ikd.original or action).name
+
+
 def _copy_with_children(obj, suffix: str):
     """A copy of an armature object and of the objects parented to it (their armature
     modifiers pointed at the copy), linked into the scene."""
@@ -189,9 +196,10 @@ def _frame_camera(scene, points: np.ndarray, view, size: tuple[int, int]):
 
 
 def still(path: Path, armatures: list, frame: int, view, props: list = (),
-          size: tuple[int, int] = STILL_SIZE) -> Path:
+          size: tuple[int, int] = STILL_SIZE, focus: tuple[str, ...] = ()) -> Path:
     """A Workbench render of ``frame``: each armature's kinematic pose as grey wireframe, its
-    KD pose before the solve in orange and after it in blue.
+    KD pose before the solve in orange and after it in blue; framed on the ``focus`` bones
+    (all bones and objects when empty).
 
     ``armatures``: (object, {"kinematic": action, "KD before": action, "KD after": action})
     pairs (action names). Everything added for the render is removed again."""
@@ -224,9 +232,10 @@ def still(path: Path, armatures: list, frame: int, view, props: list = (),
         for obj in added:
             if obj.type == "ARMATURE":
                 for pb in obj.pose.bones:
-                    points += [np.array(obj.matrix_world @ pb.head),
-                               np.array(obj.matrix_world @ pb.tail)]
-            else:
+                    if not focus or pb.name in focus:
+                        points += [np.array(obj.matrix_world @ pb.head),
+                                   np.array(obj.matrix_world @ pb.tail)]
+            elif not focus:
                 points += _world_corners(obj)
         for prop in props:
             points += _world_corners(prop)
@@ -274,7 +283,7 @@ def armature_pictures(directory: Path, obj, history: list[float], unsolved: str,
     directory.mkdir(parents=True, exist_ok=True)
     item = next(c for c in obj.ikd.constraints if c.enabled)
     frame = int(round(item.frame))
-    actions = {"kinematic": obj.animation_data.action.name, "KD before": unsolved,
+    actions = {"kinematic": animator_action(obj), "KD before": unsolved,
                "KD after": baked}
     written = []
     try:

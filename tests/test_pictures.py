@@ -44,7 +44,7 @@ def test_still_shows_the_three_poses(solved_grasp, tmp_path):
     objects_before = set(bpy.data.objects.keys())
     scene = bpy.context.scene
     scene.frame_set(3)
-    actions = {"kinematic": obj.animation_data.action.name,
+    actions = {"kinematic": pictures.animator_action(obj),
                "KD before": solved_grasp.unsolved[obj.name],
                "KD after": solved_grasp.baked[obj.name]}
     size = (96, 72)
@@ -69,10 +69,17 @@ def test_plots_have_the_stated_size(solved_grasp, tmp_path):
     scene = bpy.context.scene
     frames = np.arange(scene.frame_start, scene.frame_end + 1)
     paths = pictures.effector_paths(obj, "Hand", frames, {
-        "kinematic": obj.animation_data.action.name,
+        "kinematic": pictures.animator_action(obj),
         "KD before": solved_grasp.unsolved[obj.name],
         "KD after": solved_grasp.baked[obj.name]})
     assert not np.allclose(paths["KD before"], paths["KD after"])
+    # The grasp's target is where the animator's keys put the hand: the solved KD path meets
+    # the kinematic path there (the corrected keys' own path does not).
+    at = shot.contact - scene.frame_start
+    np.testing.assert_allclose(paths["KD after"][at], paths["kinematic"][at], atol=1e-4)
+    corrected = pictures.effector_paths(obj, "Hand", frames,
+                                        {"keys": obj.animation_data.action.name})["keys"]
+    assert np.linalg.norm(corrected[at] - paths["kinematic"][at]) > 1e-3
     size = (320, 180)
     path = pictures.path_plot(tmp_path / "path.png", frames, paths,
                               paths["kinematic"][shot.contact], shot.contact, "grasp", size)

@@ -25,6 +25,7 @@ class Shot:
     contact: int
     view: tuple[float, float, float] = (1.0, 0.0, 0.0)  # direction from the subject to the camera
     props: list[bpy.types.Object] = field(default_factory=list)
+    focus: tuple[str, ...] = ()  # bones the still is framed on (empty: all of them)
 
 
 @dataclass

@@ -19,12 +19,11 @@ SIDES = ("L", "R")
 ARM = ("upper_arm_fk", "forearm_fk", "hand_fk")
 DOWN = {"upper_arm_fk.L": (0.0, 0.0, -1.1), "forearm_fk.L": (0.0, 0.0, 0.0),
         "upper_arm_fk.R": (0.0, 0.0, 1.1), "forearm_fk.R": (0.0, 0.0, 0.0)}
-# The "C" seen from the front: the left arm arched over the head, the right arm curled
-# across the waist, both opening to the character's left.
-C_POSE = {"upper_arm_fk.L": (0.0, 0.3, 1.05), "forearm_fk.L": (0.0, 0.0, 1.2),
-          "hand_fk.L": (0.0, 0.0, 0.4),
-          "upper_arm_fk.R": (0.5, 0.0, 0.75), "forearm_fk.R": (0.0, 0.0, -1.4),
-          "hand_fk.R": (0.0, 0.0, -0.4)}
+# The "C" seen from the front, opening to the character's left: the left arm arched over the
+# head, the right arm curved down and in (Euler angles fitted to those elbow and wrist places).
+C_POSE = {"upper_arm_fk.L": (-3.02, 0.01, -1.21), "forearm_fk.L": (-0.31, -0.61, -0.65),
+          "upper_arm_fk.R": (0.56, -0.44, 0.13), "forearm_fk.R": (0.37, -0.33, 0.49)}
+ARM_BONES = tuple(f"{bone}.{side}" for side in SIDES for bone in ARM)
 DYNAMIC = [f"{bone}.{side}" for side in SIDES for bone in ARM[:2]]
 
 
@@ -62,4 +61,5 @@ def build(small: bool = False) -> Shot:
     deform = [b.name for b in rig.data.bones if b.use_deform]
     add_sticks(rig, deform, radius=0.035)
     return Shot("ymca_c", 'The "C" of YMCA, held at its key frame', [rig],
-                ("YMCARig", "hand_fk.L"), HOLD, view=(0.0, -1.0, 0.1))
+                ("YMCARig", "hand_fk.L"), HOLD, view=(0.0, -1.0, 0.1),
+                focus=("DEF-spine", "DEF-spine.003", "DEF-spine.006", *ARM_BONES))
