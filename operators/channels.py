@@ -72,6 +72,14 @@ def find_fcurve(action: bpy.types.Action, obj: bpy.types.Object, data_path: str,
     return curves.find(data_path, index=index)
 
 
+def new_fcurve(curves, data_path: str, index: int, group: str):
+    """A new F-curve in ``curves`` in the channel group ``group``: channelbags (4.4 on) take
+    ``group_name``, the legacy ``action.fcurves`` of 4.2 and 4.3 ``action_group``."""
+    if "group_name" in curves.bl_rna.functions["new"].parameters:
+        return curves.new(data_path, index=index, group_name=group)
+    return curves.new(data_path, index=index, action_group=group)
+
+
 def bone_path(bone: str, prop: str) -> str:
     return f'pose.bones["{bpy.utils.escape_identifier(bone)}"].{prop}'
 

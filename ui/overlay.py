@@ -54,7 +54,8 @@ def line_shader():
 
 
 def point_shader():
-    return gpu.shader.from_builtin("POINT_UNIFORM_COLOR")
+    # UNIFORM_COLOR drawn as POINTS: POINT_UNIFORM_COLOR is not in Blender 4.2.
+    return gpu.shader.from_builtin("UNIFORM_COLOR")
 
 
 _PATH_LAYERS = ("kinematic", "before", "after")
