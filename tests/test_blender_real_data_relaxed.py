@@ -53,7 +53,9 @@ def test_robot_punch_relaxed_arm(ikd):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=str(DATA / "RobotExpressive.glb"))
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    punch = bpy.data.actions["Punch"]
+    from scripts.showcase.robot_punch import clip_action
+
+    punch = clip_action(obj, "Punch")  # "Punch_RobotArmature" before actions had slots
     assign_action(obj, punch)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = (int(f) for f in punch.frame_range)
