@@ -15,6 +15,9 @@ from . import preview
 from .bake_targets import BakeOptions
 from .baking import bake_armature
 from .checks import active_armature, armature_or_none
+from .history import clear_histories, store_histories
+from .markers import sync_markers
+from .progress import progress
 from .solving import clear_armature, solve_armature
 
 log = logging.getLogger(__name__)
@@ -47,7 +50,11 @@ class IKD_OT_solve(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        outcome = solve_armature(active_armature(context), context)
+        obj = active_armature(context)
+        sync_markers(obj, context.scene)
+        with progress(context):
+            outcome = solve_armature(obj, context)
+        store_histories(obj, outcome)
         level = "INFO" if outcome.status == "CONVERGED" else "WARNING"
         self.report({level}, outcome.summary())
         return {"FINISHED"}
@@ -61,7 +68,9 @@ class IKD_OT_clear(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        count = clear_armature(active_armature(context))
+        obj = active_armature(context)
+        count = clear_armature(obj)
+        clear_histories(obj)
         preview.invalidate()
         self.report({"INFO"}, f"IKD corrections removed from {count} channel(s)")
         return {"FINISHED"}
@@ -82,7 +91,8 @@ class IKD_OT_bake(_IKDOperator, BakeOptions, bpy.types.Operator):
     def run(self, context: bpy.types.Context) -> set[str]:
         obj = active_armature(context)
         options = self.bake_settings(obj, context.scene)
-        baked = bake_armature(obj, context.scene, self.action_name, self.assign, **options)
+        with progress(context):
+            baked = bake_armature(obj, context.scene, self.action_name, self.assign, **options)
         first, last = options["frames"]
         where = " in place" if options["target"] == "IN_PLACE" else ""
         self.report({"INFO"}, f"Baked '{baked.name}'{where} (frames {first}-{last})")

@@ -126,9 +126,11 @@ def nothing_to_do(do_solve: bool, do_bake: bool) -> list[str]:
     return notes
 
 
-def process(do_solve: bool, do_bake: bool) -> tuple[list[dict], bool]:
+def process(do_solve: bool, do_bake: bool, pictures: Path | None = None
+            ) -> tuple[list[dict], bool]:
     """Solve every armature with enabled IKD constraints and bake every armature with dynamic
-    bones, in the open file."""
+    bones, in the open file; with ``pictures``, write each solved and baked armature's pictures
+    there."""
     import bpy
 
     solving, baking = _solving()
@@ -137,14 +139,26 @@ def process(do_solve: bool, do_bake: bool) -> tuple[list[dict], bool]:
     for obj in _armatures(do_solve, do_bake):
         outcome = baked = None
         error = ""
+        unsolved = None
         try:
+            if pictures is not None and do_solve and do_bake and _solvable(obj):
+                unsolved = baking.bake_armature(obj, context.scene, name=obj.animation_data
+                                                .action.name + ".KD_unsolved")
             if do_solve and _solvable(obj):
                 outcome = solving.solve_armature(obj, context)
             if do_bake and _bakeable(obj):
                 baked = baking.bake_armature(obj, context.scene)
         except solving.IKDError as exc:
             error, ok = str(exc), False
-        reports.append(armature_report(obj, outcome, baked, error))
+        report = armature_report(obj, outcome, baked, error)
+        if unsolved is not None:
+            if outcome is not None and baked is not None:
+                from scripts.pictures import armature_pictures
+
+                report["pictures"] = [str(p) for p in armature_pictures(
+                    pictures, obj, outcome.report.error_history, unsolved.name, baked.name)]
+            bpy.data.actions.remove(unsolved)
+        reports.append(report)
     return reports, ok
 
 
@@ -160,6 +174,9 @@ def arguments(argv: list[str]) -> argparse.Namespace:
     parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                         help="refuse settings whose solve or bake of one armature would take"
                         " longer (default 60; 0: no limit); the memory budget stays 2 GB")
+    parser.add_argument("--pictures", type=Path, metavar="DIR",
+                        help="with --solve --bake: write each armature's convergence plot,"
+                        " end-effector path and contact-frame still (PNG) here")
     return parser.parse_args(argv)
 
 
@@ -213,9 +230,11 @@ def main(argv: list[str] | None = None) -> int:
             return _refused(args.report, args.blend, f"{args.blend} cannot be read: {reason}")
     elif not bpy.data.filepath:
         return _refused(args.report, None, "give a .blend file")
+    if args.pictures is not None and not (args.solve and args.bake):
+        return _refused(args.report, args.blend, "--pictures needs --solve and --bake")
     notes = nothing_to_do(args.solve, args.bake)
     with _budget(args.time_budget):
-        reports, ok = process(args.solve, args.bake)
+        reports, ok = process(args.solve, args.bake, args.pictures)
     if args.output:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         bpy.ops.wm.save_as_mainfile(filepath=str(args.output.resolve()), copy=True)
