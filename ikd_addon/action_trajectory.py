@@ -119,10 +119,13 @@ class ActionTrajectory:
     """The kinematic trajectory an action gives an armature, as Blender evaluates it."""
 
     def __init__(self, bones: list[BoneCurves], fps: float,
-                 span: tuple[float, float] | None = None) -> None:
+                 span: tuple[float, float] | None = None,
+                 dynamics: list[list[ChannelCurve]] | None = None) -> None:
         self.bones = bones
         self.fps = fps
         self.span = span  # frames: model sampling uses only the keys deciding it
+        # Per bone: frequency, damping ratio and gravity factor curves, when any is keyed.
+        self.dynamics = dynamics
 
     @property
     def bone_count(self) -> int:
@@ -131,8 +134,10 @@ class ActionTrajectory:
     @property
     def thread_safe(self) -> bool:
         """Sampling runs in numpy only (no curve is evaluated through Blender's API)."""
+        settings = [c for bone in self.dynamics or [] for c in bone]
         return not any(c.use_blender and c.fcurve is not None
-                       for bone in self.bones for c in (*bone.rotation, *bone.location))
+                       for c in (*(c for bone in self.bones
+                                   for c in (*bone.rotation, *bone.location)), *settings))
 
     def sample(self, times: np.ndarray) -> PoseSamples:
         """Keyed local poses at ``times`` (seconds): all channels in one model evaluation."""
@@ -164,7 +169,15 @@ class ActionTrajectory:
                     rot[..., idx[run] : idx[i - 1] + 1, :] = q[..., run:i, :]
                     loc[..., idx[run] : idx[i - 1] + 1, :] = t[..., run:i, :]
                     run = i
-        return PoseSamples(rot, loc)
+        return PoseSamples(rot, loc, dynamics=self.sample_dynamics(frames))
+
+    def sample_dynamics(self, frames: np.ndarray) -> np.ndarray | None:
+        """Keyed dynamics settings ``[..., B, 3]`` at ``frames`` (None when none is keyed)."""
+        if self.dynamics is None:
+            return None
+        curves = [c for bone in self.dynamics for c in bone]
+        values = np.moveaxis(evaluate_channels(curves, frames), 0, -1)
+        return values.reshape(*frames.shape, len(self.dynamics), 3)
 
     def channel_values(self, bone: int, frames: np.ndarray) -> np.ndarray:
         """Rotation channel values ``[..., n]`` of one bone at ``frames``."""
@@ -198,4 +211,4 @@ class ActionTrajectory:
                     rotation.append(ChannelCurve(c.channel, new, c.fcurve,
                                                  has_modifiers=c.has_modifiers, span=self.span))
             bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
-        return ActionTrajectory(bones, self.fps, self.span)
+        return ActionTrajectory(bones, self.fps, self.span, self.dynamics)

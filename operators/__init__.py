@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from . import ops, preview, properties
+from . import ops, preview, properties, shape_ops, shape_preview
 
-_modules = (properties, ops, preview)
+_modules = (properties, ops, shape_ops, preview, shape_preview)
 
 
 def register() -> None:

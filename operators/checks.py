@@ -17,6 +17,12 @@ def armature_or_none(context: bpy.types.Context) -> bpy.types.Object | None:
     return obj if obj is not None and obj.type == "ARMATURE" else None
 
 
+def ikd_object_or_none(context: bpy.types.Context) -> bpy.types.Object | None:
+    """The active object if IKD works on it: an armature, or a mesh (its shape keys)."""
+    obj = context.active_object
+    return obj if obj is not None and obj.type in ("ARMATURE", "MESH") else None
+
+
 def active_armature(context: bpy.types.Context) -> bpy.types.Object:
     obj = armature_or_none(context)
     if obj is None:

@@ -11,9 +11,9 @@ import bpy
 from bpy.props import BoolProperty, StringProperty
 
 from ..ikd_addon.errors import IKDError
-from . import preview
+from . import preview, shape_ops
 from .baking import bake_armature
-from .checks import active_armature, armature_or_none
+from .checks import active_armature, ikd_object_or_none
 from .solving import clear_armature, solve_armature
 
 log = logging.getLogger(__name__)
@@ -24,7 +24,7 @@ class _IKDOperator:
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return armature_or_none(context) is not None
+        return ikd_object_or_none(context) is not None
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         try:
@@ -46,7 +46,10 @@ class IKD_OT_solve(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        outcome = solve_armature(active_armature(context), context)
+        if shape_ops.mesh_or_none(context) is not None:
+            outcome = shape_ops.solve(context)
+        else:
+            outcome = solve_armature(active_armature(context), context)
         preview.invalidate()
         level = "INFO" if outcome.status == "CONVERGED" else "WARNING"
         self.report({level}, outcome.summary())
@@ -61,7 +64,10 @@ class IKD_OT_clear(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        count = clear_armature(active_armature(context))
+        if shape_ops.mesh_or_none(context) is not None:
+            count = shape_ops.clear(context)
+        else:
+            count = clear_armature(active_armature(context))
         preview.invalidate()
         self.report({"INFO"}, f"IKD corrections removed from {count} channel(s)")
         return {"FINISHED"}
@@ -80,8 +86,11 @@ class IKD_OT_bake(_IKDOperator, bpy.types.Operator):
                          default=False)
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        obj = active_armature(context)
-        baked = bake_armature(obj, context.scene, self.action_name, self.assign)
+        if shape_ops.mesh_or_none(context) is not None:
+            baked = shape_ops.bake(context, self.action_name, self.assign)
+        else:
+            baked = bake_armature(active_armature(context), context.scene, self.action_name,
+                                  self.assign)
         scene = context.scene
         self.report({"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-"
                               f"{scene.frame_end})")
@@ -96,6 +105,9 @@ class IKD_OT_constraint_add(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
+        if shape_ops.mesh_or_none(context) is not None:
+            shape_ops.constraint_add(context)
+            return {"FINISHED"}
         obj = active_armature(context)
         bone = context.active_pose_bone or (obj.data.bones.active and
                                             obj.pose.bones.get(obj.data.bones.active.name))
@@ -121,7 +133,8 @@ class IKD_OT_constraint_remove(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        settings = active_armature(context).ikd
+        obj = shape_ops.mesh_or_none(context) or active_armature(context)
+        settings = obj.ikd
         index = settings.active_constraint_index
         if not 0 <= index < len(settings.constraints):
             raise IKDError("No constraint selected")

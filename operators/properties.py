@@ -18,12 +18,15 @@ from bpy.props import (
     StringProperty,
 )
 
-from . import preview
+from . import preview, shape_preview
+from .shape_properties import IKD_PG_shape_key
 
 KIND_ITEMS = (
     ("POSE", "Pose", "The dynamic bone reaches its keyed rotation at this frame (money shot)"),
     ("LOCATION", "Location", "The bone's tip reaches the target position at this frame"),
     ("VELOCITY", "Velocity", "The bone's tip moves with the target velocity (default: stops)"),
+    ("SHAPE", "Shape Key", "The dynamic shape key reaches its keyed value (or the target value)"
+     " at this frame"),
 )
 SHAPE_ITEMS = (
     ("POLY", "Smooth", "Polynomial bell (1 - s^2)^3: smooth and compact"),
@@ -39,10 +42,14 @@ STATUS_ITEMS = (
 
 def _settings_changed(self, context) -> None:
     preview.invalidate()
+    shape_preview.invalidate()
 
 
 def _preview_toggled(self, context) -> None:
-    preview.on_toggle(self.id_data)
+    if self.id_data.type == "MESH":
+        shape_preview.on_toggle(self.id_data)
+    else:
+        preview.on_toggle(self.id_data)
 
 
 class IKD_PG_bone(bpy.types.PropertyGroup):
@@ -110,6 +117,15 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
     )
     target_location: FloatVectorProperty(name="Target Location", size=3, subtype="TRANSLATION")
     target_velocity: FloatVectorProperty(name="Target Velocity", size=3, subtype="VELOCITY")
+    shape_key: StringProperty(name="Shape Key", description="The dynamic shape key that must"
+                              " reach its value (SHAPE constraints)")
+    use_target_value: BoolProperty(
+        name="Use Target Value",
+        description="Reach the target value below instead of the keyed value (SHAPE)",
+        default=False,
+    )
+    target_value: FloatProperty(name="Target Value", description="The shape key value to"
+                                " reach at this frame (SHAPE)", default=1.0)
     status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE")
     error: FloatProperty(name="Error", description="Distance to the target after the last"
                          " solve (m, rad or m/s)", default=0.0)
@@ -120,7 +136,8 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
 
 
 class IKD_PG_settings(bpy.types.PropertyGroup):
-    """Per armature object settings and constraints."""
+    """Per object settings and constraints (armatures; meshes use ``shape_keys`` and
+    ``constraints``, and the window settings)."""
 
     auto_window: BoolProperty(
         name="Automatic Window",
@@ -170,6 +187,8 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
     )
     constraints: CollectionProperty(type=IKD_PG_constraint)
     active_constraint_index: IntProperty(name="Active Constraint", default=0)
+    shape_keys: CollectionProperty(type=IKD_PG_shape_key)
+    active_shape_key_index: IntProperty(name="Active Dynamic Shape Key", default=0)
 
 
 class IKD_PG_action(bpy.types.PropertyGroup):
@@ -179,7 +198,7 @@ class IKD_PG_action(bpy.types.PropertyGroup):
     written: StringProperty(name="Written Channels", default="[]")
 
 
-classes = (IKD_PG_bone, IKD_PG_constraint, IKD_PG_settings, IKD_PG_action)
+classes = (IKD_PG_bone, IKD_PG_constraint, IKD_PG_shape_key, IKD_PG_settings, IKD_PG_action)
 _register, _unregister = bpy.utils.register_classes_factory(classes)
 
 

@@ -16,7 +16,7 @@ from ..ikd_addon.action_trajectory import ActionTrajectory, BoneCurves, ChannelC
 from ..ikd_addon.errors import IKDError
 from ..ikd_addon.fcurves import FCurveKeys
 from ..ikd_addon.rig import Rig
-from . import channels
+from . import channels, keyed_settings
 from .channels import Channel
 from .fcurve_io import read_keys
 
@@ -83,7 +83,8 @@ def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
     # One pass over the curves: looking each channel up with find() is linear per call.
     curves = {(fc.data_path, fc.array_index): fc for fc in collection or []}
     out = []
-    for bone in ordered_bones(obj):
+    bones_in_order = ordered_bones(obj)
+    for bone in bones_in_order:
         pb = obj.pose.bones[bone.name]
         source = curves if bones is None or bone.name in bones else {}
         rot = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span)
@@ -91,7 +92,8 @@ def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
         loc = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span)
                for ch in channels.location_channels(pb)]
         out.append(BoneCurves(bone.name, pb.rotation_mode, rot, loc))
-    return ActionTrajectory(out, fps, span)
+    dynamics = keyed_settings.bone_curves(obj, bones_in_order, curves, use_blender, span)
+    return ActionTrajectory(out, fps, span, dynamics)
 
 
 def influencing_bones(obj: bpy.types.Object, bones: list[str]) -> set[str]:
@@ -138,6 +140,7 @@ def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None) -> Rig
         world_translation=np.array(loc),
         world_scale=float(sum(scale) / 3.0),
         gravity=gravity,
+        keyed_range=keyed_settings.bone_range(obj, bones),
     )
 
 
