@@ -128,6 +128,9 @@ def core_constraints(obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.
     out = []
     for k, item in enumerate(items):
         label = item.name or item.bone
+        if item.kind == "SHAPE":
+            raise IKDError(f"Constraint '{label}': Shape Key constraints go on the mesh whose"
+                           " shape keys they constrain")
         if item.bone not in obj.pose.bones:
             raise IKDError(f"Constraint '{label}': bone '{item.bone}' is not in '{obj.name}'")
         if not (item.width > 0.0):

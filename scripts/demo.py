@@ -3,6 +3,7 @@
 Writes into ``--output`` (default ``out/``): ``punch.blend`` (solved action, baked ``.KD``
 action, target Empty), ``report.json`` (every constraint's result, as the batch command writes
 it), ``punch_trajectory.png`` and ``punch_convergence.png``; prints the convergence table.
+Then ``face.blend`` and ``tension.blend`` (``scripts/face_scenes.py``).
 """
 
 from __future__ import annotations
@@ -137,7 +138,10 @@ def main() -> None:
     images = pictures(output, frames, paths, target_pos, outcome.report.error_history)
     for path in (blend, output / "report.json", *images):
         print(f"wrote {path}")
-    if outcome.status != "CONVERGED" or baked_miss > 1e-4:
+    from scripts.face_scenes import write_demos
+
+    faces_met = write_demos(output)
+    if outcome.status != "CONVERGED" or baked_miss > 1e-4 or not faces_met:
         raise SystemExit("the demo solve did not meet its target")
 
 

@@ -32,6 +32,9 @@ RELAXED, TENSE = 1.5, 6.0
 # contact at frame 12, relaxed again in the follow-through.
 TENSION_KEYS = ((3, RELAXED), (8, TENSE), (14, TENSE), (19, RELAXED))
 CONTACT = 12
+# Frames: 1.5 s, four time constants of the relaxed arm (the automatic window of the relaxed
+# 3-bone chain is 3 s, which costs twice as much for the same picture).
+TENSION_WINDOW = 36
 
 
 def _head_rig() -> bpy.types.Object:
@@ -158,16 +161,17 @@ def key_tension(rig: bpy.types.Object, keys=TENSION_KEYS) -> None:
     for pb in rig.pose.bones:
         for frame, frequency in keys:
             pb.ikd.frequency = frequency
-            pb.keyframe_insert("ikd.frequency", frame=frame, group=pb.name)
+            rig.keyframe_insert(f"{pb.path_from_id()}.ikd.frequency", frame=frame,
+                                group=pb.name)
 
 
 def tension_scene(keyed: bool = True, frequency: float = RELAXED) -> bpy.types.Object:
-    """The punch arm, relaxed (1.5 Hz, damping 0.3, no gravity) with its frequency keyed up
-    to tense (6 Hz) around the contact at frame 12; ``keyed`` False: constant ``frequency``."""
-    rig = punch_scene(frequency=frequency, damping=0.3)
+    """The punch arm, relaxed (1.5 Hz, damping 0.3, no gravity, a 36-frame window) with its
+    frequency keyed up to tense (6 Hz) around the contact at frame 12; ``keyed`` False:
+    constant ``frequency``."""
+    rig = punch_scene(frequency=frequency, damping=0.3, window=TENSION_WINDOW)
     for pb in rig.pose.bones:
         pb.ikd.gravity_factor = 0.0
-    rig.ikd.auto_window = True
     if keyed:
         key_tension(rig)
     bpy.context.scene.frame_set(0)
@@ -189,3 +193,102 @@ def shape_values(obj: bpy.types.Object, names, frames) -> np.ndarray:
         out.append([blocks[n].value for n in names])
     return np.array(out)
 
+
+
+def _play_shape(obj: bpy.types.Object, action: bpy.types.Action, frames) -> np.ndarray:
+    """Values ``[F, 3]`` Blender plays with ``action`` on the shape keys (put back after)."""
+    from scripts.scenes import assign_action
+
+    key = obj.data.shape_keys
+    source = key.animation_data.action
+    static = {b.name: b.value for b in key.key_blocks}
+    assign_action(key, action)
+    try:
+        return shape_values(obj, ("Smile", "JawOpen", "CheekPuff"), frames)
+    finally:
+        assign_action(key, source)
+        for name, value in static.items():
+            key.key_blocks[name].value = value
+
+
+def write_face_demo(output) -> dict:
+    """face.blend: the smile held at its key by a SHAPE constraint, the jaw bone by a POSE
+    constraint, both solved and baked. Returns what Blender plays at the constraint frames."""
+    from scripts.scenes import assign_action
+
+    face, rig = face_scene()
+    scene = bpy.context.scene
+    source = face.data.shape_keys.animation_data.action
+    bpy.context.view_layer.objects.active = face
+    bpy.ops.ikd.bake(action_name=source.name + ".KD_unsolved")
+    add_shape_constraint(face, "Smile", SMILE_FRAME, width=6.0)
+    bpy.ops.ikd.solve()
+    bpy.ops.ikd.bake()
+    unsolved = _play_shape(face, bpy.data.actions[source.name + ".KD_unsolved"],
+                           [SMILE_FRAME])[0, 0]
+    solved = _play_shape(face, bpy.data.actions[source.name + ".KD"], [SMILE_FRAME])[0, 0]
+    bpy.context.view_layer.objects.active = rig
+    add_pose_constraint(rig, "Jaw", JAW_BONE_FRAME, width=6.0)
+    bpy.ops.ikd.solve()
+    rig_source = rig.animation_data.action
+    bpy.ops.ikd.bake()
+    assign_action(rig, rig_source)
+    scene.frame_set(scene.frame_start)
+    path = output / "face.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    print(f"face: smile at frame {SMILE_FRAME} keyed 1.0, KD {unsolved:.4f} without IKD,"
+          f" {solved:.6f} with IKD (baked, through Blender); SHAPE"
+          f" {face.ikd.constraints[0].status.lower()}, jaw POSE"
+          f" {rig.ikd.constraints[0].status.lower()}")
+    return {"file": str(path), "smile_unsolved": float(unsolved), "smile_solved": float(solved),
+            "statuses": [face.ikd.constraints[0].status, rig.ikd.constraints[0].status]}
+
+
+def write_tension_demo(output) -> dict:
+    """tension.blend: the tensing punch, its hand on a target at the contact, solved and
+    baked. Returns the hand's dynamic deviation before, at and after the contact."""
+    from scripts.scenes import add_empty, assign_action, world_tail
+
+    rig = tension_scene()
+    scene = bpy.context.scene
+    scene.frame_set(CONTACT)
+    target = add_empty("PunchTarget", world_tail(rig, "Hand") + np.array([0.02, -0.01, -0.03]))
+    bpy.context.view_layer.objects.active = rig
+    item = rig.ikd.constraints.add()
+    item.name = "Hand hits the target"
+    item.bone, item.kind, item.frame, item.width, item.chain_length = (
+        "Hand", "LOCATION", float(CONTACT), 8.0, 2)
+    item.target = target
+    frames = (CONTACT - 6, CONTACT, CONTACT + 12)
+    source = rig.animation_data.action
+    bpy.ops.ikd.bake(action_name=source.name + ".KD_unsolved")
+    keyed, loose = [], []
+    for frame in frames:
+        scene.frame_set(frame)
+        keyed.append(world_tail(rig, "Hand"))
+    assign_action(rig, bpy.data.actions[source.name + ".KD_unsolved"])
+    for frame in frames:
+        scene.frame_set(frame)
+        loose.append(world_tail(rig, "Hand"))
+    assign_action(rig, source)
+    bpy.ops.ikd.solve()
+    bpy.ops.ikd.bake()
+    scene.frame_set(scene.frame_start)
+    path = output / "tension.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    deviation = np.linalg.norm(np.array(loose) - np.array(keyed), axis=1)
+    print("tension: hand off its keys " + ", ".join(
+        f"{d * 100:.1f} cm at frame {f}" for f, d in zip(frames, deviation, strict=True))
+        + f" (relaxed, tense at the contact, relaxed); solve {item.status.lower()},"
+          f" error {item.error * 1e3:.4f} mm")
+    return {"file": str(path), "deviation_m": deviation.tolist(), "status": item.status}
+
+
+def write_demos(output) -> bool:
+    """Write face.blend and tension.blend into ``output``; True when every solve converged."""
+    face = write_face_demo(output)
+    tension = write_tension_demo(output)
+    for path in (face["file"], tension["file"]):
+        print(f"wrote {path}")
+    return (all(s == "CONVERGED" for s in face["statuses"]) and tension["status"] == "CONVERGED"
+            and abs(face["smile_solved"] - 1.0) < 1e-4)

@@ -1,8 +1,18 @@
-"""Sidebar panel and constraint list of IKD."""
+"""Sidebar panels and lists of IKD: armatures (``panels``) and meshes' shape keys
+(``shape_panel``)."""
 
 from __future__ import annotations
 
-from . import panels
+from . import panels, shape_panel
 
-register = panels.register
-unregister = panels.unregister
+_modules = (panels, shape_panel)
+
+
+def register() -> None:
+    for module in _modules:
+        module.register()
+
+
+def unregister() -> None:
+    for module in reversed(_modules):
+        module.unregister()

@@ -157,7 +157,7 @@ class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
         box = layout.box()
         box.label(text=f"Last result: {item.status.title()}")
         if item.status != "NONE":
-            unit = {"LOCATION": "mm", "POSE": "mrad", "VELOCITY": "mm/s"}[item.kind]
+            unit = {"LOCATION": "mm", "POSE": "mrad", "VELOCITY": "mm/s"}.get(item.kind, "")
             box.label(text=f"Error {item.error * 1e3:.4f} {unit}, {item.iterations} iterations")
         if item.message:
             col = box.column(align=True)

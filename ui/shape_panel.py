@@ -1,0 +1,133 @@
+"""The IKD sidebar for the active mesh: its dynamic shape keys and SHAPE constraints."""
+
+from __future__ import annotations
+
+import bpy
+
+from ..operators.shape_ops import mesh_or_none
+from .panels import _wrapped
+
+
+class IKD_UL_shape_keys(bpy.types.UIList):
+    """One row per dynamic shape key: dynamic, name, frequency."""
+
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname,
+                  index=0):
+        row = layout.row(align=True)
+        row.prop(item, "dynamic", text="")
+        row.label(text=item.name, icon="SHAPEKEY_DATA")
+        row.label(text=f"{item.frequency:.3g} Hz")
+
+
+class _ShapePanel:
+    bl_space_type = "VIEW_3D"
+    bl_region_type = "UI"
+    bl_category = "IKD"
+
+    @classmethod
+    def poll(cls, context: bpy.types.Context) -> bool:
+        obj = mesh_or_none(context)
+        return obj is not None and obj.data.shape_keys is not None
+
+
+class IKD_PT_shape_main(_ShapePanel, bpy.types.Panel):
+    bl_label = "Inverse Kinodynamics: Shape Keys"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        settings = mesh_or_none(context).ikd
+        layout = self.layout
+        layout.prop(settings, "live_preview", toggle=True, icon="PLAY")
+        row = layout.row(align=True)
+        row.operator("ikd.solve", icon="CON_KINEMATIC")
+        row.operator("ikd.clear", icon="X")
+        layout.operator("ikd.bake", icon="ACTION")
+
+
+class IKD_PT_shape_keys(_ShapePanel, bpy.types.Panel):
+    bl_label = "Dynamic Shape Keys"
+    bl_parent_id = "IKD_PT_shape_main"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        obj = mesh_or_none(context)
+        settings = obj.ikd
+        layout = self.layout
+        row = layout.row()
+        row.template_list("IKD_UL_shape_keys", "", settings, "shape_keys", settings,
+                          "active_shape_key_index", rows=3)
+        col = row.column(align=True)
+        col.operator("ikd.shape_key_add", icon="ADD", text="")
+        col.operator("ikd.shape_key_remove", icon="REMOVE", text="")
+        index = settings.active_shape_key_index
+        if not 0 <= index < len(settings.shape_keys):
+            layout.label(text="Make a shape key active, then +")
+            return
+        item = settings.shape_keys[index]
+        col = layout.column()
+        col.prop_search(item, "name", obj.data.shape_keys, "key_blocks")
+        col.prop(item, "dynamic")
+        sub = col.column(align=True)
+        sub.active = item.dynamic
+        sub.prop(item, "frequency")
+        sub.prop(item, "damping_ratio")
+        box = col.box()
+        box.label(text="Inertia (jiggle from a moving bone)")
+        box.prop(item, "inertia_object")
+        if item.inertia_object is not None and item.inertia_object.type == "ARMATURE":
+            box.prop_search(item, "inertia_bone", item.inertia_object.data, "bones")
+        box.prop(item, "inertia_gain")
+
+
+class IKD_PT_shape_solver(_ShapePanel, bpy.types.Panel):
+    bl_label = "Window and Solver"
+    bl_parent_id = "IKD_PT_shape_main"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context: bpy.types.Context) -> None:
+        settings = mesh_or_none(context).ikd
+        col = self.layout.column()
+        col.prop(settings, "auto_window")
+        col.prop(settings, "echo_tolerance" if settings.auto_window else "window")
+        for name in ("substep_hz", "tolerance"):
+            col.prop(settings, name)
+
+
+class IKD_PT_shape_constraints(_ShapePanel, bpy.types.Panel):
+    bl_label = "Shape Key Constraints"
+    bl_parent_id = "IKD_PT_shape_main"
+
+    def draw(self, context: bpy.types.Context) -> None:
+        obj = mesh_or_none(context)
+        settings = obj.ikd
+        layout = self.layout
+        row = layout.row()
+        row.template_list("IKD_UL_constraints", "shapes", settings, "constraints", settings,
+                          "active_constraint_index", rows=3)
+        col = row.column(align=True)
+        col.operator("ikd.constraint_add", icon="ADD", text="")
+        col.operator("ikd.constraint_remove", icon="REMOVE", text="")
+        index = settings.active_constraint_index
+        if not 0 <= index < len(settings.constraints):
+            return
+        item = settings.constraints[index]
+        col = layout.column()
+        col.prop_search(item, "shape_key", obj.data.shape_keys, "key_blocks")
+        col.prop(item, "frame")
+        col.prop(item, "use_target_value")
+        if item.use_target_value:
+            col.prop(item, "target_value")
+        col.prop(item, "width")
+        col.prop(item, "width_after")
+        col.prop(item, "shape")
+        box = layout.box()
+        box.label(text=f"Last result: {item.status.title()}")
+        if item.status != "NONE":
+            box.label(text=f"Error {item.error:.2e}, {item.iterations} iteration(s)")
+        if item.message:
+            lines = box.column(align=True)
+            for line in _wrapped(item.message, 40):
+                lines.label(text=line)
+
+
+classes = (IKD_UL_shape_keys, IKD_PT_shape_main, IKD_PT_shape_keys, IKD_PT_shape_solver,
+           IKD_PT_shape_constraints)
+register, unregister = bpy.utils.register_classes_factory(classes)
