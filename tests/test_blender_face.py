@@ -260,3 +260,33 @@ def rotation_angle(a: np.ndarray, b: np.ndarray) -> float:
 
     rel = Quaternion(b).conjugated() @ Quaternion(a)
     return 2.0 * float(np.arctan2(np.linalg.norm(rel[1:]), abs(rel[0])))
+
+
+def test_the_preview_follows_setting_and_key_edits(face):
+    from ikd.operators import channels
+
+    obj, _ = face
+    scene = bpy.context.scene
+    key = obj.data.shape_keys
+    obj.ikd.live_preview = True
+    try:
+        scene.frame_set(14)
+        first = key.key_blocks["Smile"].value
+        obj.ikd.shape_keys["Smile"].frequency = 5.0
+        scene.frame_set(14)
+        stiffer = key.key_blocks["Smile"].value
+        assert stiffer != first
+        smile = channels.find_fcurve(key_action(obj), key, 'key_blocks["Smile"].value', 0)
+        smile.keyframe_points[1].co[1] = 0.7
+        smile.keyframe_points[1].handle_left[1] = 0.7
+        smile.keyframe_points[1].handle_right[1] = 0.7
+        bpy.context.view_layer.update()
+        scene.frame_set(14)
+        edited = key.key_blocks["Smile"].value
+        assert edited != stiffer, "a key edit is shown at once"
+        add_shape_constraint(obj, "Smile", SMILE_FRAME, width=6.0)
+        assert bpy.ops.ikd.solve() == {"FINISHED"}
+        scene.frame_set(SMILE_FRAME)
+        assert abs(key.key_blocks["Smile"].value - 0.7) < 1e-4, "and the solved values"
+    finally:
+        obj.ikd.live_preview = False
