@@ -64,6 +64,14 @@ def fcurve_collection(action: bpy.types.Action, obj: bpy.types.Object, create: b
     return bag.fcurves if bag is not None else None
 
 
+def new_fcurve(curves, data_path: str, index: int, group: str = ""):
+    """A new F-curve in ``curves`` in the group ``group`` (channelbags call the argument
+    ``group_name``, ``Action.fcurves`` of 4.2 and 4.3 ``action_group``)."""
+    if "group_name" in curves.bl_rna.functions["new"].parameters:
+        return curves.new(data_path, index=index, group_name=group)
+    return curves.new(data_path, index=index, action_group=group)
+
+
 def find_fcurve(action: bpy.types.Action, obj: bpy.types.Object, data_path: str,
                 index: int):
     curves = fcurve_collection(action, obj)

@@ -116,7 +116,7 @@ def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
             created = fcurve is None
             if created:
                 group = path.split('"')[1] if '"' in path else ""
-                fcurve = curves.new(path, index=index, group_name=group)
+                fcurve = channels.new_fcurve(curves, path, index, group)
             write_keys(fcurve, keys)
             written.append((path, index, created))
         action.ikd.written = json.dumps(written)

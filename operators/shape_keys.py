@@ -74,7 +74,7 @@ def bake_mesh(obj: bpy.types.Object, scene: bpy.types.Scene, name: str = "",
     curves = channels.fcurve_collection(baked, key, create=True)
     for c, shape in enumerate(result.names):
         path = ShapeChannel(shape).data_path
-        fcurve = curves.find(path, index=0) or curves.new(path, index=0, group_name=shape)
+        fcurve = curves.find(path, index=0) or channels.new_fcurve(curves, path, 0, shape)
         write_samples(fcurve, frames, result.values[:, c])
     if assign:
         _assign(key, baked)

@@ -290,3 +290,18 @@ def test_the_preview_follows_setting_and_key_edits(face):
         assert abs(key.key_blocks["Smile"].value - 0.7) < 1e-4, "and the solved values"
     finally:
         obj.ikd.live_preview = False
+
+
+def test_a_shape_key_without_keys_gets_a_correction_that_clear_removes(face):
+    obj, _ = face
+    key = obj.data.shape_keys
+    action = key_action(obj)
+    before = all_keys(action, key)
+    obj.ikd.shape_keys["CheekPuff"].inertia_gain = 0.0
+    add_shape_constraint(obj, "CheekPuff", 30, width=6.0, target=0.5)
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    assert obj.ikd.constraints[0].status == "CONVERGED"
+    assert ('key_blocks["CheekPuff"].value', 0) in all_keys(action, key)
+    assert abs(baked(obj, [30])[0, 2] - 0.5) < 1e-4
+    assert bpy.ops.ikd.clear() == {"FINISHED"}
+    assert all_keys(action, key) == before
