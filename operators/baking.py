@@ -40,7 +40,7 @@ def bake_armature(obj: bpy.types.Object, scene: bpy.types.Scene, name: str = "",
         for ch in channels.rotation_channels(pb):
             fcurve = curves.find(ch.data_path, index=ch.index)
             if fcurve is None:
-                fcurve = curves.new(ch.data_path, index=ch.index, group_name=bone)
+                fcurve = channels.new_fcurve(curves, ch.data_path, ch.index, bone)
             write_samples(fcurve, frames, values[:, ch.index])
         assert rotation_modes.channel_count(mode) == values.shape[1]
     if assign:

@@ -65,11 +65,14 @@ def fcurve_collection(action: bpy.types.Action, obj: bpy.types.Object, create: b
 
 
 def new_fcurve(curves, data_path: str, index: int, group: str = ""):
-    """A new F-curve in ``curves`` in the group ``group`` (channelbags call the argument
-    ``group_name``, ``Action.fcurves`` of 4.2 and 4.3 ``action_group``)."""
-    if "group_name" in curves.bl_rna.functions["new"].parameters:
-        return curves.new(data_path, index=index, group_name=group)
-    return curves.new(data_path, index=index, action_group=group)
+    """A new F-curve in ``curves``, in the group ``group`` where the collection takes one
+    (channelbags of 5.0 on call the argument ``group_name``, ``Action.fcurves`` of 4.2 and 4.3
+    ``action_group``; the channelbags of 4.4 and 4.5 take none)."""
+    parameters = curves.bl_rna.functions["new"].parameters
+    for name in ("group_name", "action_group"):
+        if name in parameters:
+            return curves.new(data_path, index=index, **{name: group})
+    return curves.new(data_path, index=index)
 
 
 def find_fcurve(action: bpy.types.Action, obj: bpy.types.Object, data_path: str,
