@@ -133,6 +133,10 @@ def scalar_channels(obj: bpy.types.Object, items: list) -> ScalarChannels:
         labels = [f"shape key '{n}'" for n in names]
         keyed_range = keyed_settings.settings_range(
             rows, static, keyed_settings.shot_frames(bpy.context.scene, action), labels)
+        for name, (low, _, loose) in zip(names, keyed_range, strict=True):
+            if low <= 0.0 or loose < 0.0:
+                raise IKDError(f"Shape key '{name}': the keyed frequency must stay above 0 Hz"
+                               " and the keyed damping at 0 or above")
     try:
         return ScalarChannels(
             names, frequency=np.array([i.frequency for _, i in items]),

@@ -305,3 +305,27 @@ def test_a_shape_key_without_keys_gets_a_correction_that_clear_removes(face):
     assert abs(baked(obj, [30])[0, 2] - 0.5) < 1e-4
     assert bpy.ops.ikd.clear() == {"FINISHED"}
     assert all_keys(action, key) == before
+
+
+def test_keyed_shape_key_settings_tense_the_smile(face):
+    from ikd.operators import channels
+
+    obj, _ = face
+    frames = np.arange(0, 61)
+    loose = baked(obj, frames)
+    item = obj.ikd.shape_keys["Smile"]
+    for frame, frequency in ((0, 2.0), (10, 2.0), (14, 8.0)):
+        item.frequency = frequency
+        obj.keyframe_insert('ikd.shape_keys[0].frequency', frame=frame)
+    tensed = baked(obj, frames)
+    np.testing.assert_allclose(tensed[:8, 0], loose[:8, 0], atol=1e-6)
+    keyed = shape_values(obj, NAMES, frames)
+    late = slice(30, 40)  # held at 1.0: the tense smile settles, the loose one still rings
+    assert np.abs(tensed[late, 0] - keyed[late, 0]).max() < 0.2 * np.abs(
+        loose[late, 0] - keyed[late, 0]).max()
+    fc = channels.find_fcurve(obj.animation_data.action, obj, "ikd.shape_keys[0].frequency", 0)
+    fc.keyframe_points[1].co[1] = -1.0
+    names = {a.name for a in bpy.data.actions}
+    with pytest.raises(RuntimeError, match="'Smile': the keyed frequency must stay above 0"):
+        bpy.ops.ikd.bake()
+    assert {a.name for a in bpy.data.actions} == names
