@@ -119,7 +119,7 @@ class ActionTrajectory:
     """The kinematic trajectory an action gives an armature, as Blender evaluates it."""
 
     def __init__(self, bones: list[BoneCurves], fps: float,
-                 span: tuple[float, float] | None = None,
+                 span: tuple[float, float] | None = None, *,
                  dynamics: list[list[ChannelCurve]] | None = None) -> None:
         self.bones = bones
         self.fps = fps
@@ -211,4 +211,4 @@ class ActionTrajectory:
                     rotation.append(ChannelCurve(c.channel, new, c.fcurve,
                                                  has_modifiers=c.has_modifiers, span=self.span))
             bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
-        return ActionTrajectory(bones, self.fps, self.span, self.dynamics)
+        return ActionTrajectory(bones, self.fps, self.span, dynamics=self.dynamics)

@@ -93,7 +93,7 @@ def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
                for ch in channels.location_channels(pb)]
         out.append(BoneCurves(bone.name, pb.rotation_mode, rot, loc))
     dynamics = keyed_settings.bone_curves(obj, bones_in_order, curves, use_blender, span)
-    return ActionTrajectory(out, fps, span, dynamics)
+    return ActionTrajectory(out, fps, span, dynamics=dynamics)
 
 
 def influencing_bones(obj: bpy.types.Object, bones: list[str]) -> set[str]:

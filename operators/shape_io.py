@@ -18,6 +18,7 @@ from ..ikd_addon.errors import IKDError, RigError
 from ..ikd_addon.fcurves import FCurveKeys
 from ..ikd_addon.scalar_kd import ScalarChannels, ScalarSimulator
 from ..ikd_addon.shape_trajectory import ShapeKeyTrajectory, inertia_motion
+from ..ikd_addon.trajectory import SampledTrajectory
 from . import keyed_settings
 from .fcurve_io import read_keys
 from .scene_data import scene_fps
@@ -200,8 +201,7 @@ def setting_curves(obj: bpy.types.Object, items: list) -> list[list[ChannelCurve
     return keyed_settings.setting_curves(curves, owners, use_blender=True)
 
 
-def sample_inertia(items: list, first: float, last: float
-                   ):
+def sample_inertia(items: list, first: float, last: float) -> SampledTrajectory | None:
     """The inertia bones' world heads and rotations per frame over ``first``..``last``
     (frames, one more each side), as Blender poses them; None when no item has one. The
     scene's frame is put back afterwards."""
