@@ -8,6 +8,7 @@ from pathlib import Path
 import bpy
 import numpy as np
 import pytest
+from test_blender_real_data import clip_action
 
 from scripts.scenes import assign_action, world_tail
 
@@ -53,7 +54,7 @@ def test_robot_punch_relaxed_arm(ikd):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=str(DATA / "RobotExpressive.glb"))
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    punch = bpy.data.actions["Punch"]
+    punch = clip_action(obj, "Punch")
     assign_action(obj, punch)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = (int(f) for f in punch.frame_range)
