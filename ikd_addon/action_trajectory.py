@@ -126,7 +126,8 @@ class ActionTrajectory:
     def __init__(self, bones: list[BoneCurves], fps: float,
                  span: tuple[float, float] | None = None,
                  offsets: PlayedOffsets | None = None,
-                 cycle: tuple[float, float] | None = None) -> None:
+                 cycle: tuple[float, float] | None = None, *,
+                 dynamics: list[list[ChannelCurve]] | None = None) -> None:
         self.bones = bones
         self.fps = fps
         self.span = span  # frames: model sampling uses only the keys deciding it
@@ -134,6 +135,8 @@ class ActionTrajectory:
         # A loop (frames): times outside it are read from inside, so the window before the
         # first frame reaches into the end of the cycle.
         self.cycle = cycle
+        # Per bone: frequency, damping ratio and gravity factor curves, when any is keyed.
+        self.dynamics = dynamics
 
     def wrapped(self, frames: np.ndarray) -> np.ndarray:
         """``frames`` brought into the cycle ``[start, end)`` (unchanged without one)."""
@@ -149,8 +152,10 @@ class ActionTrajectory:
     @property
     def thread_safe(self) -> bool:
         """Sampling runs in numpy only (no curve is evaluated through Blender's API)."""
+        settings = [c for bone in self.dynamics or [] for c in bone]
         return not any(c.use_blender and c.fcurve is not None
-                       for bone in self.bones for c in (*bone.rotation, *bone.location))
+                       for c in (*(c for bone in self.bones
+                                   for c in (*bone.rotation, *bone.location)), *settings))
 
     def sample(self, times: np.ndarray) -> PoseSamples:
         """Keyed local poses at ``times`` (seconds): all channels in one model evaluation."""
@@ -182,13 +187,22 @@ class ActionTrajectory:
                     rot[..., idx[run] : idx[i - 1] + 1, :] = q[..., run:i, :]
                     loc[..., idx[run] : idx[i - 1] + 1, :] = t[..., run:i, :]
                     run = i
+        dynamics = self.sample_dynamics(frames)
         if self.offsets is None:
-            return PoseSamples(rot, loc)
+            return PoseSamples(rot, loc, dynamics=dynamics)
         self.offsets.apply(frames / self.fps, rot, loc)
         placement = self.offsets.placement(frames / self.fps)
         if placement is None:
-            return PoseSamples(rot, loc)
-        return PoseSamples(rot, loc, *placement)
+            return PoseSamples(rot, loc, dynamics=dynamics)
+        return PoseSamples(rot, loc, *placement, dynamics=dynamics)
+
+    def sample_dynamics(self, frames: np.ndarray) -> np.ndarray | None:
+        """Keyed dynamics settings ``[..., B, 3]`` at ``frames`` (None when none is keyed)."""
+        if self.dynamics is None:
+            return None
+        curves = [c for bone in self.dynamics for c in bone]
+        values = np.moveaxis(evaluate_channels(curves, frames), 0, -1)
+        return values.reshape(*frames.shape, len(self.dynamics), 3)
 
     def channel_values(self, bone: int, frames: np.ndarray) -> np.ndarray:
         """Rotation channel values ``[..., n]`` of one bone at ``frames``."""
@@ -223,8 +237,10 @@ class ActionTrajectory:
                     rotation.append(ChannelCurve(c.channel, new, c.fcurve,
                                                  has_modifiers=c.has_modifiers, span=self.span))
             bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
-        return ActionTrajectory(bones, self.fps, self.span, self.offsets, self.cycle)
+        return ActionTrajectory(bones, self.fps, self.span, self.offsets, self.cycle,
+                                dynamics=self.dynamics)
 
     def with_offsets(self, offsets: PlayedOffsets | None) -> ActionTrajectory:
         """The same keys with what Blender plays besides them (None: the keys alone)."""
-        return ActionTrajectory(self.bones, self.fps, self.span, offsets, self.cycle)
+        return ActionTrajectory(self.bones, self.fps, self.span, offsets, self.cycle,
+                                dynamics=self.dynamics)

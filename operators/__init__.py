@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from . import markers, ops, preview, properties, timeline_ops
+from . import markers, ops, preview, properties, shape_ops, shape_preview, timeline_ops
 
-_modules = (properties, ops, timeline_ops, preview, markers)
+_modules = (properties, ops, shape_ops, timeline_ops, preview, shape_preview, markers)
 
 
 def register() -> None:

@@ -11,10 +11,10 @@ import bpy
 from bpy.props import BoolProperty, StringProperty
 
 from ..ikd_addon.errors import IKDError
-from . import preview
+from . import preview, shape_ops
 from .bake_targets import BakeOptions
 from .baking import bake_armature
-from .checks import active_armature, armature_or_none
+from .checks import active_armature, ikd_object_or_none
 from .history import clear_histories, store_histories
 from .markers import sync_markers
 from .progress import progress
@@ -28,7 +28,7 @@ class _IKDOperator:
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
-        return armature_or_none(context) is not None
+        return ikd_object_or_none(context) is not None
 
     def execute(self, context: bpy.types.Context) -> set[str]:
         try:
@@ -50,11 +50,15 @@ class IKD_OT_solve(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        obj = active_armature(context)
-        sync_markers(obj, context.scene)
-        with progress(context):
-            outcome = solve_armature(obj, context)
-        store_histories(obj, outcome)
+        if shape_ops.mesh_or_none(context) is not None:
+            outcome = shape_ops.solve(context)
+            preview.invalidate()
+        else:
+            obj = active_armature(context)
+            sync_markers(obj, context.scene)
+            with progress(context):
+                outcome = solve_armature(obj, context)
+            store_histories(obj, outcome)
         level = "INFO" if outcome.status == "CONVERGED" else "WARNING"
         self.report({level}, outcome.summary())
         return {"FINISHED"}
@@ -68,9 +72,12 @@ class IKD_OT_clear(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        obj = active_armature(context)
-        count = clear_armature(obj)
-        clear_histories(obj)
+        if shape_ops.mesh_or_none(context) is not None:
+            count = shape_ops.clear(context)
+        else:
+            obj = active_armature(context)
+            count = clear_armature(obj)
+            clear_histories(obj)
         preview.invalidate()
         self.report({"INFO"}, f"IKD corrections removed from {count} channel(s)")
         return {"FINISHED"}
@@ -89,6 +96,13 @@ class IKD_OT_bake(_IKDOperator, BakeOptions, bpy.types.Operator):
                          default=False)
 
     def run(self, context: bpy.types.Context) -> set[str]:
+        if shape_ops.mesh_or_none(context) is not None:
+            with progress(context):
+                baked = shape_ops.bake(context, self.action_name, self.assign)
+            scene = context.scene
+            self.report({"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-"
+                                  f"{scene.frame_end})")
+            return {"FINISHED"}
         obj = active_armature(context)
         options = self.bake_settings(obj, context.scene)
         with progress(context):
@@ -107,6 +121,9 @@ class IKD_OT_constraint_add(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
+        if shape_ops.mesh_or_none(context) is not None:
+            shape_ops.constraint_add(context)
+            return {"FINISHED"}
         obj = active_armature(context)
         bone = context.active_pose_bone or (obj.data.bones.active and
                                             obj.pose.bones.get(obj.data.bones.active.name))
@@ -132,7 +149,8 @@ class IKD_OT_constraint_remove(_IKDOperator, bpy.types.Operator):
     bl_options = {"REGISTER", "UNDO"}
 
     def run(self, context: bpy.types.Context) -> set[str]:
-        settings = active_armature(context).ikd
+        obj = shape_ops.mesh_or_none(context) or active_armature(context)
+        settings = obj.ikd
         index = settings.active_constraint_index
         if not 0 <= index < len(settings.constraints):
             raise IKDError("No constraint selected")

@@ -8,6 +8,8 @@ it), and the pictures: ``convergence.png`` (the paper's performance figure), and
 ``<scene>_path.png`` (end effector over time) and ``<scene>_still.png`` (Workbench still of the
 contact frame). Prints one summary table. ``--images DIR`` also copies the README's pictures
 there (``docs/images``).
+Without ``--scenes``, also ``face.blend`` and ``tension.blend`` (``scripts/face_scenes.py``:
+shape keys and keyed dynamics settings).
 """
 
 from __future__ import annotations
@@ -124,6 +126,11 @@ def main() -> None:
     print("\n## Showcase scenes (errors as Blender plays the solved keys)")
     print(TABLE_HEADER)
     print("\n".join(rows))
+    if not args.scenes:
+        from scripts.face_scenes import write_demos
+
+        if not write_demos(output):
+            failed.append("face/tension")
     if failed:
         raise SystemExit(f"scene(s) not converged: {', '.join(failed)}")
 

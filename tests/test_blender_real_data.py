@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from scripts.scenes import assign_action, world_tail
+from scripts.showcase.robot_punch import clip_action
 
 pytestmark = [pytest.mark.blender, pytest.mark.realdata]
 
@@ -49,15 +50,6 @@ def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: flo
     assign_action(obj, bpy.data.actions[source.name + ".KD"])
     scene.frame_set(frame)
     assert np.linalg.norm(world_tail(obj, bone) - keyed) < 1e-4
-
-
-def clip_action(obj, clip: str):
-    """The action of a glTF clip on ``obj``: the importer makes one action per clip with a slot
-    per object where actions have slots (Blender 4.4 on), one per clip and object named
-    ``<clip>_<object>`` before."""
-    action = bpy.data.actions.get(clip) or bpy.data.actions.get(f"{clip}_{obj.name}")
-    assert action is not None, f"no action for the clip {clip!r} on {obj.name}"
-    return action
 
 
 def test_gltf_robot_punch(ikd):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from scripts.scenes import assign_action, world_tail
+from scripts.showcase.robot_punch import clip_action
 
 pytestmark = [pytest.mark.blender, pytest.mark.realdata]
 
@@ -53,9 +54,7 @@ def test_robot_punch_relaxed_arm(ikd):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_scene.gltf(filepath=str(DATA / "RobotExpressive.glb"))
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    from scripts.showcase.robot_punch import clip_action
-
-    punch = clip_action(obj, "Punch")  # "Punch_RobotArmature" before actions had slots
+    punch = clip_action(obj, "Punch")
     assign_action(obj, punch)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = (int(f) for f in punch.frame_range)

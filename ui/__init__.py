@@ -1,10 +1,11 @@
-"""Sidebar panel and constraint list, viewport overlay and timeline drawing of IKD."""
+"""Sidebar panels and lists of IKD (armatures: ``panels``; meshes' shape keys:
+``shape_panel``), the viewport overlay and the timeline drawing."""
 
 from __future__ import annotations
 
-from . import overlay, panels, timeline
+from . import overlay, panels, shape_panel, timeline
 
-_modules = (panels, overlay, timeline)
+_modules = (panels, shape_panel, overlay, timeline)
 
 
 def register() -> None:
