@@ -56,8 +56,16 @@ def digest(fcurve) -> str:
     return h.hexdigest()
 
 
+def _bones(owner) -> bpy.types.ArmatureBones | None:
+    """The bones of an armature object; None for other owners of curves (a mesh's shape
+    keys, whose channels name key blocks, not bones)."""
+    data = getattr(owner, "data", None)
+    return data.bones if isinstance(data, bpy.types.Armature) else None
+
+
 def _rest(obj: bpy.types.Object, bone: str) -> list[float]:
-    b = obj.data.bones.get(bone)
+    bones = _bones(obj)
+    b = bones.get(bone) if bones is not None else None
     return [*b.head_local, *b.tail_local] if b is not None else []
 
 
@@ -154,12 +162,13 @@ def ledger(action: bpy.types.Action, obj: bpy.types.Object) -> Ledger:
     curves = channels.fcurve_collection(action, obj)
     mine, edited, deleted, others = [], [], [], []
     renames: dict[str, str] = {}
+    bones = _bones(obj)
     for entry in _entries(action):
         if entry.slot not in ("", slot):
             others.append(entry)
             continue
         bone = _bone_of(entry.path)
-        if bone and bone not in obj.data.bones:
+        if bones is not None and bone and bone not in bones:
             new = renames.get(bone) or _find_by_rest(obj, entry.rest)
             if new is None:
                 raise IKDError(
