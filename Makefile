@@ -51,6 +51,7 @@ demo: $(STAMP)
 # ruff, then tier 1 where bpy is not installed, then the whole suite with bpy.
 test: $(STAMP) $(CORE_STAMP)
 	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
 	cd tests && ../$(CORE_PY) -m pytest -q -m core
 	cd tests && ../$(PY) -m pytest -q
 
@@ -69,6 +70,7 @@ build: $(STAMP)
 
 lint: $(STAMP)
 	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
 
 clean:
 	rm -rf out dist .pytest_cache tests/.pytest_cache

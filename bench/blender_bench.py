@@ -37,8 +37,9 @@ def main() -> None:
     action = obj.animation_data.action
     frames = np.arange(250, dtype=float)
     read = best_of(3, lambda: scene_data.read_trajectory(obj, action).sample(frames / 24.0))
-    rows.append(("F-curve read, 101 bones x 250 frames (keys in bulk + numpy evaluation)",
-                 read, ""))
+    rows.append(
+        ("F-curve read, 101 bones x 250 frames (keys in bulk + numpy evaluation)", read, "")
+    )
     bpy.context.view_layer.objects.active = obj
     bake = best_of(3, lambda: bpy.ops.ikd.bake())
     rows.append(("ikd.bake, 100 dynamic bones x 250 frames, window 8", bake, ""))
@@ -56,11 +57,15 @@ def main() -> None:
     with_preview = best_of(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
     handler = best_of(3, lambda: [preview.on_frame_change(scene) for _ in range(100)]) / 100
     obj.ikd.live_preview = False
-    rows.append(("live preview, 60 dynamic bones x 250 frames: switching on (cache)", first,
-                 ""))
+    rows.append(("live preview, 60 dynamic bones x 250 frames: switching on (cache)", first, ""))
     rows.append(("live preview: IKD handler per frame change", handler, "target < 2 ms"))
-    rows.append(("live preview: whole frame_set with preview", with_preview,
-                 f"{plain * 1e3:.2f} ms without"))
+    rows.append(
+        (
+            "live preview: whole frame_set with preview",
+            with_preview,
+            f"{plain * 1e3:.2f} ms without",
+        )
+    )
 
     obj = punch_scene()
     scene = bpy.context.scene
@@ -68,7 +73,12 @@ def main() -> None:
     target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, -0.01, -0.03]))
     item = obj.ikd.constraints.add()
     item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand", 12.0, 8.0, 2, target)
+        "Hand",
+        12.0,
+        8.0,
+        2,
+        target,
+    )
     bpy.context.view_layer.objects.active = obj
     solve = best_of(3, lambda: bpy.ops.ikd.solve())
     rows.append(("ikd.solve, punch (3 bones, width 8): read, solve, write, re-read", solve, ""))
@@ -77,8 +87,13 @@ def main() -> None:
     if data.exists():
         for copies in (1, 3):
             seconds, frames = long_capture_solve(str(data), copies)
-            rows.append((f"ikd.solve, CMU walk x{copies} ({frames} frames at 120 fps), relaxed"
-                         " arm", seconds, "read and sampled: the windows' span only"))
+            rows.append(
+                (
+                    f"ikd.solve, CMU walk x{copies} ({frames} frames at 120 fps), relaxed" " arm",
+                    seconds,
+                    "read and sampled: the windows' span only",
+                )
+            )
 
     print("\n## Blender side (bpy 5.0.1, best of 3)")
     print(f"{'what':<72} {'ms':>9}  note")

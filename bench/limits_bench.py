@@ -19,8 +19,10 @@ FPS = 24.0
 def _variants(trajectory, count: int):
     def sample(times):
         s = trajectory.sample(times)
-        return PoseSamples(np.repeat(np.asarray(s.rotation)[None], count, 0),
-                           np.repeat(np.asarray(s.location)[None], count, 0))
+        return PoseSamples(
+            np.repeat(np.asarray(s.rotation)[None], count, 0),
+            np.repeat(np.asarray(s.location)[None], count, 0),
+        )
 
     return sample
 
@@ -58,8 +60,10 @@ def estimate_table() -> None:
         sim = KDSimulator(rig, KDSettings(window / FPS, frame_rate=FPS))
         est = budget.batch_estimate(sim.plan, frames, (frames - 1) / FPS, variants)
         seconds, peak = _measure(sim, trajectory, frames, variants)
-        print(f"{label:<44} {est.seconds:>7.2f} {seconds:>8.2f} {est.memory / 2**20:>8.0f}"
-              f" {peak / 2**20:>9.0f}")
+        print(
+            f"{label:<44} {est.seconds:>7.2f} {seconds:>8.2f} {est.memory / 2**20:>8.0f}"
+            f" {peak / 2**20:>9.0f}"
+        )
 
 
 def refusal_table() -> None:
@@ -78,7 +82,12 @@ def refusal_table() -> None:
         target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, 0.0, -0.02]))
         item = obj.ikd.constraints.add()
         item.bone, item.frame, item.width, item.chain_length, item.target = (
-            "Hand", 12.0, 8.0, 2, target)
+            "Hand",
+            12.0,
+            8.0,
+            2,
+            target,
+        )
         bpy.context.view_layer.objects.active = obj
         obj.ikd.window = 10_000
         start = time.perf_counter()

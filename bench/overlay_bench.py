@@ -54,23 +54,33 @@ def main() -> None:
     offscreen = gpu.types.GPUOffScreen(640, 480)
     # The same draw calls on one segment per layer: what a redraw costs the CPU (Python,
     # state changes, submission) without llvmpipe's software rasterisation.
-    tiny = type(geometry)({k: v[:2] for k, v in geometry.lines.items()},
-                          {k: v[:1] for k, v in geometry.points.items()})
+    tiny = type(geometry)(
+        {k: v[:2] for k, v in geometry.lines.items()},
+        {k: v[:1] for k, v in geometry.points.items()},
+    )
     tiny_batches = overlay.make_batches(tiny)
     with offscreen.bind():
         redraw = best_of(200, lambda: overlay.draw_batches(batches, (640.0, 480.0)))
         calls = best_of(200, lambda: overlay.draw_batches(tiny_batches, (640.0, 480.0)))
     offscreen.free()
-    print(f"\n## Viewport overlay ({dynamic} dynamic bones, 6 constrained tips, "
-          f"{scene.frame_end - scene.frame_start + 1} frames, {geometry.segment_count} "
-          "segments)")
+    print(
+        f"\n## Viewport overlay ({dynamic} dynamic bones, 6 constrained tips, "
+        f"{scene.frame_end - scene.frame_start + 1} frames, {geometry.segment_count} "
+        "segments)"
+    )
     print(f"{'what':<60} {'ms':>8}  target")
-    print(f"{'redraw, llvmpipe software rasteriser (best of 200)':<60} {redraw * 1e3:>8.3f}"
-          "  < 0.2 ms")
-    print(f"{'redraw, same draw calls on one segment each (CPU cost)':<60} {calls * 1e3:>8.3f}"
-          "  < 0.2 ms")
-    print(f"{'geometry after an edit (KD paths, once per edit, best of 3)':<60} "
-          f"{build * 1e3:>8.1f}  -")
+    print(
+        f"{'redraw, llvmpipe software rasteriser (best of 200)':<60} {redraw * 1e3:>8.3f}"
+        "  < 0.2 ms"
+    )
+    print(
+        f"{'redraw, same draw calls on one segment each (CPU cost)':<60} {calls * 1e3:>8.3f}"
+        "  < 0.2 ms"
+    )
+    print(
+        f"{'geometry after an edit (KD paths, once per edit, best of 3)':<60} "
+        f"{build * 1e3:>8.1f}  -"
+    )
 
 
 if __name__ == "__main__":

@@ -58,8 +58,9 @@ def edit_rows() -> list[tuple[str, float]]:
     channels = sys.modules[ops_pkg + ".channels"]
     obj.ikd.live_preview = True
     scene.frame_set(120)
-    fc = channels.find_fcurve(obj.animation_data.action, obj,
-                              channels.bone_path("Chain0.3", "rotation_euler"), 0)
+    fc = channels.find_fcurve(
+        obj.animation_data.action, obj, channels.bone_path("Chain0.3", "rotation_euler"), 0
+    )
     first, refill, whole = [], [], []
     for k in range(3):
         point = fc.keyframe_points[12]
@@ -78,10 +79,11 @@ def edit_rows() -> list[tuple[str, float]]:
         whole.append(time.perf_counter() - start)
     obj.ikd.live_preview = False
     dirty = 10 + 10 + 24 + 1
-    return [("live preview after a key edit: the visible frame (60 bones, window 24)",
-             min(first)),
-            (f"  the rest of the {dirty} frames it reaches, in timer chunks", min(refill)),
-            ("  the whole 250-frame cache, rebuilt (before: every edit)", min(whole))]
+    return [
+        ("live preview after a key edit: the visible frame (60 bones, window 24)", min(first)),
+        (f"  the rest of the {dirty} frames it reaches, in timer chunks", min(refill)),
+        ("  the whole 250-frame cache, rebuilt (before: every edit)", min(whole)),
+    ]
 
 
 def main() -> None:
@@ -91,17 +93,23 @@ def main() -> None:
         print(f"{what:<72} {seconds * 1e3:>9.1f}")
     rows = case_rows()
     print("\n## Real rigs: the reported error against what Blender shows (issue 9)")
-    print(f"{'what also moves the arm':<34} {'status':<48} {'reported mm':>11}"
-          f" {'shown mm':>9} {'solve ms':>9}")
+    print(
+        f"{'what also moves the arm':<34} {'status':<48} {'reported mm':>11}"
+        f" {'shown mm':>9} {'solve ms':>9}"
+    )
     for label, status, error, shown, seconds in rows:
-        print(f"{label:<34} {status:<48} {error * 1e3:>11.4f} {shown * 1e3:>9.4f}"
-              f" {seconds * 1e3:>9.0f}")
+        print(
+            f"{label:<34} {status:<48} {error * 1e3:>11.4f} {shown * 1e3:>9.4f}"
+            f" {seconds * 1e3:>9.0f}"
+        )
     from test_blender_key_safety import run_machine
 
     start = time.perf_counter()
     steps = run_machine(KEY_SAFETY_STEPS, 20261217)
-    print(f"\nkey safety: {steps} random steps (solve, edit, rename, width, Clear, bake,"
-          f" preview, jump, save and reload) held every check, {time.perf_counter() - start:.0f} s")
+    print(
+        f"\nkey safety: {steps} random steps (solve, edit, rename, width, Clear, bake,"
+        f" preview, jump, save and reload) held every check, {time.perf_counter() - start:.0f} s"
+    )
 
 
 if __name__ == "__main__":

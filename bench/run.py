@@ -55,14 +55,17 @@ def convergence_table(dampings: tuple[float, ...] = (1.0, 0.8)) -> None:
     print("\n## Punch convergence (3-bone arm, one LOCATION constraint, error in cm)")
     print(f"{'damping':>8} {'width':>5} {'iters':>5} {'status':>11}  error per iteration (cm)")
     for damping in dampings:
-        settings = SolverSettings(tolerance_location=TOLERANCE, step_damping=damping,
-                                  max_iterations=12)
+        settings = SolverSettings(
+            tolerance_location=TOLERANCE, step_damping=damping, max_iterations=12
+        )
         for width in WIDTHS:
             con = Constraint("Hand", "LOCATION", scene.contact_time, width / FPS, chain_length=2)
             report = solve(sim, scene.trajectory, [con], settings)
             errors = " ".join(f"{e * 100:.1e}" for e in report.error_history)
-            print(f"{damping:>8.1f} {width:>5} {report.iterations:>5} {report.status:>11}  "
-                  f"{errors}")
+            print(
+                f"{damping:>8.1f} {width:>5} {report.iterations:>5} {report.status:>11}  "
+                f"{errors}"
+            )
 
 
 def target_grid() -> None:
@@ -71,9 +74,11 @@ def target_grid() -> None:
     contact = scene.rig.to_world(kin.evaluate(scene.trajectory, [scene.contact_time]).tail[0, 2])
     settings = SolverSettings(tolerance_location=TOLERANCE, max_iterations=6)
     offsets = np.array([-0.15, -0.1, -0.05, 0.0, 0.05, 0.1, 0.15])
-    print("\n## Target grid: error (cm) after at most 6 iterations, width 8 frames;"
-          " targets offset in x (columns) and z (rows) from the keyed contact point;"
-          " '*' = not met (UNREACHABLE)")
+    print(
+        "\n## Target grid: error (cm) after at most 6 iterations, width 8 frames;"
+        " targets offset in x (columns) and z (rows) from the keyed contact point;"
+        " '*' = not met (UNREACHABLE)"
+    )
     print(f"{'dz/dx':>8} " + " ".join(f"{dx * 100:>+9.0f}" for dx in offsets))
     worst_reachable = 0.0
     shoulder = scene.rig.to_world(scene.rig.rest_offset[0])
@@ -83,8 +88,9 @@ def target_grid() -> None:
         cells = []
         for dx in offsets:
             target = contact + np.array([dx, 0.0, dz])
-            con = Constraint("Hand", "LOCATION", scene.contact_time, 8 / FPS, chain_length=2,
-                             target=target)
+            con = Constraint(
+                "Hand", "LOCATION", scene.contact_time, 8 / FPS, chain_length=2, target=target
+            )
             report = solve(sim, scene.trajectory, [con], settings)
             error = report.results[0].error
             if report.status == "CONVERGED":
@@ -96,8 +102,10 @@ def target_grid() -> None:
         print(f"{dz * 100:>+8.0f} " + " ".join(cells))
     print(f"worst converged error: {worst_reachable * 100:.1e} cm")
     if missed:
-        print(f"targets not met lie at {min(missed):.3f} to {max(missed):.3f} of the arm's full"
-              " reach from the shoulder (the straight-arm edge of the workspace)")
+        print(
+            f"targets not met lie at {min(missed):.3f} to {max(missed):.3f} of the arm's full"
+            " reach from the shoulder (the straight-arm edge of the workspace)"
+        )
 
 
 def solve_times() -> None:
@@ -108,8 +116,10 @@ def solve_times() -> None:
     for width in WIDTHS:
         con = Constraint("Hand", "LOCATION", scene.contact_time, width / FPS, chain_length=2)
         seconds, report = best_of(5, lambda c=con: solve(sim, scene.trajectory, [c], settings))
-        print(f"{width:>5} {seconds * 1e3:>8.1f} {report.iterations:>5} "
-              f"{report.window_simulations:>11}")
+        print(
+            f"{width:>5} {seconds * 1e3:>8.1f} {report.iterations:>5} "
+            f"{report.window_simulations:>11}"
+        )
 
 
 class SimulationClock:
@@ -134,18 +144,23 @@ class SimulationClock:
 def hard_punches(widths: tuple[float, ...] = (0.25, 0.4, 0.1), repeats: int = 3) -> None:
     """The six loose, fast punches: iterations, final error and time per width."""
     settings = SolverSettings(max_iterations=10)
-    print("\n## Hard punches (window 0.5 s, no gravity, LOCATION on the hand, whole arm"
-          " corrected; target: 1e-4 m within 8 iterations at 0.25 and 0.4 s, hopeless"
-          " widths flagged within 4; time best of 3)")
-    print(f"{'rig':<28} {'miss cm':>7} {'width s':>7} {'status':>11} {'iters':>5} "
-          f"{'error mm':>9} {'ms':>6} {'sim ms':>6} {'batches':>7}  message")
+    print(
+        "\n## Hard punches (window 0.5 s, no gravity, LOCATION on the hand, whole arm"
+        " corrected; target: 1e-4 m within 8 iterations at 0.25 and 0.4 s, hopeless"
+        " widths flagged within 4; time best of 3)"
+    )
+    print(
+        f"{'rig':<28} {'miss cm':>7} {'width s':>7} {'status':>11} {'iters':>5} "
+        f"{'error mm':>9} {'ms':>6} {'sim ms':>6} {'batches':>7}  message"
+    )
     for name, build in HARD_PUNCHES.items():
         scene = build()
         sim = KDSimulator(scene.rig, KDSettings(HARD_PUNCH_WINDOW))
         clock = SimulationClock(sim)
         for width in widths:
-            con = Constraint("Hand", "LOCATION", scene.contact_time, width,
-                             chain_length=hard_punch_chain(scene))
+            con = Constraint(
+                "Hand", "LOCATION", scene.contact_time, width, chain_length=hard_punch_chain(scene)
+            )
             best, sim_part, report = float("inf"), 0.0, None
             for _ in range(repeats):
                 clock.seconds, clock.batches = 0.0, 0
@@ -155,17 +170,22 @@ def hard_punches(widths: tuple[float, ...] = (0.25, 0.4, 0.1), repeats: int = 3)
                 if took < best:
                     best, sim_part = took, clock.seconds
             result = report.results[0]
-            print(f"{name:<28} {result.initial_error * 100:>7.1f} {width:>7.2f} "
-                  f"{report.status:>11} {report.iterations:>5} {result.error * 1e3:>9.4f} "
-                  f"{best * 1e3:>6.0f} {sim_part * 1e3:>6.0f} {clock.batches:>7}  "
-                  f"{result.message}")
+            print(
+                f"{name:<28} {result.initial_error * 100:>7.1f} {width:>7.2f} "
+                f"{report.status:>11} {report.iterations:>5} {result.error * 1e3:>9.4f} "
+                f"{best * 1e3:>6.0f} {sim_part * 1e3:>6.0f} {clock.batches:>7}  "
+                f"{result.message}"
+            )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--core-only", action="store_true", help="skip the Blender timings")
-    parser.add_argument("--no-hair", action="store_true",
-                        help="skip the 1,000-bone x 1,000-frame hair rig (about a minute)")
+    parser.add_argument(
+        "--no-hair",
+        action="store_true",
+        help="skip the 1,000-bone x 1,000-frame hair rig (about a minute)",
+    )
     args = parser.parse_args()
     print("# IKD benchmark")
     convergence_table()

@@ -43,10 +43,16 @@ class ChannelCurve:
     (``sampled_keys``); ``keys`` stay whole for writing. ``keyed``: the curve has keys.
     """
 
-    def __init__(self, channel: ChannelRef | None, keys: FCurveKeys | None,
-                 fcurve: object | None, use_blender: bool = False, has_modifiers: bool = False,
-                 span: tuple[float, float] | None = None,
-                 reader: Callable[[], FCurveKeys] | None = None) -> None:
+    def __init__(
+        self,
+        channel: ChannelRef | None,
+        keys: FCurveKeys | None,
+        fcurve: object | None,
+        use_blender: bool = False,
+        has_modifiers: bool = False,
+        span: tuple[float, float] | None = None,
+        reader: Callable[[], FCurveKeys] | None = None,
+    ) -> None:
         if keys is None and reader is None:
             raise ValueError("a channel without keys needs a reader for them")
         self.channel = channel
@@ -76,8 +82,7 @@ class ChannelCurve:
         if self.use_blender and self.fcurve is not None:
             flat = frames.ravel()
             ev = self.fcurve.evaluate
-            return np.fromiter((ev(float(f)) for f in flat), float, len(flat)).reshape(
-                frames.shape)
+            return np.fromiter((ev(float(f)) for f in flat), float, len(flat)).reshape(frames.shape)
         return evaluate(self.sampled_keys, frames)
 
 
@@ -123,11 +128,16 @@ class ActionTrajectory:
     onto the keyed local poses; corrections of the keys pass through them unchanged.
     """
 
-    def __init__(self, bones: list[BoneCurves], fps: float,
-                 span: tuple[float, float] | None = None,
-                 offsets: PlayedOffsets | None = None,
-                 cycle: tuple[float, float] | None = None, *,
-                 dynamics: list[list[ChannelCurve]] | None = None) -> None:
+    def __init__(
+        self,
+        bones: list[BoneCurves],
+        fps: float,
+        span: tuple[float, float] | None = None,
+        offsets: PlayedOffsets | None = None,
+        cycle: tuple[float, float] | None = None,
+        *,
+        dynamics: list[list[ChannelCurve]] | None = None,
+    ) -> None:
         self.bones = bones
         self.fps = fps
         self.span = span  # frames: model sampling uses only the keys deciding it
@@ -153,9 +163,13 @@ class ActionTrajectory:
     def thread_safe(self) -> bool:
         """Sampling runs in numpy only (no curve is evaluated through Blender's API)."""
         settings = [c for bone in self.dynamics or [] for c in bone]
-        return not any(c.use_blender and c.fcurve is not None
-                       for c in (*(c for bone in self.bones
-                                   for c in (*bone.rotation, *bone.location)), *settings))
+        return not any(
+            c.use_blender and c.fcurve is not None
+            for c in (
+                *(c for bone in self.bones for c in (*bone.rotation, *bone.location)),
+                *settings,
+            )
+        )
 
     def sample(self, times: np.ndarray) -> PoseSamples:
         """Keyed local poses at ``times`` (seconds): all channels in one model evaluation."""
@@ -211,17 +225,19 @@ class ActionTrajectory:
     def rotation_values(self, bones: list[int], frames: np.ndarray) -> list[np.ndarray]:
         """Rotation channel values ``[..., n]`` of several bones, in one evaluation."""
         curves = [c for b in bones for c in self.bones[b].rotation]
-        values = np.moveaxis(evaluate_channels(curves, self.wrapped(np.asarray(frames, float))),
-                             0, -1)
+        values = np.moveaxis(
+            evaluate_channels(curves, self.wrapped(np.asarray(frames, float))), 0, -1
+        )
         out, start = [], 0
         for b in bones:
             n = len(self.bones[b].rotation)
-            out.append(np.ascontiguousarray(values[..., start:start + n]))
+            out.append(np.ascontiguousarray(values[..., start : start + n]))
             start += n
         return out
 
-    def with_keys(self, replaced: dict[tuple[str, int], FCurveKeys | ChannelCurve]
-                  ) -> ActionTrajectory:
+    def with_keys(
+        self, replaced: dict[tuple[str, int], FCurveKeys | ChannelCurve]
+    ) -> ActionTrajectory:
         """The same trajectory with some rotation channels replaced, (data path, index) to
         new keys or to another curve (a ``ChannelCurve``, e.g. a kept original)."""
         bones = []
@@ -234,13 +250,18 @@ class ActionTrajectory:
                 elif isinstance(new, ChannelCurve):
                     rotation.append(new)
                 else:
-                    rotation.append(ChannelCurve(c.channel, new, c.fcurve,
-                                                 has_modifiers=c.has_modifiers, span=self.span))
+                    rotation.append(
+                        ChannelCurve(
+                            c.channel, new, c.fcurve, has_modifiers=c.has_modifiers, span=self.span
+                        )
+                    )
             bones.append(BoneCurves(bone.name, bone.mode, rotation, bone.location))
-        return ActionTrajectory(bones, self.fps, self.span, self.offsets, self.cycle,
-                                dynamics=self.dynamics)
+        return ActionTrajectory(
+            bones, self.fps, self.span, self.offsets, self.cycle, dynamics=self.dynamics
+        )
 
     def with_offsets(self, offsets: PlayedOffsets | None) -> ActionTrajectory:
         """The same keys with what Blender plays besides them (None: the keys alone)."""
-        return ActionTrajectory(self.bones, self.fps, self.span, offsets, self.cycle,
-                                dynamics=self.dynamics)
+        return ActionTrajectory(
+            self.bones, self.fps, self.span, offsets, self.cycle, dynamics=self.dynamics
+        )

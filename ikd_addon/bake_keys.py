@@ -8,8 +8,19 @@ import numpy as np
 
 from .fcurves import FCurveKeys
 
-_FIELDS = ("co", "handle_left", "handle_right", "interpolation", "easing", "back", "amplitude",
-           "period", "handle_left_type", "handle_right_type", "type")
+_FIELDS = (
+    "co",
+    "handle_left",
+    "handle_right",
+    "interpolation",
+    "easing",
+    "back",
+    "amplitude",
+    "period",
+    "handle_left_type",
+    "handle_right_type",
+    "type",
+)
 
 
 def sample_keys(frames: np.ndarray, values: np.ndarray) -> FCurveKeys:
@@ -21,8 +32,7 @@ def _take(keys: FCurveKeys, mask: np.ndarray) -> list[np.ndarray]:
     return [getattr(keys, name)[mask] for name in _FIELDS]
 
 
-def spliced_keys(kept: FCurveKeys | None, frames: np.ndarray, values: np.ndarray
-                 ) -> FCurveKeys:
+def spliced_keys(kept: FCurveKeys | None, frames: np.ndarray, values: np.ndarray) -> FCurveKeys:
     """Baked ``values`` at ``frames`` (increasing) with the keys of ``kept`` that lie outside
     ``[frames[0], frames[-1]]``; the curve keeps ``kept``'s extrapolation when it has keys."""
     baked = sample_keys(frames, values)
@@ -33,5 +43,4 @@ def spliced_keys(kept: FCurveKeys | None, frames: np.ndarray, values: np.ndarray
     after = kept.frames > last + 1e-4
     parts = [_take(kept, before), _take(baked, np.ones(len(baked), bool)), _take(kept, after)]
     fields = [np.concatenate([part[k] for part in parts]) for k in range(len(_FIELDS))]
-    return FCurveKeys(*fields, extrapolation=kept.extrapolation,
-                      default_value=kept.default_value)
+    return FCurveKeys(*fields, extrapolation=kept.extrapolation, default_value=kept.default_value)

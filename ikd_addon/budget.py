@@ -65,15 +65,17 @@ class Budget:
     def allows_frames(self, estimate: Estimate, frames: int) -> bool:
         """For ``frames`` frames: within the memory, and within the time or the time a frame."""
         return estimate.memory <= self.memory and (
-            estimate.seconds <= self.seconds
-            or estimate.seconds <= self.seconds_per_frame * frames)
+            estimate.seconds <= self.seconds or estimate.seconds <= self.seconds_per_frame * frames
+        )
 
     def describe(self) -> str:
         return f"{_bytes(self.memory)} and {_seconds(self.seconds)}"
 
     def describe_frames(self) -> str:
-        return (f"{_bytes(self.memory)} and {_seconds(self.seconds)}, or"
-                f" {_seconds(self.seconds_per_frame)} a frame")
+        return (
+            f"{_bytes(self.memory)} and {_seconds(self.seconds)}, or"
+            f" {_seconds(self.seconds_per_frame)} a frame"
+        )
 
 
 @dataclass(frozen=True)
@@ -89,8 +91,11 @@ class Estimate:
 
     def then(self, other: Estimate) -> Estimate:
         """This and then ``other``: the larger peak, the sum of the times."""
-        return Estimate(max(self.memory, other.memory), self.seconds + other.seconds,
-                        self.windows + other.windows)
+        return Estimate(
+            max(self.memory, other.memory),
+            self.seconds + other.seconds,
+            self.windows + other.windows,
+        )
 
 
 NOTHING = Estimate(0.0, 0.0, 0)
@@ -127,8 +132,7 @@ def unique_samples(plan: KDPlan, queries: int, span: float) -> float:
     return float(min(queries * samples_per_window(plan), spread))
 
 
-def batch_estimate(plan: KDPlan, queries: int, span: float = 0.0,
-                   variants: int = 1) -> Estimate:
+def batch_estimate(plan: KDPlan, queries: int, span: float = 0.0, variants: int = 1) -> Estimate:
     """One ``evaluate`` call: ``queries`` times spread over ``span`` seconds, on each of
     ``variants`` trajectory variants (the solver's finite differences)."""
     if queries <= 0 or variants <= 0:
@@ -137,21 +141,25 @@ def batch_estimate(plan: KDPlan, queries: int, span: float = 0.0,
     bones = plan.rig.bone_count
     dynamic = int(sum(g.members.size for g in plan.groups))
     samples = variants * unique_samples(plan, queries, span)
-    memory = (BYTES_PER_WINDOW_SAMPLE * windows * samples_per_window(plan)
-              + samples * (BYTES_PER_BONE_SAMPLE * bones + BYTES_PER_DYNAMIC_SAMPLE * dynamic))
+    memory = BYTES_PER_WINDOW_SAMPLE * windows * samples_per_window(plan) + samples * (
+        BYTES_PER_BONE_SAMPLE * bones + BYTES_PER_DYNAMIC_SAMPLE * dynamic
+    )
     seconds = SECONDS_PER_BONE_SAMPLE * samples * bones
     for g in plan.groups:
         members = int(g.members.size)
         per_block = max(1, BLOCK_ELEMENTS // max(members, 1))
         blocks = math.ceil(windows / per_block)
-        stage = (blocks * (SECONDS_PER_STAGE + SECONDS_PER_LEVEL * len(g.params.levels))
-                 + SECONDS_PER_BONE_STAGE * windows * members)
+        stage = (
+            blocks * (SECONDS_PER_STAGE + SECONDS_PER_LEVEL * len(g.params.levels))
+            + SECONDS_PER_BONE_STAGE * windows * members
+        )
         seconds += 4 * g.params.steps * stage
     return Estimate(memory, seconds, windows if plan.groups else 0)
 
 
 def chunk_size(plan: KDPlan, frames: int, fps: float, budget: Budget) -> int:
     """The most frames one batch may hold within the memory budget (0: not even one)."""
+
     def fits(count: int) -> bool:
         return batch_estimate(plan, count, (count - 1) / fps).memory <= budget.memory
 
@@ -178,8 +186,9 @@ def frames_estimate(plan: KDPlan, frames: int, fps: float, budget: Budget) -> Es
     return total.then(batch_estimate(plan, rest, (rest - 1) / fps)) if rest else total
 
 
-def solve_estimate(plan: KDPlan, queries: int, unknowns: int, max_iterations: int,
-                   span: float = 0.0) -> Estimate:
+def solve_estimate(
+    plan: KDPlan, queries: int, unknowns: int, max_iterations: int, span: float = 0.0
+) -> Estimate:
     """The most a solve can take: its first Jacobian (``unknowns + 1`` variants of the
     ``queries`` constraint times), then per iteration two trial steps and a Jacobian refresh
     (``unknowns + 2`` variants), and a few single evaluations (targets, the written keys)."""
@@ -194,18 +203,28 @@ def solve_estimate(plan: KDPlan, queries: int, unknowns: int, max_iterations: in
     return total
 
 
-def refusal(task: str, estimate: Estimate, budget: Budget, settings: str,
-            bound: str = "about", frames: int = 0) -> str:
+def refusal(
+    task: str,
+    estimate: Estimate,
+    budget: Budget,
+    settings: str,
+    bound: str = "about",
+    frames: int = 0,
+) -> str:
     """The message of a refused operation: what it would take, the budget, what to change
     (``bound``: "about", or "up to" for a solve that may stop early; ``frames``: a task over
     that many frames, which the budget allows by the frame too)."""
     if frames:
-        cost = (f"{estimate.describe()}, {_seconds(estimate.seconds / frames)} a frame"
-                f" ({estimate.windows} window simulations)")
+        cost = (
+            f"{estimate.describe()}, {_seconds(estimate.seconds / frames)} a frame"
+            f" ({estimate.windows} window simulations)"
+        )
         limit = budget.describe_frames()
     else:
         cost = f"{estimate.describe()} ({estimate.windows} window simulations)"
         limit = budget.describe()
-    return (f"{task} with {settings} would take {bound} {cost}; the budget is {limit}:"
-            " shorten the window (or use the automatic window) or lower the substep rate"
-            " (0 = automatic)")
+    return (
+        f"{task} with {settings} would take {bound} {cost}; the budget is {limit}:"
+        " shorten the window (or use the automatic window) or lower the substep rate"
+        " (0 = automatic)"
+    )

@@ -67,8 +67,9 @@ class CorrectedTrajectory:
         if not self.correction.terms:
             return samples
         rv = self.correction.rotvec(times, self.bone_count)
-        return samples.with_pose(quat_multiply(samples.rotation, quat_from_rotvec(rv)),
-                                 samples.location)
+        return samples.with_pose(
+            quat_multiply(samples.rotation, quat_from_rotvec(rv)), samples.location
+        )
 
 
 def apply_variants(

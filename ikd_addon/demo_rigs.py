@@ -132,8 +132,7 @@ def relaxed_punch(
         dynamic=np.array(dynamic),
         keyed=np.ones(count, bool),
         frequency=np.where(np.array(names) == "Hand", wrist * frequency, frequency),
-        damping_ratio=np.where(np.array(names) == "Hand", max(damping_ratio, 0.5),
-                               damping_ratio),
+        damping_ratio=np.where(np.array(names) == "Hand", max(damping_ratio, 0.5), damping_ratio),
         gravity_factor=0.0,
     )
     start = HARD_PUNCH_WINDOW + 4.0 / PUNCH_FPS
@@ -229,9 +228,16 @@ def chain_rig(
     keyed = np.zeros(count, bool)
     keyed[0] = True
     rig = Rig(
-        names=tuple(names), parents=np.array(parents), rest_rotation=np.array(rest),
-        rest_offset=np.array(offsets), length=np.full(count, bone_length), dynamic=dynamic,
-        keyed=keyed, frequency=frequency, damping_ratio=damping_ratio, gravity_factor=1.0,
+        names=tuple(names),
+        parents=np.array(parents),
+        rest_rotation=np.array(rest),
+        rest_offset=np.array(offsets),
+        length=np.full(count, bone_length),
+        dynamic=dynamic,
+        keyed=keyed,
+        frequency=frequency,
+        damping_ratio=damping_ratio,
+        gravity_factor=1.0,
     )
 
     def motion(times: np.ndarray) -> PoseSamples:
@@ -241,8 +247,7 @@ def chain_rig(
         swing = 0.6 * np.sin(2.0 * np.pi * 0.8 * t)
         rot[..., 0, :] = quat_multiply(
             quat_from_rotvec(np.stack((0.0 * t, 0.0 * t, swing), -1)),
-            quat_from_rotvec(np.stack((0.3 * np.sin(2.0 * np.pi * 1.3 * t), 0.0 * t, 0.0 * t),
-                                      -1)),
+            quat_from_rotvec(np.stack((0.3 * np.sin(2.0 * np.pi * 1.3 * t), 0.0 * t, 0.0 * t), -1)),
         )
         loc = np.zeros((*t.shape, count, 3))
         loc[..., 0, 1] = 0.4 * np.sin(2.0 * np.pi * 0.5 * t)

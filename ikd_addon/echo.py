@@ -71,7 +71,7 @@ def _expm(a: np.ndarray) -> np.ndarray:
     """Matrix exponential by scaling and squaring of a Taylor series (small dense matrices)."""
     norm = float(np.max(np.sum(np.abs(a), axis=1))) if a.size else 0.0
     squarings = max(0, math.ceil(math.log2(norm / 0.25))) if norm > 0.25 else 0
-    scaled = a / (2.0 ** squarings)
+    scaled = a / (2.0**squarings)
     out = np.eye(a.shape[0])
     term = np.eye(a.shape[0])
     for k in range(1, 20):
@@ -82,8 +82,13 @@ def _expm(a: np.ndarray) -> np.ndarray:
     return out
 
 
-def chain_dynamics(rig: Rig, structure: ChainStructure, chain: int, tolerance: float,
-                   max_time: float = MAX_AUTO_WINDOW) -> ChainDynamics:
+def chain_dynamics(
+    rig: Rig,
+    structure: ChainStructure,
+    chain: int,
+    tolerance: float,
+    max_time: float = MAX_AUTO_WINDOW,
+) -> ChainDynamics:
     """Settling time of the tip after a step of the chain's keyed driver, and fastest mode."""
     members = structure.members(chain)
     k = members.size
@@ -109,17 +114,16 @@ def chain_dynamics(rig: Rig, structure: ChainStructure, chain: int, tolerance: f
     coupling = np.eye(3 * k)
     for i in range(k):
         for j in paths[i]:
-            s[3 * i:3 * i + 3, 3 * j:3 * j + 3] = np.eye(3)
+            s[3 * i : 3 * i + 3, 3 * j : 3 * j + 3] = np.eye(3)
         u = _skew(axis[bones[i]])
         for below, j in zip(paths[i][1:], paths[i][:-1], strict=True):
             r = _skew(offset[below])
-            coupling[3 * i:3 * i + 3, 3 * j:3 * j + 3] += pivot[i] * (u @ -r)
+            coupling[3 * i : 3 * i + 3, 3 * j : 3 * j + 3] += pivot[i] * (u @ -r)
     mass = coupling @ s
     stiff = np.kron(np.diag(w0 * w0), np.eye(3))
     damp = np.kron(np.diag(2.0 * zeta * w0), np.eye(3))
     inv = np.linalg.solve(mass, np.eye(3 * k))
-    system = np.block([[np.zeros((3 * k, 3 * k)), np.eye(3 * k)],
-                       [-inv @ stiff, -inv @ damp]])
+    system = np.block([[np.zeros((3 * k, 3 * k)), np.eye(3 * k)], [-inv @ stiff, -inv @ damp]])
     fastest = float(np.max(np.abs(np.linalg.eigvals(system))))
     # The driver's turn psi moves every bone's target (alpha_i gains psi'') and accelerates
     # the top bone's head by psi'' x lever, which kicks every rod below through its pivot.
@@ -128,15 +132,26 @@ def chain_dynamics(rig: Rig, structure: ChainStructure, chain: int, tolerance: f
     pivot_map = np.vstack([pivot[i] * _skew(axis[bones[i]]) for i in range(k)])
     every = np.tile(np.eye(3), (k, 1))
     drive = -inv @ (coupling @ every - pivot_map @ _skew(lever))  # per unit psi'' (3 axes)
-    settle = _settle_time(system, drive, _tip_readout(structure, members, paths, head,
-                                                      axis * rig.length[:, None], bones),
-                          axis[bones[0]], tolerance, max_time, fastest)
+    settle = _settle_time(
+        system,
+        drive,
+        _tip_readout(structure, members, paths, head, axis * rig.length[:, None], bones),
+        axis[bones[0]],
+        tolerance,
+        max_time,
+        fastest,
+    )
     return ChainDynamics(settle, fastest, int(max(len(p) for p in paths)))
 
 
-def _tip_readout(structure: ChainStructure, members: np.ndarray, paths: list[list[int]],
-                 head: np.ndarray, bone_vector: np.ndarray, bones: np.ndarray
-                 ) -> list[np.ndarray]:
+def _tip_readout(
+    structure: ChainStructure,
+    members: np.ndarray,
+    paths: list[list[int]],
+    head: np.ndarray,
+    bone_vector: np.ndarray,
+    bones: np.ndarray,
+) -> list[np.ndarray]:
     """Per tip, the map [3, 6k] from the state to the tip's deviation from its keyed place:
     the sum over its path of (world rotation error of bone j) x (segment of j)."""
     k = members.size
@@ -146,11 +161,14 @@ def _tip_readout(structure: ChainStructure, members: np.ndarray, paths: list[lis
         path = paths[int(np.flatnonzero(members == leaf)[0])]
         row = np.zeros((3, 6 * k))
         for n, j in enumerate(path):
-            end = (head[bones[path[n + 1]]] if n + 1 < len(path)
-                   else head[bones[j]] + bone_vector[bones[j]])
+            end = (
+                head[bones[path[n + 1]]]
+                if n + 1 < len(path)
+                else head[bones[j]] + bone_vector[bones[j]]
+            )
             seg = -_skew(end - head[bones[j]])  # (delta phi) x seg == -seg x delta phi
-            for m in path[:n + 1]:  # bone j's world rotation error sums the joints above it
-                row[:, 3 * m:3 * m + 3] += seg
+            for m in path[: n + 1]:  # bone j's world rotation error sums the joints above it
+                row[:, 3 * m : 3 * m + 3] += seg
         out.append(row)
     return out
 
@@ -174,9 +192,15 @@ def _free_response(step: np.ndarray, y: np.ndarray, count: int) -> np.ndarray:
     return np.concatenate(blocks)
 
 
-def _settle_time(system: np.ndarray, drive: np.ndarray, readout: list[np.ndarray],
-                 top_axis: np.ndarray, tolerance: float, max_time: float, fastest: float
-                 ) -> float:
+def _settle_time(
+    system: np.ndarray,
+    drive: np.ndarray,
+    readout: list[np.ndarray],
+    top_axis: np.ndarray,
+    tolerance: float,
+    max_time: float,
+    fastest: float,
+) -> float:
     """Time after a quick turn of the keyed driver (ECHO_STEP_SECONDS, smoothstep) from which
     every tip stays within ``tolerance`` of its largest deviation, for both bend axes."""
     n = system.shape[0] // 2
@@ -194,7 +218,7 @@ def _settle_time(system: np.ndarray, drive: np.ndarray, readout: list[np.ndarray
 
         def rate(y: np.ndarray, t: float, force: np.ndarray = force) -> np.ndarray:
             x = t / ECHO_STEP_SECONDS  # smoothstep'' = 60 x - 180 x^2 + 120 x^3 (per T^2)
-            accel = (60.0 * x - 180.0 * x * x + 120.0 * x ** 3) / ECHO_STEP_SECONDS ** 2
+            accel = (60.0 * x - 180.0 * x * x + 120.0 * x**3) / ECHO_STEP_SECONDS**2
             out = system @ y
             out[n:] += force * accel
             return out

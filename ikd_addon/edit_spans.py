@@ -13,8 +13,9 @@ import numpy as np
 _FOREVER = 1e9
 
 
-def changed_span(old_x: np.ndarray, old: np.ndarray, new_x: np.ndarray, new: np.ndarray
-                 ) -> tuple[float, float] | None:
+def changed_span(
+    old_x: np.ndarray, old: np.ndarray, new_x: np.ndarray, new: np.ndarray
+) -> tuple[float, float] | None:
     """Frames where a curve with keys at ``old_x`` (per-key data rows ``old``) may differ from
     the same curve with keys ``new_x``/``new``; None if the keys are identical."""
     if len(old_x) == len(new_x) and np.array_equal(old, new):
@@ -41,12 +42,15 @@ def _bounds(all_x: np.ndarray, old_x: np.ndarray, new_x: np.ndarray) -> tuple[fl
         return -_FOREVER, _FOREVER
     before = all_x[all_x < min(differ)]
     after = all_x[all_x > max(differ)]
-    return (float(before[-1]) if before.size else -_FOREVER,
-            float(after[0]) if after.size else _FOREVER)
+    return (
+        float(before[-1]) if before.size else -_FOREVER,
+        float(after[0]) if after.size else _FOREVER,
+    )
 
 
-def frames_to_refill(spans: list[tuple[float, float]], window_frames: float, first: int,
-                     last: int) -> np.ndarray:
+def frames_to_refill(
+    spans: list[tuple[float, float]], window_frames: float, first: int, last: int
+) -> np.ndarray:
     """Mask over frames ``first..last`` whose KD an edit changing ``spans`` can reach."""
     frames = np.arange(first, last + 1, dtype=float)
     mask = np.zeros(frames.size, dtype=bool)

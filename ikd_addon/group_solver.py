@@ -63,13 +63,13 @@ class Unknowns:
         """``params [P, n]`` to amplitudes ``[P, C, B, 3]``."""
         out = np.zeros((params.shape[0], len(self.bells), bone_count, 3))
         for c, (bones, off) in enumerate(zip(self.bones, self.offsets, strict=True)):
-            block = params[:, off:off + 3 * len(bones)].reshape(params.shape[0], len(bones), 3)
+            block = params[:, off : off + 3 * len(bones)].reshape(params.shape[0], len(bones), 3)
             out[:, c, list(bones), :] = block
         return out
 
     def terms(self, params: np.ndarray) -> list[BellTerm]:
         return [
-            BellTerm(bell, bones, params[off:off + 3 * len(bones)].reshape(len(bones), 3).copy())
+            BellTerm(bell, bones, params[off : off + 3 * len(bones)].reshape(len(bones), 3).copy())
             for bell, bones, off in zip(self.bells, self.bones, self.offsets, strict=True)
         ]
 
@@ -93,9 +93,15 @@ class Simulated:
 class Group:
     """Constraints solved jointly and the batched evaluation of amplitude variants."""
 
-    def __init__(self, sim: KDSimulator, base: Trajectory, constraints: list[Constraint],
-                 targets: list[np.ndarray], bones: list[tuple[int, ...]],
-                 tolerances: np.ndarray) -> None:
+    def __init__(
+        self,
+        sim: KDSimulator,
+        base: Trajectory,
+        constraints: list[Constraint],
+        targets: list[np.ndarray],
+        bones: list[tuple[int, ...]],
+        tolerances: np.ndarray,
+    ) -> None:
         self.sim = sim
         self.base = base
         self.constraints = constraints
@@ -137,8 +143,13 @@ class Group:
         tail = pose.world_tail.reshape(*shape, 3)
         local = pose.local_rotation.reshape(*shape, 4)
         placement = (pose.object_rotation[:q], pose.object_location[:q], pose.object_scale)
-        return Simulated(self.measure(tail, local), local, pose.rotation.reshape(*shape, 4),
-                         pose.head.reshape(*shape, 3), placement)
+        return Simulated(
+            self.measure(tail, local),
+            local,
+            pose.rotation.reshape(*shape, 4),
+            pose.head.reshape(*shape, 3),
+            placement,
+        )
 
     def residuals(self, params: np.ndarray) -> np.ndarray:
         """Raw residual vectors ``[P, C, 3]`` for parameter sets ``params [P, n]``."""
@@ -206,8 +217,12 @@ class _Iterate:
         """What the model predicts for an amplitude change."""
         raw, res = self.model.residuals((self.jz @ change)[None])
         total = np.linalg.norm((self.params + change).reshape(-1, 3), axis=1)
-        return Plan(change, raw[0], float(res[0] @ res[0]),
-                    total >= self.settings.max_amplitude * (1.0 - 1e-6))
+        return Plan(
+            change,
+            raw[0],
+            float(res[0] @ res[0]),
+            total >= self.settings.max_amplitude * (1.0 - 1e-6),
+        )
 
     def remaining(self) -> np.ndarray | None:
         """The rest of the last plan from the current point: the next plan's first guess."""
@@ -217,19 +232,21 @@ class _Iterate:
         """Move to a simulated point and re-linearise around it."""
         self.params = params
         self.model.set_base(sim.rotation[row], sim.head[row], sim.local[row], sim.placement)
-        res = self.group.scaled(sim.raw[row:row + 1])[0]
+        res = self.group.scaled(sim.raw[row : row + 1])[0]
         self.cost = float(res @ res)
-        self.errors = self.group.errors(sim.raw[row:row + 1])[0]
+        self.errors = self.group.errors(sim.raw[row : row + 1])[0]
 
     def refresh(self, sim: Simulated, first: int) -> None:
         """Jacobian from the finite-difference rows ``first..first+n`` around row ``first-1``."""
         n = self.params.size
-        z = self.model.joint_offsets(self.model.reduce(sim.local[first - 1:first + n],
-                                                       sim.raw[first - 1:first + n]))
+        z = self.model.joint_offsets(
+            self.model.reduce(sim.local[first - 1 : first + n], sim.raw[first - 1 : first + n])
+        )
         self.jz = (z[1:] - z[0]).T / self.settings.fd_step
 
-    def update_jacobian(self, sim: Simulated, steps: list[np.ndarray], accepted: int | None,
-                        refreshed: bool) -> float:
+    def update_jacobian(
+        self, sim: Simulated, steps: list[np.ndarray], accepted: int | None, refreshed: bool
+    ) -> float:
         """The joint Jacobian at the point the iteration ends on, from a batch of the planned
         step (row 0), the fallback (row 1) and, if ``refreshed``, finite differences around
         the planned step (rows 2..). Returns how far (relative) the joints of the accepted
@@ -249,8 +266,9 @@ class _Iterate:
         mismatch = 1.0
         if accepted is not None:
             predicted = self.jz @ steps[accepted]
-            mismatch = float(np.linalg.norm(z[accepted] - predicted)
-                             / max(np.linalg.norm(predicted), 1e-12))
+            mismatch = float(
+                np.linalg.norm(z[accepted] - predicted) / max(np.linalg.norm(predicted), 1e-12)
+            )
         if refreshed:
             jac, at_z, at_s = (z[2:] - z[0]).T / eps, z[0], steps[0]
         else:
@@ -258,8 +276,11 @@ class _Iterate:
         if accepted == 0 and refreshed:
             self.jz = jac
             return mismatch
-        to_z, to_s = ((z[accepted], steps[accepted]) if accepted is not None
-                      else (np.zeros(self.model.size), np.zeros(n)))
+        to_z, to_s = (
+            (z[accepted], steps[accepted])
+            if accepted is not None
+            else (np.zeros(self.model.size), np.zeros(n))
+        )
         if not refreshed and accepted is None:
             # Nothing known beyond the current Jacobian: learn from both trial points.
             for k in (0, 1):
@@ -281,8 +302,9 @@ class _Iterate:
             self.radius = np.where(on_edge, np.minimum(2.0 * self.radius, cap), self.radius)
 
 
-def solve_group(group: Group, settings: StepSettings,
-                progress: Callable[[int, float], None] | None) -> Outcome:
+def solve_group(
+    group: Group, settings: StepSettings, progress: Callable[[int, float], None] | None
+) -> Outcome:
     """Iterate one group from the zero correction; see the module docstring."""
     n = group.unknowns.size
     tol = settings.tolerances
@@ -290,9 +312,16 @@ def solve_group(group: Group, settings: StepSettings,
     state = _Iterate(group, settings)
     sim = group.simulate(np.vstack([state.params, eps * np.eye(n)]))
     if not np.all(np.isfinite(sim.raw)):
-        return Outcome(state.params, st.FAILED, 0, np.full(len(tol), np.inf),
-                       np.full(len(tol), np.inf), [float("inf")], np.zeros((0, n)),
-                       "the simulation produced NaN")
+        return Outcome(
+            state.params,
+            st.FAILED,
+            0,
+            np.full(len(tol), np.inf),
+            np.full(len(tol), np.inf),
+            [float("inf")],
+            np.zeros((0, n)),
+            "the simulation produced NaN",
+        )
     state.accept(state.params, sim, 0)
     state.refresh(sim, 1)
     initial = state.errors.copy()
@@ -312,15 +341,23 @@ def solve_group(group: Group, settings: StepSettings,
         iterations += 1
         # The model is good to a few percent of the step at best: solving it far finer than
         # that is wasted work.
-        goal = max(_MODEL_GOAL, _MODEL_ACCURACY ** 2 * state.cost)
-        full = plan_step(state.model, state.params, state.jz, state.radius, cap,
-                         start=state.remaining(), goal=goal)
+        goal = max(_MODEL_GOAL, _MODEL_ACCURACY**2 * state.cost)
+        full = plan_step(
+            state.model,
+            state.params,
+            state.jz,
+            state.radius,
+            cap,
+            start=state.remaining(),
+            goal=goal,
+        )
         if full.cost > _MODEL_MET and not np.any(np.abs(full.change) > _MIN_RADIUS):
             # The model's best is where we are, and it misses.
             message = "even the largest allowed correction misses"
             break
         fallback = state.model_plan(
-            shortened(state.params, full.change, _FALLBACK_SCALE * state.radius))
+            shortened(state.params, full.change, _FALLBACK_SCALE * state.radius)
+        )
         plans = (full, fallback)
         steps = [damping * full.change, damping * fallback.change]
         points = [state.params + step for step in steps]
@@ -338,8 +375,7 @@ def solve_group(group: Group, settings: StepSettings,
             ratio = (before - costs[best]) / promised if promised > 0.0 else 1.0
             # Taking the fallback means the planned step went too far: shrink as for a
             # rejection of it.
-            state.adapt_radius(steps[0], 0.0) if best == 1 else state.adapt_radius(
-                steps[0], ratio)
+            state.adapt_radius(steps[0], 0.0) if best == 1 else state.adapt_radius(steps[0], ratio)
             state.accept(points[best], sim, best)
             gain = (before - state.cost) / before
             stalls = stalls + 1 if gain < 1e-4 else 0
@@ -359,22 +395,32 @@ def solve_group(group: Group, settings: StepSettings,
         small = bool(np.all(state.radius < _SMALL_RADIUS))
         slow = slow + 1 if gain < _SLOW_GAIN and (accepted or small) else 0
         far = bool(np.any(state.errors > _FAR * tol))
-        if far and (slow >= 2 or (iterations >= 2
-                                  and history[-1] > _TWO_STEP_FALL * history[-3])):
+        if far and (slow >= 2 or (iterations >= 2 and history[-1] > _TWO_STEP_FALL * history[-3])):
             message = "two iterations barely moved the tip, far from the target"
             break
         # Hopeless: the model, freshly linearised, says even its best within the amplitude
         # limit misses (pinned at the limit, or the target out of the chain's reach), and the
         # last step gained little.
         if full.cost > max(goal, _MODEL_MET) or not accepted:
-            floor = plan_step(state.model, state.params, state.jz, None, cap,
-                              start=state.remaining(),
-                              goal=max(_MODEL_GOAL, _MODEL_ACCURACY ** 2 * state.cost))
+            floor = plan_step(
+                state.model,
+                state.params,
+                state.jz,
+                None,
+                cap,
+                start=state.remaining(),
+                goal=max(_MODEL_GOAL, _MODEL_ACCURACY**2 * state.cost),
+            )
             state.target = state.params + floor.change
             floor_errors = np.linalg.norm(floor.raw, axis=-1)
             pinned = bool(floor.at_cap.any()) or beyond_reach
-            if (accepted and pinned and gain < _HOPELESS_GAIN and iterations >= 2
-                    and np.any(floor_errors > _HOPELESS_MARGIN * tol)):
+            if (
+                accepted
+                and pinned
+                and gain < _HOPELESS_GAIN
+                and iterations >= 2
+                and np.any(floor_errors > _HOPELESS_MARGIN * tol)
+            ):
                 message = "even the largest allowed correction misses"
                 break
         else:
@@ -384,8 +430,17 @@ def solve_group(group: Group, settings: StepSettings,
             break
     status = st.CONVERGED if np.all(state.errors <= tol) else st.UNREACHABLE
     jacobian = model_jacobian(state.model, state.jz)
-    return Outcome(state.params, status, iterations, state.errors, initial, history, jacobian,
-                   message, state.jz)
+    return Outcome(
+        state.params,
+        status,
+        iterations,
+        state.errors,
+        initial,
+        history,
+        jacobian,
+        message,
+        state.jz,
+    )
 
 
 def _beyond_reach(group: Group) -> bool:
@@ -401,6 +456,6 @@ def _beyond_reach(group: Group) -> bool:
 def _broyden(jac: np.ndarray, step: np.ndarray, moved: np.ndarray) -> np.ndarray:
     """Rank-one (good Broyden) update so that ``jac @ step == moved``."""
     ss = float(step @ step)
-    if ss < _SECANT_MIN ** 2:
+    if ss < _SECANT_MIN**2:
         return jac
     return jac + np.outer(moved - jac @ step, step) / ss

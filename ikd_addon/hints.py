@@ -47,8 +47,10 @@ def explain(group: Group, outcome: Outcome, settings: SolverSettings) -> list[st
             distance, span = model.chain_reach(k, chain[-1])
             if distance > span:
                 top = group.rig.names[chain[-1]]
-                out.append(f"the target is {(distance - span) * 100:.0f} cm beyond the chain's"
-                           f" reach (from the head of '{top}')")
+                out.append(
+                    f"the target is {(distance - span) * 100:.0f} cm beyond the chain's"
+                    f" reach (from the head of '{top}')"
+                )
                 continue
         blocks = _blocks_of(group, k)
         if floor.at_cap[blocks].any():
@@ -58,17 +60,23 @@ def explain(group: Group, outcome: Outcome, settings: SolverSettings) -> list[st
             if free_error <= tol[k]:
                 total = outcome.params + free.change
                 needed = float(np.max(np.linalg.norm(total.reshape(-1, 3)[blocks], axis=1)))
-                frames = math.ceil(con.width * math.sqrt(max(needed / cap, 1.0))
-                                   * settings.fps - 1e-9)
-                out.append(f"needs a width of at least {frames} frames (the corrections are"
-                           f" at their {cap:g} rad limit)")
+                frames = math.ceil(
+                    con.width * math.sqrt(max(needed / cap, 1.0)) * settings.fps - 1e-9
+                )
+                out.append(
+                    f"needs a width of at least {frames} frames (the corrections are"
+                    f" at their {cap:g} rad limit)"
+                )
                 continue
             out.append("the corrections are at their limit; try a wider bell or a longer chain")
             continue
         if outcome.errors[k] > 10.0 * tol[k]:
-            out.append(f"{outcome.message}; a wider bell or a longer chain gives the"
-                       " correction more leverage" if outcome.message else
-                       "far from the target; try a wider bell or a longer chain")
+            out.append(
+                f"{outcome.message}; a wider bell or a longer chain gives the"
+                " correction more leverage"
+                if outcome.message
+                else "far from the target; try a wider bell or a longer chain"
+            )
             continue
         out.append(outcome.message or "not met")
     return out

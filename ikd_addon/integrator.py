@@ -126,8 +126,14 @@ def _spin(w: np.ndarray, q: np.ndarray) -> np.ndarray:
     return out
 
 
-def derivative(p: GroupParams, kin: np.ndarray, q: np.ndarray, w: np.ndarray,
-               moving: bool = True, animated: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def derivative(
+    p: GroupParams,
+    kin: np.ndarray,
+    q: np.ndarray,
+    w: np.ndarray,
+    moving: bool = True,
+    animated: bool = False,
+) -> tuple[np.ndarray, np.ndarray]:
     """``(dq/dt, dw/dt)`` for all windows, from the packed kinematic rows ``kin`` [ROWS, D, S]
     at the stage time and the stage state (bone-major: each bone's windows are contiguous).
     ``moving`` False skips the head velocity and acceleration of driven bones (all zero: no
@@ -178,7 +184,7 @@ def derivative(p: GroupParams, kin: np.ndarray, q: np.ndarray, w: np.ndarray,
             drv = p.driver[cols]
             a += acc.take(drv, axis=1)
             assert r is not None
-            a += _cross(alpha.take(drv, axis=1), r[:, cols.start - n0:cols.stop - n0])
+            a += _cross(alpha.take(drv, axis=1), r[:, cols.start - n0 : cols.stop - n0])
         tilt = _cross(u[:, cols], a)
         tilt *= p.pivot[cols]
         np.subtract(free[:, cols], tilt, out=alpha[:, cols])
@@ -190,8 +196,14 @@ def derivative(p: GroupParams, kin: np.ndarray, q: np.ndarray, w: np.ndarray,
 BLOCK_ELEMENTS = 32768
 
 
-def integrate(p: GroupParams, kin: np.ndarray, edges: np.ndarray, flat: np.ndarray,
-              q0: np.ndarray, w0: np.ndarray) -> np.ndarray:
+def integrate(
+    p: GroupParams,
+    kin: np.ndarray,
+    edges: np.ndarray,
+    flat: np.ndarray,
+    q0: np.ndarray,
+    w0: np.ndarray,
+) -> np.ndarray:
     """World rotations [4, D, S] at each window's end.
 
     ``kin`` [ROWS, D, N] holds every sample with central rates, ``edges`` [4, ROWS, D, S] the
@@ -202,20 +214,28 @@ def integrate(p: GroupParams, kin: np.ndarray, edges: np.ndarray, flat: np.ndarr
     assert kin.shape[0] in (ROWS, ROWS_ANIMATED)
     animated = kin.shape[0] == ROWS_ANIMATED
     n0 = p.tops
-    moving = bool(np.any(kin[FV.start:FA.stop, n0:]) or np.any(edges[:, FV.start:FA.stop, n0:]))
+    moving = bool(np.any(kin[FV.start : FA.stop, n0:]) or np.any(edges[:, FV.start : FA.stop, n0:]))
     s_count = flat.shape[0]
     block = max(1, BLOCK_ELEMENTS // max(p.count, 1))
     out = np.empty_like(q0)
     for first in range(0, s_count, block):
         sims = slice(first, min(first + block, s_count))
-        out[:, :, sims] = _integrate_block(p, kin, edges[..., sims], flat[sims], q0[..., sims],
-                                           w0[..., sims], moving, animated)
+        out[:, :, sims] = _integrate_block(
+            p, kin, edges[..., sims], flat[sims], q0[..., sims], w0[..., sims], moving, animated
+        )
     return out
 
 
-def _integrate_block(p: GroupParams, kin: np.ndarray, edges: np.ndarray, flat: np.ndarray,
-                     q0: np.ndarray, w0: np.ndarray, moving: bool, animated: bool
-                     ) -> np.ndarray:
+def _integrate_block(
+    p: GroupParams,
+    kin: np.ndarray,
+    edges: np.ndarray,
+    flat: np.ndarray,
+    q0: np.ndarray,
+    w0: np.ndarray,
+    moving: bool,
+    animated: bool,
+) -> np.ndarray:
     m = flat.shape[1]
     h = p.dt
     q, w = q0.copy(), w0.copy()
@@ -233,10 +253,8 @@ def _integrate_block(p: GroupParams, kin: np.ndarray, edges: np.ndarray, flat: n
         k = 2 * step
         mid, end = rows(k + 1), rows(k + 2)
         dq1, dw1 = derivative(p, start, q, w, moving, animated)
-        dq2, dw2 = derivative(p, mid, q + (0.5 * h) * dq1, w + (0.5 * h) * dw1, moving,
-                              animated)
-        dq3, dw3 = derivative(p, mid, q + (0.5 * h) * dq2, w + (0.5 * h) * dw2, moving,
-                              animated)
+        dq2, dw2 = derivative(p, mid, q + (0.5 * h) * dq1, w + (0.5 * h) * dw1, moving, animated)
+        dq3, dw3 = derivative(p, mid, q + (0.5 * h) * dq2, w + (0.5 * h) * dw2, moving, animated)
         dq4, dw4 = derivative(p, end, q + h * dq3, w + h * dw3, moving, animated)
         start = end
         dq2 += dq3

@@ -35,8 +35,9 @@ class Measured:
 class JointModel:
     """Exact kinematics of a group's joints around a linearisation point."""
 
-    def __init__(self, rig: Rig, constraints: list[Constraint], targets: list[np.ndarray],
-                 scales: np.ndarray) -> None:
+    def __init__(
+        self, rig: Rig, constraints: list[Constraint], targets: list[np.ndarray], scales: np.ndarray
+    ) -> None:
         self.rig = rig
         self.constraints = constraints
         self.targets = [np.asarray(t, float) for t in targets]
@@ -78,8 +79,13 @@ class JointModel:
         """Keep the joints of simulated local rotations ``[P, Q, B, 4]`` and the residuals."""
         return Measured(to_cm(local[:, :, self.bones]), raw)
 
-    def set_base(self, rotation: np.ndarray, head: np.ndarray, local: np.ndarray,
-                 placement: tuple[np.ndarray, np.ndarray, float] | None = None) -> None:
+    def set_base(
+        self,
+        rotation: np.ndarray,
+        head: np.ndarray,
+        local: np.ndarray,
+        placement: tuple[np.ndarray, np.ndarray, float] | None = None,
+    ) -> None:
         """Linearise around one simulated pose (arrays ``[Q, B, k]``, armature space), with
         the armature's world placement at each query time (rotation [Q, 4], location, scale)."""
         if placement is not None:
@@ -130,8 +136,10 @@ class JointModel:
                 target = to_cm(self.targets[c])[:, None]
                 raw[:, c] = np.moveaxis(qlog(qmul(qconj(target), local[:, :, q, j])), 0, -1)
                 continue
-            tails = [self._world_tail(world[:, :, q + k, j], head[:, :, q + k, j], j, q + k)
-                     for k in range(2 if kind == "VELOCITY" else 1)]
+            tails = [
+                self._world_tail(world[:, :, q + k, j], head[:, :, q + k, j], j, q + k)
+                for k in range(2 if kind == "VELOCITY" else 1)
+            ]
             if kind == "LOCATION":
                 raw[:, c] = tails[0] - self.targets[c]
             else:
@@ -140,8 +148,7 @@ class JointModel:
         scaled = (raw * self.scales[None, :, None]).reshape(count, -1)
         return raw, scaled
 
-    def _world_tail(self, world: np.ndarray, head: np.ndarray, j: int, query: int
-                    ) -> np.ndarray:
+    def _world_tail(self, world: np.ndarray, head: np.ndarray, j: int, query: int) -> np.ndarray:
         """World tail ``[P, 3]`` of joint ``j`` from its armature rotation and head ``[k, P]``
         at query time ``query``."""
         y = np.zeros_like(head)

@@ -35,8 +35,9 @@ def bone_levels(rig: Rig) -> list[np.ndarray]:
     return [np.flatnonzero(depth == k) for k in range(top)]
 
 
-def head_offsets(rig: Rig, bones: np.ndarray, rest_q: np.ndarray, local_t: np.ndarray
-                 ) -> np.ndarray:
+def head_offsets(
+    rig: Rig, bones: np.ndarray, rest_q: np.ndarray, local_t: np.ndarray
+) -> np.ndarray:
     """Heads of ``bones`` in their parents' frames: rest offset plus the keyed location turned
     into the parent's frame. Without location keys the offset is the rest offset exactly."""
     base = np.empty_like(local_t)
@@ -46,9 +47,9 @@ def head_offsets(rig: Rig, bones: np.ndarray, rest_q: np.ndarray, local_t: np.nd
     return base + qrot(rest_q, local_t)
 
 
-def forward_kinematics(rig: Rig, levels: list[np.ndarray], local_q: np.ndarray,
-                       local_t: np.ndarray, needed: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray]:
+def forward_kinematics(
+    rig: Rig, levels: list[np.ndarray], local_q: np.ndarray, local_t: np.ndarray, needed: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Armature-space rotations [4, N, B] and heads [3, N, B] with every bone on its keys;
     only the ``needed`` bones (closed under ancestors) are filled in."""
     count = local_q.shape[1]
@@ -84,14 +85,18 @@ def ancestors_mask(rig: Rig, bones: np.ndarray) -> np.ndarray:
     return mask
 
 
-def driver_frames(structure: ChainStructure, members: np.ndarray, world_q: np.ndarray,
-                  world_p: np.ndarray, settings: np.ndarray | None = None) -> np.ndarray:
+def driver_frames(
+    structure: ChainStructure,
+    members: np.ndarray,
+    world_q: np.ndarray,
+    world_p: np.ndarray,
+    settings: np.ndarray | None = None,
+) -> np.ndarray:
     """Packed kinematic rows [ROWS, N, D] with the frames filled in (rates left empty); with
     keyed ``settings`` [3, N, B] (w0^2, 2 zeta w0, gravity factor) [ROWS_ANIMATED, N, D]."""
     bones = structure.bones[members]
     drivers = structure.driver[members]
-    out = np.empty((ROWS if settings is None else ROWS_ANIMATED, world_q.shape[1],
-                    members.size))
+    out = np.empty((ROWS if settings is None else ROWS_ANIMATED, world_q.shape[1], members.size))
     if settings is not None:
         out[SK:] = settings.take(bones, axis=2)
     out[FQ] = world_q.take(bones, axis=2)

@@ -60,8 +60,11 @@ def in_span(frames: np.ndarray, con: OverlayConstraint) -> np.ndarray:
     return (frames >= start - 1e-9) & (frames <= end + 1e-9)
 
 
-def viewport_geometry(frames: np.ndarray, tails: dict[str, dict[str, np.ndarray]],
-                      constraints: list[OverlayConstraint]) -> OverlayGeometry:
+def viewport_geometry(
+    frames: np.ndarray,
+    tails: dict[str, dict[str, np.ndarray]],
+    constraints: list[OverlayConstraint],
+) -> OverlayGeometry:
     """``tails[path][bone]``: the bone tail's world positions over ``frames`` for each of
     ``PATHS`` (missing paths are skipped). Each constrained bone's paths become segments;
     the solved path under each bell is a layer of its own ("span"); targets and the solved
@@ -70,8 +73,9 @@ def viewport_geometry(frames: np.ndarray, tails: dict[str, dict[str, np.ndarray]
     bones = sorted({con.bone for con in constraints})
     geometry = OverlayGeometry()
     for path in PATHS:
-        parts = [segments(tails[path][bone]) for bone in bones
-                 if path in tails and bone in tails[path]]
+        parts = [
+            segments(tails[path][bone]) for bone in bones if path in tails and bone in tails[path]
+        ]
         geometry.lines[path] = np.concatenate(parts) if parts else np.zeros((0, 3))
     solved = tails.get("after", {})
     spans, targets, contacts = [], [], []
@@ -92,18 +96,27 @@ def _at_frame(frames: np.ndarray, points: np.ndarray, frame: float) -> np.ndarra
     return np.array([np.interp(frame, frames, points[:, k]) for k in range(3)])
 
 
-def timeline_geometry(constraints: list[OverlayConstraint], bottom: float, top: float
-                      ) -> dict[str, np.ndarray]:
+def timeline_geometry(
+    constraints: list[OverlayConstraint], bottom: float, top: float
+) -> dict[str, np.ndarray]:
     """2D geometry in (frame, y) view coordinates: ``spans`` (two triangles per bell span,
     ``[6n, 2]``), ``lines`` (each constraint frame, ``[2n, 2]``) and ``active`` (the active
     constraint's frame line)."""
     rects, lines, active = [], [], []
     for con in constraints:
         start, end = con.span
-        rects += [(start, bottom), (end, bottom), (end, top),
-                  (start, bottom), (end, top), (start, top)]
+        rects += [
+            (start, bottom),
+            (end, bottom),
+            (end, top),
+            (start, bottom),
+            (end, top),
+            (start, top),
+        ]
         line = [(con.frame, bottom), (con.frame, top)]
         (active if con.active else lines).extend(line)
-    return {"spans": np.array(rects, float).reshape(-1, 2),
-            "lines": np.array(lines, float).reshape(-1, 2),
-            "active": np.array(active, float).reshape(-1, 2)}
+    return {
+        "spans": np.array(rects, float).reshape(-1, 2),
+        "lines": np.array(lines, float).reshape(-1, 2),
+        "active": np.array(active, float).reshape(-1, 2),
+    }

@@ -43,9 +43,14 @@ class PlayedOffsets:
 
     def __post_init__(self) -> None:
         self.bones = np.asarray(self.bones, dtype=int)
-        self._spline = SampledTrajectory(self.first_frame / self.fps, 1.0 / self.fps,
-                                         self.rotation, self.location, self.object_rotation,
-                                         self.object_location)
+        self._spline = SampledTrajectory(
+            self.first_frame / self.fps,
+            1.0 / self.fps,
+            self.rotation,
+            self.location,
+            self.object_rotation,
+            self.object_location,
+        )
 
     @property
     def empty(self) -> bool:
@@ -77,8 +82,9 @@ class PlayedOffsets:
         location[..., self.bones, :] += loc
 
 
-def played_local_poses(matrices: np.ndarray, parents: np.ndarray, rest_rotation: np.ndarray,
-                       rest_offset: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def played_local_poses(
+    matrices: np.ndarray, parents: np.ndarray, rest_rotation: np.ndarray, rest_offset: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Local poses ``[F, B, 4]``, ``[F, B, 3]`` (the rig's convention) of evaluated
     armature-space pose matrices ``[F, B, 4, 4]``.
 
@@ -113,11 +119,15 @@ def object_placement(world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndar
     return matrix_to_quat(m[:, :3, :3] / scale[:, None, :]), m[:, :3, 3].copy(), scale
 
 
-def offsets_between(first_frame: float, fps: float, played: tuple[np.ndarray, np.ndarray],
-                    keyed: tuple[np.ndarray, np.ndarray], candidates: np.ndarray,
-                    size: float,
-                    world: tuple[np.ndarray, np.ndarray, float] | None = None
-                    ) -> PlayedOffsets:
+def offsets_between(
+    first_frame: float,
+    fps: float,
+    played: tuple[np.ndarray, np.ndarray],
+    keyed: tuple[np.ndarray, np.ndarray],
+    candidates: np.ndarray,
+    size: float,
+    world: tuple[np.ndarray, np.ndarray, float] | None = None,
+) -> PlayedOffsets:
     """Offsets from keyed to played local poses (both ``[F, B, ...]``) for the ``candidates``
     whose played pose differs from the keys beyond Blender's rounding (``size``: the rig's
     extent, for the location threshold)."""
@@ -131,5 +141,6 @@ def offsets_between(first_frame: float, fps: float, played: tuple[np.ndarray, np
     moved_loc = np.max(np.abs(loc), axis=(0, 2)) > LOCATION_NOISE * max(size, 1e-9)
     keep = np.flatnonzero(moved_rot | moved_loc)
     obj_rot, obj_loc, obj_scale = world if world is not None else (None, None, 1.0)
-    return PlayedOffsets(first_frame, fps, candidates[keep], rot[:, keep], loc[:, keep],
-                         obj_rot, obj_loc, obj_scale)
+    return PlayedOffsets(
+        first_frame, fps, candidates[keep], rot[:, keep], loc[:, keep], obj_rot, obj_loc, obj_scale
+    )

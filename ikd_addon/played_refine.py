@@ -27,22 +27,20 @@ def _copy(correction: Correction) -> Correction:
 def _flat(correction: Correction, members: list[list[int]]) -> list[np.ndarray]:
     out, index = [], 0
     for group in members:
-        terms = correction.terms[index:index + len(group)]
+        terms = correction.terms[index : index + len(group)]
         index += len(group)
-        out.append(np.concatenate([t.amplitude.ravel() for t in terms]) if terms
-                   else np.zeros(0))
+        out.append(np.concatenate([t.amplitude.ravel() for t in terms]) if terms else np.zeros(0))
     return out
 
 
-def _with(correction: Correction, members: list[list[int]], flats: list[np.ndarray]
-          ) -> Correction:
+def _with(correction: Correction, members: list[list[int]], flats: list[np.ndarray]) -> Correction:
     out = _copy(correction)
     index = 0
     for group, flat in zip(members, flats, strict=True):
         off = 0
-        for term in out.terms[index:index + len(group)]:
+        for term in out.terms[index : index + len(group)]:
             size = term.amplitude.size
-            term.amplitude = flat[off:off + size].reshape(term.amplitude.shape).copy()
+            term.amplitude = flat[off : off + size].reshape(term.amplitude.shape).copy()
             off += size
         index += len(group)
     return out
@@ -64,14 +62,19 @@ def refine_played(
     tol = np.array([settings.tolerance(c.kind) for c in constraints])
     members = [m for m, _ in report.jacobians]
     jacobians = [jac.copy() for _, jac in report.jacobians]
-    scales = [np.repeat([1.0 / settings.tolerance(constraints[i].kind) for i in m], 3)
-              for m in members]
+    scales = [
+        np.repeat([1.0 / settings.tolerance(constraints[i].kind) for i in m], 3) for m in members
+    ]
 
     def measure(trajectory: Trajectory) -> tuple[np.ndarray, list[np.ndarray]]:
         errors = constraint_errors(sim, trajectory, constraints, targets, settings)
-        res = [np.concatenate([_raw_residual(sim, trajectory, constraints[i], targets[i],
-                                             settings) for i in m]) * s
-               for m, s in zip(members, scales, strict=True)]
+        res = [
+            np.concatenate(
+                [_raw_residual(sim, trajectory, constraints[i], targets[i], settings) for i in m]
+            )
+            * s
+            for m, s in zip(members, scales, strict=True)
+        ]
         return errors, res
 
     best = correction
@@ -81,8 +84,10 @@ def refine_played(
         if np.all(best_errors <= tol):
             break
         amplitudes = _flat(best, members)
-        steps = [(_damped_step(j, r, 0.0) if j.size else np.zeros(a.size))
-                 for j, r, a in zip(jacobians, best_res, amplitudes, strict=True)]
+        steps = [
+            (_damped_step(j, r, 0.0) if j.size else np.zeros(a.size))
+            for j, r, a in zip(jacobians, best_res, amplitudes, strict=True)
+        ]
         trial = _with(best, members, [a + s for a, s in zip(amplitudes, steps, strict=True)])
         trial_played = realize(trial)
         trial_errors, trial_res = measure(trial_played)
@@ -91,6 +96,5 @@ def refine_played(
             if norm > 0.0 and jacobians[k].size:
                 jacobians[k] += np.outer(r1 - r0 - jacobians[k] @ step, step) / norm
         if np.max(trial_errors / tol) < np.max(best_errors / tol):
-            best, best_played, best_errors, best_res = trial, trial_played, trial_errors, \
-                trial_res
+            best, best_played, best_errors, best_res = trial, trial_played, trial_errors, trial_res
     return best, best_errors, best_played

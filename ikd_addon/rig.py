@@ -83,10 +83,18 @@ class Rig:
         for i, p in enumerate(self.parents):
             if p >= i:
                 raise RigError("Bones must be ordered parents first")
-        arrays = (self.rest_rotation, self.rest_offset, self.length, self.rod_length,
-                  self.frequency,
-                  self.damping_ratio, self.gravity_factor, self.world_rotation,
-                  self.world_translation, self.gravity)
+        arrays = (
+            self.rest_rotation,
+            self.rest_offset,
+            self.length,
+            self.rod_length,
+            self.frequency,
+            self.damping_ratio,
+            self.gravity_factor,
+            self.world_rotation,
+            self.world_translation,
+            self.gravity,
+        )
         if not all(np.all(np.isfinite(a)) for a in arrays) or not np.isfinite(self.world_scale):
             raise RigError("The rig has NaN or infinite values")
         if self.world_scale <= 0.0:
@@ -116,8 +124,12 @@ class Rig:
     def _with_range(self, column: int) -> Rig:
         if self.keyed_range is None:
             return self
-        return replace(self, frequency=self.keyed_range[:, column].copy(),
-                       damping_ratio=self.keyed_range[:, 2].copy(), keyed_range=None)
+        return replace(
+            self,
+            frequency=self.keyed_range[:, column].copy(),
+            damping_ratio=self.keyed_range[:, 2].copy(),
+            keyed_range=None,
+        )
 
     def gravity_in_armature(self) -> np.ndarray:
         """World gravity expressed in armature units and axes."""
@@ -158,8 +170,14 @@ class Rig:
                 inv = quat_conjugate(world_q[p])
                 rel_q[i] = quat_multiply(inv, world_q[i])
                 rel_t[i] = quat_rotate(inv, heads[i] - heads[p])
-        return cls(names=tuple(names), parents=parents, rest_rotation=rel_q, rest_offset=rel_t,
-                   length=length, **kwargs)
+        return cls(
+            names=tuple(names),
+            parents=parents,
+            rest_rotation=rel_q,
+            rest_offset=rel_t,
+            length=length,
+            **kwargs,
+        )
 
 
 def check_keyed_settings(rig: Rig, settings: np.ndarray) -> None:
@@ -170,11 +188,18 @@ def check_keyed_settings(rig: Rig, settings: np.ndarray) -> None:
     if not np.all(np.isfinite(settings)):
         raise RigError("The keyed dynamics settings have NaN or infinite values")
     dyn = rig.dynamic
-    for column, label in ((0, "keyed frequency must stay above 0 Hz"),
-                          (1, "keyed damping ratio must stay at 0 or above")):
+    for column, label in (
+        (0, "keyed frequency must stay above 0 Hz"),
+        (1, "keyed damping ratio must stay at 0 or above"),
+    ):
         values = settings[..., dyn, column]
         bad = values <= 0.0 if column == 0 else values < 0.0
         if np.any(bad):
-            bone = rig.names[int(np.flatnonzero(dyn)[np.flatnonzero(np.any(bad.reshape(
-                -1, values.shape[-1]), axis=0))[0]])]
+            bone = rig.names[
+                int(
+                    np.flatnonzero(dyn)[
+                        np.flatnonzero(np.any(bad.reshape(-1, values.shape[-1]), axis=0))[0]
+                    ]
+                )
+            ]
             raise RigError(f"Dynamic bone '{bone}': the {label}")

@@ -330,8 +330,9 @@ def quaternion_to_channels(mode: str, quats: ArrayLike, reference: ArrayLike) ->
     return _quat_to_euler(mode, q, ref)
 
 
-def quaternions_to_bone_channels(modes: list[str], quats: ArrayLike,
-                                 references: list[ArrayLike]) -> list[FloatArray]:
+def quaternions_to_bone_channels(
+    modes: list[str], quats: ArrayLike, references: list[ArrayLike]
+) -> list[FloatArray]:
     """Channel values of several bones, each in its own rotation mode.
 
     ``quats`` is ``[..., n, 4]`` (bone axis second to last), ``modes`` and ``references`` one per
@@ -341,16 +342,19 @@ def quaternions_to_bone_channels(modes: list[str], quats: ArrayLike,
     """
     quats = np.asarray(quats, dtype=np.float64)
     if quats.shape[-2] != len(modes) or len(references) != len(modes):
-        raise ValueError(f"{len(modes)} modes for {quats.shape[-2]} bones and "
-                         f"{len(references)} references")
+        raise ValueError(
+            f"{len(modes)} modes for {quats.shape[-2]} bones and " f"{len(references)} references"
+        )
     out: list[FloatArray] = [np.empty(0)] * len(modes)
     by_mode: dict[str, list[int]] = {}
     for k, mode in enumerate(modes):
         by_mode.setdefault(mode, []).append(k)
     for mode, ks in by_mode.items():
         converted = quaternion_to_channels(
-            mode, quats[..., ks, :], np.stack([np.asarray(references[k], float) for k in ks],
-                                              axis=-2))
+            mode,
+            quats[..., ks, :],
+            np.stack([np.asarray(references[k], float) for k in ks], axis=-2),
+        )
         for col, k in enumerate(ks):
             out[k] = np.ascontiguousarray(converted[..., col, :])
     return out

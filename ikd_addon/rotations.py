@@ -55,8 +55,9 @@ class _Gathered:
         self.rows = len(table)
         self.left = np.array([i for _, i, _ in entries])
         self.right = np.array([j for _, _, j in entries])
-        self.signs = [np.array([float(s) for s, _, _ in entries]).reshape(-1, *([1] * k))
-                      for k in range(8)]
+        self.signs = [
+            np.array([float(s) for s, _, _ in entries]).reshape(-1, *([1] * k)) for k in range(8)
+        ]
 
     def __call__(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
         nd = max(a.ndim, b.ndim)  # align per-component shapes at the right, as numpy does
@@ -68,9 +69,9 @@ class _Gathered:
         right *= self.signs[nd - 1]
         terms = a.take(self.left, axis=0) * right
         rows = self.rows
-        out = terms[:rows] + terms[rows:2 * rows]
+        out = terms[:rows] + terms[rows : 2 * rows]
         for t in range(2 * rows, len(terms), rows):
-            out += terms[t:t + rows]
+            out += terms[t : t + rows]
         return out
 
 
@@ -243,20 +244,36 @@ def matrix_to_quat(m: np.ndarray) -> np.ndarray:
         tr = r[0, 0] + r[1, 1] + r[2, 2]
         if tr > 0:
             s = np.sqrt(tr + 1.0) * 2
-            out[i] = (0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s,
-                      (r[1, 0] - r[0, 1]) / s)
+            out[i] = (
+                0.25 * s,
+                (r[2, 1] - r[1, 2]) / s,
+                (r[0, 2] - r[2, 0]) / s,
+                (r[1, 0] - r[0, 1]) / s,
+            )
         elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
             s = np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2]) * 2
-            out[i] = ((r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s,
-                      (r[0, 2] + r[2, 0]) / s)
+            out[i] = (
+                (r[2, 1] - r[1, 2]) / s,
+                0.25 * s,
+                (r[0, 1] + r[1, 0]) / s,
+                (r[0, 2] + r[2, 0]) / s,
+            )
         elif r[1, 1] > r[2, 2]:
             s = np.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2]) * 2
-            out[i] = ((r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s,
-                      (r[1, 2] + r[2, 1]) / s)
+            out[i] = (
+                (r[0, 2] - r[2, 0]) / s,
+                (r[0, 1] + r[1, 0]) / s,
+                0.25 * s,
+                (r[1, 2] + r[2, 1]) / s,
+            )
         else:
             s = np.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1]) * 2
-            out[i] = ((r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s,
-                      (r[1, 2] + r[2, 1]) / s, 0.25 * s)
+            out[i] = (
+                (r[1, 0] - r[0, 1]) / s,
+                (r[0, 2] + r[2, 0]) / s,
+                (r[1, 2] + r[2, 1]) / s,
+                0.25 * s,
+            )
     out[out[:, 0] < 0] *= -1.0
     out /= np.linalg.norm(out, axis=-1, keepdims=True)
     return out.reshape(*shape, 4)

@@ -110,8 +110,9 @@ class ScalarSimulator:
         self.simulations_run = 0
         low = channels.frequency if channels.keyed_range is None else channels.keyed_range[:, 0]
         high = channels.frequency if channels.keyed_range is None else channels.keyed_range[:, 1]
-        loose = (channels.damping_ratio if channels.keyed_range is None
-                 else channels.keyed_range[:, 2])
+        loose = (
+            channels.damping_ratio if channels.keyed_range is None else channels.keyed_range[:, 2]
+        )
         by_step: dict[tuple[int, float], list[int]] = {}
         self.windows = np.zeros(channels.count)
         for c in range(channels.count):
@@ -120,7 +121,8 @@ class ScalarSimulator:
                 window = settle_time(float(low[c]), float(loose[c]), settings.echo_tolerance)
                 if settings.frame_rate > 0.0:
                     window = max(1, math.ceil(window * settings.frame_rate - 1e-9)) / (
-                        settings.frame_rate)
+                        settings.frame_rate
+                    )
             w0 = 2.0 * math.pi * float(high[c])
             rate = settings.substep_hz or max(MIN_RATE_HZ, RATE_PER_MODE_HZ * float(high[c]))
             steps, dt = window_steps(window, rate, settings.frame_rate)
@@ -128,12 +130,14 @@ class ScalarSimulator:
                 raise RigError(
                     f"Shape key '{channels.names[c]}' is too stiff for {1.0 / dt:.0f} substeps"
                     f" per second: it needs at least {w0 / STABILITY_LIMIT:.0f} (raise the "
-                    "substep rate, or set it to 0 for automatic)")
+                    "substep rate, or set it to 0 for automatic)"
+                )
             self.windows[c] = steps * dt
             if steps:
                 by_step.setdefault((steps, dt), []).append(c)
-        self.groups = tuple(_Group(np.array(chs), steps, dt)
-                            for (steps, dt), chs in sorted(by_step.items()))
+        self.groups = tuple(
+            _Group(np.array(chs), steps, dt) for (steps, dt), chs in sorted(by_step.items())
+        )
 
     @property
     def window(self) -> float:
@@ -145,8 +149,9 @@ class ScalarSimulator:
 
         def sampler(t: np.ndarray) -> ScalarSamples:
             s = trajectory.sample(t)
-            return ScalarSamples(np.asarray(s.value)[None], s.inertia_head, s.inertia_rotation,
-                                 s.dynamics)
+            return ScalarSamples(
+                np.asarray(s.value)[None], s.inertia_head, s.inertia_rotation, s.dynamics
+            )
 
         return self.evaluate_variants(sampler, np.zeros(len(times), int), times)
 
@@ -174,15 +179,15 @@ class ScalarSimulator:
         out = keyed[:, flat_all[:, 0]].T.copy()
         column = 1
         for group, grid in zip(self.groups, grids, strict=True):
-            flat = flat_all[:, column:column + grid.shape[1]]
+            flat = flat_all[:, column : column + grid.shape[1]]
             column += grid.shape[1]
-            out[:, group.channels] = _simulate(self.channels, group, keyed, push, settings,
-                                               flat).T
+            out[:, group.channels] = _simulate(self.channels, group, keyed, push, settings, flat).T
         return out
 
 
-def _inertia_push(samples: ScalarSamples, channels: ScalarChannels, variants: int
-                  ) -> np.ndarray | None:
+def _inertia_push(
+    samples: ScalarSamples, channels: ScalarChannels, variants: int
+) -> np.ndarray | None:
     """Per channel and sample: the inertia bone's head position [C, N, 3] and its local X axis
     [C, N, 3], packed [2, C, N, 3] (the acceleration is taken inside each window)."""
     if samples.inertia_head is None or not np.any(channels.inertia_gain):
@@ -194,16 +199,18 @@ def _inertia_push(samples: ScalarSamples, channels: ScalarChannels, variants: in
     j_count = head.shape[0]
     rot = rot / np.linalg.norm(rot, axis=-1, keepdims=True)
     w, x, y, z = (rot[..., i] for i in range(4))
-    x_axis = np.stack((1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z),
-                       2.0 * (x * z - w * y)), -1)  # the bone's local X in the world [T, C, 3]
+    x_axis = np.stack(
+        (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)), -1
+    )  # the bone's local X in the world [T, C, 3]
     packed = np.empty((2, channels.count, variants * j_count, 3))
     packed[0] = np.tile(np.moveaxis(head, 1, 0), (1, variants, 1))
     packed[1] = np.tile(np.moveaxis(x_axis, 1, 0), (1, variants, 1))
     return packed
 
 
-def _keyed_settings(samples: ScalarSamples, channels: ScalarChannels, variants: int
-                    ) -> np.ndarray | None:
+def _keyed_settings(
+    samples: ScalarSamples, channels: ScalarChannels, variants: int
+) -> np.ndarray | None:
     """Keyed w0^2 and 2 zeta w0 per channel and sample [2, C, N], or None."""
     if samples.dynamics is None:
         return None
@@ -211,8 +218,9 @@ def _keyed_settings(samples: ScalarSamples, channels: ScalarChannels, variants: 
     if not np.all(np.isfinite(values)):
         raise RigError("The keyed shape key settings have NaN or infinite values")
     if np.any(values[..., 0] <= 0.0) or np.any(values[..., 1] < 0.0):
-        raise RigError("A keyed shape key frequency must stay above 0 Hz and its damping at 0"
-                       " or above")
+        raise RigError(
+            "A keyed shape key frequency must stay above 0 Hz and its damping at 0" " or above"
+        )
     values = np.tile(values, (variants, 1, 1))  # [N, C, 2]
     w0 = 2.0 * np.pi * values[..., 0].T
     return np.stack((w0 * w0, 2.0 * values[..., 1].T * w0))
@@ -222,7 +230,7 @@ def _window_rates(f: np.ndarray, flat: np.ndarray, h: float, order: int) -> np.n
     """Rates [C, S, m] of samples ``f [C, N]`` at every position of every window."""
     m = flat.shape[1]
     out = np.empty((f.shape[0], *flat.shape))
-    scale = 12.0 * h ** order
+    scale = 12.0 * h**order
     central = stencils.D1_CENTRAL if order == 1 else stencils.D2_CENTRAL
     edges = stencils.edge_positions(m)
     for k in range(m):
@@ -236,9 +244,14 @@ def _window_rates(f: np.ndarray, flat: np.ndarray, h: float, order: int) -> np.n
     return out
 
 
-def _simulate(channels: ScalarChannels, group: _Group, keyed: np.ndarray,
-              push: np.ndarray | None, settings: np.ndarray | None, flat: np.ndarray
-              ) -> np.ndarray:
+def _simulate(
+    channels: ScalarChannels,
+    group: _Group,
+    keyed: np.ndarray,
+    push: np.ndarray | None,
+    settings: np.ndarray | None,
+    flat: np.ndarray,
+) -> np.ndarray:
     """RK4 over the group's windows; KD values [Cg, S] at their ends."""
     ch = group.channels
     h = group.dt
@@ -262,8 +275,9 @@ def _simulate(channels: ScalarChannels, group: _Group, keyed: np.ndarray,
     dv = key_rate[:, :, 0].copy()
 
     def accel(j: int, x: np.ndarray, dx: np.ndarray) -> np.ndarray:
-        return force[:, :, j] - k[:, :, j] * (x - key[:, :, j]) - c[:, :, j] * (
-            dx - key_rate[:, :, j])
+        return (
+            force[:, :, j] - k[:, :, j] * (x - key[:, :, j]) - c[:, :, j] * (dx - key_rate[:, :, j])
+        )
 
     for step in range(group.steps):
         j = 2 * step

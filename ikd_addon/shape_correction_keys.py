@@ -21,21 +21,27 @@ from .shape_trajectory import ShapeKeyTrajectory
 _SLOPE_STEP = 1e-3  # frames
 
 
-def corrected_shape_keys(trajectory: ShapeKeyTrajectory, correction: ShapeCorrection
-                         ) -> dict[tuple[str, int], FCurveKeys]:
+def corrected_shape_keys(
+    trajectory: ShapeKeyTrajectory, correction: ShapeCorrection
+) -> dict[tuple[str, int], FCurveKeys]:
     """New keys for every shape key the correction touches, keyed by (data path, index)."""
     fps = trajectory.fps
     out: dict[tuple[str, int], FCurveKeys] = {}
     for channel in sorted({term[0] for term in correction.terms}):
-        bells = [(bell, amplitude) for c, bell, amplitude in correction.terms
-                 if c == channel and amplitude != 0.0]
+        bells = [
+            (bell, amplitude)
+            for c, bell, amplitude in correction.terms
+            if c == channel and amplitude != 0.0
+        ]
         if not bells:
             continue
         curve = trajectory.curves[channel]
         label = f"shape key '{curve.channel.bone}'"
         if curve.has_modifiers:
-            raise FCurveError(f"The {label} has F-curve modifiers; IKD cannot correct it"
-                              " (apply or remove them)")
+            raise FCurveError(
+                f"The {label} has F-curve modifiers; IKD cannot correct it"
+                " (apply or remove them)"
+            )
 
         def offset(x: np.ndarray, bells: list = bells) -> np.ndarray:
             t = np.asarray(x, float) / fps
@@ -50,8 +56,7 @@ def corrected_shape_keys(trajectory: ShapeKeyTrajectory, correction: ShapeCorrec
         for start, end in spans:
             f0, f1 = math.floor(start), math.ceil(end)
             existing = set(np.round(keys.co[:, 0], 6)) if len(keys) else set()
-            frames = np.array([f for f in range(f0 + 1, f1) if round(f, 6) not in existing],
-                              float)
+            frames = np.array([f for f in range(f0 + 1, f1) if round(f, 6) not in existing], float)
             keys = offset_span(keys, f0, f1, offset, offset_slope, frames, label)
         out[(curve.channel.data_path, curve.channel.index)] = keys
     return out

@@ -37,8 +37,9 @@ class ShapeConstraint:
 
     def bell(self) -> Bell:
         if not (np.isfinite(self.time) and np.isfinite(self.width)):
-            raise ConstraintError(f"Shape key '{self.shape_key}': frame and width must be"
-                                  " finite")
+            raise ConstraintError(
+                f"Shape key '{self.shape_key}': frame and width must be" " finite"
+            )
         return Bell(self.time, self.width, self.width_after, self.shape)
 
 
@@ -101,9 +102,12 @@ class ShapeSolveReport:
         return max((r.iterations for r in self.results), default=0)
 
 
-def solve_shapes(sim: ScalarSimulator, trajectory: ScalarTrajectory,
-                 constraints: list[ShapeConstraint], tolerance: float = 1e-4
-                 ) -> ShapeSolveReport:
+def solve_shapes(
+    sim: ScalarSimulator,
+    trajectory: ScalarTrajectory,
+    constraints: list[ShapeConstraint],
+    tolerance: float = 1e-4,
+) -> ShapeSolveReport:
     """Meet every SHAPE constraint with one bell each, never worse than doing nothing."""
     started = time.perf_counter()
     runs = sim.simulations_run
@@ -113,8 +117,12 @@ def solve_shapes(sim: ScalarSimulator, trajectory: ScalarTrajectory,
     bells = [c.bell() for c in constraints]
     times = np.array([c.time for c in constraints])
     keyed = np.asarray(trajectory.sample(times).value, float)
-    targets = np.array([keyed[i, ch] if c.target is None else float(c.target)
-                        for i, (c, ch) in enumerate(zip(constraints, channels, strict=True))])
+    targets = np.array(
+        [
+            keyed[i, ch] if c.target is None else float(c.target)
+            for i, (c, ch) in enumerate(zip(constraints, channels, strict=True))
+        ]
+    )
     if not np.all(np.isfinite(targets)):
         raise ConstraintError("A shape key target is NaN or infinite")
     n = len(constraints)
@@ -136,25 +144,45 @@ def solve_shapes(sim: ScalarSimulator, trajectory: ScalarTrajectory,
     amplitudes = np.linalg.lstsq(response, targets - base, rcond=None)[0]
     capped = np.abs(amplitudes) > MAX_AMPLITUDE
     amplitudes = np.clip(amplitudes, -MAX_AMPLITUDE, MAX_AMPLITUDE)
-    correction = ShapeCorrection([(ch, bell, float(a)) for ch, bell, a in
-                                  zip(channels, bells, amplitudes, strict=True)])
+    correction = ShapeCorrection(
+        [(ch, bell, float(a)) for ch, bell, a in zip(channels, bells, amplitudes, strict=True)]
+    )
     corrected = sim.evaluate(correction.apply(trajectory), times)[np.arange(n), channels]
     initial = np.abs(base - targets)
     error = np.abs(corrected - targets)
     message = ""
     if np.any(error > initial + 1e-12):
         correction, error = ShapeCorrection(), initial
-        message = ("the correction would miss by more than the uncorrected motion, so nothing"
-                   " was written: widen the bell")
+        message = (
+            "the correction would miss by more than the uncorrected motion, so nothing"
+            " was written: widen the bell"
+        )
     results = []
     for i, con in enumerate(constraints):
         status = st.from_error(float(error[i]), tolerance)
         hint = message
         if status != st.CONVERGED and not hint:
-            hint = ("needs a wider bell (the correction is at its limit)" if capped[i] else
-                    "other constraints on the same shape key pull against it")
-        results.append(ShapeResult(con, status, float(error[i]), float(initial[i]), 1,
-                                   hint if status != st.CONVERGED else ""))
+            hint = (
+                "needs a wider bell (the correction is at its limit)"
+                if capped[i]
+                else "other constraints on the same shape key pull against it"
+            )
+        results.append(
+            ShapeResult(
+                con,
+                status,
+                float(error[i]),
+                float(initial[i]),
+                1,
+                hint if status != st.CONVERGED else "",
+            )
+        )
     overall = st.combined(r.status for r in results)
-    return ShapeSolveReport(overall, results, correction, time.perf_counter() - started,
-                            sim.simulations_run - runs, message)
+    return ShapeSolveReport(
+        overall,
+        results,
+        correction,
+        time.perf_counter() - started,
+        sim.simulations_run - runs,
+        message,
+    )

@@ -27,9 +27,13 @@ class ShapeKeyTrajectory:
     channel its frequency and damping curves, or None when none is keyed.
     """
 
-    def __init__(self, curves: Sequence[ChannelCurve], fps: float,
-                 inertia: SampledTrajectory | None = None,
-                 settings: Sequence[Sequence[ChannelCurve]] | None = None) -> None:
+    def __init__(
+        self,
+        curves: Sequence[ChannelCurve],
+        fps: float,
+        inertia: SampledTrajectory | None = None,
+        settings: Sequence[Sequence[ChannelCurve]] | None = None,
+    ) -> None:
         self.curves = list(curves)
         self.fps = float(fps)
         self.inertia = inertia
@@ -49,7 +53,8 @@ class ShapeKeyTrajectory:
         if self.settings is not None:
             flat = [c for row in self.settings for c in row]
             dynamics = np.moveaxis(evaluate_channels(flat, frames), 0, -1).reshape(
-                *frames.shape, self.channel_count, 2)
+                *frames.shape, self.channel_count, 2
+            )
         return ScalarSamples(value, head, rotation, dynamics)
 
     def values(self, frames: np.ndarray) -> np.ndarray:
@@ -67,13 +72,17 @@ class ShapeKeyTrajectory:
             elif isinstance(new, ChannelCurve):
                 curves.append(new)
             else:
-                curves.append(ChannelCurve(curve.channel, new, curve.fcurve,
-                                           has_modifiers=curve.has_modifiers))
+                curves.append(
+                    ChannelCurve(
+                        curve.channel, new, curve.fcurve, has_modifiers=curve.has_modifiers
+                    )
+                )
         return ShapeKeyTrajectory(curves, self.fps, self.inertia, self.settings)
 
 
-def inertia_motion(first_frame: float, fps: float, heads: np.ndarray, rotations: np.ndarray
-                   ) -> SampledTrajectory:
+def inertia_motion(
+    first_frame: float, fps: float, heads: np.ndarray, rotations: np.ndarray
+) -> SampledTrajectory:
     """Per-frame samples ``heads [K, C, 3]`` and ``rotations [K, C, 4]`` (w, x, y, z) from
     ``first_frame`` on, interpolated between frames and held beyond the ends."""
     return SampledTrajectory(first_frame / fps, 1.0 / fps, rotations, heads)

@@ -181,18 +181,21 @@ def window_steps(window: float, rate: float, frame_rate: float) -> tuple[int, fl
     return steps, window / steps
 
 
-def _chain_plan(rig: Rig, structure: ChainStructure, chain: int, settings: KDSettings
-                ) -> ChainPlan:
+def _chain_plan(rig: Rig, structure: ChainStructure, chain: int, settings: KDSettings) -> ChainPlan:
     members = structure.members(chain)
     needs_dynamics = settings.auto_window or settings.window > 0.0
     dynamics = None
     if needs_dynamics:
         # Keyed settings: the window from the loosest values, the rate from the stiffest.
         loose = chain_dynamics(rig.loosest(), structure, chain, settings.echo_tolerance)
-        stiff = (loose if rig.keyed_range is None else
-                 chain_dynamics(rig.stiffest(), structure, chain, settings.echo_tolerance))
-        dynamics = ChainDynamics(loose.settle_time, max(loose.fastest_mode, stiff.fastest_mode),
-                                 loose.depth)
+        stiff = (
+            loose
+            if rig.keyed_range is None
+            else chain_dynamics(rig.stiffest(), structure, chain, settings.echo_tolerance)
+        )
+        dynamics = ChainDynamics(
+            loose.settle_time, max(loose.fastest_mode, stiff.fastest_mode), loose.depth
+        )
     if settings.auto_window:
         assert dynamics is not None
         window = dynamics.settle_time
@@ -213,37 +216,42 @@ def _chain_plan(rig: Rig, structure: ChainStructure, chain: int, settings: KDSet
             f"Bone '{rig.names[stiff]}' is too stiff for {1.0 / dt:.0f} substeps per second "
             f"({rig.stiffest().frequency[stiff]:.1f} Hz): its chain needs at least {needed:.0f} "
             "substeps "
-            f"per second (raise the substep rate, or set it to 0 for automatic)")
+            f"per second (raise the substep rate, or set it to 0 for automatic)"
+        )
     return ChainPlan(members, steps * dt, steps, dt, dynamics)
 
 
-def _group_params(rig: Rig, structure: ChainStructure, members: np.ndarray, dt: float,
-                  steps: int) -> GroupParams:
+def _group_params(
+    rig: Rig, structure: ChainStructure, members: np.ndarray, dt: float, steps: int
+) -> GroupParams:
     bones = structure.bones[members]
     column = {int(m): k for k, m in enumerate(members)}
     count = members.size
-    driver = np.array([column[int(d)] if d >= 0 else count for d in structure.driver[members]],
-                      dtype=int)
+    driver = np.array(
+        [column[int(d)] if d >= 0 else count for d in structure.driver[members]], dtype=int
+    )
     levels = structure.level[members]
     assert np.all(np.diff(levels) >= 0), "group columns go by dynamic depth"
     edges = np.searchsorted(levels, np.arange(int(levels.max()) + 2))
     w0 = 2.0 * np.pi * rig.frequency[bones]
     gravity = rig.gravity[:, None] * rig.gravity_factor[bones][None, :]  # world space
     return GroupParams(
-        stiffness=(w0 * w0)[:, None], damping=(2.0 * rig.damping_ratio[bones] * w0)[:, None],
+        stiffness=(w0 * w0)[:, None],
+        damping=(2.0 * rig.damping_ratio[bones] * w0)[:, None],
         pivot=(1.5 / (rig.rod_length[bones] * rig.world_scale))[:, None],
         gravity=gravity[:, :, None],
         driver=driver,
         levels=tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(edges)),
-        dt=dt, steps=steps)
+        dt=dt,
+        steps=steps,
+    )
 
 
 def make_plan(rig: Rig, settings: KDSettings) -> KDPlan:
     """Chains, windows, rates and constants of a rig (checked: refuses what would not run)."""
     rig.validate()
     structure = chain_structure(rig)
-    chains = tuple(_chain_plan(rig, structure, c, settings)
-                   for c in range(structure.chain_count))
+    chains = tuple(_chain_plan(rig, structure, c, settings) for c in range(structure.chain_count))
     by_step: dict[tuple[int, float], list[np.ndarray]] = {}
     for c in chains:
         if c.steps:
@@ -288,8 +296,9 @@ def _neighbours(flat: np.ndarray, count: int) -> np.ndarray:
     return out
 
 
-def evaluate_plan(plan: KDPlan, sampler: VariantSampler, variant: np.ndarray,
-                  times: np.ndarray) -> KDPose:
+def evaluate_plan(
+    plan: KDPlan, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray
+) -> KDPose:
     """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``."""
     times = np.asarray(times, dtype=float)
     variant = np.asarray(variant, dtype=int)
@@ -312,15 +321,17 @@ def evaluate_plan(plan: KDPlan, sampler: VariantSampler, variant: np.ndarray,
     flat_all = variant[:, None] * j_count + inverse
     state = np.empty((4, len(times), plan.structure.count))
     if plan.groups:
-        arm_q, arm_p = kinematics.forward_kinematics(plan.rig, list(plan.levels), local_q,
-                                                     local_t, plan.needed)
+        arm_q, arm_p = kinematics.forward_kinematics(
+            plan.rig, list(plan.levels), local_q, local_t, plan.needed
+        )
         world_q, world_p = placement.to_world(arm_q, arm_p)
         column = 1
         for group, grid in zip(plan.groups, grids, strict=True):
-            flat = flat_all[:, column:column + grid.shape[1]]
+            flat = flat_all[:, column : column + grid.shape[1]]
             column += grid.shape[1]
-            state[:, :, group.members] = _simulate_group(plan, group, world_q, world_p, flat,
-                                                         keyed_settings)
+            state[:, :, group.members] = _simulate_group(
+                plan, group, world_q, world_p, flat, keyed_settings
+            )
     return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times, placement)
 
 
@@ -337,18 +348,18 @@ class Placement:
         """Armature-space rotations [4, N, B] and points [3, N, B] in world space."""
         rot = np.empty_like(q)
         rot[...] = self.rotation[:, :, None]
-        world_p = qrot(rot[:, :, :p.shape[2]], p)
+        world_p = qrot(rot[:, :, : p.shape[2]], p)
         world_p *= self.scale
         world_p += self.location[:, :, None]
         return qmul(rot, q), world_p
 
     def take(self, samples: np.ndarray) -> Placement:
-        return Placement(self.rotation.take(samples, axis=1),
-                         self.location.take(samples, axis=1), self.scale)
+        return Placement(
+            self.rotation.take(samples, axis=1), self.location.take(samples, axis=1), self.scale
+        )
 
 
-def _keyed_settings(rig: Rig, samples: PoseSamples, variants: int, count: int
-                    ) -> np.ndarray | None:
+def _keyed_settings(rig: Rig, samples: PoseSamples, variants: int, count: int) -> np.ndarray | None:
     """Keyed dynamics settings as the integrator's constants per sample, component-major
     [3, N, B]: w0^2, 2 zeta w0 and the gravity factor (None when nothing is keyed)."""
     if samples.dynamics is None:
@@ -371,25 +382,37 @@ def _placement(rig: Rig, samples: PoseSamples, variants: int, count: int) -> Pla
         rotation = np.broadcast_to(rig.world_rotation, (variants * count, 4))
         location = np.broadcast_to(rig.world_translation, (variants * count, 3))
     else:
-        rotation = np.broadcast_to(np.asarray(samples.object_rotation, float),
-                                   (variants, count, 4)).reshape(-1, 4)
-        location = np.broadcast_to(np.asarray(samples.object_location, float),
-                                   (variants, count, 3)).reshape(-1, 3)
+        rotation = np.broadcast_to(
+            np.asarray(samples.object_rotation, float), (variants, count, 4)
+        ).reshape(-1, 4)
+        location = np.broadcast_to(
+            np.asarray(samples.object_location, float), (variants, count, 3)
+        ).reshape(-1, 3)
         if not (np.all(np.isfinite(rotation)) and np.all(np.isfinite(location))):
             raise RigError("The armature object's motion has NaN or infinite values")
         rotation = rotation / np.linalg.norm(rotation, axis=-1, keepdims=True)
     return Placement(to_cm(rotation), to_cm(location), rig.world_scale)
 
 
-def _simulate_group(plan: KDPlan, group: GroupPlan, world_q: np.ndarray, world_p: np.ndarray,
-                    flat: np.ndarray, keyed_settings: np.ndarray | None) -> np.ndarray:
+def _simulate_group(
+    plan: KDPlan,
+    group: GroupPlan,
+    world_q: np.ndarray,
+    world_p: np.ndarray,
+    flat: np.ndarray,
+    keyed_settings: np.ndarray | None,
+) -> np.ndarray:
     """World rotations [4, S, D] of the group's bones at the end of each window."""
     used, local = np.unique(flat, return_inverse=True)
     local = local.reshape(flat.shape)
     half = 0.5 * group.params.dt
     kin = kinematics.driver_frames(
-        plan.structure, group.members, world_q.take(used, axis=1), world_p.take(used, axis=1),
-        None if keyed_settings is None else keyed_settings.take(used, axis=1))
+        plan.structure,
+        group.members,
+        world_q.take(used, axis=1),
+        world_p.take(used, axis=1),
+        None if keyed_settings is None else keyed_settings.take(used, axis=1),
+    )
     kinematics.central_rates(kin, _neighbours(local, used.size), half)
     edges = kinematics.edge_rates(kin, local, half)
     bones = plan.structure.bones[group.members]
@@ -397,15 +420,26 @@ def _simulate_group(plan: KDPlan, group: GroupPlan, world_q: np.ndarray, world_p
     q0 = bone_q.take(local[:, 0], axis=1)
     w0 = kinematics.start_velocity(bone_q, local, half)
     # The integrator works bone-major ([.., D, S]): each bone's windows contiguous.
-    end = integrate(group.params, np.ascontiguousarray(kin.transpose(0, 2, 1)),
-                    np.ascontiguousarray(edges.transpose(0, 1, 3, 2)), local,
-                    np.ascontiguousarray(q0.transpose(0, 2, 1)),
-                    np.ascontiguousarray(w0.transpose(0, 2, 1)))
+    end = integrate(
+        group.params,
+        np.ascontiguousarray(kin.transpose(0, 2, 1)),
+        np.ascontiguousarray(edges.transpose(0, 1, 3, 2)),
+        local,
+        np.ascontiguousarray(q0.transpose(0, 2, 1)),
+        np.ascontiguousarray(w0.transpose(0, 2, 1)),
+    )
     return end.transpose(0, 2, 1)
 
 
-def _final_pose(plan: KDPlan, local_q: np.ndarray, local_t: np.ndarray, sample: np.ndarray,
-                state: np.ndarray, times: np.ndarray, placement: Placement) -> KDPose:
+def _final_pose(
+    plan: KDPlan,
+    local_q: np.ndarray,
+    local_t: np.ndarray,
+    sample: np.ndarray,
+    state: np.ndarray,
+    times: np.ndarray,
+    placement: Placement,
+) -> KDPose:
     """Forward kinematics at the query times, dynamic bones taken from the simulated (world)
     state; the pose is in armature space, with the placement at each query time."""
     rig = plan.rig
@@ -447,8 +481,16 @@ def _final_pose(plan: KDPlan, local_q: np.ndarray, local_t: np.ndarray, sample: 
             rot[:, :, bones[dyn_at]] = q
             local[:, :, bones[dyn_at]] = qnormalize(qmul(qconj(base.take(dyn_at, axis=2)), q))
     tail = head + qaxis_y(rot) * rig.length[None, None, :]
-    return KDPose(times, to_aos(rot), to_aos(head), to_aos(tail), to_aos(local),
-                  to_aos(at.rotation), to_aos(at.location), at.scale)
+    return KDPose(
+        times,
+        to_aos(rot),
+        to_aos(head),
+        to_aos(tail),
+        to_aos(local),
+        to_aos(at.rotation),
+        to_aos(at.location),
+        at.scale,
+    )
 
 
 class KDSimulator:
@@ -477,12 +519,12 @@ class KDSimulator:
     def kinematic(self) -> KDSimulator:
         """A simulator of the same rig with no window: the keyed pose (made once)."""
         if self._kinematic is None:
-            self._kinematic = self if self.window == 0.0 else KDSimulator(
-                self.rig, KDSettings(0.0))
+            self._kinematic = self if self.window == 0.0 else KDSimulator(self.rig, KDSettings(0.0))
         return self._kinematic
 
-    def evaluate(self, trajectory: Trajectory, times: np.ndarray,
-                 workers: int | None = None) -> KDPose:
+    def evaluate(
+        self, trajectory: Trajectory, times: np.ndarray, workers: int | None = None
+    ) -> KDPose:
         """KD pose at every time in ``times`` (seconds).
 
         Long batches are split over ``workers`` threads (default: one per core, two at most):
@@ -506,21 +548,42 @@ class KDSimulator:
             def sampler(t: np.ndarray) -> PoseSamples:
                 idx = np.searchsorted(needed, t)
                 obj_rot, obj_loc = samples.object_rotation, samples.object_location
-                return PoseSamples(samples.rotation[idx][None], samples.location[idx][None],
-                                   None if obj_rot is None else np.asarray(obj_rot)[idx],
-                                   None if obj_loc is None else np.asarray(obj_loc)[idx])
+                return PoseSamples(
+                    samples.rotation[idx][None],
+                    samples.location[idx][None],
+                    None if obj_rot is None else np.asarray(obj_rot)[idx],
+                    None if obj_loc is None else np.asarray(obj_loc)[idx],
+                )
 
         chunks = np.array_split(np.arange(len(times)), workers)
         with ThreadPoolExecutor(workers) as pool:
-            parts = list(pool.map(lambda c: self.evaluate_variants(
-                sampler, np.zeros(len(c), dtype=int), times[c]), chunks))
-        return KDPose(times, *(np.concatenate([getattr(p, name) for p in parts])
-                               for name in ("rotation", "head", "tail", "local_rotation",
-                                            "object_rotation", "object_location")),
-                      parts[0].object_scale)
+            parts = list(
+                pool.map(
+                    lambda c: self.evaluate_variants(
+                        sampler, np.zeros(len(c), dtype=int), times[c]
+                    ),
+                    chunks,
+                )
+            )
+        return KDPose(
+            times,
+            *(
+                np.concatenate([getattr(p, name) for p in parts])
+                for name in (
+                    "rotation",
+                    "head",
+                    "tail",
+                    "local_rotation",
+                    "object_rotation",
+                    "object_location",
+                )
+            ),
+            parts[0].object_scale,
+        )
 
-    def evaluate_variants(self, sampler: VariantSampler, variant: np.ndarray,
-                          times: np.ndarray) -> KDPose:
+    def evaluate_variants(
+        self, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray
+    ) -> KDPose:
         """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``."""
         with self._count_lock:
             self.simulations_run += len(np.atleast_1d(times))

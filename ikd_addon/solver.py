@@ -53,8 +53,11 @@ class SolverSettings:
     fps: float = 24.0
 
     def tolerance(self, kind: str) -> float:
-        return {"LOCATION": self.tolerance_location, "POSE": self.tolerance_rotation,
-                "VELOCITY": self.tolerance_velocity}[kind]
+        return {
+            "LOCATION": self.tolerance_location,
+            "POSE": self.tolerance_rotation,
+            "VELOCITY": self.tolerance_velocity,
+        }[kind]
 
 
 @dataclass
@@ -87,8 +90,9 @@ class SolveReport:
 
     def summary(self) -> str:
         worst = max((r.error for r in self.results), default=0.0)
-        return st.summary(self.status, len(self.results), self.iterations, worst,
-                          self.time_seconds, self.message)
+        return st.summary(
+            self.status, len(self.results), self.iterations, worst, self.time_seconds, self.message
+        )
 
 
 def _influence_window(sim: KDSimulator) -> float:
@@ -155,8 +159,9 @@ def _groups(constraints: list[Constraint], window: float) -> list[list[int]]:
     return list(groups.values())
 
 
-def default_targets(sim: KDSimulator, trajectory: Trajectory,
-                    constraints: list[Constraint]) -> list[np.ndarray]:
+def default_targets(
+    sim: KDSimulator, trajectory: Trajectory, constraints: list[Constraint]
+) -> list[np.ndarray]:
     """The targets the animator gets without setting one: the keyed tail / pose, zero speed."""
     kin = sim.kinematic()
     out = []
@@ -182,9 +187,12 @@ def default_targets(sim: KDSimulator, trajectory: Trajectory,
 def _step_settings(settings: SolverSettings, constraints: list[Constraint]) -> StepSettings:
     return StepSettings(
         tolerances=np.array([settings.tolerance(c.kind) for c in constraints]),
-        max_iterations=settings.max_iterations, step_damping=settings.step_damping,
-        max_amplitude=settings.max_amplitude, fd_step=settings.fd_step,
-        trust_radius=settings.trust_radius)
+        max_iterations=settings.max_iterations,
+        step_damping=settings.step_damping,
+        max_amplitude=settings.max_amplitude,
+        fd_step=settings.fd_step,
+        trust_radius=settings.trust_radius,
+    )
 
 
 def solve(
@@ -210,26 +218,45 @@ def solve(
     for members in _groups(constraints, _influence_window(sim)):
         cons = [constraints[i] for i in members]
         step = _step_settings(settings, cons)
-        group = Group(sim, trajectory, cons, [targets[i] for i in members],
-                      [chains[i] for i in members], step.tolerances)
+        group = Group(
+            sim,
+            trajectory,
+            cons,
+            [targets[i] for i in members],
+            [chains[i] for i in members],
+            step.tolerances,
+        )
         outcome = solve_group(group, step, progress)
         correction.terms.extend(group.unknowns.terms(outcome.params))
         jacobians.append((members, outcome.jacobian))
         iterations = max(iterations, outcome.iterations)
         notes = hints.explain(group, outcome, settings)
         for k, i in enumerate(members):
-            status = st.from_error(float(outcome.errors[k]), float(step.tolerances[k]),
-                                   failed=outcome.status == st.FAILED)
-            results[i] = ConstraintResult(constraints[i], status, float(outcome.errors[k]),
-                                          outcome.iterations, float(outcome.initial[k]),
-                                          notes[k] if status != st.CONVERGED else "")
+            status = st.from_error(
+                float(outcome.errors[k]),
+                float(step.tolerances[k]),
+                failed=outcome.status == st.FAILED,
+            )
+            results[i] = ConstraintResult(
+                constraints[i],
+                status,
+                float(outcome.errors[k]),
+                outcome.iterations,
+                float(outcome.initial[k]),
+                notes[k] if status != st.CONVERGED else "",
+            )
         history = _merged_history(history, outcome.history)
     done = [r for r in results if r is not None]
     status = st.combined(r.status for r in done)
     message = next((f"{_label(r.constraint)}: {r.message}" for r in done if r.message), "")
-    log.info("IKD solve %s: %d constraint(s), %d iteration(s), %d window simulations%s",
-             status, len(constraints), iterations, sim.simulations_run - sims_before,
-             f"; {message}" if message else "")
+    log.info(
+        "IKD solve %s: %d constraint(s), %d iteration(s), %d window simulations%s",
+        status,
+        len(constraints),
+        iterations,
+        sim.simulations_run - sims_before,
+        f"; {message}" if message else "",
+    )
     return SolveReport(
         status=status,
         iterations=iterations,
@@ -258,14 +285,24 @@ def _merged_history(history: list[float], other: list[float]) -> list[float]:
     return [max(a, b) for a, b in zip(pad, more, strict=True)]
 
 
-def constraint_errors(sim: KDSimulator, trajectory: Trajectory, constraints: list[Constraint],
-                      targets: list[np.ndarray], settings: SolverSettings | None = None
-                      ) -> np.ndarray:
+def constraint_errors(
+    sim: KDSimulator,
+    trajectory: Trajectory,
+    constraints: list[Constraint],
+    targets: list[np.ndarray],
+    settings: SolverSettings | None = None,
+) -> np.ndarray:
     """Each constraint's error (its own units) on a trajectory, in one batched evaluation."""
     settings = settings or SolverSettings()
     chains = [(sim.rig.index(c.bone),) for c in constraints]
-    group = Group(sim, trajectory, constraints, targets, chains,
-                  _step_settings(settings, constraints).tolerances)
+    group = Group(
+        sim,
+        trajectory,
+        constraints,
+        targets,
+        chains,
+        _step_settings(settings, constraints).tolerances,
+    )
     return group.errors(group.residuals(np.zeros((1, group.unknowns.size))))[0]
 
 
@@ -284,48 +321,63 @@ def refine(
     """
     settings = settings or SolverSettings()
     constraints = [r.constraint for r in report.results]
-    correction = Correction([BellTerm(t.bell, t.bones, t.amplitude.copy())
-                             for t in report.correction.terms])
+    correction = Correction(
+        [BellTerm(t.bell, t.bones, t.amplitude.copy()) for t in report.correction.terms]
+    )
     errors = constraint_errors(sim, realize(correction), constraints, report.targets, settings)
     tol = np.array([settings.tolerance(c.kind) for c in constraints])
     for _ in range(steps):
         if np.all(errors <= tol):
             break
-        trial = Correction([BellTerm(t.bell, t.bones, t.amplitude.copy())
-                            for t in correction.terms])
+        trial = Correction(
+            [BellTerm(t.bell, t.bones, t.amplitude.copy()) for t in correction.terms]
+        )
         realized = realize(correction)
         term_index = 0
         for members, jac in report.jacobians:
-            terms = trial.terms[term_index:term_index + len(members)]
+            terms = trial.terms[term_index : term_index + len(members)]
             term_index += len(members)
             if jac.size == 0:
                 continue
             group_cons = [constraints[i] for i in members]
-            raw = np.array([
-                _raw_residual(sim, realized, constraints[i], report.targets[i], settings)
-                for i in members
-            ])
+            raw = np.array(
+                [
+                    _raw_residual(sim, realized, constraints[i], report.targets[i], settings)
+                    for i in members
+                ]
+            )
             scales = np.array([1.0 / settings.tolerance(c.kind) for c in group_cons])
             res = (raw * scales[:, None]).ravel()
             step = _damped_step(jac, res, 0.0)
             off = 0
             for term in terms:
                 size = term.amplitude.size
-                term.amplitude = term.amplitude + step[off:off + size].reshape(
-                    term.amplitude.shape)
+                term.amplitude = term.amplitude + step[off : off + size].reshape(
+                    term.amplitude.shape
+                )
                 off += size
-        trial_errors = constraint_errors(sim, realize(trial), constraints, report.targets,
-                                         settings)
+        trial_errors = constraint_errors(sim, realize(trial), constraints, report.targets, settings)
         if np.max(trial_errors / tol) >= np.max(errors / tol):
             break
         correction, errors = trial, trial_errors
     return correction, errors
 
 
-def _raw_residual(sim: KDSimulator, trajectory: Trajectory, con: Constraint, target: np.ndarray,
-                  settings: SolverSettings) -> np.ndarray:
-    group = Group(sim, trajectory, [con], [target], [(sim.rig.index(con.bone),)],
-                  np.array([settings.tolerance(con.kind)]))
+def _raw_residual(
+    sim: KDSimulator,
+    trajectory: Trajectory,
+    con: Constraint,
+    target: np.ndarray,
+    settings: SolverSettings,
+) -> np.ndarray:
+    group = Group(
+        sim,
+        trajectory,
+        [con],
+        [target],
+        [(sim.rig.index(con.bone),)],
+        np.array([settings.tolerance(con.kind)]),
+    )
     return group.residuals(np.zeros((1, group.unknowns.size)))[0, 0]
 
 
@@ -341,5 +393,3 @@ def _damped_step(jac: np.ndarray, res: np.ndarray, lam: float) -> np.ndarray:
     mu2 = lam * s[0] * s[0] + (1e-12 * s[0]) ** 2
     gain = s / (s * s + mu2)
     return -(vt.T * gain) @ (u.T @ res)
-
-

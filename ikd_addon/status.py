@@ -36,10 +36,19 @@ def combined(statuses: Iterable[str]) -> str:
     return next((s for s in PRECEDENCE if s in present), CONVERGED)
 
 
-def summary(status: str, constraints: int, iterations: int, worst_error_m: float,
-            seconds: float, message: str = "", source: str = "") -> str:
+def summary(
+    status: str,
+    constraints: int,
+    iterations: int,
+    worst_error_m: float,
+    seconds: float,
+    message: str = "",
+    source: str = "",
+) -> str:
     """The one-line report of a solve, e.g. for ``Operator.report`` and the batch JSON."""
     where = f" ({source})" if source else ""
-    line = (f"IKD {status.lower()}: {constraints} constraint(s), {iterations} iteration(s), "
-            f"max error {worst_error_m * 1e3:.4f} mm{where}, {seconds * 1e3:.0f} ms")
+    line = (
+        f"IKD {status.lower()}: {constraints} constraint(s), {iterations} iteration(s), "
+        f"max error {worst_error_m * 1e3:.4f} mm{where}, {seconds * 1e3:.0f} ms"
+    )
     return f"{line}; {message}" if message else line

@@ -15,18 +15,21 @@ from __future__ import annotations
 import numpy as np
 
 D1_CENTRAL = (1.0, -8.0, 0.0, 8.0, -1.0)  # samples k-2 .. k+2
-D1_EDGE = ((-25.0, 48.0, -36.0, 16.0, -3.0),  # at sample 0, from samples 0..4
-           (-3.0, -10.0, 18.0, -6.0, 1.0))  # at sample 1
+D1_EDGE = (
+    (-25.0, 48.0, -36.0, 16.0, -3.0),  # at sample 0, from samples 0..4
+    (-3.0, -10.0, 18.0, -6.0, 1.0),
+)  # at sample 1
 D2_CENTRAL = (-1.0, 16.0, -30.0, 16.0, -1.0)
-D2_EDGE = ((45.0, -154.0, 214.0, -156.0, 61.0, -10.0),  # at sample 0, from samples 0..5
-           (10.0, -15.0, -4.0, 14.0, -6.0, 1.0))
+D2_EDGE = (
+    (45.0, -154.0, 214.0, -156.0, 61.0, -10.0),  # at sample 0, from samples 0..5
+    (10.0, -15.0, -4.0, 14.0, -6.0, 1.0),
+)
 
 # A window needs this many samples for the edge stencils (2 steps of 2 half steps, plus one).
 MIN_SAMPLES = 7
 
 
-def combine(coefficients: tuple[float, ...], values: list[np.ndarray], scale: float
-            ) -> np.ndarray:
+def combine(coefficients: tuple[float, ...], values: list[np.ndarray], scale: float) -> np.ndarray:
     """``sum_i c_i values_i / scale``, skipping zero coefficients."""
     out = None
     for c, v in zip(coefficients, values, strict=True):

@@ -44,8 +44,9 @@ def model_jacobian(model: JointModel, jz: np.ndarray) -> np.ndarray:
     return (res[1:] - res[0]).T / _FD_STEP
 
 
-def _derivatives(model: JointModel, jz: np.ndarray, change: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _derivatives(
+    model: JointModel, jz: np.ndarray, change: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Model residuals, their Jacobian and the cost's Hessian at ``change``, from one model
     evaluation of forward differences (first and second order)."""
     n = change.size
@@ -53,18 +54,25 @@ def _derivatives(model: JointModel, jz: np.ndarray, change: np.ndarray
     upper = np.triu_indices(n)
     pairs = change[None] + eye[upper[0]] + eye[upper[1]]
     raw, res = model.residuals(np.vstack([change, change + eye, pairs]) @ jz.T)
-    r0, ri, rij = res[0], res[1:n + 1], res[n + 1:]
+    r0, ri, rij = res[0], res[1 : n + 1], res[n + 1 :]
     jac = (ri - r0).T / _HESSIAN_STEP
     second = np.zeros((n, n))
-    curvature = (rij - ri[upper[0]] - ri[upper[1]] + r0) @ r0 / _HESSIAN_STEP ** 2
+    curvature = (rij - ri[upper[0]] - ri[upper[1]] + r0) @ r0 / _HESSIAN_STEP**2
     second[upper] = curvature
     second = second + np.triu(second, 1).T
     return raw[0], r0, jac, jac.T @ jac + second
 
 
-def plan_step(model: JointModel, amplitudes: np.ndarray, jz: np.ndarray,
-              radius: np.ndarray | None, cap: float, iterations: int = 12,
-              start: np.ndarray | None = None, goal: float = _MODEL_GOAL) -> Plan:
+def plan_step(
+    model: JointModel,
+    amplitudes: np.ndarray,
+    jz: np.ndarray,
+    radius: np.ndarray | None,
+    cap: float,
+    iterations: int = 12,
+    start: np.ndarray | None = None,
+    goal: float = _MODEL_GOAL,
+) -> Plan:
     """Minimise the model's cost over the change ``d`` of ``amplitudes`` (blocks of 3 per
     corrected bone), with ``|d_b| <= radius[b]`` (None: no trust region) and
     ``|amplitudes_b + d_b| <= cap``. ``start`` (a change, e.g. another plan's) is pulled
@@ -104,9 +112,15 @@ def plan_step(model: JointModel, amplitudes: np.ndarray, jz: np.ndarray,
     return Plan(change, raw, cost, total >= cap * (1.0 - 1e-6))
 
 
-def _candidates(jac: np.ndarray, res: np.ndarray, hessian: np.ndarray,
-                amplitudes: np.ndarray, change: np.ndarray, radius: np.ndarray | None,
-                cap: float) -> np.ndarray:
+def _candidates(
+    jac: np.ndarray,
+    res: np.ndarray,
+    hessian: np.ndarray,
+    amplitudes: np.ndarray,
+    change: np.ndarray,
+    radius: np.ndarray | None,
+    cap: float,
+) -> np.ndarray:
     """Trial steps for one inner iteration, all evaluated in one model call:
 
     * the projected Gauss-Newton step (to the smallest total correction) and a damped one,
@@ -118,8 +132,10 @@ def _candidates(jac: np.ndarray, res: np.ndarray, hessian: np.ndarray,
     """
     total = amplitudes + change
     svds: dict[bytes, tuple] = {}
-    out = [_constrained_step(jac, res, total, change, radius, cap, True, 0.0, svds),
-           _constrained_step(jac, res, total, change, radius, cap, False, 1e-2, svds)]
+    out = [
+        _constrained_step(jac, res, total, change, radius, cap, True, 0.0, svds),
+        _constrained_step(jac, res, total, change, radius, cap, False, 1e-2, svds),
+    ]
     gradient = jac.T @ res
     values, vectors = np.linalg.eigh(hessian)
     scale = max(float(np.max(np.abs(values))), 1e-300)
@@ -131,8 +147,13 @@ def _candidates(jac: np.ndarray, res: np.ndarray, hessian: np.ndarray,
     return np.vstack(out)
 
 
-def _inside_both(amplitudes: np.ndarray, change: np.ndarray, step: np.ndarray,
-                 radius: np.ndarray | None, cap: float) -> np.ndarray:
+def _inside_both(
+    amplitudes: np.ndarray,
+    change: np.ndarray,
+    step: np.ndarray,
+    radius: np.ndarray | None,
+    cap: float,
+) -> np.ndarray:
     """``step`` with each block shortened so the change stays in its trust radius and the
     total under the cap."""
     out = step.reshape(-1, 3)
@@ -148,15 +169,17 @@ def shortened(amplitudes: np.ndarray, change: np.ndarray, radius: np.ndarray) ->
     return t * change
 
 
-def _inside(amplitudes: np.ndarray, change: np.ndarray, radius: np.ndarray | None,
-            cap: float) -> np.ndarray:
+def _inside(
+    amplitudes: np.ndarray, change: np.ndarray, radius: np.ndarray | None, cap: float
+) -> np.ndarray:
     """``change`` with each block shortened until it is inside both balls."""
     t = _block_limits(amplitudes, change, radius, np.zeros_like(change), cap)
     return (change.reshape(-1, 3) * t[:, None]).ravel()
 
 
-def _block_limits(total: np.ndarray, step: np.ndarray, radius: np.ndarray | None,
-                  change: np.ndarray, cap: float) -> np.ndarray:
+def _block_limits(
+    total: np.ndarray, step: np.ndarray, radius: np.ndarray | None, change: np.ndarray, cap: float
+) -> np.ndarray:
     """Per block, the largest t in [0, 1] with ``|total_b + t step_b| <= cap`` and (with a
     radius) ``|change_b + t step_b| <= radius_b``."""
     t = _ball_limits(total.reshape(-1, 3), step.reshape(-1, 3), cap)
@@ -165,8 +188,7 @@ def _block_limits(total: np.ndarray, step: np.ndarray, radius: np.ndarray | None
     return t
 
 
-def _ball_limits(start: np.ndarray, step: np.ndarray, limit: float | np.ndarray
-                 ) -> np.ndarray:
+def _ball_limits(start: np.ndarray, step: np.ndarray, limit: float | np.ndarray) -> np.ndarray:
     """Per row, the largest t in [0, 1] with ``|start + t step| <= limit`` (``start``
     inside; 0 if it is not)."""
     vv = np.einsum("ij,ij->i", step, step)
@@ -178,9 +200,17 @@ def _ball_limits(start: np.ndarray, step: np.ndarray, limit: float | np.ndarray
     return np.minimum(t, 1.0)
 
 
-def _constrained_step(jac: np.ndarray, res: np.ndarray, total: np.ndarray, change: np.ndarray,
-                      radius: np.ndarray | None, cap: float, project: bool,
-                      damping: float, svds: dict) -> np.ndarray:
+def _constrained_step(
+    jac: np.ndarray,
+    res: np.ndarray,
+    total: np.ndarray,
+    change: np.ndarray,
+    radius: np.ndarray | None,
+    cap: float,
+    project: bool,
+    damping: float,
+    svds: dict,
+) -> np.ndarray:
     """Gauss-Newton step on the linearised residuals, with bones that would leave their balls
     frozen on the boundary (active set). With ``project`` the step goes to the smallest total
     that zeroes them (the null-space part gives back amplitude that does nothing)."""
@@ -210,6 +240,6 @@ def _constrained_step(jac: np.ndarray, res: np.ndarray, total: np.ndarray, chang
         if not over.any():
             break
         for b in np.flatnonzero(over):
-            step[3 * b:3 * b + 3] *= limits[b]
+            step[3 * b : 3 * b + 3] *= limits[b]
         fixed |= over
     return step

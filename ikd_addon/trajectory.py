@@ -32,8 +32,9 @@ class PoseSamples:
 
     def with_pose(self, rotation: np.ndarray, location: np.ndarray) -> PoseSamples:
         """The same samples (object placement and settings included) with other poses."""
-        return PoseSamples(rotation, location, self.object_rotation, self.object_location,
-                           self.dynamics)
+        return PoseSamples(
+            rotation, location, self.object_rotation, self.object_location, self.dynamics
+        )
 
 
 class Trajectory(Protocol):
@@ -53,8 +54,9 @@ class FunctionTrajectory:
 
     def sample(self, times: np.ndarray) -> PoseSamples:
         samples = self.function(np.asarray(times, dtype=float))
-        return samples.with_pose(np.asarray(samples.rotation, float),
-                                 np.asarray(samples.location, float))
+        return samples.with_pose(
+            np.asarray(samples.rotation, float), np.asarray(samples.location, float)
+        )
 
 
 @dataclass

@@ -23,10 +23,18 @@ from .fcurve_io import read_keys, write_keys
 from .kd_pose import kd_frames
 
 TARGET_ITEMS = (
-    ("NEW", "New Action", "Write the dynamic motion into a new action <action>.KD (a re-bake"
-     " replaces it); the source action is not changed"),
-    ("IN_PLACE", "In Place", "Write the dynamic motion over the source action's channels of the"
-     " baked bones, which stop being dynamic; Clear IKD gives the keys back"),
+    (
+        "NEW",
+        "New Action",
+        "Write the dynamic motion into a new action <action>.KD (a re-bake"
+        " replaces it); the source action is not changed",
+    ),
+    (
+        "IN_PLACE",
+        "In Place",
+        "Write the dynamic motion over the source action's channels of the"
+        " baked bones, which stop being dynamic; Clear IKD gives the keys back",
+    ),
 )
 BONE_ITEMS = (
     ("ALL", "All Dynamic Bones", "Bake every dynamic bone"),
@@ -46,19 +54,20 @@ class BakeOptions:
     bones: EnumProperty(name="Bones", items=BONE_ITEMS, default="ALL")
     frame_range: EnumProperty(name="Frames", items=RANGE_ITEMS, default="SCENE")
     frame_start: IntProperty(name="Start", description="First baked frame (Custom range)")
-    frame_end: IntProperty(name="End", description="Last baked frame (Custom range)",
-                           default=250)
+    frame_end: IntProperty(name="End", description="Last baked frame (Custom range)", default=250)
 
     def bake_settings(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> dict:
         """Keyword arguments of ``bake_armature`` for these choices."""
-        return {"target": self.target,
-                "bones": selected_bones(obj) if self.bones == "SELECTED" else None,
-                "frames": bake_range(scene, self.frame_range, self.frame_start,
-                                     self.frame_end)}
+        return {
+            "target": self.target,
+            "bones": selected_bones(obj) if self.bones == "SELECTED" else None,
+            "frames": bake_range(scene, self.frame_range, self.frame_start, self.frame_end),
+        }
 
 
-def bake_range(scene: bpy.types.Scene, mode: str = "SCENE", start: int = 0,
-               end: int = 0) -> tuple[int, int]:
+def bake_range(
+    scene: bpy.types.Scene, mode: str = "SCENE", start: int = 0, end: int = 0
+) -> tuple[int, int]:
     """First and last baked frame."""
     if mode == "PREVIEW":
         if not scene.use_preview_range:
@@ -93,13 +102,16 @@ def baked_bones(obj: bpy.types.Object, bones: list[str] | None) -> list[str]:
         raise IKDError("No bone is selected: select the dynamic bones to bake")
     missing = [b for b in bones if b not in dynamic]
     if missing:
-        raise IKDError(f"Bone(s) {', '.join(repr(b) for b in missing)} of '{obj.name}' are not"
-                       " dynamic: only dynamic bones can be baked")
+        raise IKDError(
+            f"Bone(s) {', '.join(repr(b) for b in missing)} of '{obj.name}' are not"
+            " dynamic: only dynamic bones can be baked"
+        )
     return list(bones)
 
 
-def bake_in_place(obj: bpy.types.Object, first: int, last: int,
-                  bones: list[str] | None) -> bpy.types.Action:
+def bake_in_place(
+    obj: bpy.types.Object, first: int, last: int, bones: list[str] | None
+) -> bpy.types.Action:
     """The KD motion of ``bones`` over frames ``first..last`` written into the source action.
 
     A previous in-place bake is put back first (its bones are dynamic again); if anything
@@ -138,8 +150,7 @@ def bake_in_place(obj: bpy.types.Object, first: int, last: int,
         if kept is not None:
             bpy.data.actions.remove(kept)
         raise
-    action.ikd.baked = json.dumps({"bones": names, "channels": written,
-                                   "frames": [first, last]})
+    action.ikd.baked = json.dumps({"bones": names, "channels": written, "frames": [first, last]})
     action.ikd.before_bake = kept
     if previous is not None:
         bpy.data.actions.remove(previous)

@@ -19,8 +19,7 @@ from .kd_pose import kd_frames
 
 def _copies_kept(action: bpy.types.Action) -> bool:
     """True for the copies IKD keeps of other actions (original keys, keys before a bake)."""
-    return any(a.ikd.original == action or a.ikd.before_bake == action
-               for a in bpy.data.actions)
+    return any(a.ikd.original == action or a.ikd.before_bake == action for a in bpy.data.actions)
 
 
 def _replaceable(existing: bpy.types.Action | None, source: bpy.types.Action, name: str) -> None:
@@ -32,15 +31,24 @@ def _replaceable(existing: bpy.types.Action | None, source: bpy.types.Action, na
     if existing.library is not None:
         raise IKDError(f"Action '{name}' is linked from a library: bake under another name")
     if existing.ikd.bake_source is not None and existing.ikd.bake_source != source:
-        raise IKDError(f"Action '{name}' is the bake of '{existing.ikd.bake_source.name}':"
-                       " bake under another name")
+        raise IKDError(
+            f"Action '{name}' is the bake of '{existing.ikd.bake_source.name}':"
+            " bake under another name"
+        )
     if _copies_kept(existing):
         raise IKDError(f"Action '{name}' holds keys IKD keeps: bake under another name")
 
 
-def bake_armature(obj: bpy.types.Object, scene: bpy.types.Scene, name: str = "",
-                  assign: bool = False, *, target: str = "NEW", bones: list[str] | None = None,
-                  frames: tuple[int, int] | None = None) -> bpy.types.Action:
+def bake_armature(
+    obj: bpy.types.Object,
+    scene: bpy.types.Scene,
+    name: str = "",
+    assign: bool = False,
+    *,
+    target: str = "NEW",
+    bones: list[str] | None = None,
+    frames: tuple[int, int] | None = None,
+) -> bpy.types.Action:
     """Bake the dynamic bones (``bones``: only these) on every frame of ``frames`` (first and
     last; the scene range by default) into a copy of the action (``target`` 'NEW') or into the
     action itself ('IN_PLACE'). Returns the action written."""
@@ -49,8 +57,10 @@ def bake_armature(obj: bpy.types.Object, scene: bpy.types.Scene, name: str = "",
     if last < first:
         raise IKDError(f"The bake range ends (frame {last}) before it starts (frame {first})")
     if source.ikd.bake_source is not None:
-        raise IKDError(f"'{obj.name}' plays the bake '{source.name}': play its source"
-                       f" '{source.ikd.bake_source.name}' to bake again")
+        raise IKDError(
+            f"'{obj.name}' plays the bake '{source.name}': play its source"
+            f" '{source.ikd.bake_source.name}' to bake again"
+        )
     if target == "IN_PLACE":
         return bake_in_place(obj, first, last, bones)
     names = set(baked_bones(obj, bones))

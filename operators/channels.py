@@ -75,8 +75,7 @@ def new_fcurve(curves, data_path: str, index: int, group: str = ""):
     return curves.new(data_path, index=index)
 
 
-def find_fcurve(action: bpy.types.Action, obj: bpy.types.Object, data_path: str,
-                index: int):
+def find_fcurve(action: bpy.types.Action, obj: bpy.types.Object, data_path: str, index: int):
     curves = fcurve_collection(action, obj)
     if curves is None:
         return None

@@ -42,15 +42,19 @@ def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory
     check_followers(obj, influencing_bones(obj, []))
     trajectory = read_trajectory(obj, animated_action(obj))
     reach = longest_window(obj, trajectory.fps) * trajectory.fps
-    result = played(obj, trajectory, float(np.min(frames)) - reach, float(np.max(frames)),
-                    report=report)
+    result = played(
+        obj, trajectory, float(np.min(frames)) - reach, float(np.max(frames)), report=report
+    )
     result.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
     return result.trajectory
 
 
-def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
-              trajectory: ActionTrajectory | None = None,
-              sim: KDSimulator | None = None) -> KDFrames:
+def kd_frames(
+    obj: bpy.types.Object,
+    frames: np.ndarray,
+    trajectory: ActionTrajectory | None = None,
+    sim: KDSimulator | None = None,
+) -> KDFrames:
     """KD local rotations of the dynamic bones at ``frames`` as channel values (``sim``: a
     simulator of this rig and its settings made before, which the keys do not change)."""
     frames = np.asarray(frames, float)
@@ -60,8 +64,7 @@ def kd_frames(obj: bpy.types.Object, frames: np.ndarray,
     dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
     modes = [trajectory.bones[b].mode for b in dynamic]
     references = trajectory.rotation_values(dynamic, frames)
-    values = rotation_modes.quaternions_to_bone_channels(
-        modes, local[:, dynamic], references)
+    values = rotation_modes.quaternions_to_bone_channels(modes, local[:, dynamic], references)
     bones = [trajectory.bones[b].name for b in dynamic]
     keyed = [np.array([c.keyed for c in trajectory.bones[b].rotation]) for b in dynamic]
     return KDFrames(frames, bones, modes, values, keyed)

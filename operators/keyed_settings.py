@@ -37,14 +37,17 @@ class SettingChannel:
 
 
 def bone_setting_channels(pose_bone: bpy.types.PoseBone) -> list[SettingChannel]:
-    return [SettingChannel(pose_bone.name, name, channels.bone_path(pose_bone.name,
-                                                                     f"ikd.{name}"))
-            for name in BONE_SETTINGS]
+    return [
+        SettingChannel(pose_bone.name, name, channels.bone_path(pose_bone.name, f"ikd.{name}"))
+        for name in BONE_SETTINGS
+    ]
 
 
 def shape_setting_channels(index: int, item_name: str) -> list[SettingChannel]:
-    return [SettingChannel(item_name, name, f"ikd.shape_keys[{index}].{name}")
-            for name in SHAPE_SETTINGS]
+    return [
+        SettingChannel(item_name, name, f"ikd.shape_keys[{index}].{name}")
+        for name in SHAPE_SETTINGS
+    ]
 
 
 def keyed_curve(curves: dict, channel: SettingChannel):
@@ -53,9 +56,12 @@ def keyed_curve(curves: dict, channel: SettingChannel):
     return fc if fc is not None and len(fc.keyframe_points) and not fc.mute else None
 
 
-def setting_curves(curves: dict, owners: list[tuple[list[SettingChannel], list[float]]],
-                   use_blender: bool, span: tuple[float, float] | None = None
-                   ) -> list[list[ChannelCurve]] | None:
+def setting_curves(
+    curves: dict,
+    owners: list[tuple[list[SettingChannel], list[float]]],
+    use_blender: bool,
+    span: tuple[float, float] | None = None,
+) -> list[list[ChannelCurve]] | None:
     """Per owner, a curve for each of its settings (constant where none is keyed); None when
     nothing is keyed. ``curves``: (data path, index) to F-curve; ``owners``: each owner's
     channels and static values."""
@@ -69,8 +75,17 @@ def setting_curves(curves: dict, owners: list[tuple[list[SettingChannel], list[f
             if fc is None:
                 row.append(ChannelCurve(ch, FCurveKeys.empty(value), None))
             elif use_blender or len(fc.modifiers):
-                row.append(ChannelCurve(ch, None, fc, True, len(fc.modifiers) > 0, span,
-                                        reader=lambda fc=fc: read_keys(fc)))
+                row.append(
+                    ChannelCurve(
+                        ch,
+                        None,
+                        fc,
+                        True,
+                        len(fc.modifiers) > 0,
+                        span,
+                        reader=lambda fc=fc: read_keys(fc),
+                    )
+                )
             else:
                 row.append(ChannelCurve(ch, read_keys(fc), fc, span=span))
         out.append(row)
@@ -82,15 +97,20 @@ def curves_by_path(action: bpy.types.Action | None, owner: bpy.types.ID) -> dict
     return {(fc.data_path, fc.array_index): fc for fc in collection or []}
 
 
-def bone_curves(obj: bpy.types.Object, bones: list[bpy.types.Bone], curves: dict,
-                use_blender: bool, span: tuple[float, float] | None = None
-                ) -> list[list[ChannelCurve]] | None:
+def bone_curves(
+    obj: bpy.types.Object,
+    bones: list[bpy.types.Bone],
+    curves: dict,
+    use_blender: bool,
+    span: tuple[float, float] | None = None,
+) -> list[list[ChannelCurve]] | None:
     """The armature's keyed bone settings, bones in ``bones`` order (None: none keyed)."""
     owners = []
     for bone in bones:
         pb = obj.pose.bones[bone.name]
-        owners.append((bone_setting_channels(pb),
-                       [float(getattr(pb.ikd, name)) for name in BONE_SETTINGS]))
+        owners.append(
+            (bone_setting_channels(pb), [float(getattr(pb.ikd, name)) for name in BONE_SETTINGS])
+        )
     return setting_curves(curves, owners, use_blender, span)
 
 
@@ -104,8 +124,9 @@ def shot_frames(scene: bpy.types.Scene, action: bpy.types.Action | None) -> np.n
     return np.arange(first - 1.0, last + 1.0 + 1e-9, 1.0 / _RANGE_SAMPLES_PER_FRAME)
 
 
-def settings_range(rows: list[list], static: list[tuple[float, float]], frames: np.ndarray,
-                   label: str) -> np.ndarray:
+def settings_range(
+    rows: list[list], static: list[tuple[float, float]], frames: np.ndarray, label: str
+) -> np.ndarray:
     """Lowest and highest frequency and lowest damping ``[owners, 3]`` over ``frames``, as
     Blender evaluates the curves (``rows``: per owner its frequency and damping F-curves or
     None), refused if a keyed value is NaN or infinite."""

@@ -50,8 +50,18 @@ def digest(fcurve) -> str:
     """A fingerprint of a curve's keys exactly as stored (any edit changes it)."""
     keys = read_keys(fcurve)
     h = hashlib.sha1(fcurve.extrapolation.encode())
-    for name in ("co", "handle_left", "handle_right", "interpolation", "easing",
-                 "handle_left_type", "handle_right_type", "back", "amplitude", "period"):
+    for name in (
+        "co",
+        "handle_left",
+        "handle_right",
+        "interpolation",
+        "easing",
+        "handle_left_type",
+        "handle_right_type",
+        "back",
+        "amplitude",
+        "period",
+    ):
         h.update(getattr(keys, name).astype(np.float32).tobytes())
     return h.hexdigest()
 
@@ -115,8 +125,7 @@ class Ledger:
 
     @property
     def edited_labels(self) -> list[str]:
-        return [f"{_bone_of(e.path)} {e.path.rsplit('.', 1)[-1]}[{e.index}]"
-                for e in self.edited]
+        return [f"{_bone_of(e.path)} {e.path.rsplit('.', 1)[-1]}[{e.index}]" for e in self.edited]
 
     def commit(self, action: bpy.types.Action, obj: bpy.types.Object) -> None:
         """Renames and edits into the kept original and the ledger."""
@@ -127,8 +136,11 @@ class Ledger:
                 for old, new in self.renames.items():
                     old_path = entry.path.replace(f'["{_escape(new)}"]', f'["{_escape(old)}"]')
                     fc = curves.find(old_path, index=entry.index)
-                    if old_path != entry.path and fc is not None and curves.find(
-                            entry.path, index=entry.index) is None:
+                    if (
+                        old_path != entry.path
+                        and fc is not None
+                        and curves.find(entry.path, index=entry.index) is None
+                    ):
                         fc.data_path = entry.path
             here = channels.fcurve_collection(action, obj)
             for entry in self.edited + self.deleted:
@@ -174,7 +186,8 @@ def ledger(action: bpy.types.Action, obj: bpy.types.Object) -> Ledger:
                 raise IKDError(
                     f"Bone '{bone}', whose keys IKD corrected, is no longer in '{obj.name}' and"
                     " no bone stands where it stood: rename it back (or undo) so its keys can"
-                    " be given back")
+                    " be given back"
+                )
             renames[bone] = new
             entry.path = entry.path.replace(f'["{_escape(bone)}"]', f'["{_escape(new)}"]')
         fc = curves.find(entry.path, index=entry.index) if curves is not None else None
@@ -190,18 +203,25 @@ def ledger(action: bpy.types.Action, obj: bpy.types.Object) -> Ledger:
 def _find_by_rest(obj: bpy.types.Object, rest: list[float]) -> str | None:
     if len(rest) != 6:
         return None
-    hits = [b.name for b in obj.data.bones
-            if max(abs(a - b) for a, b in zip([*b.head_local, *b.tail_local], rest,
-                                              strict=True)) < _REST_MATCH]
+    hits = [
+        b.name
+        for b in obj.data.bones
+        if max(abs(a - b) for a, b in zip([*b.head_local, *b.tail_local], rest, strict=True))
+        < _REST_MATCH
+    ]
     return hits[0] if len(hits) == 1 else None
 
 
-def written_channels(action: bpy.types.Action, obj: bpy.types.Object | None = None
-                     ) -> list[tuple[str, int, bool]]:
+def written_channels(
+    action: bpy.types.Action, obj: bpy.types.Object | None = None
+) -> list[tuple[str, int, bool]]:
     """(path, index, created) of the channels IKD wrote for ``obj`` (all slots if None)."""
     slot = slot_id(obj) if obj is not None else None
-    return [(e.path, e.index, e.created) for e in _entries(action)
-            if slot is None or e.slot in ("", slot)]
+    return [
+        (e.path, e.index, e.created)
+        for e in _entries(action)
+        if slot is None or e.slot in ("", slot)
+    ]
 
 
 def check_not_shared(action: bpy.types.Action, obj: bpy.types.Object) -> None:
@@ -215,13 +235,17 @@ def check_not_shared(action: bpy.types.Action, obj: bpy.types.Object) -> None:
             raise IKDError(
                 f"'{other.name}' plays the same action{' slot' if slot else ''} as"
                 f" '{obj.name}' ('{action.name}'): a correction for one would move the other;"
-                " give each armature its own action or slot first")
+                " give each armature its own action or slot first"
+            )
 
 
-def animator_trajectory(obj: bpy.types.Object, action: bpy.types.Action,
-                        bones: set[str] | None = None,
-                        span: tuple[float, float] | None = None,
-                        book: Ledger | None = None) -> ActionTrajectory:
+def animator_trajectory(
+    obj: bpy.types.Object,
+    action: bpy.types.Action,
+    bones: set[str] | None = None,
+    span: tuple[float, float] | None = None,
+    book: Ledger | None = None,
+) -> ActionTrajectory:
     """The animator's motion: the action as it is now, with IKD's channels as they were.
 
     Edits made after a solve count, on channels IKD wrote too (the edit wins); the other
@@ -235,8 +259,11 @@ def animator_trajectory(obj: bpy.types.Object, action: bpy.types.Action,
     if original is None:
         return trajectory
     book = book or ledger(action, obj)
-    by_path = {(c.channel.data_path, c.channel.index): c
-               for bone in trajectory.bones for c in bone.rotation}
+    by_path = {
+        (c.channel.data_path, c.channel.index): c
+        for bone in trajectory.bones
+        for c in bone.rotation
+    }
     replaced: dict[tuple[str, int], FCurveKeys | ChannelCurve] = {}
     for entry in book.mine:
         path, index = entry.path, entry.index
@@ -245,8 +272,9 @@ def animator_trajectory(obj: bpy.types.Object, action: bpy.types.Action,
             old_path = old_path.replace(f'["{_escape(new)}"]', f'["{_escape(old)}"]')
         source = None
         if not entry.created:
-            source = (channels.find_fcurve(original, obj, path, index)
-                      or channels.find_fcurve(original, obj, old_path, index))
+            source = channels.find_fcurve(original, obj, path, index) or channels.find_fcurve(
+                original, obj, old_path, index
+            )
         here = by_path.get((path, index))
         if source is not None and here is not None:
             kept = live_curve(source, here.channel, 0.0, span)
@@ -272,8 +300,7 @@ def ensure_original(action: bpy.types.Action) -> bpy.types.Action:
     return original
 
 
-def restore(action: bpy.types.Action, obj: bpy.types.Object,
-            book: Ledger | None = None) -> int:
+def restore(action: bpy.types.Action, obj: bpy.types.Object, book: Ledger | None = None) -> int:
     """Put the animator's keys back on every channel IKD wrote for ``obj`` (edited channels
     keep the edit). Returns the channels restored."""
     original = action.ikd.original
@@ -309,8 +336,9 @@ def clear(action: bpy.types.Action, obj: bpy.types.Object) -> int:
     return count
 
 
-def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
-                     new_keys: dict[tuple[str, int], FCurveKeys]) -> dict:
+def write_correction(
+    action: bpy.types.Action, obj: bpy.types.Object, new_keys: dict[tuple[str, int], FCurveKeys]
+) -> dict:
     """Replace the previous correction with ``new_keys``; on any failure nothing changes.
     Returns the channels as they were (for :func:`restore_snapshot`)."""
     require_editable(action)
@@ -333,8 +361,9 @@ def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
                 # (the copy may predate them: another slot's solve made it, or an edit).
                 _copy_curve(curves, kept, path, index)
             write_keys(fcurve, keys)
-            written.append(Entry(slot, path, index, created, digest(fcurve),
-                                 _rest(obj, _bone_of(path))))
+            written.append(
+                Entry(slot, path, index, created, digest(fcurve), _rest(obj, _bone_of(path)))
+            )
         _save(action, book.others + written)
         _tag(action)
     except Exception:
@@ -343,8 +372,11 @@ def write_correction(action: bpy.types.Action, obj: bpy.types.Object,
     return saved
 
 
-def snapshot(action: bpy.types.Action, obj: bpy.types.Object,
-             new_keys: dict[tuple[str, int], FCurveKeys] | None = None) -> dict:
+def snapshot(
+    action: bpy.types.Action,
+    obj: bpy.types.Object,
+    new_keys: dict[tuple[str, int], FCurveKeys] | None = None,
+) -> dict:
     """The keys of every channel a correction can touch: those IKD wrote before and those
     in ``new_keys`` (all channels when None), to put back with :func:`restore_snapshot`."""
     curves = channels.fcurve_collection(action, obj)
@@ -353,9 +385,9 @@ def snapshot(action: bpy.types.Action, obj: bpy.types.Object,
         if new_keys is None:
             wanted = [(fc.data_path, fc.array_index) for fc in curves]
         else:
-            wanted = list(dict.fromkeys([*new_keys,
-                                         *((p, i) for p, i, _ in written_channels(action,
-                                                                                  obj))]))
+            wanted = list(
+                dict.fromkeys([*new_keys, *((p, i) for p, i, _ in written_channels(action, obj))])
+            )
         for path, index in wanted:
             fc = curves.find(path, index=index)
             data[(path, index)] = read_keys(fc) if fc is not None else None

@@ -26,8 +26,10 @@ def sync_markers(obj: bpy.types.Object, scene: bpy.types.Scene) -> None:
     marker was deleted or renamed is refused (before anything is solved)."""
     for item in obj.ikd.constraints:
         if item.enabled and item.marker and not follow_marker(item, scene):
-            raise IKDError(f"Constraint '{item.name or item.bone}': marker '{item.marker}' is"
-                           " not in the scene's timeline")
+            raise IKDError(
+                f"Constraint '{item.name or item.bone}': marker '{item.marker}' is"
+                " not in the scene's timeline"
+            )
 
 
 @persistent

@@ -90,18 +90,21 @@ class IKD_OT_bake(_IKDOperator, BakeOptions, bpy.types.Operator):
     bl_label = "Bake KD"
     bl_options = {"REGISTER", "UNDO"}
 
-    action_name: StringProperty(name="Action Name",
-                                description="Name of the new action (empty: <action>.KD)")
-    assign: BoolProperty(name="Assign", description="Play the baked action on the armature",
-                         default=False)
+    action_name: StringProperty(
+        name="Action Name", description="Name of the new action (empty: <action>.KD)"
+    )
+    assign: BoolProperty(
+        name="Assign", description="Play the baked action on the armature", default=False
+    )
 
     def run(self, context: bpy.types.Context) -> set[str]:
         if shape_ops.mesh_or_none(context) is not None:
             with progress(context):
                 baked = shape_ops.bake(context, self.action_name, self.assign)
             scene = context.scene
-            self.report({"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-"
-                                  f"{scene.frame_end})")
+            self.report(
+                {"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-" f"{scene.frame_end})"
+            )
             return {"FINISHED"}
         obj = active_armature(context)
         options = self.bake_settings(obj, context.scene)
@@ -125,8 +128,9 @@ class IKD_OT_constraint_add(_IKDOperator, bpy.types.Operator):
             shape_ops.constraint_add(context)
             return {"FINISHED"}
         obj = active_armature(context)
-        bone = context.active_pose_bone or (obj.data.bones.active and
-                                            obj.pose.bones.get(obj.data.bones.active.name))
+        bone = context.active_pose_bone or (
+            obj.data.bones.active and obj.pose.bones.get(obj.data.bones.active.name)
+        )
         if bone is None:
             raise IKDError("Make a bone active first")
         frame = context.scene.frame_current
@@ -180,6 +184,12 @@ class IKD_OT_apply_dynamics(_IKDOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
-classes = (IKD_OT_solve, IKD_OT_clear, IKD_OT_bake, IKD_OT_constraint_add,
-           IKD_OT_constraint_remove, IKD_OT_apply_dynamics)
+classes = (
+    IKD_OT_solve,
+    IKD_OT_clear,
+    IKD_OT_bake,
+    IKD_OT_constraint_add,
+    IKD_OT_constraint_remove,
+    IKD_OT_apply_dynamics,
+)
 register, unregister = bpy.utils.register_classes_factory(classes)

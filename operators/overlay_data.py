@@ -13,8 +13,7 @@ from .scene_data import build_rig, read_trajectory
 from .solving import simulator
 
 
-def overlay_constraints(obj: bpy.types.Object, scene: bpy.types.Scene
-                        ) -> list[OverlayConstraint]:
+def overlay_constraints(obj: bpy.types.Object, scene: bpy.types.Scene) -> list[OverlayConstraint]:
     """The enabled constraints on existing bones; a LOCATION target is the target object's
     current world position or the stored location."""
     out = []
@@ -28,13 +27,17 @@ def overlay_constraints(obj: bpy.types.Object, scene: bpy.types.Scene
                 target = tuple(item.target.matrix_world.translation)
             elif item.use_target_location:
                 target = tuple(item.target_location)
-        out.append(OverlayConstraint(item.bone, item.frame, item.width, item.width_after,
-                                     target, k == active))
+        out.append(
+            OverlayConstraint(
+                item.bone, item.frame, item.width, item.width_after, target, k == active
+            )
+        )
     return out
 
 
-def _tails(obj, action, names: list[str], frames: np.ndarray, kinematic: bool
-           ) -> dict[str, np.ndarray]:
+def _tails(
+    obj, action, names: list[str], frames: np.ndarray, kinematic: bool
+) -> dict[str, np.ndarray]:
     trajectory = read_trajectory(obj, action)
     if kinematic:
         sim = KDSimulator(build_rig(obj, trajectory), KDSettings(0.0))
@@ -56,8 +59,11 @@ def overlay_geometry(obj: bpy.types.Object, scene: bpy.types.Scene) -> OverlayGe
     names = sorted({c.bone for c in constraints})
     original = action.ikd.original or action
     after = _tails(obj, action, names, frames, kinematic=False)
-    tails = {"kinematic": _tails(obj, original, names, frames, kinematic=True),
-             "before": (after if original is action
-                        else _tails(obj, original, names, frames, kinematic=False)),
-             "after": after}
+    tails = {
+        "kinematic": _tails(obj, original, names, frames, kinematic=True),
+        "before": (
+            after if original is action else _tails(obj, original, names, frames, kinematic=False)
+        ),
+        "after": after,
+    }
     return viewport_geometry(frames, tails, constraints)

@@ -32,8 +32,13 @@ from . import channels
 from .scene_data import ordered_bones
 
 _BONE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)')
-_TRANSFORM_PROPS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle",
-                    "scale")
+_TRANSFORM_PROPS = (
+    "location",
+    "rotation_quaternion",
+    "rotation_euler",
+    "rotation_axis_angle",
+    "scale",
+)
 # Constraints that only touch scale: a correction of the rotation keys passes them unchanged.
 _SCALE_ONLY = {"COPY_SCALE", "LIMIT_SCALE", "MAINTAIN_VOLUME"}
 _WORLD_NOISE = 1e-6
@@ -84,8 +89,9 @@ def _ik_chains(obj: bpy.types.Object, report: PlayReport) -> None:
             count = con.chain_count
             bone, depth = pb.bone, 0
             while bone is not None and (count == 0 or depth < count):
-                reason = f"the {con.type.replace('_', ' ')} constraint '{con.name}' of" \
-                         f" '{pb.name}'"
+                reason = (
+                    f"the {con.type.replace('_', ' ')} constraint '{con.name}' of" f" '{pb.name}'"
+                )
                 report.add(bone.name, reason)
                 report.unkeyable.setdefault(bone.name, reason)
                 bone, depth = bone.parent, depth + 1
@@ -93,14 +99,21 @@ def _ik_chains(obj: bpy.types.Object, report: PlayReport) -> None:
 
 def _drivers(obj: bpy.types.Object, report: PlayReport) -> None:
     anim = obj.animation_data
-    for fc in (anim.drivers if anim is not None else []):
+    for fc in anim.drivers if anim is not None else []:
         if fc.mute:
             continue
         hit = _BONE_PATH.match(fc.data_path)
         if hit is None:
-            if fc.data_path.split(".")[0] in ("location", "rotation_euler", "rotation_quaternion",
-                                              "rotation_axis_angle", "scale", "delta_location",
-                                              "delta_rotation_euler", "delta_scale"):
+            if fc.data_path.split(".")[0] in (
+                "location",
+                "rotation_euler",
+                "rotation_quaternion",
+                "rotation_axis_angle",
+                "scale",
+                "delta_location",
+                "delta_rotation_euler",
+                "delta_scale",
+            ):
                 report.world = report.world or f"a driver on its {fc.data_path}"
             continue
         bone, prop = _unescape(hit.group(1)), hit.group(2)
@@ -128,16 +141,16 @@ def _animation(obj: bpy.types.Object, report: PlayReport) -> None:
     tracks = [t for t in anim.nla_tracks if not t.mute and len(t.strips)]
     if tracks and anim.use_nla:
         report.everything = f"the NLA track '{tracks[0].name}'"
-    elif anim.action is not None and (anim.action_influence < 1.0 - 1e-6
-                                      or anim.action_blend_type != "REPLACE"):
+    elif anim.action is not None and (
+        anim.action_influence < 1.0 - 1e-6 or anim.action_blend_type != "REPLACE"
+    ):
         report.everything = "the action's blending (influence or blend type)"
     action = anim.action
     curves = channels.fcurve_collection(action, obj) if action is not None else None
     for fc in curves or []:
         hit = _BONE_PATH.match(fc.data_path)
         if hit is None:
-            if not fc.data_path.startswith(("pose.", '["')) and fc.data_path.split(".")[0] != \
-                    "ikd":
+            if not fc.data_path.startswith(("pose.", '["')) and fc.data_path.split(".")[0] != "ikd":
                 report.world = report.world or f"its own keys on {fc.data_path}"
             continue
         if hit.group(2) == "scale" and len(fc.keyframe_points):
@@ -188,7 +201,8 @@ def check_dynamic_bones(obj: bpy.types.Object, report: PlayReport | None = None)
             raise IKDError(
                 f"Dynamic bone '{pb.name}' is also moved by {own[0]}: the dynamics set its"
                 " rotation, which that would override. Make the bone non-dynamic, or give the"
-                " dynamics to a bone its keys alone move")
+                " dynamics to a bone its keys alone move"
+            )
 
 
 def check_followers(obj: bpy.types.Object, bones: set[str]) -> None:
@@ -201,19 +215,22 @@ def check_followers(obj: bpy.types.Object, bones: set[str]) -> None:
             dynamic_tree.update(b.name for b in (pb.bone, *pb.bone.children_recursive))
     for name in bones:
         pb = obj.pose.bones.get(name)
-        for con in (pb.constraints if pb is not None else []):
+        for con in pb.constraints if pb is not None else []:
             target = getattr(con, "subtarget", "")
             if _active(con) and getattr(con, "target", None) == obj and target in dynamic_tree:
                 raise IKDError(
                     f"Bone '{name}' follows '{target}', which the dynamics move, through"
                     f" {_constraint_label(con)[4:]}: Blender would carry the dynamics through"
-                    " the constraint and IKD cannot; follow a bone above the dynamic ones")
+                    " the constraint and IKD cannot; follow a bone above the dynamic ones"
+                )
 
 
 def check_not_editing(obj: bpy.types.Object) -> None:
     if obj.mode == "EDIT":
-        raise IKDError(f"'{obj.name}' is in Edit Mode: leave Edit Mode first (IKD reads the"
-                       " bones as Blender plays them, which Edit Mode holds back)")
+        raise IKDError(
+            f"'{obj.name}' is in Edit Mode: leave Edit Mode first (IKD reads the"
+            " bones as Blender plays them, which Edit Mode holds back)"
+        )
 
 
 def _suspended():
@@ -222,8 +239,7 @@ def _suspended():
     return preview.suspended()
 
 
-def sample_pose(obj: bpy.types.Object, frames: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
+def sample_pose(obj: bpy.types.Object, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Blender's evaluated pose matrices ``[F, B, 4, 4]`` (parents-first bone order, armature
     space) and the object's world matrices ``[F, 4, 4]`` at whole ``frames``, with the live
     preview held back; the scene's frame is put back afterwards."""
@@ -266,11 +282,18 @@ class Played:
                     f"{role} '{bone}' is shown scaled ({100.0 * self.scaled[bone]:.3g}% off its"
                     " rest length, by its own or a parent's scale): IKD swings and measures"
                     " bones at their rest length; keep the scale off this bone and the bones"
-                    " above it")
+                    " above it"
+                )
 
 
-def played(obj: bpy.types.Object, trajectory: ActionTrajectory, first: float, last: float,
-           bones: set[str] | None = None, report: PlayReport | None = None) -> Played:
+def played(
+    obj: bpy.types.Object,
+    trajectory: ActionTrajectory,
+    first: float,
+    last: float,
+    bones: set[str] | None = None,
+    report: PlayReport | None = None,
+) -> Played:
     """``trajectory`` (the keys) with the offsets of what else Blender plays over frames
     ``first`` to ``last`` for ``bones`` (None: all); unchanged when only keys move them."""
     from .scene_data import rig_rest
@@ -290,7 +313,8 @@ def played(obj: bpy.types.Object, trajectory: ActionTrajectory, first: float, la
             raise IKDError(
                 f"'{obj.name}' changes its scale, or is scaled unevenly, during the shot"
                 f" ({report.world or 'its own animation'}): IKD simulates an armature at one"
-                " uniform scale; key the scale off the object")
+                " uniform scale; key the scale off the object"
+            )
         placement = (obj_rot, obj_loc, float(np.mean(obj_scale[0])))
     names = [b.name for b in ordered_bones(obj)]
     axis_scale = np.linalg.norm(mats[..., :3, :3], axis=-2)
@@ -304,8 +328,15 @@ def played(obj: bpy.types.Object, trajectory: ActionTrajectory, first: float, la
     else:
         candidates = np.array([i for i, n in enumerate(names) if n in bones], dtype=int)
     size = float(np.max(np.abs(rest_t))) if rest_t.size else 1.0
-    offsets: PlayedOffsets = offsets_between(float(frames[0]), trajectory.fps, played_pose,
-                                             (keyed.rotation, keyed.location), candidates,
-                                             size, placement)
-    return Played(trajectory.with_offsets(None if offsets.empty else offsets), world[0],
-                  report, scaled)
+    offsets: PlayedOffsets = offsets_between(
+        float(frames[0]),
+        trajectory.fps,
+        played_pose,
+        (keyed.rotation, keyed.location),
+        candidates,
+        size,
+        placement,
+    )
+    return Played(
+        trajectory.with_offsets(None if offsets.empty else offsets), world[0], report, scaled
+    )

@@ -79,10 +79,19 @@ def _build(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
     # Frames an edit reaches are known from the keys alone when only keys move the bones
     # (what else Blender plays is read over the whole range: refilled whole).
     incremental = trajectory.offsets is None and trajectory.cycle is None
-    return _Cache(scene.frame_start, scene.frame_end, obj.animation_data.action.name,
-                  result.bones, props, result.values, result.keyed, _inputs(obj, scene),
-                  keys=preview_refill.key_snapshot(obj) if incremental else None,
-                  window_frames=sim.window * trajectory.fps, sim=sim)
+    return _Cache(
+        scene.frame_start,
+        scene.frame_end,
+        obj.animation_data.action.name,
+        result.bones,
+        props,
+        result.values,
+        result.keyed,
+        _inputs(obj, scene),
+        keys=preview_refill.key_snapshot(obj) if incremental else None,
+        window_frames=sim.window * trajectory.fps,
+        sim=sim,
+    )
 
 
 def _fill(obj: bpy.types.Object, cache: _Cache, rows: np.ndarray) -> None:
@@ -140,8 +149,9 @@ def _keys_edited(action_name: str) -> bool:
             invalidate(name)
             continue
         after = preview_refill.key_snapshot(obj)
-        mask = preview_refill.edited_frames(cache.keys, after, cache.window_frames,
-                                            cache.frame_start, cache.frame_end)
+        mask = preview_refill.edited_frames(
+            cache.keys, after, cache.window_frames, cache.frame_start, cache.frame_end
+        )
         if mask is None:
             invalidate(name)
             continue
@@ -156,16 +166,26 @@ def _inputs(obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple:
     bones = obj.data.bones
     rest = np.empty(len(bones) * 16, np.float32)
     bones.foreach_get("matrix_local", rest)
-    return (tuple(scene.gravity), scene.use_gravity, scene.render.fps, scene.render.fps_base,
-            rest.tobytes())
+    return (
+        tuple(scene.gravity),
+        scene.use_gravity,
+        scene.render.fps,
+        scene.render.fps_base,
+        rest.tobytes(),
+    )
 
 
 def _cache_for(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
     cache = _caches.get(obj.name)
-    action = obj.animation_data.action.name if obj.animation_data and obj.animation_data.action \
-        else ""
+    action = (
+        obj.animation_data.action.name if obj.animation_data and obj.animation_data.action else ""
+    )
     if cache is None or (cache.frame_start, cache.frame_end, cache.action, cache.inputs) != (
-            scene.frame_start, scene.frame_end, action, _inputs(obj, scene)):
+        scene.frame_start,
+        scene.frame_end,
+        action,
+        _inputs(obj, scene),
+    ):
         cache = _build(obj, scene)
         _caches[obj.name] = cache
     return cache
@@ -202,8 +222,9 @@ def apply(obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
     return True
 
 
-def _keep_static(obj: bpy.types.Object, pb: bpy.types.PoseBone, prop: str,
-                 keyed: np.ndarray) -> bool:
+def _keep_static(
+    obj: bpy.types.Object, pb: bpy.types.PoseBone, prop: str, keyed: np.ndarray
+) -> bool:
     """Keep the bone's static rotation before the preview first writes it; an unkeyed value
     that differs from what the preview last wrote was set by the animator: it is the new
     static value (True then)."""
@@ -238,7 +259,7 @@ def restore_static(obj: bpy.types.Object) -> bool:
         if settings is None or not settings.static_kept:
             continue
         value = getattr(pb, data_path(pb.rotation_mode))
-        value[:] = tuple(settings.static_rotation)[:len(value)]
+        value[:] = tuple(settings.static_rotation)[: len(value)]
         settings.static_kept = False
         _written.pop((obj.name, pb.name), None)
         restored = True
@@ -360,8 +381,10 @@ def register() -> None:
 
 
 def unregister() -> None:
-    pairs = [(bpy.app.handlers.frame_change_post, on_frame_change),
-             (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)]
+    pairs = [
+        (bpy.app.handlers.frame_change_post, on_frame_change),
+        (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update),
+    ]
     pairs += [(getattr(bpy.app.handlers, name), on_data_reloaded) for name in _RELOAD_HANDLERS]
     pairs += [(getattr(bpy.app.handlers, name), fn) for name, fn in _SAVE_HANDLERS]
     for handlers, fn in pairs:

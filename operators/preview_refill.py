@@ -14,8 +14,14 @@ import numpy as np
 from ..ikd_addon.edit_spans import changed_span, frames_to_refill
 from . import channels
 
-_FLOATS = (("co", 2), ("handle_left", 2), ("handle_right", 2), ("back", 1), ("amplitude", 1),
-           ("period", 1))
+_FLOATS = (
+    ("co", 2),
+    ("handle_left", 2),
+    ("handle_right", 2),
+    ("back", 1),
+    ("amplitude", 1),
+    ("period", 1),
+)
 _ENUMS = ("interpolation", "easing", "handle_left_type", "handle_right_type")
 
 KeySnapshot = dict[tuple[str, int], tuple[np.ndarray, np.ndarray, str]]
@@ -42,8 +48,9 @@ def key_snapshot(obj: bpy.types.Object) -> KeySnapshot:
     return out
 
 
-def edited_frames(before: KeySnapshot, after: KeySnapshot, window_frames: float,
-                  first: int, last: int) -> np.ndarray | None:
+def edited_frames(
+    before: KeySnapshot, after: KeySnapshot, window_frames: float, first: int, last: int
+) -> np.ndarray | None:
     """Mask of frames ``first..last`` an edit from ``before`` to ``after`` can change; None
     when curves were added or removed or an extrapolation changed (refill everything)."""
     if before.keys() != after.keys():

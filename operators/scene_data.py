@@ -43,17 +43,28 @@ def ordered_bones(obj: bpy.types.Object) -> list[bpy.types.Bone]:
 def checked_keys(fcurve, channel: Channel, default: float) -> FCurveKeys:
     """The curve's keys, refused with a clear message if any is NaN or infinite."""
     keys = read_keys(fcurve, default)
-    if not (np.all(np.isfinite(keys.co)) and np.all(np.isfinite(keys.handle_left))
-            and np.all(np.isfinite(keys.handle_right))):
+    if not (
+        np.all(np.isfinite(keys.co))
+        and np.all(np.isfinite(keys.handle_left))
+        and np.all(np.isfinite(keys.handle_right))
+    ):
         raise IKDError(f"Keys of '{channel.bone}' ({channel.prop}) contain NaN or infinite values")
     return keys
 
 
-def live_curve(fcurve, channel: Channel, default: float,
-               span: tuple[float, float] | None = None) -> ChannelCurve:
+def live_curve(
+    fcurve, channel: Channel, default: float, span: tuple[float, float] | None = None
+) -> ChannelCurve:
     """A keyed channel Blender evaluates, its keys read only if asked for."""
-    return ChannelCurve(channel, None, fcurve, True, len(fcurve.modifiers) > 0, span,
-                        reader=lambda: checked_keys(fcurve, channel, default))
+    return ChannelCurve(
+        channel,
+        None,
+        fcurve,
+        True,
+        len(fcurve.modifiers) > 0,
+        span,
+        reader=lambda: checked_keys(fcurve, channel, default),
+    )
 
 
 def _plain_cycles(fcurve) -> bool:
@@ -62,9 +73,14 @@ def _plain_cycles(fcurve) -> bool:
     if len(mods) != 1 or mods[0].type != "CYCLES":
         return False
     m = mods[0]
-    return (m.mode_before == m.mode_after == "REPEAT" and m.cycles_before == 0
-            and m.cycles_after == 0 and not m.use_restricted_range and not m.mute
-            and not m.use_influence)
+    return (
+        m.mode_before == m.mode_after == "REPEAT"
+        and m.cycles_before == 0
+        and m.cycles_after == 0
+        and not m.use_restricted_range
+        and not m.mute
+        and not m.use_influence
+    )
 
 
 def cycle_of(action: bpy.types.Action | None, curves: list) -> tuple[float, float] | None:
@@ -72,8 +88,11 @@ def cycle_of(action: bpy.types.Action | None, curves: list) -> tuple[float, floa
     or the one key range every keyed curve repeats with a plain Cycles modifier."""
     if action is None:
         return None
-    if (getattr(action, "use_frame_range", False) and getattr(action, "use_cyclic", False)
-            and action.frame_end > action.frame_start):
+    if (
+        getattr(action, "use_frame_range", False)
+        and getattr(action, "use_cyclic", False)
+        and action.frame_end > action.frame_start
+    ):
         return float(action.frame_start), float(action.frame_end)
     keyed = [fc for fc in curves if len(fc.keyframe_points) >= 2]
     if not keyed or not all(_plain_cycles(fc) for fc in keyed):
@@ -85,8 +104,14 @@ def cycle_of(action: bpy.types.Action | None, curves: list) -> tuple[float, floa
     return (float(start), float(end)) if end > start else None
 
 
-def _curve(curves: dict, channel: Channel, default: float, use_blender: bool,
-           span: tuple[float, float] | None, cyclic: bool = False) -> ChannelCurve:
+def _curve(
+    curves: dict,
+    channel: Channel,
+    default: float,
+    use_blender: bool,
+    span: tuple[float, float] | None,
+    cyclic: bool = False,
+) -> ChannelCurve:
     fcurve = curves.get((channel.data_path, channel.index))
     if fcurve is None or len(fcurve.keyframe_points) == 0:
         return ChannelCurve(channel, FCurveKeys.empty(default), None)
@@ -101,9 +126,13 @@ def _curve(curves: dict, channel: Channel, default: float, use_blender: bool,
     return ChannelCurve(channel, keys, fcurve, modifiers, modifiers, span)
 
 
-def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
-                    use_blender: bool = False, bones: set[str] | None = None,
-                    span: tuple[float, float] | None = None) -> ActionTrajectory:
+def read_trajectory(
+    obj: bpy.types.Object,
+    action: bpy.types.Action | None,
+    use_blender: bool = False,
+    bones: set[str] | None = None,
+    span: tuple[float, float] | None = None,
+) -> ActionTrajectory:
     """Kinematic trajectory of the bones of ``obj`` from ``action`` (bulk key reads).
 
     ``bones``: only these are read (the others hold their current pose, which is right for
@@ -124,10 +153,14 @@ def read_trajectory(obj: bpy.types.Object, action: bpy.types.Action | None,
         pb = obj.pose.bones[bone.name]
         source = curves if bones is None or bone.name in bones else {}
         cyclic = cycle is not None
-        rot = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span, cyclic)
-               for ch in channels.rotation_channels(pb)]
-        loc = [_curve(source, ch, channels.current_value(pb, ch), use_blender, span, cyclic)
-               for ch in channels.location_channels(pb)]
+        rot = [
+            _curve(source, ch, channels.current_value(pb, ch), use_blender, span, cyclic)
+            for ch in channels.rotation_channels(pb)
+        ]
+        loc = [
+            _curve(source, ch, channels.current_value(pb, ch), use_blender, span, cyclic)
+            for ch in channels.location_channels(pb)
+        ]
         out.append(BoneCurves(bone.name, pb.rotation_mode, rot, loc))
     dynamics = keyed_settings.bone_curves(obj, bones_in_order, curves, use_blender, span)
     return ActionTrajectory(out, fps, span, cycle=cycle, dynamics=dynamics)
@@ -146,8 +179,11 @@ def influencing_bones(obj: bpy.types.Object, bones: list[str]) -> set[str]:
     return out
 
 
-def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None,
-              uncorrectable: set[str] | None = None) -> Rig:
+def build_rig(
+    obj: bpy.types.Object,
+    trajectory: ActionTrajectory | None,
+    uncorrectable: set[str] | None = None,
+) -> Rig:
     """The core rig of an armature object: rest frames, dynamics settings, world placement
     (without a trajectory no bone counts as keyed, which only the solver asks; nor do the
     ``uncorrectable`` bones, which no key can move)."""
@@ -160,8 +196,10 @@ def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None,
         rot, loc = offsets.object_rotation[0], offsets.object_location[0]
         scale = (offsets.object_scale,) * 3
     if max(scale) - min(scale) > 1e-4 * max(abs(max(scale)), 1e-12):
-        raise IKDError(f"'{obj.name}' has non-uniform scale {tuple(round(s, 4) for s in scale)};"
-                       " apply the scale first")
+        raise IKDError(
+            f"'{obj.name}' has non-uniform scale {tuple(round(s, 4) for s in scale)};"
+            " apply the scale first"
+        )
     if min(scale) <= 0.0:
         raise IKDError(f"'{obj.name}' has a zero or negative scale")
     pose = obj.pose.bones
@@ -175,8 +213,11 @@ def build_rig(obj: bpy.types.Object, trajectory: ActionTrajectory | None,
         rest_matrices=np.array([np.array(b.matrix_local) for b in bones]),
         length=[b.length for b in bones],
         dynamic=[s.dynamic for s in settings],
-        keyed=([bc.keyed and bc.name not in (uncorrectable or ()) for bc in trajectory.bones]
-               if trajectory is not None else [False] * len(bones)),
+        keyed=(
+            [bc.keyed and bc.name not in (uncorrectable or ()) for bc in trajectory.bones]
+            if trajectory is not None
+            else [False] * len(bones)
+        ),
         frequency=[s.frequency for s in settings],
         damping_ratio=[s.damping_ratio for s in settings],
         gravity_factor=[s.gravity_factor for s in settings],
@@ -196,8 +237,13 @@ def rig_rest(obj: bpy.types.Object) -> tuple[np.ndarray, np.ndarray, np.ndarray]
         names=[b.name for b in bones],
         parents=[index[b.parent.name] if b.parent else -1 for b in bones],
         rest_matrices=np.array([np.array(b.matrix_local) for b in bones]),
-        length=[b.length for b in bones], dynamic=[False] * len(bones),
-        keyed=[False] * len(bones), frequency=1.0, damping_ratio=1.0, gravity_factor=0.0)
+        length=[b.length for b in bones],
+        dynamic=[False] * len(bones),
+        keyed=[False] * len(bones),
+        frequency=1.0,
+        damping_ratio=1.0,
+        gravity_factor=0.0,
+    )
     return rig.parents, rig.rest_rotation, rig.rest_offset
 
 

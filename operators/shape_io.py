@@ -49,11 +49,15 @@ def shape_action(obj: bpy.types.Object) -> bpy.types.Action:
     key = shape_keys_of(obj)
     anim = key.animation_data
     if anim is None or anim.action is None:
-        raise IKDError(f"The shape keys of '{obj.name}' have no action to work on (key a shape"
-                       " key value first)")
+        raise IKDError(
+            f"The shape keys of '{obj.name}' have no action to work on (key a shape"
+            " key value first)"
+        )
     if anim.use_nla and any(not t.mute and len(t.strips) for t in anim.nla_tracks):
-        raise IKDError(f"The shape keys of '{obj.name}' are also moved by NLA strips: IKD reads"
-                       " the action alone (mute the NLA tracks or push the action down later)")
+        raise IKDError(
+            f"The shape keys of '{obj.name}' are also moved by NLA strips: IKD reads"
+            " the action alone (mute the NLA tracks or push the action down later)"
+        )
     return anim.action
 
 
@@ -73,14 +77,18 @@ def dynamic_items(obj: bpy.types.Object) -> list[tuple[int, bpy.types.PropertyGr
         if item.name not in key.key_blocks:
             raise IKDError(f"Dynamic shape key '{item.name}' is not a shape key of '{obj.name}'")
         if item.name == key.reference_key.name:
-            raise IKDError(f"'{item.name}' is the basis shape of '{obj.name}'; it has no value"
-                           " to make dynamic")
+            raise IKDError(
+                f"'{item.name}' is the basis shape of '{obj.name}'; it has no value"
+                " to make dynamic"
+            )
         if item.name in seen:
             raise IKDError(f"Shape key '{item.name}' is listed twice in the dynamic shape keys")
         seen.add(item.name)
         if ShapeChannel(item.name).data_path in driven:
-            raise IKDError(f"Shape key '{item.name}' is set by a driver: the dynamics set its"
-                           " value, which the driver would override (make it non-dynamic)")
+            raise IKDError(
+                f"Shape key '{item.name}' is set by a driver: the dynamics set its"
+                " value, which the driver would override (make it non-dynamic)"
+            )
         _check_inertia(item)
         out.append((index, item))
     return out
@@ -97,13 +105,15 @@ def _check_inertia(item) -> None:
         raise IKDError(f"{label}: the inertia armature '{rig.name}' is not in the scene")
     bone = rig.data.bones.get(item.inertia_bone)
     if bone is None:
-        raise IKDError(f"{label}: bone '{item.inertia_bone}' is not in '{rig.name}' (pick the"
-                       " inertia bone)")
+        raise IKDError(
+            f"{label}: bone '{item.inertia_bone}' is not in '{rig.name}' (pick the" " inertia bone)"
+        )
     while bone is not None:
         if rig.pose.bones[bone.name].ikd.dynamic:
             raise IKDError(
                 f"{label}: the inertia bone '{item.inertia_bone}' moves with the dynamic bone"
-                f" '{bone.name}'; pick a bone that its keys move (the head, not a jiggle bone)")
+                f" '{bone.name}'; pick a bone that its keys move (the head, not a jiggle bone)"
+            )
         bone = bone.parent
 
 
@@ -124,8 +134,10 @@ def scalar_channels(obj: bpy.types.Object, items: list) -> ScalarChannels:
     curves = keyed_settings.curves_by_path(action, obj)
     rows, static, any_keyed = [], [], False
     for index, item in items:
-        row = tuple(keyed_settings.keyed_curve(curves, ch)
-                    for ch in keyed_settings.shape_setting_channels(index, item.name))
+        row = tuple(
+            keyed_settings.keyed_curve(curves, ch)
+            for ch in keyed_settings.shape_setting_channels(index, item.name)
+        )
         any_keyed = any_keyed or any(fc is not None for fc in row)
         rows.append(row)
         static.append((item.frequency, item.damping_ratio))
@@ -133,18 +145,22 @@ def scalar_channels(obj: bpy.types.Object, items: list) -> ScalarChannels:
     if any_keyed:
         labels = [f"shape key '{n}'" for n in names]
         keyed_range = keyed_settings.settings_range(
-            rows, static, keyed_settings.shot_frames(bpy.context.scene, action), labels)
+            rows, static, keyed_settings.shot_frames(bpy.context.scene, action), labels
+        )
         for name, (low, _, loose) in zip(names, keyed_range, strict=True):
             if low <= 0.0 or loose < 0.0:
-                raise IKDError(f"Shape key '{name}': the keyed frequency must stay above 0 Hz"
-                               " and the keyed damping at 0 or above")
+                raise IKDError(
+                    f"Shape key '{name}': the keyed frequency must stay above 0 Hz"
+                    " and the keyed damping at 0 or above"
+                )
     try:
         return ScalarChannels(
-            names, frequency=np.array([i.frequency for _, i in items]),
+            names,
+            frequency=np.array([i.frequency for _, i in items]),
             damping_ratio=np.array([i.damping_ratio for _, i in items]),
-            inertia_gain=np.array([i.inertia_gain if _uses_inertia(i) else 0.0
-                                   for _, i in items]),
-            keyed_range=keyed_range)
+            inertia_gain=np.array([i.inertia_gain if _uses_inertia(i) else 0.0 for _, i in items]),
+            keyed_range=keyed_range,
+        )
     except RigError as exc:
         raise IKDError(str(exc)) from None
 
@@ -166,8 +182,11 @@ def value_curve(key: bpy.types.Key, item, fcurve, use_blender: bool) -> ChannelC
 
     def reader() -> FCurveKeys:
         keys = read_keys(fcurve, static_value(key, item))
-        if not (np.all(np.isfinite(keys.co)) and np.all(np.isfinite(keys.handle_left))
-                and np.all(np.isfinite(keys.handle_right))):
+        if not (
+            np.all(np.isfinite(keys.co))
+            and np.all(np.isfinite(keys.handle_left))
+            and np.all(np.isfinite(keys.handle_right))
+        ):
             raise IKDError(f"Keys of shape key '{item.name}' contain NaN or infinite values")
         if np.any(np.abs(keys.co[:, 1]) > 1e6):
             raise IKDError(f"Keys of shape key '{item.name}' have absurd values (above 1e6)")
@@ -181,23 +200,31 @@ def value_curve(key: bpy.types.Key, item, fcurve, use_blender: bool) -> ChannelC
     return ChannelCurve(channel, reader(), fcurve)
 
 
-def read_values(obj: bpy.types.Object, action: bpy.types.Action, items: list,
-                use_blender: bool = False) -> list[ChannelCurve]:
+def read_values(
+    obj: bpy.types.Object, action: bpy.types.Action, items: list, use_blender: bool = False
+) -> list[ChannelCurve]:
     from .channels import fcurve_collection
 
     key = shape_keys_of(obj)
     collection = fcurve_collection(action, key)
     curves = {(fc.data_path, fc.array_index): fc for fc in collection or []}
-    return [value_curve(key, item, curves.get((ShapeChannel(item.name).data_path, 0)),
-                        use_blender) for _, item in items]
+    return [
+        value_curve(key, item, curves.get((ShapeChannel(item.name).data_path, 0)), use_blender)
+        for _, item in items
+    ]
 
 
 def setting_curves(obj: bpy.types.Object, items: list) -> list[list[ChannelCurve]] | None:
     """Keyed frequency and damping per dynamic shape key (None when none is keyed)."""
     anim = obj.animation_data
     curves = keyed_settings.curves_by_path(anim.action if anim is not None else None, obj)
-    owners = [(keyed_settings.shape_setting_channels(index, item.name),
-               [float(item.frequency), float(item.damping_ratio)]) for index, item in items]
+    owners = [
+        (
+            keyed_settings.shape_setting_channels(index, item.name),
+            [float(item.frequency), float(item.damping_ratio)],
+        )
+        for index, item in items
+    ]
     return keyed_settings.setting_curves(curves, owners, use_blender=True)
 
 
@@ -243,8 +270,13 @@ class ShapeSetup:
     trajectory: ShapeKeyTrajectory
 
 
-def shape_setup(obj: bpy.types.Object, action: bpy.types.Action, first: float, last: float,
-                use_blender: bool = False) -> ShapeSetup:
+def shape_setup(
+    obj: bpy.types.Object,
+    action: bpy.types.Action,
+    first: float,
+    last: float,
+    use_blender: bool = False,
+) -> ShapeSetup:
     """The dynamic shape keys of ``obj`` ready to simulate frames ``first``..``last``."""
     items = dynamic_items(obj)
     if not items:
@@ -253,6 +285,7 @@ def shape_setup(obj: bpy.types.Object, action: bpy.types.Action, first: float, l
     sim = shape_simulator(obj, channels)
     fps = scene_fps(bpy.context.scene)
     inertia = sample_inertia(items, first - sim.window * fps, last)
-    trajectory = ShapeKeyTrajectory(read_values(obj, action, items, use_blender), fps,
-                                    inertia, setting_curves(obj, items))
+    trajectory = ShapeKeyTrajectory(
+        read_values(obj, action, items, use_blender), fps, inertia, setting_curves(obj, items)
+    )
     return ShapeSetup(items, channels, sim, trajectory)

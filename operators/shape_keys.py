@@ -47,12 +47,14 @@ def shape_kd_frames(obj: bpy.types.Object, frames: np.ndarray) -> ShapeFrames:
         values = setup.simulator.evaluate(setup.trajectory, frames / setup.trajectory.fps)
     except RigError as exc:
         raise IKDError(str(exc)) from None
-    return ShapeFrames(frames, list(setup.channels.names), values,
-                       [c.keyed for c in setup.trajectory.curves])
+    return ShapeFrames(
+        frames, list(setup.channels.names), values, [c.keyed for c in setup.trajectory.curves]
+    )
 
 
-def bake_mesh(obj: bpy.types.Object, scene: bpy.types.Scene, name: str = "",
-              assign: bool = False) -> bpy.types.Action:
+def bake_mesh(
+    obj: bpy.types.Object, scene: bpy.types.Scene, name: str = "", assign: bool = False
+) -> bpy.types.Action:
     """A copy of the shape-key action with the dynamic shape keys keyed on every frame."""
     source = shape_action(obj)
     key = shape_keys_of(obj)
@@ -106,13 +108,16 @@ class ShapeOutcome:
 
     def summary(self) -> str:
         worst = float(np.max(self.errors)) if self.errors.size else 0.0
-        line = (f"IKD {self.status.lower()}: {len(self.errors)} shape key constraint(s), max"
-                f" error {worst:.2e} (re-read from the keys), {self.seconds * 1e3:.0f} ms")
+        line = (
+            f"IKD {self.status.lower()}: {len(self.errors)} shape key constraint(s), max"
+            f" error {worst:.2e} (re-read from the keys), {self.seconds * 1e3:.0f} ms"
+        )
         return f"{line}; {self.message}" if self.message else line
 
 
-def shape_constraints(obj: bpy.types.Object, base: bpy.types.Action, fps: float
-                      ) -> tuple[list, list[ShapeConstraint]]:
+def shape_constraints(
+    obj: bpy.types.Object, base: bpy.types.Action, fps: float
+) -> tuple[list, list[ShapeConstraint]]:
     """The enabled constraints of a mesh as core constraints, every input checked."""
     items = [c for c in obj.ikd.constraints if c.enabled]
     if not items:
@@ -124,32 +129,49 @@ def shape_constraints(obj: bpy.types.Object, base: bpy.types.Action, fps: float
     for item in items:
         label = item.name or item.shape_key
         if item.kind != "SHAPE":
-            raise IKDError(f"Constraint '{label}': a mesh takes Shape Key constraints only"
-                           f" (this one is {item.kind.title()})")
+            raise IKDError(
+                f"Constraint '{label}': a mesh takes Shape Key constraints only"
+                f" (this one is {item.kind.title()})"
+            )
         if item.shape_key not in key.key_blocks:
-            raise IKDError(f"Constraint '{label}': shape key '{item.shape_key}' is not in"
-                           f" '{obj.name}'")
+            raise IKDError(
+                f"Constraint '{label}': shape key '{item.shape_key}' is not in" f" '{obj.name}'"
+            )
         if item.shape_key not in dynamic:
-            raise IKDError(f"Constraint '{label}': shape key '{item.shape_key}' is not dynamic"
-                           " (add it to the dynamic shape keys)")
+            raise IKDError(
+                f"Constraint '{label}': shape key '{item.shape_key}' is not dynamic"
+                " (add it to the dynamic shape keys)"
+            )
         if not (item.width > 0.0):
             raise IKDError(f"Constraint '{label}': the width must be greater than 0")
         if not (start - 1e-6 <= item.frame <= end + 1e-6):
-            raise IKDError(f"Constraint '{label}': frame {item.frame:g} is outside the action"
-                           f" ({start:g} to {end:g})")
+            raise IKDError(
+                f"Constraint '{label}': frame {item.frame:g} is outside the action"
+                f" ({start:g} to {end:g})"
+            )
         target = None
         if item.use_target_value:
             target = float(item.target_value)
             if not np.isfinite(target) or abs(target) > 1e6:
-                raise IKDError(f"Constraint '{label}': the target value {target:g} is not"
-                               " usable")
-        out.append(ShapeConstraint(item.shape_key, item.frame / fps, item.width / fps,
-                                   item.width_after / fps, item.shape, target))
+                raise IKDError(
+                    f"Constraint '{label}': the target value {target:g} is not" " usable"
+                )
+        out.append(
+            ShapeConstraint(
+                item.shape_key,
+                item.frame / fps,
+                item.width / fps,
+                item.width_after / fps,
+                item.shape,
+                target,
+            )
+        )
     return items, out
 
 
-def animator_values(obj: bpy.types.Object, action: bpy.types.Action,
-                    trajectory: ShapeKeyTrajectory) -> ShapeKeyTrajectory:
+def animator_values(
+    obj: bpy.types.Object, action: bpy.types.Action, trajectory: ShapeKeyTrajectory
+) -> ShapeKeyTrajectory:
     """The animator's values: the action as it is now, with the channels IKD wrote taken from
     the kept original (a channel IKD created held the value its boundary keys carry)."""
     original = action.ikd.original
@@ -165,9 +187,14 @@ def animator_values(obj: bpy.types.Object, action: bpy.types.Action,
         here = trajectory.curves[k]
         source = None if created else channels.find_fcurve(original, key, path, array_index)
         if source is not None:
-            replaced[k] = ChannelCurve(here.channel, None, source, True,
-                                       len(source.modifiers) > 0,
-                                       reader=lambda fc=source: read_keys(fc))
+            replaced[k] = ChannelCurve(
+                here.channel,
+                None,
+                source,
+                True,
+                len(source.modifiers) > 0,
+                reader=lambda fc=source: read_keys(fc),
+            )
             continue
         current = channels.find_fcurve(action, key, path, array_index)
         points = current.keyframe_points if current is not None else []
@@ -198,16 +225,25 @@ def solve_mesh(obj: bpy.types.Object, context: bpy.types.Context) -> ShapeOutcom
     channel = [setup.channels.index(c.shape_key) for c in cons]
     times = np.array([c.time for c in cons])
     keyed = trajectory.sample(times).value
-    targets = np.array([keyed[i, ch] if c.target is None else c.target
-                        for i, (c, ch) in enumerate(zip(cons, channel, strict=True))])
+    targets = np.array(
+        [
+            keyed[i, ch] if c.target is None else c.target
+            for i, (c, ch) in enumerate(zip(cons, channel, strict=True))
+        ]
+    )
     initial = np.array([r.initial_error for r in report.results])
     had_original = action.ikd.original is not None
     snapshot = keys.write_correction(action, key, new_keys)
-    reread = ShapeKeyTrajectory(read_values(obj, action, setup.items, use_blender=True), fps,
-                                setup.trajectory.inertia, setup.trajectory.settings)
+    reread = ShapeKeyTrajectory(
+        read_values(obj, action, setup.items, use_blender=True),
+        fps,
+        setup.trajectory.inertia,
+        setup.trajectory.settings,
+    )
     errors = np.abs(sim.evaluate(reread, times)[np.arange(len(cons)), channel] - targets)
-    worse = [i for i in range(len(cons))
-             if errors[i] > max(initial[i], tolerance) * (1.0 + 1e-6) + 1e-12]
+    worse = [
+        i for i in range(len(cons)) if errors[i] > max(initial[i], tolerance) * (1.0 + 1e-6) + 1e-12
+    ]
     if worse:
         keys.restore_snapshot(action, key, snapshot)
         if not had_original:
@@ -216,20 +252,25 @@ def solve_mesh(obj: bpy.types.Object, context: bpy.types.Context) -> ShapeOutcom
         raise IKDError(
             f"Constraint '{items[i].name or cons[i].shape_key}': the correction written as keys"
             f" misses by {errors[i]:.3g}, more than the uncorrected {initial[i]:.3g}, so nothing"
-            " was written (keys sit on frames, so a bell needs at least 1 frame each side)")
+            " was written (keys sit on frames, so a bell needs at least 1 frame each side)"
+        )
     for item, result, error in zip(items, report.results, errors, strict=True):
         item.status = st.from_error(float(error), tolerance)
         item.error = float(error)
         item.iterations = result.iterations
         item.message = result.message if item.status != st.CONVERGED else ""
         if item.status == st.UNREACHABLE and result.status == st.CONVERGED:
-            item.message = ("the solve met it, but the keys as Blender plays them do not (keys"
-                            " sit on frames: a wider bell is carried more exactly)")
+            item.message = (
+                "the solve met it, but the keys as Blender plays them do not (keys"
+                " sit on frames: a wider bell is carried more exactly)"
+            )
     status = st.combined(item.status for item in items)
-    message = next((f"{item.name or item.shape_key}: {item.message}" for item in items
-                    if item.message), "")
-    return ShapeOutcome(report, errors, time.perf_counter() - started, len(new_keys), status,
-                        message)
+    message = next(
+        (f"{item.name or item.shape_key}: {item.message}" for item in items if item.message), ""
+    )
+    return ShapeOutcome(
+        report, errors, time.perf_counter() - started, len(new_keys), status, message
+    )
 
 
 def clear_mesh(obj: bpy.types.Object) -> int:

@@ -21,8 +21,10 @@ def active_mesh(context: bpy.types.Context) -> bpy.types.Object:
     if obj is None:
         raise IKDError("Select a mesh (the active object is not one)")
     if obj.mode == "EDIT":
-        raise IKDError(f"'{obj.name}' is in Edit Mode: leave Edit Mode first (shape key values"
-                       " are not played there)")
+        raise IKDError(
+            f"'{obj.name}' is in Edit Mode: leave Edit Mode first (shape key values"
+            " are not played there)"
+        )
     return obj
 
 

@@ -73,11 +73,15 @@ def _cache_for(obj: bpy.types.Object, scene: bpy.types.Scene) -> _Cache:
     cache = _caches.get(obj.name)
     action = _action_name(obj)
     if cache is None or (cache.frame_start, cache.frame_end, cache.action) != (
-            scene.frame_start, scene.frame_end, action):
+        scene.frame_start,
+        scene.frame_end,
+        action,
+    ):
         frames = np.arange(scene.frame_start, scene.frame_end + 1, dtype=float)
         result = shape_kd_frames(obj, frames)
-        cache = _Cache(scene.frame_start, scene.frame_end, action, result.names,
-                       result.values, result.keyed)
+        cache = _Cache(
+            scene.frame_start, scene.frame_end, action, result.names, result.values, result.keyed
+        )
         _caches[obj.name] = cache
     return cache
 
@@ -140,8 +144,11 @@ def _meshes() -> list[bpy.types.Object]:
 
 
 def _previewed(scene: bpy.types.Scene) -> list[bpy.types.Object]:
-    return [o for o in scene.objects if o.type == "MESH" and o.ikd.live_preview
-            and o.data.shape_keys is not None]
+    return [
+        o
+        for o in scene.objects
+        if o.type == "MESH" and o.ikd.live_preview and o.data.shape_keys is not None
+    ]
 
 
 @persistent
@@ -201,11 +208,15 @@ def on_toggle(obj: bpy.types.Object) -> None:
         scene.frame_set(scene.frame_current, subframe=scene.frame_subframe)
 
 
-_HANDLERS = (("frame_change_post", on_frame_change), ("depsgraph_update_post",
-                                                      on_depsgraph_update),
-             ("undo_post", on_data_reloaded), ("redo_post", on_data_reloaded),
-             ("load_post", on_data_reloaded), ("save_pre", on_save_pre),
-             ("save_post", on_save_post))
+_HANDLERS = (
+    ("frame_change_post", on_frame_change),
+    ("depsgraph_update_post", on_depsgraph_update),
+    ("undo_post", on_data_reloaded),
+    ("redo_post", on_data_reloaded),
+    ("load_post", on_data_reloaded),
+    ("save_pre", on_save_pre),
+    ("save_post", on_save_post),
+)
 
 
 def register() -> None:

@@ -24,28 +24,40 @@ def _is_armature(self, obj: bpy.types.Object) -> bool:
 class IKD_PG_shape_key(bpy.types.PropertyGroup):
     """One dynamic shape key of a mesh (``name`` is the key block's name)."""
 
-    name: StringProperty(name="Shape Key", description="The shape key this item makes dynamic",
-                         update=_settings_changed)
+    name: StringProperty(
+        name="Shape Key",
+        description="The shape key this item makes dynamic",
+        update=_settings_changed,
+    )
     dynamic: BoolProperty(
         name="Dynamic",
         description="Give this shape key secondary motion: it lags its keys, overshoots and"
         " settles",
-        default=True, update=_settings_changed,
+        default=True,
+        update=_settings_changed,
     )
     frequency: FloatProperty(
         name="Frequency",
         description="How fast the shape springs back to its keyed value (cycles per second)."
         " Lower is looser",
-        default=3.0, min=0.01, soft_max=20.0, update=_settings_changed,
+        default=3.0,
+        min=0.01,
+        soft_max=20.0,
+        update=_settings_changed,
     )
     damping_ratio: FloatProperty(
         name="Damping",
         description="How quickly the wobble dies out: 0 rings forever, 1 settles without"
         " overshoot",
-        default=0.5, min=0.0, soft_max=2.0, update=_settings_changed,
+        default=0.5,
+        min=0.0,
+        soft_max=2.0,
+        update=_settings_changed,
     )
     inertia_object: PointerProperty(
-        name="Inertia Armature", type=bpy.types.Object, poll=_is_armature,
+        name="Inertia Armature",
+        type=bpy.types.Object,
+        poll=_is_armature,
         description="Armature whose bone shakes this shape key when it accelerates (a head"
         " turn makes the cheeks jiggle)",
         update=_settings_changed,
@@ -61,7 +73,11 @@ class IKD_PG_shape_key(bpy.types.PropertyGroup):
         description="How much the inertia bone's acceleration pushes the value (value change"
         " per m/s^2 before the spring: a push of gain x acceleration holds the value"
         " gain x acceleration / (2 pi frequency)^2 away; negative pushes the other way)",
-        default=0.0, soft_min=-100.0, soft_max=100.0, precision=3, update=_settings_changed,
+        default=0.0,
+        soft_min=-100.0,
+        soft_max=100.0,
+        precision=3,
+        update=_settings_changed,
     )
     # The live preview's bookkeeping: the value of an unkeyed shape key before the preview
     # wrote it, put back before saving and when the preview stops.

@@ -67,8 +67,15 @@ class SolveOutcome:
 
     def summary(self) -> str:
         worst = float(np.max(self.reread_errors)) if self.reread_errors.size else 0.0
-        return st.summary(self.status, len(self.errors), self.report.iterations, worst,
-                          self.seconds, self.message, source="re-read from the keys")
+        return st.summary(
+            self.status,
+            len(self.errors),
+            self.report.iterations,
+            worst,
+            self.seconds,
+            self.message,
+            source="re-read from the keys",
+        )
 
 
 @dataclass
@@ -83,8 +90,13 @@ class ChainWindow:
 
 def kd_settings(obj: bpy.types.Object, fps: float) -> KDSettings:
     s = obj.ikd
-    return KDSettings(s.window / fps, s.substep_hz, auto_window=s.auto_window,
-                      echo_tolerance=s.echo_tolerance, frame_rate=fps)
+    return KDSettings(
+        s.window / fps,
+        s.substep_hz,
+        auto_window=s.auto_window,
+        echo_tolerance=s.echo_tolerance,
+        frame_rate=fps,
+    )
 
 
 def _plan(obj: bpy.types.Object, fps: float):
@@ -114,25 +126,32 @@ def chain_windows(obj: bpy.types.Object, scene: bpy.types.Scene) -> list[ChainWi
 
 def solver_settings(obj: bpy.types.Object) -> SolverSettings:
     s = obj.ikd
-    return SolverSettings(tolerance_location=s.tolerance, tolerance_rotation=s.tolerance,
-                          tolerance_velocity=10.0 * s.tolerance,
-                          max_iterations=s.max_iterations, step_damping=s.step_damping,
-                          fps=scene_fps(bpy.context.scene))
+    return SolverSettings(
+        tolerance_location=s.tolerance,
+        tolerance_rotation=s.tolerance,
+        tolerance_velocity=10.0 * s.tolerance,
+        max_iterations=s.max_iterations,
+        step_damping=s.step_damping,
+        fps=scene_fps(bpy.context.scene),
+    )
 
 
-def simulator(obj: bpy.types.Object, trajectory: ActionTrajectory,
-              uncorrectable: set[str] | None = None) -> KDSimulator:
+def simulator(
+    obj: bpy.types.Object, trajectory: ActionTrajectory, uncorrectable: set[str] | None = None
+) -> KDSimulator:
     """The simulator of ``obj``; ``uncorrectable`` bones count as unkeyed for the solver (no
     key can move them, so it corrects the next keyed bone up the chain instead)."""
     try:
-        return KDSimulator(build_rig(obj, trajectory, uncorrectable),
-                           kd_settings(obj, trajectory.fps))
+        return KDSimulator(
+            build_rig(obj, trajectory, uncorrectable), kd_settings(obj, trajectory.fps)
+        )
     except RigError as exc:
         raise IKDError(str(exc)) from None
 
 
-def core_constraints(obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.types.Action,
-                     fps: float) -> tuple[list, list[Constraint]]:
+def core_constraints(
+    obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.types.Action, fps: float
+) -> tuple[list, list[Constraint]]:
     """The enabled constraints as core constraints, with every input checked."""
     items = [c for c in obj.ikd.constraints if c.enabled]
     if not items:
@@ -143,32 +162,46 @@ def core_constraints(obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.
     for k, item in enumerate(items):
         label = item.name or item.bone
         if item.kind == "SHAPE":
-            raise IKDError(f"Constraint '{label}': Shape Key constraints go on the mesh whose"
-                           " shape keys they constrain")
+            raise IKDError(
+                f"Constraint '{label}': Shape Key constraints go on the mesh whose"
+                " shape keys they constrain"
+            )
         if item.bone not in obj.pose.bones:
             raise IKDError(f"Constraint '{label}': bone '{item.bone}' is not in '{obj.name}'")
         if not (item.width > 0.0):
             raise IKDError(f"Constraint '{label}': the width must be greater than 0")
         if not (start - 1e-6 <= item.frame <= end + 1e-6):
-            raise IKDError(f"Constraint '{label}': frame {item.frame:g} is outside the action"
-                           f" ({start:g} to {end:g})")
+            raise IKDError(
+                f"Constraint '{label}': frame {item.frame:g} is outside the action"
+                f" ({start:g} to {end:g})"
+            )
         target = None
         if item.kind == "LOCATION":
             if item.target is not None:
                 if item.target.name not in scene.objects or item.target.users == 0:
-                    raise IKDError(f"Constraint '{label}': target '{item.target.name}' was"
-                                   " deleted from the scene")
+                    raise IKDError(
+                        f"Constraint '{label}': target '{item.target.name}' was"
+                        " deleted from the scene"
+                    )
                 target = positions[k]
             elif item.use_target_location:
                 target = np.array(item.target_location, float)
         elif item.kind == "VELOCITY":
             target = np.array(item.target_velocity, float)
-        out.append(Constraint(
-            bone=item.bone, kind=item.kind, time=item.frame / fps, width=item.width / fps,
-            width_after=item.width_after / fps, shape=item.shape,
-            chain_length=item.chain_length, target=target, velocity_step=1.0 / fps,
-            name=item.name,
-        ))
+        out.append(
+            Constraint(
+                bone=item.bone,
+                kind=item.kind,
+                time=item.frame / fps,
+                width=item.width / fps,
+                width_after=item.width_after / fps,
+                shape=item.shape,
+                chain_length=item.chain_length,
+                target=target,
+                velocity_step=1.0 / fps,
+                name=item.name,
+            )
+        )
     return items, out
 
 
@@ -178,8 +211,11 @@ def target_positions(scene: bpy.types.Scene, items: list) -> dict:
     Evaluated by visiting each frame; the scene's current frame is put back afterwards.
     """
     out: dict[int, np.ndarray] = {}
-    with_target = [k for k, i in enumerate(items) if i.kind == "LOCATION"
-                   and i.target is not None and i.target.name in scene.objects]
+    with_target = [
+        k
+        for k, i in enumerate(items)
+        if i.kind == "LOCATION" and i.target is not None and i.target.name in scene.objects
+    ]
     if not with_target:
         return out
     frame, subframe = scene.frame_current, scene.frame_subframe
@@ -226,12 +262,18 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     # its constraint windows touch.
     bones = influencing_bones(obj, [item.bone for item in items])
     check_followers(obj, bones)
-    limits.check_solve(obj, action, items, cons, _plan(obj, fps), obj.ikd.max_iterations, bones,
-                       fps)
+    limits.check_solve(
+        obj, action, items, cons, _plan(obj, fps), obj.ikd.max_iterations, bones, fps
+    )
     first, last = sample_span(cons, longest_window(obj, fps))
     span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
-    playing = played(obj, keys.animator_trajectory(obj, action, bones, span, book), *span,
-                     bones=bones, report=report_play)
+    playing = played(
+        obj,
+        keys.animator_trajectory(obj, action, bones, span, book),
+        *span,
+        bones=bones,
+        report=report_play,
+    )
     playing.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
     playing.refuse_scaled([i.bone for i in items if i.kind != "POSE"], "Constrained bone")
     trajectory = playing.trajectory
@@ -257,8 +299,7 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
             written[tag] = corrected_keys(trajectory, correction)
         return written[tag]
 
-    correction, errors = refine(sim, report, lambda c: trajectory.with_keys(keys_for(c)),
-                                settings)
+    correction, errors = refine(sim, report, lambda c: trajectory.with_keys(keys_for(c)), settings)
     initial = np.array([r.initial_error for r in report.results])
     _refuse_if_worse(cons, errors, initial, settings, "would miss")
     had_original = action.ikd.original is not None
@@ -275,8 +316,9 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     try:
         blender_played = realize(correction)
         if blender_played.offsets is not None:
-            correction, _, _ = refine_played(sim, report, correction, realize, settings,
-                                             blender_played)
+            correction, _, _ = refine_played(
+                sim, report, correction, realize, settings, blender_played
+            )
             # A played trajectory reads the live curves: read the kept correction again.
             blender_played = realize(correction)
         new_keys = keys_for(correction)
@@ -292,18 +334,25 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     report.correction = correction
     _fill(items, report, reread_errors, settings)
     status = st.combined(item.status for item in items)
-    message = next((f"{item.name or item.bone}: {item.message}" for item in items
-                    if item.message), "")
+    message = next(
+        (f"{item.name or item.bone}: {item.message}" for item in items if item.message), ""
+    )
     if book.edited:
         kept = ", ".join(book.edited_labels)
         message = f"{message}; " if message else ""
         message += f"your edits since the last solve were kept as the original of: {kept}"
-    return SolveOutcome(report, errors, reread_errors, time.perf_counter() - started,
-                        len(new_keys), status, message)
+    return SolveOutcome(
+        report, errors, reread_errors, time.perf_counter() - started, len(new_keys), status, message
+    )
 
 
-def _cap_chains(obj: bpy.types.Object, items: list, cons: list[Constraint],
-                trajectory: ActionTrajectory, report: PlayReport) -> None:
+def _cap_chains(
+    obj: bpy.types.Object,
+    items: list,
+    cons: list[Constraint],
+    trajectory: ActionTrajectory,
+    report: PlayReport,
+) -> None:
     """Each constraint corrects keyed bones up to the first one whose keys do not drive it
     directly (a constraint, an IK chain or a driver between keys and pose): what a
     correction above it does to the pose is not what the solver could know. A constraint
@@ -326,8 +375,10 @@ def _cap_chains(obj: bpy.types.Object, items: list, cons: list[Constraint],
             parent = parent.parent
         if not own and count == 0:
             why = f": '{blocker}' follows {blocked}" if blocked else ""
-            raise IKDError(f"Constraint '{item.name or item.bone}': no bone whose keys drive"
-                           f" it directly is left to correct{why}")
+            raise IKDError(
+                f"Constraint '{item.name or item.bone}': no bone whose keys drive"
+                f" it directly is left to correct{why}"
+            )
         con.chain_length = min(con.chain_length, count) if own else count
 
 
@@ -344,7 +395,8 @@ def _check_loop(items: list, cons: list[Constraint], trajectory: ActionTrajector
             raise IKDError(
                 f"Constraint '{item.name or item.bone}': its bell (frames {first:g} to"
                 f" {last:g}) crosses the loop point of the cycle ({start:g} to {end:g}); move"
-                " the constraint or narrow the bell so it fits inside one cycle")
+                " the constraint or narrow the bell so it fits inside one cycle"
+            )
 
 
 def _with_unkeyable(message: str, report: PlayReport) -> str:
@@ -355,8 +407,13 @@ def _with_unkeyable(message: str, report: PlayReport) -> str:
     return f"{message} ({named})"
 
 
-def _refuse_if_worse(cons: list[Constraint], errors: np.ndarray, initial: np.ndarray,
-                     settings: SolverSettings, verb: str) -> None:
+def _refuse_if_worse(
+    cons: list[Constraint],
+    errors: np.ndarray,
+    initial: np.ndarray,
+    settings: SolverSettings,
+    verb: str,
+) -> None:
     """Keys that do worse than the uncorrected motion are never written (the file is left
     as it was): typically a bell narrower than the frames the keys sit on."""
     for con, error, before in zip(cons, errors, initial, strict=True):
@@ -364,20 +421,19 @@ def _refuse_if_worse(cons: list[Constraint], errors: np.ndarray, initial: np.nda
         if error > allowed * (1.0 + 1e-6) + 1e-12:
             unit, scale = _UNITS[con.kind]
             after = con.width_after if con.width_after > 0.0 else con.width
-            side, narrow = ("width", con.width) if con.width <= after else ("width after",
-                                                                             after)
+            side, narrow = ("width", con.width) if con.width <= after else ("width after", after)
             raise IKDError(
                 f"Constraint '{con.name or con.bone}': the correction written as keys {verb} by"
                 f" {error * scale:.3g} {unit}, more than the uncorrected {before * scale:.3g}"
                 f" {unit}, so nothing was written (the {side} is {narrow * settings.fps:.3g}"
-                " frames; keys sit on frames, so a bell needs at least 1 frame each side)")
+                " frames; keys sit on frames, so a bell needs at least 1 frame each side)"
+            )
 
 
 _UNITS = {"LOCATION": ("mm", 1e3), "POSE": ("mrad", 1e3), "VELOCITY": ("mm/s", 1e3)}
 
 
-def _fill(items: list, report: SolveReport, errors: np.ndarray,
-          settings: SolverSettings) -> None:
+def _fill(items: list, report: SolveReport, errors: np.ndarray, settings: SolverSettings) -> None:
     """Results onto the constraint items. ``errors`` are the re-read ones: the status comes
     from them, so a constraint is CONVERGED exactly when the keys as Blender plays them meet
     it."""
@@ -386,8 +442,10 @@ def _fill(items: list, report: SolveReport, errors: np.ndarray,
         status = st.from_error(float(error), settings.tolerance(item.kind), failed)
         message = result.message if status != st.CONVERGED else ""
         if status == st.UNREACHABLE and result.status == st.CONVERGED:
-            message = ("the solve met it, but the keys as Blender plays them do not (keys"
-                       " sit on frames: a wider bell is carried more exactly)")
+            message = (
+                "the solve met it, but the keys as Blender plays them do not (keys"
+                " sit on frames: a wider bell is carried more exactly)"
+            )
         if failed:
             message = report.message
         item.status = status

@@ -27,8 +27,9 @@ class IKD_OT_constraint_jump(_IKDOperator, bpy.types.Operator):
     bl_label = "Jump to Constraint Frame"
     bl_options = {"REGISTER"}
 
-    index: IntProperty(name="Index", description="Constraint index (-1: the active one)",
-                       default=-1)
+    index: IntProperty(
+        name="Index", description="Constraint index (-1: the active one)", default=-1
+    )
 
     def run(self, context: bpy.types.Context) -> set[str]:
         item = _constraint(context, self.index)
@@ -47,8 +48,9 @@ class IKD_OT_constraint_marker(_IKDOperator, bpy.types.Operator):
 
     def run(self, context: bpy.types.Context) -> set[str]:
         item = _constraint(context, -1)
-        marker = context.scene.timeline_markers.new(item.name or item.bone,
-                                                    frame=int(round(item.frame)))
+        marker = context.scene.timeline_markers.new(
+            item.name or item.bone, frame=int(round(item.frame))
+        )
         item.marker = marker.name
         return {"FINISHED"}
 

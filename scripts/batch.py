@@ -36,7 +36,8 @@ def ensure_extension() -> None:
     module = sys.modules.get("ikd")
     if module is None:
         spec = importlib.util.spec_from_file_location(
-            "ikd", ROOT / "__init__.py", submodule_search_locations=[str(ROOT)])
+            "ikd", ROOT / "__init__.py", submodule_search_locations=[str(ROOT)]
+        )
         module = importlib.util.module_from_spec(spec)
         sys.modules["ikd"] = module
         spec.loader.exec_module(module)
@@ -67,12 +68,22 @@ def armature_report(obj, outcome=None, baked=None, error: str = "") -> dict:
     """JSON-ready results of one armature: every constraint's result and the solve's numbers."""
     out = {
         "armature": obj.name,
-        "action": obj.animation_data.action.name if obj.animation_data and
-        obj.animation_data.action else None,
+        "action": obj.animation_data.action.name
+        if obj.animation_data and obj.animation_data.action
+        else None,
         "constraints": [
-            {"name": c.name, "enabled": c.enabled, "bone": c.bone, "kind": c.kind,
-             "frame": c.frame, "width": c.width, "status": c.status, "error": c.error,
-             "iterations": c.iterations, "message": c.message}
+            {
+                "name": c.name,
+                "enabled": c.enabled,
+                "bone": c.bone,
+                "kind": c.kind,
+                "frame": c.frame,
+                "width": c.width,
+                "status": c.status,
+                "error": c.error,
+                "iterations": c.iterations,
+                "message": c.message,
+            }
             for c in obj.ikd.constraints
         ],
         "error": error,
@@ -109,8 +120,11 @@ def _armatures(do_solve: bool, do_bake: bool) -> list:
     """The armatures with something asked of them: constraints to solve, bones to bake."""
     import bpy
 
-    return [o for o in bpy.data.objects if o.type == "ARMATURE"
-            and ((do_solve and _solvable(o)) or (do_bake and _bakeable(o)))]
+    return [
+        o
+        for o in bpy.data.objects
+        if o.type == "ARMATURE" and ((do_solve and _solvable(o)) or (do_bake and _bakeable(o)))
+    ]
 
 
 def nothing_to_do(do_solve: bool, do_bake: bool) -> list[str]:
@@ -126,8 +140,7 @@ def nothing_to_do(do_solve: bool, do_bake: bool) -> list[str]:
     return notes
 
 
-def process(do_solve: bool, do_bake: bool, pictures: Path | None = None
-            ) -> tuple[list[dict], bool]:
+def process(do_solve: bool, do_bake: bool, pictures: Path | None = None) -> tuple[list[dict], bool]:
     """Solve every armature with enabled IKD constraints and bake every armature with dynamic
     bones, in the open file; with ``pictures``, write each solved and baked armature's pictures
     there."""
@@ -142,8 +155,9 @@ def process(do_solve: bool, do_bake: bool, pictures: Path | None = None
         unsolved = None
         try:
             if pictures is not None and do_solve and do_bake and _solvable(obj):
-                unsolved = baking.bake_armature(obj, context.scene, name=obj.animation_data
-                                                .action.name + ".KD_unsolved")
+                unsolved = baking.bake_armature(
+                    obj, context.scene, name=obj.animation_data.action.name + ".KD_unsolved"
+                )
             if do_solve and _solvable(obj):
                 outcome = solving.solve_armature(obj, context)
             if do_bake and _bakeable(obj):
@@ -155,28 +169,46 @@ def process(do_solve: bool, do_bake: bool, pictures: Path | None = None
             if outcome is not None and baked is not None:
                 from scripts.pictures import armature_pictures
 
-                report["pictures"] = [str(p) for p in armature_pictures(
-                    pictures, obj, outcome.report.error_history, unsolved.name, baked.name)]
+                report["pictures"] = [
+                    str(p)
+                    for p in armature_pictures(
+                        pictures, obj, outcome.report.error_history, unsolved.name, baked.name
+                    )
+                ]
             bpy.data.actions.remove(unsolved)
         reports.append(report)
     return reports, ok
 
 
 def arguments(argv: list[str]) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("blend", nargs="?", type=Path,
-                        help="the .blend to process (not needed under blender -b file.blend)")
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "blend",
+        nargs="?",
+        type=Path,
+        help="the .blend to process (not needed under blender -b file.blend)",
+    )
     parser.add_argument("--solve", action="store_true", help="solve every IKD constraint")
     parser.add_argument("--bake", action="store_true", help="bake the KD motion to <action>.KD")
     parser.add_argument("--output", type=Path, help="save the result here")
     parser.add_argument("--report", type=Path, help="write the JSON report here")
-    parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
-                        help="refuse settings whose solve or bake of one armature would take"
-                        " longer (default 60; 0: no limit); the memory budget stays 2 GB")
-    parser.add_argument("--pictures", type=Path, metavar="DIR",
-                        help="with --solve --bake: write each armature's convergence plot,"
-                        " end-effector path and contact-frame still (PNG) here")
+    parser.add_argument(
+        "--time-budget",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="refuse settings whose solve or bake of one armature would take"
+        " longer (default 60; 0: no limit); the memory budget stays 2 GB",
+    )
+    parser.add_argument(
+        "--pictures",
+        type=Path,
+        metavar="DIR",
+        help="with --solve --bake: write each armature's convergence plot,"
+        " end-effector path and contact-frame still (PNG) here",
+    )
     return parser.parse_args(argv)
 
 
@@ -189,8 +221,10 @@ def _write_report(path: Path | None, document: dict) -> None:
 def _refused(path: Path | None, blend, message: str, code: int = 2) -> int:
     """An error before any armature was processed: stderr, and the JSON if asked for."""
     print(f"error: {message}", file=sys.stderr)
-    _write_report(path, {"file": str(blend) if blend else None, "armatures": [], "ok": False,
-                         "error": message})
+    _write_report(
+        path,
+        {"file": str(blend) if blend else None, "armatures": [], "ok": False, "error": message},
+    )
     return code
 
 
@@ -210,7 +244,7 @@ def _budget(seconds: float | None):
 
 def main(argv: list[str] | None = None) -> int:
     if argv is None:
-        argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+        argv = sys.argv[sys.argv.index("--") + 1 :] if "--" in sys.argv else sys.argv[1:]
     try:
         args = arguments(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2), already printed

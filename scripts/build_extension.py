@@ -34,8 +34,18 @@ def build(output_dir: Path) -> Path:
     zip_path = output_dir / f"{manifest['id']}-{manifest['version']}.zip"
     zip_path.unlink(missing_ok=True)
     tool = str(blender_ext())
-    subprocess.run([sys.executable, tool, "build", "--source-dir", str(ROOT),
-                    "--output-filepath", str(zip_path)], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            tool,
+            "build",
+            "--source-dir",
+            str(ROOT),
+            "--output-filepath",
+            str(zip_path),
+        ],
+        check=True,
+    )
     subprocess.run([sys.executable, tool, "validate", str(zip_path)], check=True)
     return zip_path
 

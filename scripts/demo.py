@@ -26,9 +26,16 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-README_IMAGES = ("convergence.png", "punch_widths_path.png", "punch_widths_still.png",
-                 "hat_still.png", "control_panel_still.png", "ymca_c_still.png",
-                 "grasp_still.png", "robot_punch_still.png")
+README_IMAGES = (
+    "convergence.png",
+    "punch_widths_path.png",
+    "punch_widths_still.png",
+    "hat_still.png",
+    "control_panel_still.png",
+    "ymca_c_still.png",
+    "grasp_still.png",
+    "robot_punch_still.png",
+)
 
 
 def shot_pictures(output: Path, result) -> list[Path]:
@@ -42,18 +49,46 @@ def shot_pictures(output: Path, result) -> list[Path]:
     arm_name, bone = shot.effector
     obj = bpy.data.objects[arm_name]
     frames = np.arange(scene.frame_start, scene.frame_end + 1)
-    actions = {"kinematic": pictures.animator_action(obj),
-               "KD before": result.unsolved[arm_name], "KD after": result.baked[arm_name]}
+    actions = {
+        "kinematic": pictures.animator_action(obj),
+        "KD before": result.unsolved[arm_name],
+        "KD after": result.baked[arm_name],
+    }
     paths = pictures.effector_paths(obj, bone, frames, actions)
-    target = effector_target(obj, bone, shot.contact, paths["kinematic"][shot.contact -
-                                                                         scene.frame_start])
-    written = [pictures.path_plot(output / f"{shot.name}_path.png", frames, paths, target,
-                                  shot.contact, f"{shot.name}: {bone}")]
-    armatures = [(o, {"kinematic": pictures.animator_action(o),
-                      "KD before": result.unsolved[o.name], "KD after": result.baked[o.name]})
-                 for o in shot.armatures]
-    written.append(pictures.still(output / f"{shot.name}_still.png", armatures, shot.contact,
-                                  shot.view, shot.props, focus=shot.focus))
+    target = effector_target(
+        obj, bone, shot.contact, paths["kinematic"][shot.contact - scene.frame_start]
+    )
+    written = [
+        pictures.path_plot(
+            output / f"{shot.name}_path.png",
+            frames,
+            paths,
+            target,
+            shot.contact,
+            f"{shot.name}: {bone}",
+        )
+    ]
+    armatures = [
+        (
+            o,
+            {
+                "kinematic": pictures.animator_action(o),
+                "KD before": result.unsolved[o.name],
+                "KD after": result.baked[o.name],
+            },
+        )
+        for o in shot.armatures
+    ]
+    written.append(
+        pictures.still(
+            output / f"{shot.name}_still.png",
+            armatures,
+            shot.contact,
+            shot.view,
+            shot.props,
+            focus=shot.focus,
+        )
+    )
     return written
 
 
@@ -73,8 +108,9 @@ def effector_target(obj, bone: str, frame: int, keyed: np.ndarray) -> np.ndarray
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--output", type=Path, default=ROOT / "out")
     parser.add_argument("--scenes", nargs="*", help="only these scenes (default: all)")
     parser.add_argument("--images", type=Path, help="copy the README's pictures here")
@@ -103,14 +139,25 @@ def main() -> None:
         blend = output / f"{name}.blend"
         bpy.ops.wm.save_as_mainfile(filepath=str(blend))
         written.append(blend)
-        reports.append({"scene": name, "file": str(blend),
-                        "armatures": [armature_report(o, result.outcomes[o.name],
-                                                      bpy.data.actions[result.baked[o.name]])
-                                      for o in shot.armatures]})
+        reports.append(
+            {
+                "scene": name,
+                "file": str(blend),
+                "armatures": [
+                    armature_report(
+                        o, result.outcomes[o.name], bpy.data.actions[result.baked[o.name]]
+                    )
+                    for o in shot.armatures
+                ],
+            }
+        )
         written += shot_pictures(output, result)
         rows.append(table_row(result))
-        print(f"{name}: built, solved, baked, saved and pictured in "
-              f"{time.perf_counter() - started:.1f} s", flush=True)
+        print(
+            f"{name}: built, solved, baked, saved and pictured in "
+            f"{time.perf_counter() - started:.1f} s",
+            flush=True,
+        )
         if not result.converged:
             failed.append(name)
     report = output / "report.json"

@@ -38,12 +38,15 @@ TENSION_WINDOW = 36
 
 
 def _head_rig() -> bpy.types.Object:
-    rig = add_armature("HeadRig", [
-        ("Neck", None, (0.0, 0.0, 1.45), (0.0, 0.0, 1.58)),
-        ("Head", "Neck", (0.0, 0.0, 1.58), (0.0, 0.0, 1.85)),
-        ("Face", "Head", (0.0, -0.11, 1.70), (0.0, -0.11, 1.76)),
-        ("Jaw", "Head", (0.0, -0.02, 1.64), (0.0, -0.10, 1.60)),
-    ])
+    rig = add_armature(
+        "HeadRig",
+        [
+            ("Neck", None, (0.0, 0.0, 1.45), (0.0, 0.0, 1.58)),
+            ("Head", "Neck", (0.0, 0.0, 1.58), (0.0, 0.0, 1.85)),
+            ("Face", "Head", (0.0, -0.11, 1.70), (0.0, -0.11, 1.76)),
+            ("Jaw", "Head", (0.0, -0.02, 1.64), (0.0, -0.10, 1.60)),
+        ],
+    )
     for pb in rig.pose.bones:
         pb.rotation_mode = "QUATERNION"
     head = rig.pose.bones["Head"]
@@ -79,16 +82,27 @@ def _head_mesh(rig: bpy.types.Object) -> bpy.types.Object:
     front = np.clip(-y / 0.11, 0.0, 1.0)  # the face looks along -Y
     shapes = {
         # Mouth corners up and out.
-        "Smile": np.stack((0.02 * np.sign(x) * front * np.exp(-((z + 0.03) / 0.03) ** 2),
-                           np.zeros_like(x),
-                           0.015 * front * np.exp(-((z + 0.03) / 0.03) ** 2)
-                           * (np.abs(x) / 0.11)), -1),
+        "Smile": np.stack(
+            (
+                0.02 * np.sign(x) * front * np.exp(-(((z + 0.03) / 0.03) ** 2)),
+                np.zeros_like(x),
+                0.015 * front * np.exp(-(((z + 0.03) / 0.03) ** 2)) * (np.abs(x) / 0.11),
+            ),
+            -1,
+        ),
         # The lower face drops.
-        "JawOpen": np.stack((np.zeros_like(x), np.zeros_like(x),
-                             -0.04 * front * np.clip(-z / 0.11, 0.0, 1.0)), -1),
+        "JawOpen": np.stack(
+            (np.zeros_like(x), np.zeros_like(x), -0.04 * front * np.clip(-z / 0.11, 0.0, 1.0)), -1
+        ),
         # The cheeks push out sideways.
-        "CheekPuff": np.stack((0.025 * np.sign(x) * front * np.exp(-(z / 0.04) ** 2)
-                               * (np.abs(x) / 0.11), np.zeros_like(x), np.zeros_like(x)), -1),
+        "CheekPuff": np.stack(
+            (
+                0.025 * np.sign(x) * front * np.exp(-((z / 0.04) ** 2)) * (np.abs(x) / 0.11),
+                np.zeros_like(x),
+                np.zeros_like(x),
+            ),
+            -1,
+        ),
     }
     for name, offset in shapes.items():
         block = obj.shape_key_add(name=name, from_mix=False)
@@ -111,8 +125,15 @@ def _key_values(obj: bpy.types.Object, name: str, keys) -> None:
         block.keyframe_insert("value", frame=frame)
 
 
-def _dynamic(obj: bpy.types.Object, name: str, frequency: float, damping: float,
-             rig: bpy.types.Object | None = None, bone: str = "", gain: float = 0.0):
+def _dynamic(
+    obj: bpy.types.Object,
+    name: str,
+    frequency: float,
+    damping: float,
+    rig: bpy.types.Object | None = None,
+    bone: str = "",
+    gain: float = 0.0,
+):
     item = obj.ikd.shape_keys.add()
     item.name = name
     item.frequency, item.damping_ratio = frequency, damping
@@ -138,8 +159,13 @@ def face_scene() -> tuple[bpy.types.Object, bpy.types.Object]:
     return face, rig
 
 
-def add_shape_constraint(obj: bpy.types.Object, shape_key: str, frame: float,
-                         width: float = 6.0, target: float | None = None):
+def add_shape_constraint(
+    obj: bpy.types.Object,
+    shape_key: str,
+    frame: float,
+    width: float = 6.0,
+    target: float | None = None,
+):
     item = obj.ikd.constraints.add()
     item.name = f"{shape_key} @ {frame:g}"
     item.kind, item.shape_key, item.frame, item.width = "SHAPE", shape_key, frame, width
@@ -151,8 +177,13 @@ def add_shape_constraint(obj: bpy.types.Object, shape_key: str, frame: float,
 def add_pose_constraint(rig: bpy.types.Object, bone: str, frame: float, width: float = 6.0):
     item = rig.ikd.constraints.add()
     item.name = f"{bone} pose @ {frame:g}"
-    item.bone, item.kind, item.frame, item.width, item.chain_length = (bone, "POSE", frame,
-                                                                       width, 0)
+    item.bone, item.kind, item.frame, item.width, item.chain_length = (
+        bone,
+        "POSE",
+        frame,
+        width,
+        0,
+    )
     return item
 
 
@@ -161,8 +192,7 @@ def key_tension(rig: bpy.types.Object, keys=TENSION_KEYS) -> None:
     for pb in rig.pose.bones:
         for frame, frequency in keys:
             pb.ikd.frequency = frequency
-            rig.keyframe_insert(f"{pb.path_from_id()}.ikd.frequency", frame=frame,
-                                group=pb.name)
+            rig.keyframe_insert(f"{pb.path_from_id()}.ikd.frequency", frame=frame, group=pb.name)
 
 
 def tension_scene(keyed: bool = True, frequency: float = RELAXED) -> bpy.types.Object:
@@ -194,7 +224,6 @@ def shape_values(obj: bpy.types.Object, names, frames) -> np.ndarray:
     return np.array(out)
 
 
-
 def _play_shape(obj: bpy.types.Object, action: bpy.types.Action, frames) -> np.ndarray:
     """Values ``[F, 3]`` Blender plays with ``action`` on the shape keys (put back after)."""
     from scripts.scenes import assign_action
@@ -224,8 +253,9 @@ def write_face_demo(output) -> dict:
     add_shape_constraint(face, "Smile", SMILE_FRAME, width=6.0)
     bpy.ops.ikd.solve()
     bpy.ops.ikd.bake()
-    unsolved = _play_shape(face, bpy.data.actions[source.name + ".KD_unsolved"],
-                           [SMILE_FRAME])[0, 0]
+    unsolved = _play_shape(face, bpy.data.actions[source.name + ".KD_unsolved"], [SMILE_FRAME])[
+        0, 0
+    ]
     solved = _play_shape(face, bpy.data.actions[source.name + ".KD"], [SMILE_FRAME])[0, 0]
     bpy.context.view_layer.objects.active = rig
     add_pose_constraint(rig, "Jaw", JAW_BONE_FRAME, width=6.0)
@@ -236,12 +266,18 @@ def write_face_demo(output) -> dict:
     scene.frame_set(scene.frame_start)
     path = output / "face.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
-    print(f"face: smile at frame {SMILE_FRAME} keyed 1.0, KD {unsolved:.4f} without IKD,"
-          f" {solved:.6f} with IKD (baked, through Blender); SHAPE"
-          f" {face.ikd.constraints[0].status.lower()}, jaw POSE"
-          f" {rig.ikd.constraints[0].status.lower()}")
-    return {"file": str(path), "smile_unsolved": float(unsolved), "smile_solved": float(solved),
-            "statuses": [face.ikd.constraints[0].status, rig.ikd.constraints[0].status]}
+    print(
+        f"face: smile at frame {SMILE_FRAME} keyed 1.0, KD {unsolved:.4f} without IKD,"
+        f" {solved:.6f} with IKD (baked, through Blender); SHAPE"
+        f" {face.ikd.constraints[0].status.lower()}, jaw POSE"
+        f" {rig.ikd.constraints[0].status.lower()}"
+    )
+    return {
+        "file": str(path),
+        "smile_unsolved": float(unsolved),
+        "smile_solved": float(solved),
+        "statuses": [face.ikd.constraints[0].status, rig.ikd.constraints[0].status],
+    }
 
 
 def write_tension_demo(output) -> dict:
@@ -257,7 +293,12 @@ def write_tension_demo(output) -> dict:
     item = rig.ikd.constraints.add()
     item.name = "Hand hits the target"
     item.bone, item.kind, item.frame, item.width, item.chain_length = (
-        "Hand", "LOCATION", float(CONTACT), 8.0, 2)
+        "Hand",
+        "LOCATION",
+        float(CONTACT),
+        8.0,
+        2,
+    )
     item.target = target
     frames = (CONTACT - 6, CONTACT, CONTACT + 12)
     source = rig.animation_data.action
@@ -277,10 +318,14 @@ def write_tension_demo(output) -> dict:
     path = output / "tension.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     deviation = np.linalg.norm(np.array(loose) - np.array(keyed), axis=1)
-    print("tension: hand off its keys " + ", ".join(
-        f"{d * 100:.1f} cm at frame {f}" for f, d in zip(frames, deviation, strict=True))
+    print(
+        "tension: hand off its keys "
+        + ", ".join(
+            f"{d * 100:.1f} cm at frame {f}" for f, d in zip(frames, deviation, strict=True)
+        )
         + f" (relaxed, tense at the contact, relaxed); solve {item.status.lower()},"
-          f" error {item.error * 1e3:.4f} mm")
+        f" error {item.error * 1e3:.4f} mm"
+    )
     return {"file": str(path), "deviation_m": deviation.tolist(), "status": item.status}
 
 
@@ -290,5 +335,8 @@ def write_demos(output) -> bool:
     tension = write_tension_demo(output)
     for path in (face["file"], tension["file"]):
         print(f"wrote {path}")
-    return (all(s == "CONVERGED" for s in face["statuses"]) and tension["status"] == "CONVERGED"
-            and abs(face["smile_solved"] - 1.0) < 1e-4)
+    return (
+        all(s == "CONVERGED" for s in face["statuses"])
+        and tension["status"] == "CONVERGED"
+        and abs(face["smile_solved"] - 1.0) < 1e-4
+    )

@@ -13,8 +13,11 @@ PLOT_SIZE = (640, 360)  # pixels
 STILL_SIZE = (360, 270)
 _DPI = 80
 
-COLOURS = {"kinematic": (0.35, 0.35, 0.35, 1.0), "KD before": (0.92, 0.45, 0.12, 1.0),
-           "KD after": (0.12, 0.42, 0.85, 1.0)}
+COLOURS = {
+    "kinematic": (0.35, 0.35, 0.35, 1.0),
+    "KD before": (0.92, 0.45, 0.12, 1.0),
+    "KD after": (0.12, 0.42, 0.85, 1.0),
+}
 
 
 def _figure(size: tuple[int, int], columns: int = 1):
@@ -34,9 +37,15 @@ def _save(plt, fig, path: Path) -> Path:
     return path
 
 
-def history_plot(path: Path, histories: dict[str, list[float]], title: str, unit_scale: float,
-                 unit: str, tolerance: float | None = None,
-                 size: tuple[int, int] = PLOT_SIZE) -> Path:
+def history_plot(
+    path: Path,
+    histories: dict[str, list[float]],
+    title: str,
+    unit_scale: float,
+    unit: str,
+    tolerance: float | None = None,
+    size: tuple[int, int] = PLOT_SIZE,
+) -> Path:
     """Log error per iteration, one line per solve."""
     plt, fig, ax = _figure(size)
     for label, history in histories.items():
@@ -44,8 +53,7 @@ def history_plot(path: Path, histories: dict[str, list[float]], title: str, unit
         style = "--" if "damping 0.8" in label else "-"
         ax.semilogy(range(len(values)), values, style, marker="o", markersize=3, label=label)
     if tolerance is not None:
-        ax.axhline(tolerance * unit_scale, color="k", linestyle=":", linewidth=1,
-                   label="tolerance")
+        ax.axhline(tolerance * unit_scale, color="k", linestyle=":", linewidth=1, label="tolerance")
     ax.set_xlabel("iteration")
     ax.set_ylabel(f"error ({unit})")
     ax.set_title(title)
@@ -53,8 +61,9 @@ def history_plot(path: Path, histories: dict[str, list[float]], title: str, unit
     return _save(plt, fig, path)
 
 
-def convergence_figure(path: Path, widths=(4, 8, 16, 24), dampings=(1.0, 0.8),
-                       size: tuple[int, int] = PLOT_SIZE) -> Path:
+def convergence_figure(
+    path: Path, widths=(4, 8, 16, 24), dampings=(1.0, 0.8), size: tuple[int, int] = PLOT_SIZE
+) -> Path:
     """The paper's performance figure on the core punch: one line per width, with (0.8) and
     without (1.0) step damping."""
     from ikd_addon.constraints import Constraint
@@ -66,29 +75,36 @@ def convergence_figure(path: Path, widths=(4, 8, 16, 24), dampings=(1.0, 0.8),
     sim = KDSimulator(scene.rig, KDSettings(5.0 / PUNCH_FPS))
     histories = {}
     for damping in dampings:
-        settings = SolverSettings(tolerance_location=1e-5, step_damping=damping,
-                                  max_iterations=12)
+        settings = SolverSettings(tolerance_location=1e-5, step_damping=damping, max_iterations=12)
         for width in widths:
-            con = Constraint("Hand", "LOCATION", scene.contact_time, width / PUNCH_FPS,
-                             chain_length=2)
+            con = Constraint(
+                "Hand", "LOCATION", scene.contact_time, width / PUNCH_FPS, chain_length=2
+            )
             report = solve(sim, scene.trajectory, [con], settings)
             histories[f"width {width}, damping {damping:g}"] = report.error_history
-    return history_plot(path, histories, "IKD punch: error per iteration", 100.0, "cm",
-                        tolerance=1e-5, size=size)
+    return history_plot(
+        path, histories, "IKD punch: error per iteration", 100.0, "cm", tolerance=1e-5, size=size
+    )
 
 
-def path_plot(path: Path, frames: np.ndarray, paths: dict[str, np.ndarray],
-              target: np.ndarray, contact: float, title: str,
-              size: tuple[int, int] = PLOT_SIZE) -> Path:
+def path_plot(
+    path: Path,
+    frames: np.ndarray,
+    paths: dict[str, np.ndarray],
+    target: np.ndarray,
+    contact: float,
+    title: str,
+    size: tuple[int, int] = PLOT_SIZE,
+) -> Path:
     """The end effector over time: its side-view path, and its distance to the target with
     the contact frame marked."""
     plt, fig, (side, dist) = _figure(size, columns=2)
     for label, points in paths.items():
         colour = COLOURS.get(label, (0.0, 0.0, 0.0, 1.0))
-        side.plot(points[:, 1], points[:, 2], color=colour, marker=".", markersize=3,
-                  label=label)
-        dist.plot(frames, np.linalg.norm(points - target, axis=1) * 100.0, color=colour,
-                  label=label)
+        side.plot(points[:, 1], points[:, 2], color=colour, marker=".", markersize=3, label=label)
+        dist.plot(
+            frames, np.linalg.norm(points - target, axis=1) * 100.0, color=colour, label=label
+        )
     side.plot(target[1], target[2], "k*", markersize=10, label="target")
     side.set_xlabel("y (m)")
     side.set_ylabel("z (m)")
@@ -102,8 +118,9 @@ def path_plot(path: Path, frames: np.ndarray, paths: dict[str, np.ndarray],
     return _save(plt, fig, path)
 
 
-def effector_paths(obj, bone: str, frames: np.ndarray, actions: dict[str, str]
-                   ) -> dict[str, np.ndarray]:
+def effector_paths(
+    obj, bone: str, frames: np.ndarray, actions: dict[str, str]
+) -> dict[str, np.ndarray]:
     """World positions of ``bone``'s tail over ``frames`` with each named action playing,
     read through Blender's evaluation; the armature's action is put back."""
     import bpy
@@ -166,8 +183,10 @@ def _world_corners(obj) -> list[np.ndarray]:
     import bpy
 
     evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    return [np.array(evaluated.matrix_world @ type(evaluated.matrix_world.translation)(c))
-            for c in evaluated.bound_box]
+    return [
+        np.array(evaluated.matrix_world @ type(evaluated.matrix_world.translation)(c))
+        for c in evaluated.bound_box
+    ]
 
 
 def _frame_camera(scene, points: np.ndarray, view, size: tuple[int, int]):
@@ -195,8 +214,15 @@ def _frame_camera(scene, points: np.ndarray, view, size: tuple[int, int]):
     return camera
 
 
-def still(path: Path, armatures: list, frame: int, view, props: list = (),
-          size: tuple[int, int] = STILL_SIZE, focus: tuple[str, ...] = ()) -> Path:
+def still(
+    path: Path,
+    armatures: list,
+    frame: int,
+    view,
+    props: list = (),
+    size: tuple[int, int] = STILL_SIZE,
+    focus: tuple[str, ...] = (),
+) -> Path:
     """A Workbench render of ``frame``: each armature's kinematic pose as grey wireframe, its
     KD pose before the solve in orange and after it in blue; framed on the ``focus`` bones
     (all bones and objects when empty).
@@ -233,8 +259,10 @@ def still(path: Path, armatures: list, frame: int, view, props: list = (),
             if obj.type == "ARMATURE":
                 for pb in obj.pose.bones:
                     if not focus or pb.name in focus:
-                        points += [np.array(obj.matrix_world @ pb.head),
-                                   np.array(obj.matrix_world @ pb.tail)]
+                        points += [
+                            np.array(obj.matrix_world @ pb.head),
+                            np.array(obj.matrix_world @ pb.tail),
+                        ]
             elif not focus:
                 points += _world_corners(obj)
         for prop in props:
@@ -273,8 +301,9 @@ def still(path: Path, armatures: list, frame: int, view, props: list = (),
     return path
 
 
-def armature_pictures(directory: Path, obj, history: list[float], unsolved: str, baked: str
-                      ) -> list[Path]:
+def armature_pictures(
+    directory: Path, obj, history: list[float], unsolved: str, baked: str
+) -> list[Path]:
     """``batch.py --pictures``: for one solved armature, its convergence plot (when
     matplotlib is installed), the path of its first constraint's bone and the still of that
     constraint's frame."""
@@ -283,17 +312,22 @@ def armature_pictures(directory: Path, obj, history: list[float], unsolved: str,
     directory.mkdir(parents=True, exist_ok=True)
     item = next(c for c in obj.ikd.constraints if c.enabled)
     frame = int(round(item.frame))
-    actions = {"kinematic": animator_action(obj), "KD before": unsolved,
-               "KD after": baked}
+    actions = {"kinematic": animator_action(obj), "KD before": unsolved, "KD after": baked}
     written = []
     try:
         import matplotlib
     except ImportError:
         matplotlib = None
     if matplotlib is not None:
-        written.append(history_plot(directory / f"{obj.name}_convergence.png",
-                                    {obj.name: history}, f"{obj.name}: error per iteration",
-                                    1.0, "m, rad or m/s"))
+        written.append(
+            history_plot(
+                directory / f"{obj.name}_convergence.png",
+                {obj.name: history},
+                f"{obj.name}: error per iteration",
+                1.0,
+                "m, rad or m/s",
+            )
+        )
         scene = bpy.context.scene
         frames = np.arange(scene.frame_start, scene.frame_end + 1)
         paths = effector_paths(obj, item.bone, frames, actions)
@@ -301,8 +335,17 @@ def armature_pictures(directory: Path, obj, history: list[float], unsolved: str,
         if item.kind == "LOCATION" and item.target is not None:
             scene.frame_set(frame)
             target = np.array(item.target.matrix_world.translation)
-        written.append(path_plot(directory / f"{obj.name}_path.png", frames, paths, target,
-                                 frame, f"{obj.name}: {item.bone}"))
-    written.append(still(directory / f"{obj.name}_still.png", [(obj, actions)], frame,
-                         (1.0, -0.5, 0.3)))
+        written.append(
+            path_plot(
+                directory / f"{obj.name}_path.png",
+                frames,
+                paths,
+                target,
+                frame,
+                f"{obj.name}: {item.bone}",
+            )
+        )
+    written.append(
+        still(directory / f"{obj.name}_still.png", [(obj, actions)], frame, (1.0, -0.5, 0.3))
+    )
     return written

@@ -33,14 +33,20 @@ def _quat(axis: tuple[float, float, float], angle: float) -> tuple[float, float,
 TAIL = ("Tail.0", "Tail.1", "Tail.2")
 
 
-def arm_scene(name: str = "ArmRig", reset: bool = True, dynamic: tuple[str, ...] = (
-        "Forearm", "Hand"), tail: bool = False) -> bpy.types.Object:
+def arm_scene(
+    name: str = "ArmRig",
+    reset: bool = True,
+    dynamic: tuple[str, ...] = ("Forearm", "Hand"),
+    tail: bool = False,
+) -> bpy.types.Object:
     """The arm of this module, keyed, with ``dynamic`` bones at 5 Hz / 0.5 and a 5-frame
     window; the scene runs frames 0 to 36. ``tail``: an unkeyed dynamic chain of three bones
     hangs from the hand (a ribbon: no key, a static pose of its own)."""
     scene = empty_scene() if reset else bpy.context.scene
-    spec = [("Shoulder", None, (0.0, -0.1, 1.4), (0.0, 0.0, 1.4)),
-            ("Ctrl", None, (0.3, 0.0, 1.0), (0.3, 0.1, 1.0))]
+    spec = [
+        ("Shoulder", None, (0.0, -0.1, 1.4), (0.0, 0.0, 1.4)),
+        ("Ctrl", None, (0.3, 0.0, 1.0), (0.3, 0.1, 1.0)),
+    ]
     parent, y = "Shoulder", 0.0
     for bone, length in ARM:
         spec.append((bone, parent, (0.0, y, 1.4), (0.0, y + length, 1.4)))
@@ -55,8 +61,10 @@ def arm_scene(name: str = "ArmRig", reset: bool = True, dynamic: tuple[str, ...]
         pb.rotation_mode = "QUATERNION"
     for k, frame in enumerate(KEY_FRAMES):
         sway = 0.25 * np.sin(2.0 * np.pi * frame / 36.0)
-        for bone, value in (("Shoulder", _quat((0.0, 0.0, 1.0), sway)),
-                            ("Ctrl", _quat((1.0, 0.0, 0.3), 0.6 * np.sin(np.pi * frame / 18.0)))):
+        for bone, value in (
+            ("Shoulder", _quat((0.0, 0.0, 1.0), sway)),
+            ("Ctrl", _quat((1.0, 0.0, 0.3), 0.6 * np.sin(np.pi * frame / 18.0))),
+        ):
             pb = obj.pose.bones[bone]
             pb.rotation_quaternion = value
             pb.keyframe_insert("rotation_quaternion", frame=frame, group=bone)
@@ -199,8 +207,9 @@ def case_scene(case: str, tail: bool = False) -> tuple[bpy.types.Object, bpy.typ
     return obj, target
 
 
-def viewport_miss(obj: bpy.types.Object, target: bpy.types.Object, frame: int = CONTACT,
-                  bone: str = "Hand") -> float:
+def viewport_miss(
+    obj: bpy.types.Object, target: bpy.types.Object, frame: int = CONTACT, bone: str = "Hand"
+) -> float:
     """Metres between the target and the tail Blender shows with live preview on at
     ``frame`` (the preview is switched off again)."""
     scene = bpy.context.scene
@@ -228,8 +237,12 @@ def loop_scene(loop: str) -> bpy.types.Object:
         curves.remove(fc)
     for frame in range(0, LOOP_FRAMES + 1, 6):
         phase = 2.0 * np.pi * frame / LOOP_FRAMES
-        for bone, axis, amplitude in (("Shoulder", (0, 0, 1), 0.3), ("UpperArm", (1, 0, 0), 0.8),
-                                      ("Forearm", (1, 0, 0), 0.6), ("Hand", (1, 0, 0), 0.3)):
+        for bone, axis, amplitude in (
+            ("Shoulder", (0, 0, 1), 0.3),
+            ("UpperArm", (1, 0, 0), 0.8),
+            ("Forearm", (1, 0, 0), 0.6),
+            ("Hand", (1, 0, 0), 0.3),
+        ):
             pb = obj.pose.bones[bone]
             pb.rotation_quaternion = _quat(axis, amplitude * np.sin(phase))
             pb.keyframe_insert("rotation_quaternion", frame=frame, group=bone)

@@ -24,17 +24,23 @@ def outcome_counts(output: str) -> dict[str, int]:
     lines = [line for line in output.splitlines() if COUNT.search(line) and " in " in line]
     if not lines:
         return {}
-    return {kind.rstrip("s") if kind.startswith("error") else kind: int(n)
-            for n, kind in COUNT.findall(lines[-1])}
+    return {
+        kind.rstrip("s") if kind.startswith("error") else kind: int(n)
+        for n, kind in COUNT.findall(lines[-1])
+    }
 
 
 def run_version(version: str) -> tuple[bool, dict[str, int], list[str]]:
     python = MATRIX / version / "bin" / "python"
-    out = subprocess.run([str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider"],
-                         cwd=ROOT / "tests", capture_output=True, text=True, check=False)
+    out = subprocess.run(
+        [str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider"],
+        cwd=ROOT / "tests",
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     (MATRIX / version / "pytest.log").write_text(out.stdout + out.stderr)
-    problems = [line for line in out.stdout.splitlines()
-                if line.startswith(("FAILED ", "ERROR "))]
+    problems = [line for line in out.stdout.splitlines() if line.startswith(("FAILED ", "ERROR "))]
     counts = outcome_counts(out.stdout)
     ok = out.returncode == 0 and counts.get("passed", 0) > 0
     return ok, counts, problems

@@ -19,8 +19,7 @@ def empty_scene() -> bpy.types.Scene:
     return scene
 
 
-def add_armature(name: str, bones: list[tuple[str, str | None, tuple, tuple]]
-                 ) -> bpy.types.Object:
+def add_armature(name: str, bones: list[tuple[str, str | None, tuple, tuple]]) -> bpy.types.Object:
     """Armature from (name, parent, head, tail) tuples, created through edit bones."""
     data = bpy.data.armatures.new(name)
     obj = bpy.data.objects.new(name, data)
@@ -39,8 +38,9 @@ def add_armature(name: str, bones: list[tuple[str, str | None, tuple, tuple]]
     return obj
 
 
-def punch_scene(frequency: float = 5.0, damping: float = 0.5, window: int = 5,
-                reset: bool = True) -> bpy.types.Object:
+def punch_scene(
+    frequency: float = 5.0, damping: float = 0.5, window: int = 5, reset: bool = True
+) -> bpy.types.Object:
     """The 3-bone punch of ``ikd_addon.demo_rigs`` keyed on a few key poses, all bones dynamic.
 
     ``reset`` starts from an empty factory scene (which also disables extensions).
@@ -52,8 +52,10 @@ def punch_scene(frequency: float = 5.0, damping: float = 0.5, window: int = 5,
     for _, length in PUNCH_BONES:
         y += length
         heads.append((0.0, y, 1.4))
-    spec = [(name, PUNCH_BONES[i - 1][0] if i else None, heads[i], heads[i + 1])
-            for i, (name, _) in enumerate(PUNCH_BONES)]
+    spec = [
+        (name, PUNCH_BONES[i - 1][0] if i else None, heads[i], heads[i + 1])
+        for i, (name, _) in enumerate(PUNCH_BONES)
+    ]
     obj = add_armature("PunchRig", spec)
     motion = punch_arm().trajectory
     frames = np.array(PUNCH_KEY_FRAMES, float)
@@ -103,12 +105,19 @@ def assign_action(obj: bpy.types.Object, action: bpy.types.Action) -> None:
                 break
 
 
-def chain_scene(chains: int, depth: int, frames: int = 250, key_every: int = 10,
-                frequency: float = 3.0, damping: float = 0.5) -> bpy.types.Object:
+def chain_scene(
+    chains: int,
+    depth: int,
+    frames: int = 250,
+    key_every: int = 10,
+    frequency: float = 3.0,
+    damping: float = 0.5,
+) -> bpy.types.Object:
     """``chains`` dynamic chains of ``depth`` keyed bones on a swinging, travelling root."""
     scene = empty_scene()
     spec: list[tuple[str, str | None, tuple, tuple]] = [
-        ("Root", None, (0.0, 0.0, 1.0), (0.0, 0.1, 1.0))]
+        ("Root", None, (0.0, 0.0, 1.0), (0.0, 0.1, 1.0))
+    ]
     for c in range(chains):
         angle = 2.0 * np.pi * c / max(chains, 1)
         direction = np.array([np.cos(angle), np.sin(angle), 0.0])
@@ -126,8 +135,12 @@ def chain_scene(chains: int, depth: int, frames: int = 250, key_every: int = 10,
         root = obj.pose.bones["Root"]
         root.rotation_mode = "QUATERNION"
         root.location = (0.4 * np.sin(2 * np.pi * 0.5 * t), 0.0, 0.0)
-        root.rotation_quaternion = (np.cos(0.3 * np.sin(2 * np.pi * 0.8 * t)), 0.0, 0.0,
-                                    np.sin(0.3 * np.sin(2 * np.pi * 0.8 * t)))
+        root.rotation_quaternion = (
+            np.cos(0.3 * np.sin(2 * np.pi * 0.8 * t)),
+            0.0,
+            0.0,
+            np.sin(0.3 * np.sin(2 * np.pi * 0.8 * t)),
+        )
         root.keyframe_insert("location", frame=frame)
         root.keyframe_insert("rotation_quaternion", frame=frame)
         for pb in obj.pose.bones[1:]:
@@ -150,8 +163,13 @@ def tiled_capture(path: str, copies: int) -> bpy.types.Object:
     from ikd_addon.fcurves import INTERPOLATIONS
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=path, rotate_mode="NATIVE", update_scene_fps=True,
-                            update_scene_duration=True, global_scale=0.056444)
+    bpy.ops.import_anim.bvh(
+        filepath=path,
+        rotate_mode="NATIVE",
+        update_scene_fps=True,
+        update_scene_duration=True,
+        global_scale=0.056444,
+    )
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     action = obj.animation_data.action
     anim = obj.animation_data
@@ -173,8 +191,7 @@ def tiled_capture(path: str, copies: int) -> bpy.types.Object:
         tiled = np.concatenate([co + k * shift for k in range(copies)])
         points.add(n * (copies - 1))
         points.foreach_set("co", tiled.ravel())
-        points.foreach_set("interpolation",
-                           np.full(len(tiled), INTERPOLATIONS["LINEAR"], np.int32))
+        points.foreach_set("interpolation", np.full(len(tiled), INTERPOLATIONS["LINEAR"], np.int32))
         fc.update()
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = (int(f) for f in action.frame_range)

@@ -23,9 +23,11 @@ def declared_tiers(path: Path) -> set[str]:
     (importing a Blender test module needs bpy)."""
     for node in ast.parse(path.read_text(encoding="utf-8")).body:
         if isinstance(node, ast.Assign) and any(
-                isinstance(t, ast.Name) and t.id == "pytestmark" for t in node.targets):
-            marks = node.value.elts if isinstance(node.value, ast.List | ast.Tuple) else [
-                node.value]
+            isinstance(t, ast.Name) and t.id == "pytestmark" for t in node.targets
+        ):
+            marks = (
+                node.value.elts if isinstance(node.value, ast.List | ast.Tuple) else [node.value]
+            )
             return {m.attr for m in marks if isinstance(m, ast.Attribute)} & set(TIERS)
     return set()
 
@@ -43,8 +45,11 @@ def pytest_configure(config: pytest.Config) -> None:
 
 def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
     """Under ``-m core``, a module without the core tier is not even imported."""
-    if (core_only(config) and collection_path.suffix == ".py"
-            and collection_path.name.startswith("test_")):
+    if (
+        core_only(config)
+        and collection_path.suffix == ".py"
+        and collection_path.name.startswith("test_")
+    ):
         return "core" not in declared_tiers(collection_path) or None
     return None
 

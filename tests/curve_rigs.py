@@ -27,9 +27,13 @@ class Channel:
 
 def random_keys(rng: np.random.Generator, default: float) -> FCurveKeys:
     frames = np.cumsum(rng.uniform(2.0, 9.0, 5)) - 4.0
-    return FCurveKeys.from_points(frames, rng.normal(default, 0.4, 5),
-                                  interpolation=rng.choice(["BEZIER", "LINEAR"], 5),
-                                  extrapolation="LINEAR", default_value=default)
+    return FCurveKeys.from_points(
+        frames,
+        rng.normal(default, 0.4, 5),
+        interpolation=rng.choice(["BEZIER", "LINEAR"], 5),
+        extrapolation="LINEAR",
+        default_value=default,
+    )
 
 
 def trajectory(seed: int = 3, unkeyed_bone: int = 3) -> ActionTrajectory:
@@ -41,14 +45,16 @@ def trajectory(seed: int = 3, unkeyed_bone: int = 3) -> ActionTrajectory:
         name = f"B{b}"
         prop = rm.data_path(mode)
         rest = {"QUATERNION": [1.0, 0.0, 0.0, 0.0], "AXIS_ANGLE": [0.0, 0.0, 1.0, 0.0]}.get(
-            mode, [0.0, 0.0, 0.0])
+            mode, [0.0, 0.0, 0.0]
+        )
         rotation, location = [], []
         for i in range(rm.channel_count(mode)):
             keyed = b != unkeyed_bone
             keys = random_keys(rng, rest[i]) if keyed else FCurveKeys.empty(rest[i] + 0.1)
             rotation.append(ChannelCurve(Channel(name, prop, i), keys, object() if keyed else None))
         for i in range(3):
-            location.append(ChannelCurve(Channel(name, "location", i), random_keys(rng, 0.0),
-                                         object()))
+            location.append(
+                ChannelCurve(Channel(name, "location", i), random_keys(rng, 0.0), object())
+            )
         bones.append(BoneCurves(name, mode, rotation, location))
     return ActionTrajectory(bones, FPS)

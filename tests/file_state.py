@@ -32,19 +32,31 @@ def _keys(fc) -> tuple:
 
 
 def action_keys(action: bpy.types.Action) -> dict:
-    return {(fc.data_path, fc.array_index, k): _keys(fc)
-            for k, fc in enumerate(_curves(action))}
+    return {(fc.data_path, fc.array_index, k): _keys(fc) for k, fc in enumerate(_curves(action))}
 
 
 def pose_values(obj: bpy.types.Object) -> dict:
-    return {pb.name: (tuple(pb.location), tuple(pb.rotation_quaternion),
-                      tuple(pb.rotation_euler), tuple(pb.rotation_axis_angle), tuple(pb.scale))
-            for pb in obj.pose.bones}
+    return {
+        pb.name: (
+            tuple(pb.location),
+            tuple(pb.rotation_quaternion),
+            tuple(pb.rotation_euler),
+            tuple(pb.rotation_axis_angle),
+            tuple(pb.scale),
+        )
+        for pb in obj.pose.bones
+    }
 
 
 def file_state() -> dict:
-    actions = {a.name: (action_keys(a), a.ikd.written,
-                        a.ikd.original.name if a.ikd.original else None, a.use_fake_user)
-               for a in bpy.data.actions}
+    actions = {
+        a.name: (
+            action_keys(a),
+            a.ikd.written,
+            a.ikd.original.name if a.ikd.original else None,
+            a.use_fake_user,
+        )
+        for a in bpy.data.actions
+    }
     poses = {o.name: pose_values(o) for o in bpy.data.objects if o.type == "ARMATURE"}
     return {"actions": actions, "poses": poses}

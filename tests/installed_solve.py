@@ -21,7 +21,8 @@ import numpy as np  # noqa: E402
 
 zip_path = Path(sys.argv[1])
 result = bpy.ops.extensions.package_install_files(
-    filepath=str(zip_path), repo="user_default", enable_on_install=True)
+    filepath=str(zip_path), repo="user_default", enable_on_install=True
+)
 module = "bl_ext.user_default.ikd"
 enabled = module in {a.module for a in bpy.context.preferences.addons}
 if not enabled:
@@ -40,12 +41,16 @@ bpy.context.view_layer.objects.active = obj
 solve = bpy.ops.ikd.solve()
 operator_module = bpy.types.IKD_OT_solve.__module__
 installed = Path(os.environ["BLENDER_USER_RESOURCES"]).rglob("blender_manifest.toml")
-print(json.dumps({
-    "install": sorted(result),
-    "enabled": enabled,
-    "solve": sorted(solve),
-    "status": item.status,
-    "error": item.error,
-    "module": operator_module,
-    "installed_manifests": [str(p) for p in installed],
-}))
+print(
+    json.dumps(
+        {
+            "install": sorted(result),
+            "enabled": enabled,
+            "solve": sorted(solve),
+            "status": item.status,
+            "error": item.error,
+            "module": operator_module,
+            "installed_manifests": [str(p) for p in installed],
+        }
+    )
+)

@@ -66,8 +66,11 @@ class KeySafety(RuleBasedStateMachine):
             rotation = None
             if pb.name in rig_cases.TAIL:
                 settings = pb.ikd
-                rotation = (tuple(settings.static_rotation) if settings.static_kept
-                            else tuple(pb.rotation_quaternion))
+                rotation = (
+                    tuple(settings.static_rotation)
+                    if settings.static_kept
+                    else tuple(pb.rotation_quaternion)
+                )
             out[self._original_name(pb.name)] = (tuple(pb.location), tuple(pb.scale), rotation)
         return out
 
@@ -99,8 +102,12 @@ class KeySafety(RuleBasedStateMachine):
     def change_width(self, width: float) -> None:
         self.obj.ikd.constraints[0].width = width
 
-    @rule(bone=st.sampled_from(KEYED), channel=st.integers(0, 3), key=st.integers(0, 5),
-          delta=st.floats(-0.2, 0.2).filter(lambda d: abs(d) > 1e-3))
+    @rule(
+        bone=st.sampled_from(KEYED),
+        channel=st.integers(0, 3),
+        key=st.integers(0, 5),
+        delta=st.floats(-0.2, 0.2).filter(lambda d: abs(d) > 1e-3),
+    )
     def edit_key(self, bone: str, channel: int, key: int, delta: float) -> None:
         from ikd.operators import channels
 
@@ -122,8 +129,9 @@ class KeySafety(RuleBasedStateMachine):
         for item in obj.ikd.constraints:
             if item.bone == old:
                 item.bone = new
-        self.animator = {(p.replace(f'["{old}"]', f'["{new}"]'), i): v
-                         for (p, i), v in self.animator.items()}
+        self.animator = {
+            (p.replace(f'["{old}"]', f'["{new}"]'), i): v for (p, i), v in self.animator.items()
+        }
 
     @rule()
     def toggle_preview(self) -> None:

@@ -48,10 +48,10 @@ def read_png(path: Path) -> np.ndarray:
         raise ValueError(f"{path} is not a PNG")
     pos, header, idat = len(SIGNATURE), None, b""
     while pos < len(data):
-        (length,) = struct.unpack(">I", data[pos:pos + 4])
-        kind = data[pos + 4:pos + 8]
-        body = data[pos + 8:pos + 8 + length]
-        (crc,) = struct.unpack(">I", data[pos + 8 + length:pos + 12 + length])
+        (length,) = struct.unpack(">I", data[pos : pos + 4])
+        kind = data[pos + 4 : pos + 8]
+        body = data[pos + 8 : pos + 8 + length]
+        (crc,) = struct.unpack(">I", data[pos + 8 + length : pos + 12 + length])
         if zlib.crc32(kind + body) != crc:
             raise ValueError(f"{path}: bad CRC in chunk {kind!r}")
         if kind == b"IHDR":
@@ -73,7 +73,7 @@ def read_png(path: Path) -> np.ndarray:
         raise ValueError(f"{path}: image data of the wrong size")
     lines, previous = [], bytearray(stride)
     for y in range(height):
-        row = raw[y * (stride + 1):(y + 1) * (stride + 1)]
+        row = raw[y * (stride + 1) : (y + 1) * (stride + 1)]
         previous = _unfilter(row[0], row[1:], previous, channels)
         lines.append(bytes(previous))
     return np.frombuffer(b"".join(lines), np.uint8).reshape(height, width, channels)

@@ -18,8 +18,9 @@ def _log(q: np.ndarray) -> np.ndarray:
     """Rotation vector of (not necessarily unit) quaternions [..., 4]."""
     s = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
     angle = 2.0 * np.arctan2(s, np.abs(q[..., :1]))
-    scale = np.where(s < 1e-12, 2.0 / np.maximum(np.abs(q[..., :1]), 1e-300), angle
-                     / np.maximum(s, 1e-300))
+    scale = np.where(
+        s < 1e-12, 2.0 / np.maximum(np.abs(q[..., :1]), 1e-300), angle / np.maximum(s, 1e-300)
+    )
     return q[..., 1:] * scale * np.where(q[..., :1] < 0.0, -1.0, 1.0)
 
 
@@ -29,8 +30,9 @@ def _axis_y(q: np.ndarray) -> np.ndarray:
     return np.stack((2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)), -1)
 
 
-def kinematic_fk(rig: Rig, rotation: np.ndarray, location: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def kinematic_fk(
+    rig: Rig, rotation: np.ndarray, location: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """Armature-space rotations [T, B, 4] and heads [T, B, 3] with every bone on its keys."""
     t_count, b_count = rotation.shape[:2]
     rot = np.empty((t_count, b_count, 4))
@@ -38,8 +40,9 @@ def kinematic_fk(rig: Rig, rotation: np.ndarray, location: np.ndarray
     for b in range(b_count):
         rest = np.broadcast_to(rig.rest_rotation[b], (t_count, 4))
         offset = rig.rest_offset[b] + quat_rotate(rest, location[:, b])
-        local = quat_multiply(rest, rotation[:, b] / np.linalg.norm(rotation[:, b], axis=-1,
-                                                                       keepdims=True))
+        local = quat_multiply(
+            rest, rotation[:, b] / np.linalg.norm(rotation[:, b], axis=-1, keepdims=True)
+        )
         p = rig.parents[b]
         if p < 0:
             rot[:, b], head[:, b] = local, offset
@@ -74,10 +77,11 @@ def _apply(f: np.ndarray, k: int, stencil: np.ndarray, first: int, scale: float)
 def _derivative(f: np.ndarray, h: float, order: int) -> np.ndarray:
     """d/dt (order 1) or d2/dt2 (order 2) along axis 1 of samples spaced h."""
     m = f.shape[1]
-    central, first, second = ((D1_CENTRAL, D1_FIRST, D1_SECOND) if order == 1 else
-                              (D2_CENTRAL, D2_FIRST, D2_SECOND))
+    central, first, second = (
+        (D1_CENTRAL, D1_FIRST, D1_SECOND) if order == 1 else (D2_CENTRAL, D2_FIRST, D2_SECOND)
+    )
     sign = -1.0 if order == 1 else 1.0  # mirrored stencils at the end
-    scale = 12.0 * h ** order
+    scale = 12.0 * h**order
     d = np.empty_like(f)
     for k in range(m):
         if k == 0:
@@ -108,14 +112,20 @@ def _angular_rates(q: np.ndarray, h: float) -> np.ndarray:
     w = np.empty(q.shape[:-1] + (3,))
     for k in range(m):
         lo = 0 if k < 2 else (m - 5 if k > m - 3 else k - 2)
-        rel = np.stack([quat_to_rotvec(quat_multiply(q[:, j], quat_conjugate(q[:, k])))
-                        for j in range(lo, lo + 5)], axis=1)
+        rel = np.stack(
+            [
+                quat_to_rotvec(quat_multiply(q[:, j], quat_conjugate(q[:, k])))
+                for j in range(lo, lo + 5)
+            ],
+            axis=1,
+        )
         w[:, k] = _derivative(rel, h, 1)[:, k - lo]
     return w
 
 
-def simulate(rig: Rig, trajectory: Trajectory, times: np.ndarray, window: float, steps: int
-             ) -> np.ndarray:
+def simulate(
+    rig: Rig, trajectory: Trajectory, times: np.ndarray, window: float, steps: int
+) -> np.ndarray:
     """World rotations [S, B, 4] of the dynamic bones at ``times`` (others are NaN): classical
     RK4 with ``steps`` steps over each window, the keys sampled at the stage times."""
     times = np.asarray(times, float)
@@ -139,8 +149,7 @@ def simulate(rig: Rig, trajectory: Trajectory, times: np.ndarray, window: float,
             inv = quat_conjugate(kin_q[:, :, d])
             fq = quat_multiply(inv, kin_q[:, :, b])
             ft = quat_rotate(inv, kin_p[:, :, b] - kin_p[:, :, d])
-        frames[b] = (d, fq, ft, _angular_rates(fq, h / 2), _rates(ft, h / 2),
-                     _second(ft, h / 2))
+        frames[b] = (d, fq, ft, _angular_rates(fq, h / 2), _rates(ft, h / 2), _second(ft, h / 2))
 
     def derivative(k: int, q: dict, w: dict) -> tuple[dict, dict]:
         dq, dw, alpha, acc = {}, {}, {}, {}
@@ -153,14 +162,21 @@ def simulate(rig: Rig, trajectory: Trajectory, times: np.ndarray, window: float,
                 r = quat_rotate(qd, ft)
                 target_q = quat_multiply(q[d], fq)
                 target_w = w[d] + quat_rotate(qd, fw)
-                a_head = (acc[d] + np.cross(alpha[d], r) + np.cross(w[d], np.cross(w[d], r))
-                          + 2 * np.cross(w[d], quat_rotate(qd, fv)) + quat_rotate(qd, fa))
+                a_head = (
+                    acc[d]
+                    + np.cross(alpha[d], r)
+                    + np.cross(w[d], np.cross(w[d], r))
+                    + 2 * np.cross(w[d], quat_rotate(qd, fv))
+                    + quat_rotate(qd, fa)
+                )
             w0 = 2 * np.pi * rig.frequency[b]
             theta = _log(quat_multiply(q[b], quat_conjugate(target_q)))
             u = _axis_y(q[b])
-            alpha[b] = (-w0 * w0 * theta - 2 * rig.damping_ratio[b] * w0 * (w[b] - target_w)
-                        + 1.5 / rig.rod_length[b]
-                        * np.cross(u, rig.gravity_factor[b] * gravity - a_head))
+            alpha[b] = (
+                -w0 * w0 * theta
+                - 2 * rig.damping_ratio[b] * w0 * (w[b] - target_w)
+                + 1.5 / rig.rod_length[b] * np.cross(u, rig.gravity_factor[b] * gravity - a_head)
+            )
             acc[b] = a_head
             omega = np.concatenate((np.zeros((s_count, 1)), w[b]), -1)
             dq[b] = 0.5 * quat_multiply(omega, q[b])
@@ -172,16 +188,22 @@ def simulate(rig: Rig, trajectory: Trajectory, times: np.ndarray, window: float,
     for step in range(steps):
         k = 2 * step
         k1 = derivative(k, q, w)
-        k2 = derivative(k + 1, *({b: x[b] + (h / 2) * dx[b] for b in dyn}
-                                 for x, dx in zip((q, w), k1, strict=True)))
-        k3 = derivative(k + 1, *({b: x[b] + (h / 2) * dx[b] for b in dyn}
-                                 for x, dx in zip((q, w), k2, strict=True)))
-        k4 = derivative(k + 2, *({b: x[b] + h * dx[b] for b in dyn}
-                                 for x, dx in zip((q, w), k3, strict=True)))
+        k2 = derivative(
+            k + 1,
+            *({b: x[b] + (h / 2) * dx[b] for b in dyn} for x, dx in zip((q, w), k1, strict=True)),
+        )
+        k3 = derivative(
+            k + 1,
+            *({b: x[b] + (h / 2) * dx[b] for b in dyn} for x, dx in zip((q, w), k2, strict=True)),
+        )
+        k4 = derivative(
+            k + 2, *({b: x[b] + h * dx[b] for b in dyn} for x, dx in zip((q, w), k3, strict=True))
+        )
         for state, parts in ((q, 0), (w, 1)):
             for b in dyn:
-                state[b] = state[b] + (h / 6) * (k1[parts][b] + 2 * k2[parts][b]
-                                                 + 2 * k3[parts][b] + k4[parts][b])
+                state[b] = state[b] + (h / 6) * (
+                    k1[parts][b] + 2 * k2[parts][b] + 2 * k3[parts][b] + k4[parts][b]
+                )
         for b in dyn:
             q[b] = q[b] / np.linalg.norm(q[b], axis=-1, keepdims=True)
     out = np.full((s_count, b_count, 4), np.nan)

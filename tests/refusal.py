@@ -46,19 +46,24 @@ def file_state() -> dict:
     for action in bpy.data.actions:
         ikd = action.ikd
         state[("action", action.name)] = (
-            action_curves(action), action.use_fake_user, ikd.written, ikd.baked,
-            *(getattr(p, "name", None) for p in (ikd.original, ikd.before_bake,
-                                                  ikd.bake_source)))
+            action_curves(action),
+            action.use_fake_user,
+            ikd.written,
+            ikd.baked,
+            *(getattr(p, "name", None) for p in (ikd.original, ikd.before_bake, ikd.bake_source)),
+        )
     for obj in bpy.data.objects:
         if obj.type != "ARMATURE":
             continue
         anim = obj.animation_data
         state[("plays", obj.name)] = anim.action.name if anim and anim.action else None
         state[("bones", obj.name)] = [
-            (pb.name, pb.ikd.dynamic, pb.ikd.frequency, pb.ikd.damping_ratio,
-             pb.ikd.gravity_factor) for pb in obj.pose.bones]
-        state[("results", obj.name)] = [(c.status, c.error, c.iterations, c.message)
-                                        for c in obj.ikd.constraints]
+            (pb.name, pb.ikd.dynamic, pb.ikd.frequency, pb.ikd.damping_ratio, pb.ikd.gravity_factor)
+            for pb in obj.pose.bones
+        ]
+        state[("results", obj.name)] = [
+            (c.status, c.error, c.iterations, c.message) for c in obj.ikd.constraints
+        ]
     return state
 
 

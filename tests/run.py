@@ -17,7 +17,7 @@ TESTS = Path(__file__).resolve().parent
 def pytest_args() -> list[str]:
     argv = sys.argv
     if "--" in argv:
-        return argv[argv.index("--") + 1:]
+        return argv[argv.index("--") + 1 :]
     if Path(argv[0]).name == "run.py":
         return argv[1:]
     return []
@@ -26,8 +26,19 @@ def pytest_args() -> list[str]:
 def main() -> int:
     import pytest
 
-    return int(pytest.main(["-q", "-c", str(TESTS / "pytest.ini"), "--rootdir", str(TESTS),
-                            str(TESTS), *pytest_args()]))
+    return int(
+        pytest.main(
+            [
+                "-q",
+                "-c",
+                str(TESTS / "pytest.ini"),
+                "--rootdir",
+                str(TESTS),
+                str(TESTS),
+                *pytest_args(),
+            ]
+        )
+    )
 
 
 if __name__ == "__main__":

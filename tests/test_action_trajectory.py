@@ -30,11 +30,18 @@ class LiveCurve:
 
 def bone_by_bone(traj: ActionTrajectory, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     frames = times * FPS
-    rot = np.stack([rm.channels_to_quaternion(
-        bone.mode, np.stack([c.evaluate(frames) for c in bone.rotation], -1))
-        for bone in traj.bones], -2)
-    loc = np.stack([np.stack([c.evaluate(frames) for c in bone.location], -1)
-                    for bone in traj.bones], -2)
+    rot = np.stack(
+        [
+            rm.channels_to_quaternion(
+                bone.mode, np.stack([c.evaluate(frames) for c in bone.rotation], -1)
+            )
+            for bone in traj.bones
+        ],
+        -2,
+    )
+    loc = np.stack(
+        [np.stack([c.evaluate(frames) for c in bone.location], -1) for bone in traj.bones], -2
+    )
     return rot, loc
 
 
@@ -47,8 +54,11 @@ def test_sample_is_each_channel_evaluated_and_each_bone_converted_on_its_own():
     np.testing.assert_allclose(pose.rotation, rot, rtol=0, atol=1e-15)
     np.testing.assert_array_equal(pose.location, loc)
     # The unkeyed bone holds its static channel values (Euler XYZ 0.1 rad about each axis).
-    np.testing.assert_allclose(pose.rotation[:, :, 3], np.broadcast_to(
-        rm.channels_to_quaternion("XYZ", np.full(3, 0.1)), (3, 20, 4)), atol=1e-15)
+    np.testing.assert_allclose(
+        pose.rotation[:, :, 3],
+        np.broadcast_to(rm.channels_to_quaternion("XYZ", np.full(3, 0.1)), (3, 20, 4)),
+        atol=1e-15,
+    )
     assert [b.keyed for b in traj.bones] == [True, True, True, False, True, True]
 
 
@@ -59,8 +69,9 @@ def test_rotation_values_are_the_channels_of_each_bone():
     for b, v in zip([4, 0, 1], values, strict=True):
         expected = np.stack([evaluate(c.keys, frames) for c in traj.bones[b].rotation], -1)
         np.testing.assert_array_equal(v, expected)
-    np.testing.assert_array_equal(traj.channel_values(2, frames), traj.rotation_values(
-        [2], frames)[0])
+    np.testing.assert_array_equal(
+        traj.channel_values(2, frames), traj.rotation_values([2], frames)[0]
+    )
 
 
 def test_a_curve_the_model_cannot_represent_is_evaluated_through_its_own_curve():
@@ -80,18 +91,21 @@ def test_a_curve_the_model_cannot_represent_is_evaluated_through_its_own_curve()
 def test_with_keys_replaces_only_the_named_channels():
     traj = trajectory()
     old = traj.bones[2].rotation[1]
-    traj.bones[2].rotation[1] = ChannelCurve(old.channel, old.keys, old.fcurve,
-                                             has_modifiers=True)
+    traj.bones[2].rotation[1] = ChannelCurve(old.channel, old.keys, old.fcurve, has_modifiers=True)
     new_keys = FCurveKeys.from_points([0.0, 30.0], [0.5, -0.5])
     replaced = traj.with_keys({(old.channel.data_path, 1): new_keys})
     frames = np.linspace(0.0, 30.0, 7)
-    np.testing.assert_array_equal(replaced.channel_values(2, frames)[:, 1],
-                                  evaluate(new_keys, frames))
+    np.testing.assert_array_equal(
+        replaced.channel_values(2, frames)[:, 1], evaluate(new_keys, frames)
+    )
     assert replaced.bones[2].rotation[1].has_modifiers
-    np.testing.assert_array_equal(traj.channel_values(2, frames)[:, 1],
-                                  evaluate(old.keys, frames))  # the source is unchanged
+    np.testing.assert_array_equal(
+        traj.channel_values(2, frames)[:, 1], evaluate(old.keys, frames)
+    )  # the source is unchanged
     for b in (0, 1, 3, 4, 5):
-        np.testing.assert_array_equal(replaced.channel_values(b, frames),
-                                      traj.channel_values(b, frames))
-    np.testing.assert_array_equal(replaced.channel_values(2, frames)[:, [0, 2]],
-                                  traj.channel_values(2, frames)[:, [0, 2]])
+        np.testing.assert_array_equal(
+            replaced.channel_values(b, frames), traj.channel_values(b, frames)
+        )
+    np.testing.assert_array_equal(
+        replaced.channel_values(2, frames)[:, [0, 2]], traj.channel_values(2, frames)[:, [0, 2]]
+    )

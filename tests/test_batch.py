@@ -25,14 +25,32 @@ def test_batch_solves_bakes_saves_and_reports(ikd, tmp_path):
     item = obj.ikd.constraints.add()
     item.name = "contact"
     item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand", 12.0, 8.0, 2, target)
+        "Hand",
+        12.0,
+        8.0,
+        2,
+        target,
+    )
     shot = tmp_path / "shot.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(shot))
     out_blend, out_json = tmp_path / "out.blend", tmp_path / "out.json"
     run = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "batch.py"), str(shot), "--solve", "--bake",
-         "--output", str(out_blend), "--report", str(out_json)],
-        capture_output=True, text=True, timeout=600, check=False)
+        [
+            sys.executable,
+            str(ROOT / "scripts" / "batch.py"),
+            str(shot),
+            "--solve",
+            "--bake",
+            "--output",
+            str(out_blend),
+            "--report",
+            str(out_json),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     report = json.loads(out_json.read_text())
     assert report["ok"] is True
@@ -62,8 +80,19 @@ def test_batch_reports_refused_armatures(ikd, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(shot))
     out_json = tmp_path / "bad.json"
     run = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "batch.py"), str(shot), "--solve",
-         "--report", str(out_json)], capture_output=True, text=True, timeout=600, check=False)
+        [
+            sys.executable,
+            str(ROOT / "scripts" / "batch.py"),
+            str(shot),
+            "--solve",
+            "--report",
+            str(out_json),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
     assert run.returncode == 1
     report = json.loads(out_json.read_text())
     assert report["ok"] is False
@@ -115,14 +144,14 @@ def test_batch_without_a_task_is_a_usage_error(ikd, tmp_path):
 def test_batch_on_an_unreadable_file_reports_the_error(ikd, tmp_path, content):
     shot = tmp_path / "broken.blend"
     shot.write_bytes(content)
-    code, report, stderr = run_batch(str(shot), "--solve", "--bake",
-                                     report=tmp_path / "r.json")
+    code, report, stderr = run_batch(str(shot), "--solve", "--bake", report=tmp_path / "r.json")
     assert code == 2
     assert "cannot be read" in report["error"] and report["ok"] is False
     assert report["armatures"] == []
     assert "Traceback" not in stderr
-    code, report, _ = run_batch(str(tmp_path / "missing.blend"), "--bake",
-                                report=tmp_path / "m.json")
+    code, report, _ = run_batch(
+        str(tmp_path / "missing.blend"), "--bake", report=tmp_path / "m.json"
+    )
     assert code == 2 and "does not exist" in report["error"]
 
 
@@ -132,12 +161,13 @@ def test_batch_with_nothing_to_do_says_so(ikd, tmp_path):
         pb.ikd.dynamic = False
     shot = tmp_path / "static.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(shot))
-    code, report, stderr = run_batch(str(shot), "--solve", "--bake",
-                                     report=tmp_path / "r.json")
+    code, report, stderr = run_batch(str(shot), "--solve", "--bake", report=tmp_path / "r.json")
     assert code == 3
     assert report["armatures"] == [] and report["ok"] is False
-    assert report["nothing_to_do"] == ["--solve: no armature has an enabled IKD constraint",
-                                       "--bake: no armature has a dynamic bone"]
+    assert report["nothing_to_do"] == [
+        "--solve: no armature has an enabled IKD constraint",
+        "--bake: no armature has a dynamic bone",
+    ]
     assert "nothing to do: --solve" in stderr and "nothing to do: --bake" in stderr
 
 
@@ -145,8 +175,9 @@ def test_batch_time_budget(ikd, tmp_path):
     punch_scene()
     shot = tmp_path / "shot.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(shot))
-    code, report, _ = run_batch(str(shot), "--bake", "--time-budget", "0.001",
-                                report=tmp_path / "r.json")
+    code, report, _ = run_batch(
+        str(shot), "--bake", "--time-budget", "0.001", report=tmp_path / "r.json"
+    )
     assert code == 1
     (armature,) = report["armatures"]
     assert "the budget is" in armature["error"] and "baked_action" not in armature

@@ -27,9 +27,24 @@ def test_batch_writes_pictures(ikd, tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=str(shot))
     out_blend, out_json, folder = tmp_path / "out.blend", tmp_path / "out.json", tmp_path / "p"
     run = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "batch.py"), str(shot), "--solve", "--bake",
-         "--output", str(out_blend), "--report", str(out_json), "--pictures", str(folder)],
-        capture_output=True, text=True, timeout=600, check=False)
+        [
+            sys.executable,
+            str(ROOT / "scripts" / "batch.py"),
+            str(shot),
+            "--solve",
+            "--bake",
+            "--output",
+            str(out_blend),
+            "--report",
+            str(out_json),
+            "--pictures",
+            str(folder),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     (armature,) = json.loads(out_json.read_text())["armatures"]
     written = {Path(p).name for p in armature["pictures"]}
@@ -48,6 +63,17 @@ def test_batch_writes_pictures(ikd, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(out_blend))
     assert not any(a.name.endswith(".KD_unsolved") for a in bpy.data.actions)
     refused = subprocess.run(
-        [sys.executable, str(ROOT / "scripts" / "batch.py"), str(shot), "--solve",
-         "--pictures", str(folder)], capture_output=True, text=True, timeout=600, check=False)
+        [
+            sys.executable,
+            str(ROOT / "scripts" / "batch.py"),
+            str(shot),
+            "--solve",
+            "--pictures",
+            str(folder),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
     assert refused.returncode == 2 and "--pictures needs --solve and --bake" in refused.stderr

@@ -76,8 +76,7 @@ def test_a_bake_name_taken_by_another_actions_bake_is_refused(punch):
     other = obj.animation_data.action.copy()
     other.name = "Other"
     assign_action(obj, other)
-    refused("is the bake of 'PunchRigAction'", bpy.ops.ikd.bake,
-            action_name="PunchRigAction.KD")
+    refused("is the bake of 'PunchRigAction'", bpy.ops.ikd.bake, action_name="PunchRigAction.KD")
 
 
 def test_baking_the_bake_that_plays_is_refused(punch):
@@ -105,8 +104,13 @@ def test_the_preview_range_is_baked_when_asked(punch):
 
 
 def test_a_range_that_ends_before_it_starts_is_refused(punch):
-    refused("ends (frame 3) before it starts (frame 9)", bpy.ops.ikd.bake,
-            frame_range="CUSTOM", frame_start=9, frame_end=3)
+    refused(
+        "ends (frame 3) before it starts (frame 9)",
+        bpy.ops.ikd.bake,
+        frame_range="CUSTOM",
+        frame_start=9,
+        frame_end=3,
+    )
 
 
 def select_only(obj, names):
@@ -143,23 +147,28 @@ def test_in_place_writes_the_kd_motion_over_the_range_and_keeps_the_keys_outside
     before = {path: curve_state(curve(action, obj, path, 1)) for path in (HAND, FOREARM)}
     keyed_frames = key_frames(curve(action, obj, HAND))
     expected = kd_values(obj, "Hand", range(10, 21))
-    assert bpy.ops.ikd.bake(target="IN_PLACE", frame_range="CUSTOM", frame_start=10,
-                            frame_end=20) == {"FINISHED"}
+    assert bpy.ops.ikd.bake(
+        target="IN_PLACE", frame_range="CUSTOM", frame_start=10, frame_end=20
+    ) == {"FINISHED"}
     assert obj.animation_data.action == action
     hand = curve(action, obj, HAND, 1)
     frames = key_frames(hand)
     outside = [f for f in keyed_frames if not 10 <= f <= 20]
     assert frames == sorted(outside + list(range(10, 21)))
     values = {k.co[0]: k.co[1] for k in hand.keyframe_points}
-    np.testing.assert_array_equal([values[f] for f in range(10, 21)],
-                                  expected[:, 1].astype(np.float32))
+    np.testing.assert_array_equal(
+        [values[f] for f in range(10, 21)], expected[:, 1].astype(np.float32)
+    )
     original = bpy.data.actions["PunchRigAction.IKD_before_bake"]
-    kept = {k.co[0]: tuple(k.co) + tuple(k.handle_left) + tuple(k.handle_right)
-            for k in curve(original, obj, HAND, 1).keyframe_points}
+    kept = {
+        k.co[0]: tuple(k.co) + tuple(k.handle_left) + tuple(k.handle_right)
+        for k in curve(original, obj, HAND, 1).keyframe_points
+    }
     for key in hand.keyframe_points:
         if key.co[0] in outside:
-            assert tuple(key.co) + tuple(key.handle_left) + tuple(key.handle_right) == \
-                kept[key.co[0]]
+            assert (
+                tuple(key.co) + tuple(key.handle_left) + tuple(key.handle_right) == kept[key.co[0]]
+            )
     # The baked bones play their bake: they are no longer dynamic (no double dynamics).
     assert [pb.ikd.dynamic for pb in obj.pose.bones] == [False, False, False]
     # Clear gives everything back.
@@ -176,7 +185,12 @@ def test_in_place_on_a_solved_action_clear_gives_the_animators_keys(punch):
     target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, -0.01, -0.03]))
     item = obj.ikd.constraints.add()
     item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand", float(CONTACT), 8.0, 2, target)
+        "Hand",
+        float(CONTACT),
+        8.0,
+        2,
+        target,
+    )
     bpy.context.view_layer.objects.active = obj
     action = obj.animation_data.action
     animators = action_curves(action)

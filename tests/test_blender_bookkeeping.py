@@ -21,8 +21,10 @@ def slot_keys(obj) -> dict:
     from file_state import _keys
     from ikd.operators import channels
 
-    return {(fc.data_path, fc.array_index): _keys(fc)
-            for fc in channels.fcurve_collection(obj.animation_data.action, obj) or []}
+    return {
+        (fc.data_path, fc.array_index): _keys(fc)
+        for fc in channels.fcurve_collection(obj.animation_data.action, obj) or []
+    }
 
 
 def renamed(keys: dict, old: str, new: str) -> dict:

@@ -316,13 +316,15 @@ def test_keyed_shape_key_settings_tense_the_smile(face):
     item = obj.ikd.shape_keys["Smile"]
     for frame, frequency in ((0, 2.0), (10, 2.0), (14, 8.0)):
         item.frequency = frequency
-        obj.keyframe_insert('ikd.shape_keys[0].frequency', frame=frame)
+        obj.keyframe_insert("ikd.shape_keys[0].frequency", frame=frame)
     tensed = baked(obj, frames)
     np.testing.assert_allclose(tensed[:8, 0], loose[:8, 0], atol=1e-6)
     keyed = shape_values(obj, NAMES, frames)
     late = slice(30, 40)  # held at 1.0: the tense smile settles, the loose one still rings
-    assert np.abs(tensed[late, 0] - keyed[late, 0]).max() < 0.2 * np.abs(
-        loose[late, 0] - keyed[late, 0]).max()
+    assert (
+        np.abs(tensed[late, 0] - keyed[late, 0]).max()
+        < 0.2 * np.abs(loose[late, 0] - keyed[late, 0]).max()
+    )
     fc = channels.find_fcurve(obj.animation_data.action, obj, "ikd.shape_keys[0].frequency", 0)
     fc.keyframe_points[1].co[1] = -1.0
     names = {a.name for a in bpy.data.actions}

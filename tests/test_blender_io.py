@@ -19,8 +19,9 @@ FPS = 24.0
 
 def keyed_two_bone(mode: str) -> bpy.types.Object:
     empty_scene()
-    obj = add_armature("Rig", [("Root", None, (0, 0, 0), (0, 0.5, 0)),
-                               ("Tip", "Root", (0, 0.5, 0), (0, 0.9, 0))])
+    obj = add_armature(
+        "Rig", [("Root", None, (0, 0, 0), (0, 0.5, 0)), ("Tip", "Root", (0, 0.5, 0), (0, 0.9, 0))]
+    )
     rng = np.random.default_rng(3)
     for pb in obj.pose.bones:
         pb.rotation_mode = mode
@@ -56,8 +57,13 @@ def test_every_rotation_mode_round_trips(ikd, mode):
     model = trajectory.sample(frames / FPS)
     assert np.max(quat_angle_between(model.rotation, direct.rotation)) < 1e-6
     # Correct and write.
-    correction = Correction([BellTerm(Bell(15 / FPS, 6 / FPS), (0, 1),
-                                      np.array([[0.2, -0.1, 0.15], [-0.05, 0.3, 0.1]]))])
+    correction = Correction(
+        [
+            BellTerm(
+                Bell(15 / FPS, 6 / FPS), (0, 1), np.array([[0.2, -0.1, 0.15], [-0.05, 0.3, 0.1]])
+            )
+        ]
+    )
     keys.write_correction(action, obj, corrected_keys(trajectory, correction))
     # Re-read through Blender: the corrected values at every frame, the original elsewhere.
     reread = scene_data.read_trajectory(obj, action, use_blender=True).sample(frames / FPS)
@@ -81,7 +87,8 @@ def snapshot(obj) -> dict:
     for fc in curves or []:
         state[(fc.data_path, fc.array_index)] = [
             repr(tuple(k.co) + tuple(k.handle_left) + tuple(k.handle_right))
-            for k in fc.keyframe_points]
+            for k in fc.keyframe_points
+        ]
     state["results"] = [(c.status, c.error) for c in obj.ikd.constraints]
     return state
 
@@ -93,7 +100,12 @@ def punch(ikd):
     target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, 0.0, -0.02]))
     item = obj.ikd.constraints.add()
     item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand", 12.0, 8.0, 2, target)
+        "Hand",
+        12.0,
+        8.0,
+        2,
+        target,
+    )
     bpy.context.view_layer.objects.active = obj
     return obj, item, target
 
@@ -155,8 +167,9 @@ def test_nan_keys(punch):
     obj, _, _ = punch
     from ikd.operators import channels
 
-    fc = channels.find_fcurve(obj.animation_data.action, obj,
-                              'pose.bones["Forearm"].rotation_quaternion', 1)
+    fc = channels.find_fcurve(
+        obj.animation_data.action, obj, 'pose.bones["Forearm"].rotation_quaternion', 1
+    )
     fc.keyframe_points[2].co[1] = float("nan")
     refused(obj, "NaN")
 
@@ -220,7 +233,8 @@ def test_corrected_channel_with_modifiers_is_refused(punch):
     obj, _, _ = punch
     from ikd.operators import channels
 
-    fc = channels.find_fcurve(obj.animation_data.action, obj,
-                              'pose.bones["Forearm"].rotation_quaternion', 0)
+    fc = channels.find_fcurve(
+        obj.animation_data.action, obj, 'pose.bones["Forearm"].rotation_quaternion', 0
+    )
     fc.modifiers.new("NOISE")
     refused(obj, "modifiers")

@@ -18,10 +18,19 @@ SEED = 20261216
 def run_machine(steps: int, seed: int) -> int:
     """One run of ``steps`` steps; returns the steps checked."""
     before = KeySafety.checked
-    run = fixed_seed(seed)(lambda: run_state_machine_as_test(
-        KeySafety, settings=settings(max_examples=1, stateful_step_count=steps,
-                                     deadline=None, derandomize=False, database=None,
-                                     suppress_health_check=list(HealthCheck))))
+    run = fixed_seed(seed)(
+        lambda: run_state_machine_as_test(
+            KeySafety,
+            settings=settings(
+                max_examples=1,
+                stateful_step_count=steps,
+                deadline=None,
+                derandomize=False,
+                database=None,
+                suppress_health_check=list(HealthCheck),
+            ),
+        )
+    )
     run()
     return KeySafety.checked - before - 1
 

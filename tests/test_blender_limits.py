@@ -24,7 +24,12 @@ def punch(ikd):
     item = obj.ikd.constraints.add()
     item.name = "contact"
     item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand", float(CONTACT), 8.0, 2, target)
+        "Hand",
+        float(CONTACT),
+        8.0,
+        2,
+        target,
+    )
     bpy.context.view_layer.objects.active = obj
     return obj, item, target
 
@@ -58,10 +63,13 @@ def test_a_target_cleared_on_purpose_means_the_keyed_tip(punch):
     assert item.target_name == "Target"
 
 
-@pytest.mark.parametrize(("channel", "value"), [
-    ('pose.bones["Forearm"].rotation_quaternion', 3.4e38),
-    ('pose.bones["UpperArm"].rotation_quaternion', -2.0e6),
-])
+@pytest.mark.parametrize(
+    ("channel", "value"),
+    [
+        ('pose.bones["Forearm"].rotation_quaternion', 3.4e38),
+        ('pose.bones["UpperArm"].rotation_quaternion', -2.0e6),
+    ],
+)
 @pytest.mark.parametrize("operator", ["solve", "bake"])
 def test_absurd_keys_are_refused(punch, channel, value, operator):
     obj, _, _ = punch
@@ -90,8 +98,9 @@ def test_an_infinite_handle_is_refused(punch):
     obj, _, _ = punch
     from ikd.operators import channels
 
-    fcurve = channels.find_fcurve(obj.animation_data.action, obj,
-                                  'pose.bones["Hand"].rotation_quaternion', 0)
+    fcurve = channels.find_fcurve(
+        obj.animation_data.action, obj, 'pose.bones["Hand"].rotation_quaternion', 0
+    )
     fcurve.keyframe_points[1].handle_right[1] = float("inf")
     refused(("Key 2 of 'Hand'", "has a handle at 3.40282e+38"), bpy.ops.ikd.solve)
 
@@ -111,8 +120,10 @@ def test_large_but_plausible_keys_are_accepted(punch):
 def test_a_ten_thousand_frame_window_is_refused_with_its_cost(punch, operator):
     obj, _, _ = punch
     obj.ikd.window = 10_000
-    message = refused(("a window of 10000 frames", "GB", "the budget is 2.0 GB and 60 s",
-                       "shorten the window"), getattr(bpy.ops.ikd, operator))
+    message = refused(
+        ("a window of 10000 frames", "GB", "the budget is 2.0 GB and 60 s", "shorten the window"),
+        getattr(bpy.ops.ikd, operator),
+    )
     assert ("Solving 1 constraint" if operator == "solve" else "Computing 37 frames") in message
 
 

@@ -23,8 +23,8 @@ def key_data(obj) -> dict:
         buf = np.empty(6 * n, np.float32)
         parts = []
         for attr in ("co", "handle_left", "handle_right"):
-            fc.keyframe_points.foreach_get(attr, buf[:2 * n])
-            parts.append(buf[:2 * n].tobytes())
+            fc.keyframe_points.foreach_get(attr, buf[: 2 * n])
+            parts.append(buf[: 2 * n].tobytes())
         out[(fc.data_path, fc.array_index)] = tuple(parts)
     return out
 

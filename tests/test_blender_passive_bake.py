@@ -23,10 +23,13 @@ def test_a_passive_bone_is_baked_into_new_curves(ikd):
     bpy.context.view_layer.objects.active = rig
     assert bpy.ops.ikd.bake() == {"FINISHED"}
     baked = bpy.data.actions[action.name + ".KD"]
-    hand = [channels.find_fcurve(baked, rig, 'pose.bones["Hand"].rotation_quaternion', i)
-            for i in range(4)]
+    hand = [
+        channels.find_fcurve(baked, rig, 'pose.bones["Hand"].rotation_quaternion', i)
+        for i in range(4)
+    ]
     assert all(fc is not None for fc in hand)
     values = np.array([[fc.evaluate(f) for fc in hand] for f in range(0, 37, 6)])
     assert np.max(np.abs(values - values[0])) > 1e-3, "the passive hand swings"
-    assert channels.find_fcurve(action, rig, 'pose.bones["Hand"].rotation_quaternion', 0) \
-        is None, "the source action is untouched"
+    assert (
+        channels.find_fcurve(action, rig, 'pose.bones["Hand"].rotation_quaternion', 0) is None
+    ), "the source action is untouched"

@@ -11,8 +11,7 @@ from scripts import rig_cases
 
 pytestmark = pytest.mark.blender
 
-SOLVED = ("copy_rotation", "inherit_rotation_off", "ik_half", "driver", "nla",
-          "object_rotation")
+SOLVED = ("copy_rotation", "inherit_rotation_off", "ik_half", "driver", "nla", "object_rotation")
 
 
 @pytest.mark.parametrize("case", SOLVED)
@@ -50,16 +49,22 @@ def test_a_constraint_with_no_directly_keyed_bone_left_is_refused(ikd):
         obj.pose.bones[bone].ikd.dynamic = False
     obj.pose.bones["Shoulder"].ikd.dynamic = True  # something to simulate
     before = file_state()
-    with pytest.raises(RuntimeError, match="no bone whose keys drive it directly.*'Hand'"
-                       " follows its Copy Rotation constraint"):
+    with pytest.raises(
+        RuntimeError,
+        match="no bone whose keys drive it directly.*'Hand'"
+        " follows its Copy Rotation constraint",
+    ):
         bpy.ops.ikd.solve()
     assert file_state() == before
 
 
-@pytest.mark.parametrize(("case", "message"), [
-    ("object_scale", "changes its scale"),
-    ("bone_scale", "Dynamic bone 'Forearm' is shown scaled"),
-])
+@pytest.mark.parametrize(
+    ("case", "message"),
+    [
+        ("object_scale", "changes its scale"),
+        ("bone_scale", "Dynamic bone 'Forearm' is shown scaled"),
+    ],
+)
 def test_what_ikd_cannot_simulate_is_refused_and_nothing_changes(ikd, case, message):
     obj, _ = rig_cases.case_scene(case)
     before = file_state()

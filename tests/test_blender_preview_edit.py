@@ -25,8 +25,9 @@ def edited(ikd):
     scene.frame_set(54)
     from ikd.operators import channels
 
-    fc = channels.find_fcurve(obj.animation_data.action, obj,
-                              channels.bone_path("Chain0.1", "rotation_euler"), 0)
+    fc = channels.find_fcurve(
+        obj.animation_data.action, obj, channels.bone_path("Chain0.1", "rotation_euler"), 0
+    )
     point = fc.keyframe_points[EDITED_KEY]
     assert point.co[0] == EDITED_KEY * KEY_EVERY
     for attr in ("co", "handle_left", "handle_right"):

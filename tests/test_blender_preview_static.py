@@ -33,9 +33,18 @@ def baked_rotations(obj, frame: int) -> dict:
     source = obj.animation_data.action
     assert bpy.ops.ikd.bake() == {"FINISHED"}
     baked = bpy.data.actions[source.name + ".KD"]
-    return {pb.name: np.array([channels.find_fcurve(
-        baked, obj, channels.bone_path(pb.name, "rotation_quaternion"), i).evaluate(frame)
-        for i in range(4)]) for pb in obj.pose.bones if pb.ikd.dynamic}
+    return {
+        pb.name: np.array(
+            [
+                channels.find_fcurve(
+                    baked, obj, channels.bone_path(pb.name, "rotation_quaternion"), i
+                ).evaluate(frame)
+                for i in range(4)
+            ]
+        )
+        for pb in obj.pose.bones
+        if pb.ikd.dynamic
+    }
 
 
 def test_preview_on_and_off_leaves_the_static_pose(tail_rig):

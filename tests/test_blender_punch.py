@@ -33,12 +33,18 @@ def all_keys(action: bpy.types.Action, obj: bpy.types.Object) -> dict:
     return out
 
 
-def add_constraint(obj, target=None, width=8.0, kind="LOCATION", bone="Hand", frame=CONTACT,
-                   chain=2):
+def add_constraint(
+    obj, target=None, width=8.0, kind="LOCATION", bone="Hand", frame=CONTACT, chain=2
+):
     item = obj.ikd.constraints.add()
     item.name = f"{bone} {kind}"
-    item.bone, item.kind, item.frame, item.width, item.chain_length = (bone, kind, frame, width,
-                                                                       chain)
+    item.bone, item.kind, item.frame, item.width, item.chain_length = (
+        bone,
+        kind,
+        frame,
+        width,
+        chain,
+    )
     item.target = target
     return item
 
@@ -113,8 +119,10 @@ def test_animator_keys_stay_where_they_were(punch):
     action = obj.animation_data.action
     from ikd.operators import channels
 
-    frames_before = {(fc.data_path, fc.array_index): [k.co[0] for k in fc.keyframe_points]
-                     for fc in channels.fcurve_collection(action, obj)}
+    frames_before = {
+        (fc.data_path, fc.array_index): [k.co[0] for k in fc.keyframe_points]
+        for fc in channels.fcurve_collection(action, obj)
+    }
     add_constraint(obj, target)
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     for fc in channels.fcurve_collection(action, obj):
@@ -123,8 +131,9 @@ def test_animator_keys_stay_where_they_were(punch):
         assert set(old) <= set(frames), "an animator key was moved or deleted"
         for frame in old:
             if not 4 <= frame <= 20:  # outside the bell every key keeps its value
-                original = channels.find_fcurve(action.ikd.original, obj, fc.data_path,
-                                                fc.array_index)
+                original = channels.find_fcurve(
+                    action.ikd.original, obj, fc.data_path, fc.array_index
+                )
                 assert fc.evaluate(frame) == original.evaluate(frame)
 
 
@@ -157,8 +166,11 @@ def test_live_preview_is_history_free_and_equals_the_bake(punch):
 
         for pb in obj.pose.bones:
             values = tuple(
-                channels.find_fcurve(baked, obj, pb.path_from_id("rotation_quaternion"),
-                                     i).evaluate(20) for i in range(4))
+                channels.find_fcurve(
+                    baked, obj, pb.path_from_id("rotation_quaternion"), i
+                ).evaluate(20)
+                for i in range(4)
+            )
             np.testing.assert_allclose(values, jumped[pb.name], atol=1e-7)
     finally:
         obj.ikd.live_preview = False
@@ -218,14 +230,18 @@ def operator_type(name: str):
 
 
 def test_sidebar_panels_and_list_are_registered(punch):
-    for name in ("IKD_PT_main", "IKD_PT_dynamics", "IKD_PT_solver", "IKD_PT_constraints",
-                 "IKD_UL_constraints"):
+    for name in (
+        "IKD_PT_main",
+        "IKD_PT_dynamics",
+        "IKD_PT_solver",
+        "IKD_PT_constraints",
+        "IKD_UL_constraints",
+    ):
         cls = getattr(bpy.types, name)
         if name.startswith("IKD_PT"):
             assert cls.bl_category == "IKD" and cls.bl_space_type == "VIEW_3D"
             assert cls.poll(bpy.context)
-    for op in ("solve", "clear", "bake", "constraint_add", "constraint_remove",
-               "apply_dynamics"):
+    for op in ("solve", "clear", "bake", "constraint_add", "constraint_remove", "apply_dynamics"):
         # hasattr(bpy.ops.ikd, op) is True for any name; the RNA type exists only if registered.
         assert operator_type(op).identifier == f"IKD_OT_{op}"
         assert getattr(bpy.types, f"IKD_OT_{op}").bl_idname == f"ikd.{op}"
@@ -258,9 +274,14 @@ def test_resolve_uses_edits_made_after_the_last_solve(punch):
     from mathutils import Quaternion
 
     def forearm(act) -> Quaternion:
-        return Quaternion([channels.find_fcurve(
-            act, obj, 'pose.bones["Forearm"].rotation_quaternion', i).evaluate(CONTACT)
-            for i in range(4)])
+        return Quaternion(
+            [
+                channels.find_fcurve(
+                    act, obj, 'pose.bones["Forearm"].rotation_quaternion', i
+                ).evaluate(CONTACT)
+                for i in range(4)
+            ]
+        )
 
     keyed = forearm(source.ikd.original)
     assert keyed.rotation_difference(forearm(baked)).angle < 2e-4

@@ -16,8 +16,9 @@ pytestmark = [pytest.mark.blender, pytest.mark.realdata]
 DATA = Path(__file__).resolve().parent / "data"
 
 
-def solve_and_check(obj, bone: str, frame: int, chain: list[str], frequency: float,
-                    window: int, width: float) -> None:
+def solve_and_check(
+    obj, bone: str, frame: int, chain: list[str], frequency: float, window: int, width: float
+) -> None:
     """Mark the arm ``chain`` dynamic (the hand ``bone`` follows its keys on it), constrain the
     hand's tail to its keyed position, solve, bake, and check the baked motion through
     Blender's own evaluation."""
@@ -60,17 +61,23 @@ def test_gltf_robot_punch(ikd):
     assign_action(obj, punch)
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = (int(f) for f in punch.frame_range)
-    solve_and_check(obj, "Palm2.R", 10, ["UpperArm.R", "LowerArm.R"], frequency=4.0,
-                    window=5, width=6.0)
+    solve_and_check(
+        obj, "Palm2.R", 10, ["UpperArm.R", "LowerArm.R"], frequency=4.0, window=5, width=6.0
+    )
 
 
 def test_cmu_walk(ikd):
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=str(DATA / "cmu_131_01.bvh"), rotate_mode="NATIVE",
-                            update_scene_fps=True, update_scene_duration=True,
-                            global_scale=0.056444)
+    bpy.ops.import_anim.bvh(
+        filepath=str(DATA / "cmu_131_01.bvh"),
+        rotate_mode="NATIVE",
+        update_scene_fps=True,
+        update_scene_duration=True,
+        global_scale=0.056444,
+    )
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 200, 420
-    solve_and_check(obj, "rhand", 320, ["RightShoulder", "RightElbow"], frequency=3.0,
-                    window=40, width=24.0)
+    solve_and_check(
+        obj, "rhand", 320, ["RightShoulder", "RightElbow"], frequency=3.0, window=40, width=24.0
+    )

@@ -17,8 +17,9 @@ pytestmark = [pytest.mark.blender, pytest.mark.realdata]
 DATA = Path(__file__).resolve().parent / "data"
 
 
-def relaxed_solve(obj, hand: str, frame: int, dynamic: list[str], window: int,
-                  width: float) -> None:
+def relaxed_solve(
+    obj, hand: str, frame: int, dynamic: list[str], window: int, width: float
+) -> None:
     """Loosen the arm, check the uncorrected miss through a bake, solve for the keyed hand
     position, and check the solved bake through Blender's own evaluation."""
     scene = bpy.context.scene
@@ -63,11 +64,21 @@ def test_robot_punch_relaxed_arm(ikd):
 
 def test_cmu_walk_relaxed_arm(ikd):
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=str(DATA / "cmu_131_01.bvh"), rotate_mode="NATIVE",
-                            update_scene_fps=True, update_scene_duration=True,
-                            global_scale=0.056444)
+    bpy.ops.import_anim.bvh(
+        filepath=str(DATA / "cmu_131_01.bvh"),
+        rotate_mode="NATIVE",
+        update_scene_fps=True,
+        update_scene_duration=True,
+        global_scale=0.056444,
+    )
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 200, 420
-    relaxed_solve(obj, "rhand", 283, ["RightShoulder", "RightElbow", "RightWrist", "rhand"],
-                  window=72, width=36.0)
+    relaxed_solve(
+        obj,
+        "rhand",
+        283,
+        ["RightShoulder", "RightElbow", "RightWrist", "rhand"],
+        window=72,
+        width=36.0,
+    )

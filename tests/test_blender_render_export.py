@@ -98,8 +98,9 @@ def test_a_render_with_the_preview_shows_the_bake_in_any_frame_order(rendered, t
     baked = baked_renders(obj, FRAMES, tmp_path)
     for frame in FRAMES:
         np.testing.assert_array_equal(preview[frame], baked[frame], err_msg=f"frame {frame}")
-    assert sum(not np.array_equal(preview[f], keyed[f]) for f in FRAMES) >= 3, \
-        "the renders must show the dynamics, not the keys"
+    assert (
+        sum(not np.array_equal(preview[f], keyed[f]) for f in FRAMES) >= 3
+    ), "the renders must show the dynamics, not the keys"
 
 
 def test_render_animation_with_the_preview_equals_the_bake(rendered, tmp_path):
@@ -141,10 +142,12 @@ def test_frames_rendered_in_fresh_processes_in_any_order_equal_the_bake(rendered
     bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
     chunks = ((30, 5), (17,))
     for chunk in chunks:
-        script = FARM_SCRIPT.format(root=str(ROOT), blend=str(blend), frames=chunk,
-                                    folder=str(tmp_path))
-        run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                             timeout=600, check=False)
+        script = FARM_SCRIPT.format(
+            root=str(ROOT), blend=str(blend), frames=chunk, folder=str(tmp_path)
+        )
+        run = subprocess.run(
+            [sys.executable, "-c", script], capture_output=True, text=True, timeout=600, check=False
+        )
         assert run.returncode == 0, run.stderr[-2000:]
     frames = [f for chunk in chunks for f in chunk]
     baked = baked_renders(obj, frames, tmp_path)
@@ -178,8 +181,9 @@ def test_the_bake_exports_to_gltf_and_back_with_the_same_poses(ikd, tmp_path):
         path = tmp_path / "kd.glb"
         # What the scene plays (the bake); "ACTIVE_ACTIONS" does the same from Blender 4.4 on
         # but exports the source action on 4.2 (docs/blender_api.md).
-        bpy.ops.export_scene.gltf(filepath=str(path), use_selection=True,
-                                  export_animation_mode="SCENE")
+        bpy.ops.export_scene.gltf(
+            filepath=str(path), use_selection=True, export_animation_mode="SCENE"
+        )
         bpy.ops.wm.read_factory_settings(use_empty=True)
         addon_utils.enable("io_scene_gltf2", default_set=True)
         bpy.ops.import_scene.gltf(filepath=str(path))

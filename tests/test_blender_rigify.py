@@ -64,11 +64,11 @@ def test_rigify_arm_meets_its_target_as_blender_shows_it(rigify_file):
     deform_early = tip(rig, "DEF-hand.L")
     scene.frame_set(CONTACT)
     played = tip(rig, "hand_fk.L")
-    assert np.linalg.norm(tip(rig, "DEF-hand.L") - deform_early) > 0.05, \
-        "Rigify's constraints carry the keyed FK controls to the deform bones"
+    assert (
+        np.linalg.norm(tip(rig, "DEF-hand.L") - deform_early) > 0.05
+    ), "Rigify's constraints carry the keyed FK controls to the deform bones"
     elbow = np.array(rig.matrix_world @ rig.pose.bones["forearm_fk.L"].head)
-    target = add_empty("Target", played + 0.02 * (elbow - played) / np.linalg.norm(
-        elbow - played))
+    target = add_empty("Target", played + 0.02 * (elbow - played) / np.linalg.norm(elbow - played))
     item = rig.ikd.constraints.add()
     item.name, item.bone, item.kind, item.frame = "Hand", "hand_fk.L", "LOCATION", CONTACT
     item.width, item.chain_length, item.target = 8.0, 2, target

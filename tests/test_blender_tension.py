@@ -79,7 +79,12 @@ def test_the_solve_converges_with_keyed_tension(ikd):
     bpy.context.view_layer.objects.active = rig
     item = rig.ikd.constraints.add()
     item.bone, item.kind, item.frame, item.width, item.chain_length = (
-        "Hand", "LOCATION", float(CONTACT), 8.0, 2)
+        "Hand",
+        "LOCATION",
+        float(CONTACT),
+        8.0,
+        2,
+    )
     item.target = target
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     assert item.status == "CONVERGED", item.message

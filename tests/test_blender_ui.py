@@ -39,7 +39,13 @@ def solved(ikd):
     target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.0, -0.02, -0.04]))
     item = obj.ikd.constraints.add()
     item.name, item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "hit", "Hand", 12.0, 8.0, 2, target)
+        "hit",
+        "Hand",
+        12.0,
+        8.0,
+        2,
+        target,
+    )
     bpy.context.view_layer.objects.active = obj
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     return obj, target
@@ -51,10 +57,14 @@ def side_view(points: np.ndarray):
 
     centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
     half = float(np.max(np.ptp(points, axis=0)[1:])) / 2.0 * 1.2
-    return Matrix(((0.0, 1.0 / half, 0.0, -centre[1] / half),
-                   (0.0, 0.0, 1.0 / half, -centre[2] / half),
-                   (0.0, 0.0, 0.0, 0.0),
-                   (0.0, 0.0, 0.0, 1.0)))
+    return Matrix(
+        (
+            (0.0, 1.0 / half, 0.0, -centre[1] / half),
+            (0.0, 0.0, 1.0 / half, -centre[2] / half),
+            (0.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0, 1.0),
+        )
+    )
 
 
 def offscreen_draw(draw, view) -> np.ndarray:
@@ -95,8 +105,9 @@ def test_overlay_geometry_of_a_solved_punch(solved):
     assert not np.allclose(geometry.lines["before"], geometry.lines["after"])
     np.testing.assert_allclose(geometry.points["target"], [target.matrix_world.translation])
     # The solved path meets the target at the constraint frame.
-    np.testing.assert_allclose(geometry.points["contact"][0], target.matrix_world.translation,
-                               atol=2e-4)
+    np.testing.assert_allclose(
+        geometry.points["contact"][0], target.matrix_world.translation, atol=2e-4
+    )
     # The keyed path is Blender's own: the hand tail at frame 12 as Blender evaluates it.
     scene = bpy.context.scene
     scene.frame_set(12)
@@ -126,10 +137,11 @@ def test_overlay_draws_into_an_offscreen_buffer(gpu_ready, solved):
     assert ((rgb[..., 2] > rgb[..., 0] + 60) & drawn).sum() > 10, "the solved path (blue)"
     assert ((rgb[..., 0] > rgb[..., 2] + 60) & drawn).sum() > 5, "the unsolved path (orange)"
     row, col = pixel_of(view, target.matrix_world.translation)
-    around = image[max(row - 2, 0):row + 3, max(col - 2, 0):col + 3]
+    around = image[max(row - 2, 0) : row + 3, max(col - 2, 0) : col + 3]
     assert (around[..., 3] > 0).any(), "the target marker is drawn where the target is"
-    empty = offscreen_draw(lambda: overlay.draw_batches(overlay.Batches({}, {}), (SIZE, SIZE)),
-                           view)
+    empty = offscreen_draw(
+        lambda: overlay.draw_batches(overlay.Batches({}, {}), (SIZE, SIZE)), view
+    )
     assert not empty[..., 3].any()
 
 
@@ -142,13 +154,20 @@ def test_timeline_draws_spans_and_frames(gpu_ready, solved):
     obj, _ = solved
     geometry = timeline_geometry(overlay_constraints(obj, bpy.context.scene), 0.0, 1.0)
     # Frames 0..36 across the buffer, y 0..1 up it.
-    view = Matrix(((2.0 / 36.0, 0.0, 0.0, -1.0), (0.0, 2.0, 0.0, -1.0), (0.0, 0.0, 0.0, 0.0),
-                   (0.0, 0.0, 0.0, 1.0)))
+    view = Matrix(
+        (
+            (2.0 / 36.0, 0.0, 0.0, -1.0),
+            (0.0, 2.0, 0.0, -1.0),
+            (0.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, 0.0, 1.0),
+        )
+    )
     image = offscreen_draw(lambda: timeline.draw_geometry(geometry, (SIZE, SIZE)), view)
     columns = image[SIZE // 2, :, 3] > 0
     drawn = np.flatnonzero(columns) / SIZE * 36.0
     assert drawn.min() == pytest.approx(4.0, abs=1.0) and drawn.max() == pytest.approx(
-        20.0, abs=1.0), "the span runs from frame 12 - 8 to 12 + 8"
+        20.0, abs=1.0
+    ), "the span runs from frame 12 - 8 to 12 + 8"
     line = image[SIZE // 2, int(12.0 / 36.0 * SIZE)]
     assert line[3] > image[SIZE // 2, int(6.0 / 36.0 * SIZE)][3], "the frame line is brighter"
 

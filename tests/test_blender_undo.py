@@ -27,8 +27,9 @@ def state() -> dict:
     out = file_state()
     for obj in bpy.data.objects:
         if obj.type == "ARMATURE":
-            out[("constraints", obj.name)] = [(c.name, c.bone, c.frame, c.kind)
-                                              for c in obj.ikd.constraints]
+            out[("constraints", obj.name)] = [
+                (c.name, c.bone, c.frame, c.kind) for c in obj.ikd.constraints
+            ]
     return out
 
 
@@ -40,7 +41,12 @@ def punch(ikd):
     item = obj.ikd.constraints.add()
     item.name = "contact"
     item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand", float(CONTACT), 8.0, 2, target)
+        "Hand",
+        float(CONTACT),
+        8.0,
+        2,
+        target,
+    )
     bpy.context.view_layer.objects.active = obj
     obj.data.bones.active = obj.data.bones["Forearm"]
     bpy.ops.ed.undo_push(message="set-up")

@@ -21,16 +21,25 @@ ARM = ["RightShoulder", "RightElbow", "RightWrist", "rhand"]
 
 def walker(moving: bool) -> bpy.types.Object:
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(filepath=str(DATA / "cmu_131_01.bvh"), rotate_mode="NATIVE",
-                            update_scene_fps=True, update_scene_duration=True,
-                            global_scale=0.056444)
+    bpy.ops.import_anim.bvh(
+        filepath=str(DATA / "cmu_131_01.bvh"),
+        rotate_mode="NATIVE",
+        update_scene_fps=True,
+        update_scene_duration=True,
+        global_scale=0.056444,
+    )
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 200, 420
     if moving:  # carried along a turning path, as a character on a moving platform
         obj.rotation_mode = "XYZ"
-        for frame, angle, x in ((200, 0.0, 0.0), (260, 0.3, 0.5), (320, 0.9, 0.9),
-                                (380, 0.6, 1.6), (420, 0.2, 2.0)):
+        for frame, angle, x in (
+            (200, 0.0, 0.0),
+            (260, 0.3, 0.5),
+            (320, 0.9, 0.9),
+            (380, 0.6, 1.6),
+            (420, 0.2, 2.0),
+        ):
             obj.rotation_euler = (0.0, 0.0, angle)
             obj.location = (x, 0.2 * x * x, 0.0)
             obj.keyframe_insert("rotation_euler", frame=frame)

@@ -26,10 +26,13 @@ FPS = 24.0
 
 def variants_of(trajectory, count: int):
     """A sampler giving ``count`` identical variants (the solver's batches, without bells)."""
+
     def sample(times):
         s = trajectory.sample(times)
-        return PoseSamples(np.repeat(np.asarray(s.rotation)[None], count, 0),
-                           np.repeat(np.asarray(s.location)[None], count, 0))
+        return PoseSamples(
+            np.repeat(np.asarray(s.rotation)[None], count, 0),
+            np.repeat(np.asarray(s.location)[None], count, 0),
+        )
 
     return sample
 
@@ -44,14 +47,16 @@ def peak_memory(sim: KDSimulator, trajectory, times: np.ndarray, count: int) -> 
         tracemalloc.stop()
 
 
-@pytest.mark.parametrize(("rig_name", "window", "frames", "count"), [
-    ("punch", 100, 37, 1),    # a bake of a shot: long windows, shared samples
-    ("punch", 100, 1, 10),    # a solver batch: one time, ten variants
-    ("chains", 8, 250, 1),    # many bones, many frames
-    ("chains", 48, 2, 20),    # many bones, many variants
-])
-def test_memory_estimate_is_within_a_factor_of_two_of_the_peak(rig_name, window, frames,
-                                                                 count):
+@pytest.mark.parametrize(
+    ("rig_name", "window", "frames", "count"),
+    [
+        ("punch", 100, 37, 1),  # a bake of a shot: long windows, shared samples
+        ("punch", 100, 1, 10),  # a solver batch: one time, ten variants
+        ("chains", 8, 250, 1),  # many bones, many frames
+        ("chains", 48, 2, 20),  # many bones, many variants
+    ],
+)
+def test_memory_estimate_is_within_a_factor_of_two_of_the_peak(rig_name, window, frames, count):
     if rig_name == "punch":
         scene = punch_arm(frequency=5.0, damping_ratio=0.5)
         rig, trajectory = scene.rig, scene.trajectory
@@ -67,8 +72,7 @@ def test_memory_estimate_is_within_a_factor_of_two_of_the_peak(rig_name, window,
 
 def punch_plan(window_frames: float, substep_hz: float = 0.0):
     scene = punch_arm(frequency=5.0, damping_ratio=0.5)
-    return KDSimulator(scene.rig, KDSettings(window_frames / FPS, substep_hz,
-                                             frame_rate=FPS)).plan
+    return KDSimulator(scene.rig, KDSettings(window_frames / FPS, substep_hz, frame_rate=FPS)).plan
 
 
 def test_a_ten_thousand_frame_window_is_beyond_the_budget_for_a_bake_and_a_solve():
@@ -136,17 +140,33 @@ def test_batched_evaluation_is_bitwise_the_evaluation_in_one_batch():
     sim = KDSimulator(scene.rig, KDSettings(12 / FPS, frame_rate=FPS))
     times = np.arange(60) / FPS
     whole = sim.evaluate(scene.trajectory, times, workers=1).local_rotation
-    parts = [sim.evaluate(scene.trajectory, times[i:i + 7], workers=1).local_rotation
-             for i in range(0, 60, 7)]
+    parts = [
+        sim.evaluate(scene.trajectory, times[i : i + 7], workers=1).local_rotation
+        for i in range(0, 60, 7)
+    ]
     np.testing.assert_array_equal(np.concatenate(parts), whole)
 
 
 def test_refusal_gives_the_figures_and_what_to_change():
-    message = budget.refusal("Computing 37 frames of 'Rig'",
-                             budget.Estimate(3.5 * budget.GIB, 64.0, 37), Budget(),
-                             "a window of 10000 frames at 96 substeps per second", frames=37)
-    for part in ("37 frames", "3.5 GB", "64 s", "2 s a frame", "2.0 GB", "60 s",
-                 "240 ms a frame", "10000 frames", "shorten the window", "substep rate"):
+    message = budget.refusal(
+        "Computing 37 frames of 'Rig'",
+        budget.Estimate(3.5 * budget.GIB, 64.0, 37),
+        Budget(),
+        "a window of 10000 frames at 96 substeps per second",
+        frames=37,
+    )
+    for part in (
+        "37 frames",
+        "3.5 GB",
+        "64 s",
+        "2 s a frame",
+        "2.0 GB",
+        "60 s",
+        "240 ms a frame",
+        "10000 frames",
+        "shorten the window",
+        "substep rate",
+    ):
         assert part in message, part
 
 
@@ -160,8 +180,12 @@ def test_sample_keys_are_linear_keys_on_the_frames():
 
 
 def test_spliced_keys_keep_the_curve_outside_the_baked_range():
-    old = fc.FCurveKeys.from_points([0.0, 8.0, 20.0, 30.0], [0.0, 1.0, -1.0, 0.5],
-                                    interpolation="BEZIER", extrapolation="LINEAR")
+    old = fc.FCurveKeys.from_points(
+        [0.0, 8.0, 20.0, 30.0],
+        [0.0, 1.0, -1.0, 0.5],
+        interpolation="BEZIER",
+        extrapolation="LINEAR",
+    )
     frames = np.arange(10.0, 16.0)
     values = np.linspace(2.0, 3.0, 6)
     out = spliced_keys(old, frames, values)

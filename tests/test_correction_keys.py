@@ -17,16 +17,22 @@ pytestmark = pytest.mark.core
 
 def punch_correction() -> Correction:
     """Two overlapping bells on bones 1 (quaternion) and 2 (Euler ZXY), one on bone 4 alone."""
-    return Correction([
-        BellTerm(Bell(15 / FPS, 6 / FPS), (1, 2), np.array([[0.2, -0.1, 0.15], [0.05, 0.3, 0.1]])),
-        BellTerm(Bell(19 / FPS, 5 / FPS), (2,), np.array([[-0.1, 0.05, 0.2]])),
-        BellTerm(Bell(30 / FPS, 4 / FPS, shape="GAUSS"), (4,), np.array([[0.1, 0.1, -0.2]])),
-    ])
+    return Correction(
+        [
+            BellTerm(
+                Bell(15 / FPS, 6 / FPS), (1, 2), np.array([[0.2, -0.1, 0.15], [0.05, 0.3, 0.1]])
+            ),
+            BellTerm(Bell(19 / FPS, 5 / FPS), (2,), np.array([[-0.1, 0.05, 0.2]])),
+            BellTerm(Bell(30 / FPS, 4 / FPS, shape="GAUSS"), (4,), np.array([[0.1, 0.1, -0.2]])),
+        ]
+    )
 
 
 def test_merged_intervals():
     assert merged_intervals([(5.0, 9.0), (0.0, 2.0), (8.0, 12.0), (12.0, 13.0)]) == [
-        (0.0, 2.0), (5.0, 13.0)]
+        (0.0, 2.0),
+        (5.0, 13.0),
+    ]
     assert merged_intervals([]) == []
 
 

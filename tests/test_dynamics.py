@@ -18,15 +18,20 @@ pytestmark = pytest.mark.core
 FPS = 24.0
 
 
-def two_bone_swing(frequency: float = 3.0, damping: float = 0.3, gravity: float = 0.0,
-                   stop: float = 0.5) -> tuple[Rig, FunctionTrajectory]:
+def two_bone_swing(
+    frequency: float = 3.0, damping: float = 0.3, gravity: float = 0.0, stop: float = 0.5
+) -> tuple[Rig, FunctionTrajectory]:
     """A keyed, non-dynamic parent swings 1.2 rad and stops; a dynamic child hangs off it."""
     rig = Rig(
-        names=("Parent", "Child"), parents=np.array([-1, 0]),
+        names=("Parent", "Child"),
+        parents=np.array([-1, 0]),
         rest_rotation=np.tile([1.0, 0.0, 0.0, 0.0], (2, 1)),
         rest_offset=np.array([[0.0, 0.0, 1.0], [0.0, 0.5, 0.0]]),
-        length=np.array([0.5, 0.4]), dynamic=np.array([False, True]),
-        keyed=np.array([True, False]), frequency=frequency, damping_ratio=damping,
+        length=np.array([0.5, 0.4]),
+        dynamic=np.array([False, True]),
+        keyed=np.array([True, False]),
+        frequency=frequency,
+        damping_ratio=damping,
         gravity_factor=gravity,
     )
 
@@ -39,8 +44,9 @@ def two_bone_swing(frequency: float = 3.0, damping: float = 0.3, gravity: float 
     return rig, FunctionTrajectory(2, motion)
 
 
-def child_deviation(rig: Rig, traj: FunctionTrajectory, window: float,
-                    times: np.ndarray) -> np.ndarray:
+def child_deviation(
+    rig: Rig, traj: FunctionTrajectory, window: float, times: np.ndarray
+) -> np.ndarray:
     pose = KDSimulator(rig, KDSettings(window)).evaluate(traj, times)
     keyed = traj.sample(times).rotation[:, 1]
     return quat_angle_between(pose.local_rotation[:, 1], keyed)
@@ -51,8 +57,9 @@ def test_infinite_stiffness_and_zero_window_give_the_keys():
     times = np.arange(0, 30) / FPS
     kin = KDSimulator(scene.rig, KDSettings(0.0)).evaluate(scene.trajectory, times)
     keyed = scene.trajectory.sample(times)
-    np.testing.assert_array_equal(kin.local_rotation, keyed.rotation / np.linalg.norm(
-        keyed.rotation, axis=-1, keepdims=True))
+    np.testing.assert_array_equal(
+        kin.local_rotation, keyed.rotation / np.linalg.norm(keyed.rotation, axis=-1, keepdims=True)
+    )
     errors = []
     for frequency in (50.0, 200.0):
         rig = punch_arm(frequency=frequency, damping_ratio=1.0, gravity_factor=0.0).rig
@@ -71,8 +78,7 @@ def test_held_pose_without_gravity_stays_put(window):
     held = scene.trajectory.sample(np.array([0.5]))
 
     def motion(t: np.ndarray) -> PoseSamples:
-        return PoseSamples(np.repeat(held.rotation, len(t), 0), np.repeat(held.location,
-                                                                          len(t), 0))
+        return PoseSamples(np.repeat(held.rotation, len(t), 0), np.repeat(held.location, len(t), 0))
 
     traj = FunctionTrajectory(3, motion)
     times = np.array([0.0, 1.0, 10.0])
@@ -123,7 +129,7 @@ def test_history_free_any_order_is_bitwise_identical():
     np.testing.assert_array_equal(threaded.tail, shuffled.tail)
     np.testing.assert_array_equal(threaded.local_rotation, shuffled.local_rotation)
     for k in (0, 12, 36, 5):
-        one = sim.evaluate(scene.trajectory, times[k:k + 1])
+        one = sim.evaluate(scene.trajectory, times[k : k + 1])
         np.testing.assert_array_equal(one.tail[0], sequential.tail[k])
         np.testing.assert_array_equal(one.local_rotation[0], sequential.local_rotation[k])
 
@@ -175,12 +181,14 @@ def test_window_converges_to_the_full_simulation():
     expected = damping * 2.0 * math.pi * frequency
     assert 0.5 * expected < rate < 2.0 * expected
     # Against the full simulation from the shot's first frame (window reaching back to t = 0).
-    full = np.array([KDSimulator(rig, KDSettings(t)).evaluate(traj, [t]).tail[0, 1]
-                     for t in times[::6]])
+    full = np.array(
+        [KDSimulator(rig, KDSettings(t)).evaluate(traj, [t]).tail[0, 1] for t in times[::6]]
+    )
     long_window = tails(2.0)[::6]
     short_window = tails(0.25)[::6]
     assert np.max(np.linalg.norm(long_window - full, axis=-1)) < 0.02 * np.max(
-        np.linalg.norm(short_window - full, axis=-1))
+        np.linalg.norm(short_window - full, axis=-1)
+    )
 
 
 def test_frame_rate_independence_24_vs_60_fps():
@@ -246,14 +254,27 @@ def test_nan_keys_are_refused():
 
 def test_rod_length_sets_the_inertia_not_the_tail():
     """A bone with a token length but a long limb (glTF) swings like the limb."""
+
     def hanging(rod: float) -> tuple[float, float]:
-        rig = Rig(names=("Bone",), parents=np.array([-1]),
-                  rest_rotation=np.array([[1.0, 0.0, 0.0, 0.0]]), rest_offset=np.zeros((1, 3)),
-                  length=np.array([0.01]), rod_length=np.array([rod]),
-                  dynamic=np.array([True]), keyed=np.array([True]), frequency=3.0,
-                  damping_ratio=1.0, gravity_factor=1.0)
-        traj = FunctionTrajectory(1, lambda t: PoseSamples(
-            np.tile([1.0, 0.0, 0.0, 0.0], (*t.shape, 1, 1)), np.zeros((*t.shape, 1, 3))))
+        rig = Rig(
+            names=("Bone",),
+            parents=np.array([-1]),
+            rest_rotation=np.array([[1.0, 0.0, 0.0, 0.0]]),
+            rest_offset=np.zeros((1, 3)),
+            length=np.array([0.01]),
+            rod_length=np.array([rod]),
+            dynamic=np.array([True]),
+            keyed=np.array([True]),
+            frequency=3.0,
+            damping_ratio=1.0,
+            gravity_factor=1.0,
+        )
+        traj = FunctionTrajectory(
+            1,
+            lambda t: PoseSamples(
+                np.tile([1.0, 0.0, 0.0, 0.0], (*t.shape, 1, 1)), np.zeros((*t.shape, 1, 3))
+            ),
+        )
         pose = KDSimulator(rig, KDSettings(3.0)).evaluate(traj, [5.0])
         sag = float(quat_angle_between(pose.local_rotation[0, 0], [1.0, 0.0, 0.0, 0.0]))
         return sag, float(np.linalg.norm(pose.tail[0, 0] - pose.head[0, 0]))

@@ -30,13 +30,25 @@ def test_core_refusals_are_ikd_errors():
         (RigError, lambda: KDSettings(-1.0)),
         (ConstraintError, lambda: Constraint("Hand", "LOCATION", 0.5, 0.0).validate()),
         (ConstraintError, lambda: Bell(0.5, -1.0)),
-        (ConstraintError, lambda: solve(sim, scene.trajectory,
-                                        [Constraint("Hand", "SIDEWAYS", 0.5, 0.2)])),
-        (FCurveError, lambda: fcurves.FCurveKeys.from_points([0, 10], [0, 1],
-                                                             interpolation="NO_SUCH")),
-        (FCurveError, lambda: fcurves.with_offset(
-            fcurves.FCurveKeys.from_points([0, 10, 20], [0, 1, 0], interpolation="SINE"),
-            2, 8, lambda x: np.zeros_like(x), lambda x: np.zeros_like(x), np.arange(3, 8))),
+        (
+            ConstraintError,
+            lambda: solve(sim, scene.trajectory, [Constraint("Hand", "SIDEWAYS", 0.5, 0.2)]),
+        ),
+        (
+            FCurveError,
+            lambda: fcurves.FCurveKeys.from_points([0, 10], [0, 1], interpolation="NO_SUCH"),
+        ),
+        (
+            FCurveError,
+            lambda: fcurves.with_offset(
+                fcurves.FCurveKeys.from_points([0, 10, 20], [0, 1, 0], interpolation="SINE"),
+                2,
+                8,
+                lambda x: np.zeros_like(x),
+                lambda x: np.zeros_like(x),
+                np.arange(3, 8),
+            ),
+        ),
     ]
     for kind, refuse in refusals:
         with pytest.raises(kind) as caught:

@@ -254,8 +254,10 @@ def test_evaluate_channels_model_and_blender_fallback(fcurve_bag):
     curves[1].modifiers.new("NOISE")
     keys = [fio.read_keys(c) for c in curves]
     assert all(k.co.dtype == np.float64 and k.interpolation.dtype == np.int8 for k in keys)
-    chans = [at.ChannelCurve(None, k, c, use_blender=i == 1)
-             for i, (k, c) in enumerate(zip(keys, curves, strict=True))]
+    chans = [
+        at.ChannelCurve(None, k, c, use_blender=i == 1)
+        for i, (k, c) in enumerate(zip(keys, curves, strict=True))
+    ]
     # Unkeyed: its static value.
     chans.append(at.ChannelCurve(None, fc.FCurveKeys.empty(0.75), None, use_blender=True))
     frames = np.linspace(-30.0, 60.0, 91).reshape(7, 13)

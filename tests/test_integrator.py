@@ -25,10 +25,15 @@ def mixed_rig() -> tuple[Rig, FunctionTrajectory]:
     dynamic = np.array([True, False, True, True, False, True, True, False])
     keyed = np.array([True, True, False, True, True, False, False, True])
     rig = Rig(
-        names=tuple(f"b{i}" for i in range(8)), parents=np.array(parents),
+        names=tuple(f"b{i}" for i in range(8)),
+        parents=np.array(parents),
         rest_rotation=quat_from_rotvec(rng.normal(0, 0.4, (8, 3))),
-        rest_offset=rng.normal(0, 0.2, (8, 3)), length=np.full(8, 0.2), dynamic=dynamic,
-        keyed=keyed, frequency=rng.uniform(2, 6, 8), damping_ratio=rng.uniform(0.1, 0.9, 8),
+        rest_offset=rng.normal(0, 0.2, (8, 3)),
+        length=np.full(8, 0.2),
+        dynamic=dynamic,
+        keyed=keyed,
+        frequency=rng.uniform(2, 6, 8),
+        damping_ratio=rng.uniform(0.1, 0.9, 8),
         gravity_factor=rng.uniform(0, 2, 8),
     )
     amp, freq = rng.normal(0, 0.8, (8, 3)), rng.uniform(0.3, 2, (8, 3))
@@ -43,19 +48,28 @@ def mixed_rig() -> tuple[Rig, FunctionTrajectory]:
     return rig, FunctionTrajectory(8, motion)
 
 
-def hand_error(frequency: float, damping: float, rate: float, fine: float = 1920.0
-               ) -> tuple[float, float]:
+def hand_error(
+    frequency: float, damping: float, rate: float, fine: float = 1920.0
+) -> tuple[float, float]:
     """Largest hand-tail distance over the punch between ``rate`` (0: automatic at 24 fps) and
     a ``fine`` integration, and the hand's largest dynamic deviation from its keys."""
     scene = punch_arm(frequency=frequency, damping_ratio=damping, gravity_factor=0.0)
     window = 0.5
-    ref = KDSimulator(scene.rig, KDSettings(window, substep_hz=fine)).evaluate(
-        scene.trajectory, FRAMES).tail[:, 2]
-    got = KDSimulator(scene.rig, KDSettings(window, substep_hz=rate, frame_rate=FPS)).evaluate(
-        scene.trajectory, FRAMES).tail[:, 2]
+    ref = (
+        KDSimulator(scene.rig, KDSettings(window, substep_hz=fine))
+        .evaluate(scene.trajectory, FRAMES)
+        .tail[:, 2]
+    )
+    got = (
+        KDSimulator(scene.rig, KDSettings(window, substep_hz=rate, frame_rate=FPS))
+        .evaluate(scene.trajectory, FRAMES)
+        .tail[:, 2]
+    )
     kin = KDSimulator(scene.rig, KDSettings(0.0)).evaluate(scene.trajectory, FRAMES).tail[:, 2]
-    return (float(np.max(np.linalg.norm(got - ref, axis=-1))),
-            float(np.max(np.linalg.norm(ref - kin, axis=-1))))
+    return (
+        float(np.max(np.linalg.norm(got - ref, axis=-1))),
+        float(np.max(np.linalg.norm(ref - kin, axis=-1))),
+    )
 
 
 def test_fast_integrator_matches_the_reference_integrator():
@@ -90,12 +104,18 @@ def test_fourth_order_convergence():
 
 def clavicle_rig() -> tuple[Rig, FunctionTrajectory]:
     """A dynamic spine held still, a keyed clavicle that swings, a dynamic arm below it."""
-    rig = Rig(names=("Spine", "Clavicle", "Arm"), parents=np.array([-1, 0, 1]),
-              rest_rotation=np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)),
-              rest_offset=np.array([[0.0, 0.0, 1.2], [0.0, 0.3, 0.0], [0.0, 0.2, 0.0]]),
-              length=np.array([0.3, 0.2, 0.3]), dynamic=np.array([True, False, True]),
-              keyed=np.array([False, True, False]), frequency=3.0, damping_ratio=0.3,
-              gravity_factor=0.0)
+    rig = Rig(
+        names=("Spine", "Clavicle", "Arm"),
+        parents=np.array([-1, 0, 1]),
+        rest_rotation=np.tile([1.0, 0.0, 0.0, 0.0], (3, 1)),
+        rest_offset=np.array([[0.0, 0.0, 1.2], [0.0, 0.3, 0.0], [0.0, 0.2, 0.0]]),
+        length=np.array([0.3, 0.2, 0.3]),
+        dynamic=np.array([True, False, True]),
+        keyed=np.array([False, True, False]),
+        frequency=3.0,
+        damping_ratio=0.3,
+        gravity_factor=0.0,
+    )
 
     def motion(t: np.ndarray) -> PoseSamples:
         rv = np.zeros((*t.shape, 3, 3))
@@ -128,15 +148,20 @@ def test_a_keyed_clavicle_swinging_alone_whips_the_dynamic_arm_below_it():
 def two_chain_rig() -> tuple[Rig, FunctionTrajectory]:
     """A keyed root with a loose 3-bone chain and a stiff 2-bone chain."""
     names = ("Root", "A1", "A2", "A3", "B1", "B2")
-    rig = Rig(names=names, parents=np.array([-1, 0, 1, 2, 0, 4]),
-              rest_rotation=np.tile([1.0, 0.0, 0.0, 0.0], (6, 1)),
-              rest_offset=np.array([[0, 0, 1.0], [0, 0.2, 0], [0, 0.2, 0], [0, 0.2, 0],
-                                    [0.1, 0, 0], [0, 0.15, 0]], float),
-              length=np.array([0.2, 0.2, 0.2, 0.2, 0.15, 0.15]),
-              dynamic=np.array([False, True, True, True, True, True]),
-              keyed=np.array([True, False, False, False, False, False]),
-              frequency=np.array([1.0, 1.5, 1.5, 1.5, 8.0, 8.0]),
-              damping_ratio=np.array([1.0, 0.3, 0.3, 0.3, 0.6, 0.6]), gravity_factor=1.0)
+    rig = Rig(
+        names=names,
+        parents=np.array([-1, 0, 1, 2, 0, 4]),
+        rest_rotation=np.tile([1.0, 0.0, 0.0, 0.0], (6, 1)),
+        rest_offset=np.array(
+            [[0, 0, 1.0], [0, 0.2, 0], [0, 0.2, 0], [0, 0.2, 0], [0.1, 0, 0], [0, 0.15, 0]], float
+        ),
+        length=np.array([0.2, 0.2, 0.2, 0.2, 0.15, 0.15]),
+        dynamic=np.array([False, True, True, True, True, True]),
+        keyed=np.array([True, False, False, False, False, False]),
+        frequency=np.array([1.0, 1.5, 1.5, 1.5, 8.0, 8.0]),
+        damping_ratio=np.array([1.0, 0.3, 0.3, 0.3, 0.6, 0.6]),
+        gravity_factor=1.0,
+    )
 
     def motion(t: np.ndarray) -> PoseSamples:
         rv = np.zeros((*t.shape, 6, 3))
@@ -162,25 +187,32 @@ def test_chains_get_their_own_window_and_rate_and_stay_history_free():
         np.testing.assert_array_equal(getattr(shuffled, name), getattr(sequential, name)[order])
         np.testing.assert_array_equal(getattr(threaded, name), getattr(shuffled, name))
     for k in (0, 17, 89):
-        one = sim.evaluate(traj, times[k:k + 1])
+        one = sim.evaluate(traj, times[k : k + 1])
         np.testing.assert_array_equal(one.rotation[0], sequential.rotation[k])
 
 
 STEP_END = 1.08  # the driver turns over echo.ECHO_STEP_SECONDS
 
 
-def step_chain(depth: int, frequency: float = 2.0, damping: float = 0.3
-               ) -> tuple[Rig, FunctionTrajectory]:
+def step_chain(
+    depth: int, frequency: float = 2.0, damping: float = 0.3
+) -> tuple[Rig, FunctionTrajectory]:
     """A keyed driver that turns 0.002 rad quickly (from t = 1 s to STEP_END), with a dynamic
     chain below it: a small step, where the chain's linearised dynamics hold (a loose 5-deep
     chain amplifies a quick turn about 15 times at its tip)."""
     count = depth + 1
-    rig = Rig(names=tuple(f"b{i}" for i in range(count)), parents=np.arange(-1, depth),
-              rest_rotation=np.tile([1.0, 0.0, 0.0, 0.0], (count, 1)),
-              rest_offset=np.array([[0.0, 0.0, 1.0]] + [[0.0, 0.2, 0.0]] * depth),
-              length=np.full(count, 0.2), dynamic=np.arange(count) > 0,
-              keyed=np.arange(count) == 0, frequency=frequency, damping_ratio=damping,
-              gravity_factor=0.0)
+    rig = Rig(
+        names=tuple(f"b{i}" for i in range(count)),
+        parents=np.arange(-1, depth),
+        rest_rotation=np.tile([1.0, 0.0, 0.0, 0.0], (count, 1)),
+        rest_offset=np.array([[0.0, 0.0, 1.0]] + [[0.0, 0.2, 0.0]] * depth),
+        length=np.full(count, 0.2),
+        dynamic=np.arange(count) > 0,
+        keyed=np.arange(count) == 0,
+        frequency=frequency,
+        damping_ratio=damping,
+        gravity_factor=0.0,
+    )
 
     def motion(t: np.ndarray) -> PoseSamples:
         rv = np.zeros((*t.shape, count, 3))
@@ -196,14 +228,16 @@ def test_automatic_window_leaves_at_most_the_echo_tolerance(depth):
     the lag the chain still carries: what it misses is the echo."""
     rig, traj = step_chain(depth)
     tolerance = 0.02
-    sim = KDSimulator(rig, KDSettings(0.0, auto_window=True, echo_tolerance=tolerance,
-                                      frame_rate=FPS))
+    sim = KDSimulator(
+        rig, KDSettings(0.0, auto_window=True, echo_tolerance=tolerance, frame_rate=FPS)
+    )
     window = sim.window
     long = KDSimulator(rig, KDSettings(4.0 * window, frame_rate=FPS))
     kin = KDSimulator(rig, KDSettings(0.0))
     swing = np.arange(1.0, 1.0 + window, 1.0 / 240.0)  # fine enough to catch the peaks
-    response = np.linalg.norm(long.evaluate(traj, swing).tail[:, -1]
-                              - kin.evaluate(traj, swing).tail[:, -1], axis=-1).max()
+    response = np.linalg.norm(
+        long.evaluate(traj, swing).tail[:, -1] - kin.evaluate(traj, swing).tail[:, -1], axis=-1
+    ).max()
     times = STEP_END + np.arange(0.5 * window, 2.0 * window, 1.0 / 120.0)
     settled = long.evaluate(traj, times).tail[:, -1]
 
@@ -218,8 +252,9 @@ def test_automatic_window_leaves_at_most_the_echo_tolerance(depth):
 
 
 def test_automatic_windows_grow_with_chain_depth():
-    windows = [KDSimulator(step_chain(d)[0], KDSettings(0.0, auto_window=True)).window
-               for d in (1, 3, 5)]
+    windows = [
+        KDSimulator(step_chain(d)[0], KDSettings(0.0, auto_window=True)).window for d in (1, 3, 5)
+    ]
     assert windows[0] < windows[1] < windows[2]
     assert windows[2] > 2.0 * windows[0]
 

@@ -20,12 +20,20 @@ def clavicle_group(kinds: tuple[str, ...]) -> Group:
     scene = HARD_PUNCHES["1.5 Hz / 0.2 + clavicle"]()
     sim = KDSimulator(scene.rig, KDSettings(HARD_PUNCH_WINDOW))
     t = scene.contact_time
-    cons = [Constraint("Hand" if kind != "POSE" else "Forearm", kind, t + 0.02 * k, 0.3,
-                       chain_length=3 if kind != "POSE" else 1, velocity_step=1 / 24)
-            for k, kind in enumerate(kinds)]
+    cons = [
+        Constraint(
+            "Hand" if kind != "POSE" else "Forearm",
+            kind,
+            t + 0.02 * k,
+            0.3,
+            chain_length=3 if kind != "POSE" else 1,
+            velocity_step=1 / 24,
+        )
+        for k, kind in enumerate(kinds)
+    ]
     targets = default_targets(sim, scene.trajectory, cons)
     chains = [_chain_for(scene.rig, c) for c in cons]
-    tolerances = np.array([1e-4, 1e-4, 1e-3][:len(cons)])
+    tolerances = np.array([1e-4, 1e-4, 1e-3][: len(cons)])
     return Group(sim, scene.trajectory, cons, targets, chains, tolerances)
 
 

@@ -59,8 +59,7 @@ def test_tense_at_the_contact_loose_before_and_after():
     contact = scene.contact_time
     times = np.array([contact - 0.25, contact, contact + 0.5])
     tense_at_contact = hand_deviation(rig, tensing(scene), times)
-    relaxed = hand_deviation(scene.rig, tensing(scene, lambda t: np.full(t.shape, RELAXED)),
-                             times)
+    relaxed = hand_deviation(scene.rig, tensing(scene, lambda t: np.full(t.shape, RELAXED)), times)
     tense = hand_deviation(scene.rig, tensing(scene, lambda t: np.full(t.shape, TENSE)), times)
     assert tense_at_contact[1] < 0.5 * relaxed[1], "tense at the contact: follows the keys"
     assert tense_at_contact[0] > 3.0 * tense[0], "relaxed before the contact: swings loosely"
@@ -71,9 +70,11 @@ def test_constant_keyed_settings_are_the_static_ones():
     scene = punch_arm(frequency=2.0, damping_ratio=0.3, gravity_factor=0.0)
     times = np.arange(0, 37) / FPS
     static = KDSimulator(scene.rig, KDSettings(0.5, frame_rate=FPS)).evaluate(
-        scene.trajectory, times)
+        scene.trajectory, times
+    )
     keyed = KDSimulator(scene.rig, KDSettings(0.5, frame_rate=FPS)).evaluate(
-        tensing(scene, lambda t: np.full(t.shape, 2.0)), times)
+        tensing(scene, lambda t: np.full(t.shape, 2.0)), times
+    )
     np.testing.assert_allclose(keyed.tail, static.tail, atol=1e-12)
 
 
@@ -85,7 +86,7 @@ def test_keyed_settings_stay_history_free():
     times = np.arange(0, 37) / FPS
     played = sim.evaluate(traj, times)
     for k in (3, 12, 30):  # jumping straight to a frame shows what playing to it shows
-        jumped = sim.evaluate(traj, times[k:k + 1])
+        jumped = sim.evaluate(traj, times[k : k + 1])
         np.testing.assert_array_equal(jumped.tail[0], played.tail[k])
 
 
@@ -93,8 +94,9 @@ def test_windows_come_from_the_loosest_and_rates_from_the_stiffest_values():
     scene = punch_arm(frequency=3.0, damping_ratio=0.3, gravity_factor=0.0)
     settings = KDSettings(0.0, auto_window=True, frame_rate=FPS)
     plain = KDSimulator(scene.rig, settings).plan.chains[0]
-    keyed = KDSimulator(replace(scene.rig, keyed_range=keyed_range(scene.rig, RELAXED, 12.0,
-                                                                   0.3)), settings)
+    keyed = KDSimulator(
+        replace(scene.rig, keyed_range=keyed_range(scene.rig, RELAXED, 12.0, 0.3)), settings
+    )
     chain = keyed.plan.chains[0]
     assert chain.window > plain.window, "relaxed to 1.5 Hz somewhere: a longer window"
     assert chain.dt < plain.dt, "tense to 12 Hz somewhere: finer steps"

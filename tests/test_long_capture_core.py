@@ -20,8 +20,13 @@ def long_curve(rng: np.random.Generator, n: int, ipos=("BEZIER", "LINEAR")) -> f
     hl = np.stack((x - rng.uniform(0.1, 0.5, n), y + rng.normal(0, 0.02, n)), -1)
     hr = np.stack((x + rng.uniform(0.1, 0.5, n), y + rng.normal(0, 0.02, n)), -1)
     return fc.FCurveKeys.from_points(
-        x, y, handle_left=hl, handle_right=hr, interpolation=rng.choice(ipos, n),
-        handle_right_type="FREE", extrapolation=str(rng.choice(["CONSTANT", "LINEAR"])),
+        x,
+        y,
+        handle_left=hl,
+        handle_right=hr,
+        interpolation=rng.choice(ipos, n),
+        handle_right_type="FREE",
+        extrapolation=str(rng.choice(["CONSTANT", "LINEAR"])),
     ).as_float32()
 
 
@@ -42,8 +47,13 @@ def test_cropped_curve_evaluates_bit_for_bit_on_its_span(seed):
     rng = np.random.default_rng(seed)
     keys = long_curve(rng, 3000)
     x = keys.frames
-    for first in (x[0] - 5.0, x[0] - 80.0, float(rng.uniform(x[0], x[-1] - 60.0)),
-                  x[-1] - 20.0, x[-1] + 10.0):
+    for first in (
+        x[0] - 5.0,
+        x[0] - 80.0,
+        float(rng.uniform(x[0], x[-1] - 60.0)),
+        x[-1] - 20.0,
+        x[-1] + 10.0,
+    ):
         last = first + 50.0
         part = fc.cropped(keys, first, last)
         assert len(part) < 80
@@ -67,8 +77,10 @@ def test_offset_of_the_deciding_keys_spliced_back_is_the_whole_curves_offset(see
 
 
 def test_sample_span_covers_every_window_and_bell():
-    cons = [Constraint("Hand", "LOCATION", 2.0, 0.25, width_after=0.5),
-            Constraint("Hand", "VELOCITY", 3.0, 0.1, velocity_step=0.01)]
+    cons = [
+        Constraint("Hand", "LOCATION", 2.0, 0.25, width_after=0.5),
+        Constraint("Hand", "VELOCITY", 3.0, 0.1, velocity_step=0.01),
+    ]
     first, last = sample_span(cons, window=0.6)
     assert first == pytest.approx(2.0 - 0.6)
     assert last == pytest.approx(3.1)

@@ -10,16 +10,20 @@ pytestmark = pytest.mark.core
 
 
 def test_closing_line_counts():
-    out = "....F\n=== short test summary info ===\nFAILED test_a.py::t\n" \
-          "1 failed, 180 passed, 2 errors in 61.20s (0:01:01)\n"
+    out = (
+        "....F\n=== short test summary info ===\nFAILED test_a.py::t\n"
+        "1 failed, 180 passed, 2 errors in 61.20s (0:01:01)\n"
+    )
     assert run_matrix.outcome_counts(out) == {"failed": 1, "passed": 180, "error": 2}
     assert run_matrix.outcome_counts("185 passed in 41.30s\n") == {"passed": 185}
     assert run_matrix.outcome_counts("no tests ran in 0.01s\n") == {}
 
 
 def test_one_failing_version_fails_the_matrix(monkeypatch, capsys):
-    results = {"4.2.23": (True, {"passed": 185}, []),
-               "5.3.1": (False, {"failed": 1, "passed": 184}, ["FAILED test_x.py::t"])}
+    results = {
+        "4.2.23": (True, {"passed": 185}, []),
+        "5.3.1": (False, {"failed": 1, "passed": 184}, ["FAILED test_x.py::t"]),
+    }
     monkeypatch.setattr(run_matrix, "run_version", results.__getitem__)
     assert run_matrix.main(["4.2.23", "5.3.1"]) == 1
     out = capsys.readouterr().out.splitlines()

@@ -23,8 +23,14 @@ ARM_REST = quat_from_rotvec(np.array([[0.3, 0.0, -0.4], [0.0, 0.2, 0.0]]))
 def carrier_motion(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """A walk-like world motion: forward travel with a bob, a turn, a sway."""
     ramp = smoothstep(t / 0.8)
-    location = np.stack((1.5 * t * ramp, 0.05 * np.sin(2 * np.pi * 2.0 * t),
-                         1.0 + 0.04 * np.cos(2 * np.pi * 2.0 * t)), -1)
+    location = np.stack(
+        (
+            1.5 * t * ramp,
+            0.05 * np.sin(2 * np.pi * 2.0 * t),
+            1.0 + 0.04 * np.cos(2 * np.pi * 2.0 * t),
+        ),
+        -1,
+    )
     rv = np.stack((0.1 * np.sin(2 * np.pi * 1.0 * t), 0.0 * t, 0.8 * smoothstep(t - 0.5)), -1)
     return quat_from_rotvec(rv), location
 
@@ -44,9 +50,18 @@ def arm_rig(with_root: bool) -> Rig:
     offsets = np.vstack(([[0.0, 0.0, 0.0]] if with_root else []) + [ARM_OFFSETS])
     dynamic = np.ones(count, bool)
     dynamic[0] = not with_root
-    return Rig(names=names, parents=parents, rest_rotation=rest, rest_offset=offsets,
-               length=np.full(count, 0.3), dynamic=dynamic, keyed=np.ones(count, bool),
-               frequency=2.5, damping_ratio=0.35, gravity_factor=1.0)
+    return Rig(
+        names=names,
+        parents=parents,
+        rest_rotation=rest,
+        rest_offset=offsets,
+        length=np.full(count, 0.3),
+        dynamic=dynamic,
+        keyed=np.ones(count, bool),
+        frequency=2.5,
+        damping_ratio=0.35,
+        gravity_factor=1.0,
+    )
 
 
 def moving_root() -> tuple[Rig, FunctionTrajectory]:
@@ -81,12 +96,13 @@ def test_moving_the_object_is_moving_a_keyed_root_bone():
     b = KDSimulator(rig_b, settings).evaluate(traj_b, times)
     np.testing.assert_allclose(b.world_tail, a.world_tail[:, 1:], atol=1e-10)
     # The local pose Blender would show is the same too.
-    np.testing.assert_allclose(np.abs(np.sum(b.local_rotation * a.local_rotation[:, 1:], -1)),
-                               1.0, atol=1e-12)
+    np.testing.assert_allclose(
+        np.abs(np.sum(b.local_rotation * a.local_rotation[:, 1:], -1)), 1.0, atol=1e-12
+    )
     # And the world motion matters: with the object standing still the arm swings otherwise.
     still = KDSimulator(rig_b, settings).evaluate(
-        FunctionTrajectory(2, lambda t: PoseSamples(arm_keys(t), np.zeros((*t.shape, 2, 3)))),
-        times)
+        FunctionTrajectory(2, lambda t: PoseSamples(arm_keys(t), np.zeros((*t.shape, 2, 3)))), times
+    )
     assert np.max(np.abs(still.local_rotation - b.local_rotation)) > 0.05
 
 
@@ -96,7 +112,7 @@ def test_object_motion_reaches_the_pose_whatever_the_batch():
     times = np.arange(0, 60) / FPS
     together = sim.evaluate(traj, times)
     for k in (0, 31, 59):
-        one = sim.evaluate(traj, times[k:k + 1])
+        one = sim.evaluate(traj, times[k : k + 1])
         np.testing.assert_array_equal(one.world_tail[0], together.world_tail[k])
     threaded = sim.evaluate(traj, times, workers=2)
     np.testing.assert_array_equal(threaded.world_tail, together.world_tail)
@@ -106,8 +122,9 @@ def test_a_sampled_trajectory_carries_the_object_motion():
     rig, traj = moving_object()
     frames = np.arange(-24, 72) / FPS
     s = traj.sample(frames)
-    sampled = SampledTrajectory(frames[0], 1.0 / FPS, s.rotation, s.location,
-                                s.object_rotation, s.object_location)
+    sampled = SampledTrajectory(
+        frames[0], 1.0 / FPS, s.rotation, s.location, s.object_rotation, s.object_location
+    )
     sim = KDSimulator(rig, KDSettings(0.5, frame_rate=FPS))
     times = np.arange(10, 40) / FPS
     exact = sim.evaluate(traj, times).world_tail

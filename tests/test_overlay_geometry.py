@@ -32,8 +32,11 @@ def test_segments_pair_consecutive_points_and_respect_the_mask():
 def test_viewport_geometry_layers():
     frames = np.arange(0.0, 21.0)
     line = np.stack([frames, np.zeros_like(frames), np.zeros_like(frames)], axis=1)
-    tails = {"kinematic": {"Hand": line}, "before": {"Hand": line + np.array([0.0, 0.0, 1.0])},
-             "after": {"Hand": line + np.array([0.0, 0.0, 2.0]), "Other": line}}
+    tails = {
+        "kinematic": {"Hand": line},
+        "before": {"Hand": line + np.array([0.0, 0.0, 1.0])},
+        "after": {"Hand": line + np.array([0.0, 0.0, 2.0]), "Other": line},
+    }
     con = OverlayConstraint("Hand", 10.0, 4.0, 2.0, target=(10.0, 0.0, 2.0))
     geometry = viewport_geometry(frames, tails, [con])
     for path in ("kinematic", "before", "after"):
@@ -58,8 +61,7 @@ def test_contact_point_between_frames_and_missing_paths():
 
 
 def test_timeline_geometry_spans_and_active_line():
-    cons = [OverlayConstraint("A", 12.0, 8.0), OverlayConstraint("B", 30.0, 4.0, 10.0,
-                                                                  active=True)]
+    cons = [OverlayConstraint("A", 12.0, 8.0), OverlayConstraint("B", 30.0, 4.0, 10.0, active=True)]
     out = timeline_geometry(cons, 0.0, 5.0)
     assert out["spans"].shape == (12, 2)
     assert out["spans"][:6, 0].min() == 4.0 and out["spans"][:6, 0].max() == 20.0

@@ -25,16 +25,29 @@ def built_zip(tmp_path_factory) -> Path:
 
 def test_zip_holds_the_extension_and_not_the_dev_files(built_zip):
     names = set(zipfile.ZipFile(built_zip).namelist())
-    assert {"blender_manifest.toml", "__init__.py", "ikd_addon/solver.py",
-            "operators/ops.py", "ui/panels.py"} <= names
-    assert not any(n.startswith(("tests/", "bench/", "docs/", "scripts/", ".ci/", ".venv",
-                                 "requirements", "Makefile")) for n in names)
+    assert {
+        "blender_manifest.toml",
+        "__init__.py",
+        "ikd_addon/solver.py",
+        "operators/ops.py",
+        "ui/panels.py",
+    } <= names
+    assert not any(
+        n.startswith(
+            ("tests/", "bench/", "docs/", "scripts/", ".ci/", ".venv", "requirements", "Makefile")
+        )
+        for n in names
+    )
 
 
 def test_installed_zip_solves_in_an_isolated_user_folder(built_zip):
-    out = subprocess.run([sys.executable, str(ROOT / "tests" / "installed_solve.py"),
-                          str(built_zip)], capture_output=True, text=True, timeout=600,
-                         check=False)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "tests" / "installed_solve.py"), str(built_zip)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
     assert out.returncode == 0, out.stderr[-2000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["install"] == ["FINISHED"]
@@ -48,12 +61,22 @@ def test_installed_zip_solves_in_an_isolated_user_folder(built_zip):
 
 def test_run_py_runs_the_suite_with_the_bpy_python():
     """``tests/run.py`` as a Blender binary would run it, here with the venv's python."""
-    out = subprocess.run([sys.executable, str(ROOT / "tests" / "run.py"), "-k",
-                          "held_pose or clear_restores"], capture_output=True, text=True,
-                         timeout=600, check=False, cwd=ROOT)
+    out = subprocess.run(
+        [sys.executable, str(ROOT / "tests" / "run.py"), "-k", "held_pose or clear_restores"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+        cwd=ROOT,
+    )
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     assert "passed" in out.stdout
-    failing = subprocess.run([sys.executable, str(ROOT / "tests" / "run.py"), "-k",
-                              "no_such_test_name"], capture_output=True, text=True,
-                             timeout=600, check=False, cwd=ROOT)
+    failing = subprocess.run(
+        [sys.executable, str(ROOT / "tests" / "run.py"), "-k", "no_such_test_name"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+        cwd=ROOT,
+    )
     assert failing.returncode != 0, "no test collected must not look like success"

@@ -20,9 +20,11 @@ PANELS = ("IKD_PT_main", "IKD_PT_dynamics", "IKD_PT_solver", "IKD_PT_constraints
 
 def context_for(obj, bone=None) -> SimpleNamespace:
     """What the panels read from the context, with real data behind it."""
-    return SimpleNamespace(active_object=obj, scene=bpy.context.scene,
-                           active_pose_bone=obj.pose.bones[bone] if obj is not None and bone
-                           else None)
+    return SimpleNamespace(
+        active_object=obj,
+        scene=bpy.context.scene,
+        active_pose_bone=obj.pose.bones[bone] if obj is not None and bone else None,
+    )
 
 
 def draw_all(context) -> list:
@@ -43,9 +45,10 @@ def rig(ikd):
 
 def test_no_armature_no_panel(rig):
     empty = add_empty("NotAnArmature", (0.0, 0.0, 0.0))
-    for context in (context_for(None), SimpleNamespace(active_object=empty,
-                                                       scene=bpy.context.scene,
-                                                       active_pose_bone=None)):
+    for context in (
+        context_for(None),
+        SimpleNamespace(active_object=empty, scene=bpy.context.scene, active_pose_bone=None),
+    ):
         for name in PANELS:
             assert not getattr(bpy.types, name).poll(context)
 
@@ -66,11 +69,19 @@ def test_every_panel_in_every_state(rig):
     target = add_empty("Target", (0.0, 0.5, 1.4))
     scene = bpy.context.scene
     scene.timeline_markers.new("Hit", frame=12)
-    kinds = [("LOCATION", target, False), ("LOCATION", None, False), ("LOCATION", None, True),
-             ("POSE", None, False), ("VELOCITY", None, False)]
-    results = [("NONE", ""), ("CONVERGED", ""), ("UNREACHABLE", "needs a width of at least 9"
-                                                 " frames, or a longer chain to reach it"),
-               ("FAILED", "the solve failed")]
+    kinds = [
+        ("LOCATION", target, False),
+        ("LOCATION", None, False),
+        ("LOCATION", None, True),
+        ("POSE", None, False),
+        ("VELOCITY", None, False),
+    ]
+    results = [
+        ("NONE", ""),
+        ("CONVERGED", ""),
+        ("UNREACHABLE", "needs a width of at least 9" " frames, or a longer chain to reach it"),
+        ("FAILED", "the solve failed"),
+    ]
     for kind, target_object, stored in kinds:
         for status, message in results:
             for marker in ("", "Hit"):
@@ -78,15 +89,15 @@ def test_every_panel_in_every_state(rig):
                 item = rig.ikd.constraints.add()
                 item.bone, item.kind, item.target = "Hand", kind, target_object
                 item.use_target_location, item.marker = stored, marker
-                item.status, item.message, item.error, item.iterations = (
-                    status, message, 1e-5, 3)
+                item.status, item.message, item.error, item.iterations = (status, message, 1e-5, 3)
                 item.error_history = json.dumps([0.1, 0.01, 1e-5] if status != "NONE" else [])
                 calls = draw_all(context_for(rig, "Hand"))
                 assert ("template_list", "IKD_UL_constraints", "constraints") in calls
                 assert ("prop", "IKD_PG_constraint", "kind") in calls
                 assert any(c[0] == "label" and c[1].startswith("Last result") for c in calls)
-                row = draw_list_item(IKD_UL_constraints, bpy.context, rig.ikd, item,
-                                     "active_constraint_index")
+                row = draw_list_item(
+                    IKD_UL_constraints, bpy.context, rig.ikd, item, "active_constraint_index"
+                )
                 assert ("prop", "IKD_PG_constraint", "enabled") in row
                 states += 1
     rig.ikd.active_constraint_index = 5  # out of range: the list only
@@ -135,8 +146,14 @@ def test_a_misspelt_name_fails(rig):
     class WrongList(panels.IKD_PT_main):
         def draw(self, context):
             settings = panels._armature(context).ikd
-            self.layout.template_list("IKD_UL_constraint", "", settings, "constraints",
-                                      settings, "active_constraint_index")
+            self.layout.template_list(
+                "IKD_UL_constraint",
+                "",
+                settings,
+                "constraints",
+                settings,
+                "active_constraint_index",
+            )
 
     with pytest.raises(UIError, match="no UIList 'IKD_UL_constraint'"):
         draw_panel(WrongList, context)

@@ -28,8 +28,7 @@ def stated(name: str) -> tuple[int, int]:
 def readme_images() -> list[str]:
     tree = ast.parse((ROOT / "scripts" / "demo.py").read_text(encoding="utf-8"))
     for node in tree.body:
-        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == \
-                "README_IMAGES":
+        if isinstance(node, ast.Assign) and getattr(node.targets[0], "id", "") == "README_IMAGES":
             return list(ast.literal_eval(node.value))
     raise LookupError("README_IMAGES")
 

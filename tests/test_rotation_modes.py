@@ -18,7 +18,6 @@ from ikd_addon import rotation_modes as rm
 pytestmark = pytest.mark.core
 
 
-
 def test_mode_tables() -> None:
     assert rm.ROTATION_MODES == (
         "QUATERNION",

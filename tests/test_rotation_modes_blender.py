@@ -17,7 +17,6 @@ from ikd_addon import rotation_modes as rm
 pytestmark = pytest.mark.blender
 
 
-
 def _mathutils():
     """mathutils only becomes importable once the bpy module is loaded."""
     import bpy  # noqa: F401

@@ -49,9 +49,12 @@ def smile(sway: float = 0.0) -> Face:
 
 
 def channels(gain: float = 0.0) -> ScalarChannels:
-    return ScalarChannels(KEYS, frequency=np.array([2.0, 3.0, 4.0]),
-                          damping_ratio=np.array([0.3, 0.5, 0.2]),
-                          inertia_gain=np.array([0.0, 0.0, gain]))
+    return ScalarChannels(
+        KEYS,
+        frequency=np.array([2.0, 3.0, 4.0]),
+        damping_ratio=np.array([0.3, 0.5, 0.2]),
+        inertia_gain=np.array([0.0, 0.0, gain]),
+    )
 
 
 def test_the_expression_lags_its_keys_and_overshoots():
@@ -68,15 +71,14 @@ def test_the_expression_lags_its_keys_and_overshoots():
 
 
 def test_shape_keys_are_history_free():
-    sim = ScalarSimulator(channels(gain=0.05), KDSettings(0.0, auto_window=True,
-                                                          frame_rate=FPS))
+    sim = ScalarSimulator(channels(gain=0.05), KDSettings(0.0, auto_window=True, frame_rate=FPS))
     face = smile(sway=0.1)
     times = np.arange(0, 60) / FPS
     together = sim.evaluate(face, times)
     shuffled = np.random.default_rng(1).permutation(len(times))
     np.testing.assert_array_equal(sim.evaluate(face, times[shuffled]), together[shuffled])
     for k in (0, 20, 59):
-        np.testing.assert_array_equal(sim.evaluate(face, times[k:k + 1])[0], together[k])
+        np.testing.assert_array_equal(sim.evaluate(face, times[k : k + 1])[0], together[k])
 
 
 def test_head_sway_shakes_the_cheeks_through_the_inertia_gain():
@@ -115,8 +117,11 @@ def test_a_shape_constraint_restores_the_keyed_value_at_its_frame():
 def test_two_constraints_on_one_key_and_a_target_value():
     sim = ScalarSimulator(channels(), KDSettings(1.0, frame_rate=FPS))
     face = smile()
-    cons = [ShapeConstraint("Smile", 0.7, 5 / FPS), ShapeConstraint("Smile", 0.9, 5 / FPS),
-            ShapeConstraint("JawOpen", 0.8, 4 / FPS, target=0.8)]
+    cons = [
+        ShapeConstraint("Smile", 0.7, 5 / FPS),
+        ShapeConstraint("Smile", 0.9, 5 / FPS),
+        ShapeConstraint("JawOpen", 0.8, 4 / FPS, target=0.8),
+    ]
     report = solve_shapes(sim, face, cons)
     assert report.status == "CONVERGED"
     kd = sim.evaluate(report.correction.apply(face), [0.7, 0.9, 0.8])

@@ -38,15 +38,21 @@ def smile_keys() -> FCurveKeys:
 
 
 def face(inertia=None, settings=None) -> ShapeKeyTrajectory:
-    curves = [ChannelCurve(Channel("Smile"), smile_keys(), object()),
-              ChannelCurve(Channel("Puff"), FCurveKeys.empty(0.0), None)]
+    curves = [
+        ChannelCurve(Channel("Smile"), smile_keys(), object()),
+        ChannelCurve(Channel("Puff"), FCurveKeys.empty(0.0), None),
+    ]
     return ShapeKeyTrajectory(curves, FPS, inertia, settings)
 
 
 def channels(gain: float = 0.0, keyed_range=None) -> ScalarChannels:
-    return ScalarChannels(("Smile", "Puff"), frequency=np.array([2.0, 4.0]),
-                          damping_ratio=np.array([0.3, 0.2]),
-                          inertia_gain=np.array([0.0, gain]), keyed_range=keyed_range)
+    return ScalarChannels(
+        ("Smile", "Puff"),
+        frequency=np.array([2.0, 4.0]),
+        damping_ratio=np.array([0.3, 0.2]),
+        inertia_gain=np.array([0.0, gain]),
+        keyed_range=keyed_range,
+    )
 
 
 def test_values_are_the_curves_as_the_model_evaluates_them():
@@ -70,12 +76,20 @@ def test_inertia_samples_are_interpolated_between_frames_and_held_at_the_ends():
 
 
 def test_keyed_settings_are_sampled_per_channel():
-    settings = [[ChannelCurve(Channel("Smile", "frequency"),
-                              FCurveKeys.from_points([0.0, 24.0], [2.0, 6.0],
-                                                     interpolation="LINEAR"), object()),
-                 ChannelCurve(Channel("Smile", "damping_ratio"), FCurveKeys.empty(0.3), None)],
-                [ChannelCurve(Channel("Puff", "frequency"), FCurveKeys.empty(4.0), None),
-                 ChannelCurve(Channel("Puff", "damping_ratio"), FCurveKeys.empty(0.2), None)]]
+    settings = [
+        [
+            ChannelCurve(
+                Channel("Smile", "frequency"),
+                FCurveKeys.from_points([0.0, 24.0], [2.0, 6.0], interpolation="LINEAR"),
+                object(),
+            ),
+            ChannelCurve(Channel("Smile", "damping_ratio"), FCurveKeys.empty(0.3), None),
+        ],
+        [
+            ChannelCurve(Channel("Puff", "frequency"), FCurveKeys.empty(4.0), None),
+            ChannelCurve(Channel("Puff", "damping_ratio"), FCurveKeys.empty(0.2), None),
+        ],
+    ]
     samples = face(settings=settings).sample(np.array([12.0]) / FPS)
     np.testing.assert_allclose(samples.dynamics[0], [[4.0, 0.3], [4.0, 0.2]], atol=1e-12)
 
@@ -93,8 +107,9 @@ def test_correction_keys_carry_the_solved_correction():
     got = evaluate(keys, frames)
     outside = (frames <= 12.0) | (frames >= 24.0)
     # Outside the bell the curve is the animator's (split segments agree to rounding).
-    np.testing.assert_allclose(got[outside], evaluate(smile_keys(), frames[outside]),
-                               rtol=0.0, atol=1e-12)
+    np.testing.assert_allclose(
+        got[outside], evaluate(smile_keys(), frames[outside]), rtol=0.0, atol=1e-12
+    )
     assert np.max(np.abs(got - wanted)) < 1e-4, "the keys follow the corrected curve"
     assert set(smile_keys().co[:, 0]) <= set(keys.co[:, 0]), "the animator's keys stay"
     replayed = trajectory.with_keys({0: keys})
@@ -105,8 +120,9 @@ def test_correction_keys_carry_the_solved_correction():
 def test_an_unkeyed_channel_gets_a_curve_of_its_own():
     trajectory = face()
     sim = ScalarSimulator(channels(), KDSettings(1.0, frame_rate=FPS))
-    report = solve_shapes(sim, trajectory, [ShapeConstraint("Puff", 30.0 / FPS, 6.0 / FPS,
-                                                            target=0.5)])
+    report = solve_shapes(
+        sim, trajectory, [ShapeConstraint("Puff", 30.0 / FPS, 6.0 / FPS, target=0.5)]
+    )
     keys = corrected_shape_keys(trajectory, report.correction)[('key_blocks["Puff"].value', 0)]
     kd = sim.evaluate(trajectory.with_keys({1: keys}), np.array([30.0 / FPS]))[0, 1]
     assert abs(kd - 0.5) < 1e-4
@@ -131,16 +147,21 @@ def test_an_action_trajectory_samples_keyed_bone_settings():
     rows = []
     for bone in base.bones:
         ramp = FCurveKeys.from_points([0.0, 24.0], [1.5, 6.0], interpolation="LINEAR")
-        rows.append([ChannelCurve(BoneChannel(bone.name, "ikd.frequency"), ramp, object()),
-                     ChannelCurve(BoneChannel(bone.name, "ikd.damping_ratio"),
-                                  FCurveKeys.empty(0.3), None),
-                     ChannelCurve(BoneChannel(bone.name, "ikd.gravity_factor"),
-                                  FCurveKeys.empty(0.0), None)])
+        rows.append(
+            [
+                ChannelCurve(BoneChannel(bone.name, "ikd.frequency"), ramp, object()),
+                ChannelCurve(
+                    BoneChannel(bone.name, "ikd.damping_ratio"), FCurveKeys.empty(0.3), None
+                ),
+                ChannelCurve(
+                    BoneChannel(bone.name, "ikd.gravity_factor"), FCurveKeys.empty(0.0), None
+                ),
+            ]
+        )
     keyed = ActionTrajectory(base.bones, base.fps, dynamics=rows)
     samples = keyed.sample(np.array([0.0, 0.5, 2.0]))
     assert samples.dynamics.shape == (3, base.bone_count, 3)
     np.testing.assert_allclose(samples.dynamics[:, 0, 0], [1.5, 3.75, 6.0])
-    np.testing.assert_array_equal(samples.rotation, base.sample(np.array([0.0, 0.5, 2.0]))
-                                  .rotation)
+    np.testing.assert_array_equal(samples.rotation, base.sample(np.array([0.0, 0.5, 2.0])).rotation)
     assert base.sample(np.array([0.0])).dynamics is None
     assert keyed.with_keys({}).dynamics is rows, "corrections keep the keyed settings"

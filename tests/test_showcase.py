@@ -28,8 +28,9 @@ def test_scene_builds_and_converges(ikd, name):
     shot = SCENES[name](small=True)
     result = solve_shot(shot)
     assert result.constraints == sum(len(o.ikd.constraints) for o in shot.armatures) > 0
-    assert result.converged, [(c.name, c.status, c.message) for o in shot.armatures
-                              for c in o.ikd.constraints]
+    assert result.converged, [
+        (c.name, c.status, c.message) for o in shot.armatures for c in o.ikd.constraints
+    ]
     # The dynamics matter here: without IKD every scene misses by at least a centimetre
     # (or a degree, or a centimetre per second).
     assert min(result.initial.values()) > 0.01
@@ -43,8 +44,9 @@ def test_scene_builds_and_converges(ikd, name):
             source = obj.animation_data.action
             assign_action(obj, bpy.data.actions[result.baked[obj.name]])
             scene.frame_set(int(item.frame))
-            miss = np.linalg.norm(world_tail(obj, item.bone)
-                                  - np.array(item.target.matrix_world.translation))
+            miss = np.linalg.norm(
+                world_tail(obj, item.bone) - np.array(item.target.matrix_world.translation)
+            )
             assign_action(obj, source)
             assert miss <= tolerance * 1.01, f"{item.name}: baked miss {miss:.2e} m"
 

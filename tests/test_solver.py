@@ -23,8 +23,7 @@ pytestmark = pytest.mark.core
 
 FPS = 24.0
 PUNCH_WINDOW = 5.0 / FPS
-TIGHT = SolverSettings(tolerance_location=1e-5, tolerance_rotation=1e-4,
-                       tolerance_velocity=1e-3)
+TIGHT = SolverSettings(tolerance_location=1e-5, tolerance_rotation=1e-4, tolerance_velocity=1e-3)
 
 
 @pytest.fixture(scope="module")
@@ -39,8 +38,9 @@ def tail_at(sim, traj, bone, time):
 
 def test_punch_misses_by_several_cm_without_ikd(punch):
     scene, sim = punch
-    keyed = tail_at(KDSimulator(scene.rig, KDSettings(0.0)), scene.trajectory, "Hand",
-                    scene.contact_time)
+    keyed = tail_at(
+        KDSimulator(scene.rig, KDSettings(0.0)), scene.trajectory, "Hand", scene.contact_time
+    )
     dynamic = tail_at(sim, scene.trajectory, "Hand", scene.contact_time)
     assert 0.03 < np.linalg.norm(dynamic - keyed) < 0.15
 
@@ -56,21 +56,30 @@ def test_punch_location_converges_in_four_iterations(punch, width_frames):
     assert np.all(np.diff(report.error_history) <= 0.0)
     # The correction is real: re-simulate the corrected trajectory independently.
     corrected = report.correction.apply(scene.trajectory)
-    keyed = tail_at(KDSimulator(scene.rig, KDSettings(0.0)), scene.trajectory, "Hand",
-                    scene.contact_time)
+    keyed = tail_at(
+        KDSimulator(scene.rig, KDSettings(0.0)), scene.trajectory, "Hand", scene.contact_time
+    )
     assert np.linalg.norm(tail_at(sim, corrected, "Hand", scene.contact_time) - keyed) < 1e-5
     # Outside the bell the keys are untouched.
     far = np.array([scene.contact_time - width_frames / FPS - 0.01])
-    np.testing.assert_array_equal(corrected.sample(far).rotation,
-                                  scene.trajectory.sample(far).rotation)
+    np.testing.assert_array_equal(
+        corrected.sample(far).rotation, scene.trajectory.sample(far).rotation
+    )
 
 
 def single_bone(frequency=3.0, damping=0.7):
-    rig = Rig(names=("Bone",), parents=np.array([-1]),
-              rest_rotation=np.array([[1.0, 0.0, 0.0, 0.0]]),
-              rest_offset=np.zeros((1, 3)), length=np.array([0.5]), dynamic=np.array([True]),
-              keyed=np.array([True]), frequency=frequency, damping_ratio=damping,
-              gravity_factor=0.0)
+    rig = Rig(
+        names=("Bone",),
+        parents=np.array([-1]),
+        rest_rotation=np.array([[1.0, 0.0, 0.0, 0.0]]),
+        rest_offset=np.zeros((1, 3)),
+        length=np.array([0.5]),
+        dynamic=np.array([True]),
+        keyed=np.array([True]),
+        frequency=frequency,
+        damping_ratio=damping,
+        gravity_factor=0.0,
+    )
 
     def motion(t):
         rv = np.zeros((*t.shape, 1, 3))
@@ -126,8 +135,10 @@ def test_two_location_constraints_two_frames_apart_solved_jointly(punch):
     t0, t1 = scene.contact_time, scene.contact_time + 2 / FPS
     kin = KDSimulator(scene.rig, KDSettings(0.0))
     targets = [tail_at(kin, scene.trajectory, "Hand", t) for t in (t0, t1)]
-    cons = [Constraint("Hand", "LOCATION", t, 6 / FPS, chain_length=2, target=p)
-            for t, p in zip((t0, t1), targets, strict=True)]
+    cons = [
+        Constraint("Hand", "LOCATION", t, 6 / FPS, chain_length=2, target=p)
+        for t, p in zip((t0, t1), targets, strict=True)
+    ]
     report = solve(sim, scene.trajectory, cons, TIGHT)
     assert report.status == "CONVERGED"
     corrected = report.correction.apply(scene.trajectory)
@@ -139,16 +150,27 @@ def test_two_location_constraints_two_frames_apart_solved_jointly(punch):
 def ponytail():
     """A keyed, non-dynamic head turning and bobbing, with a passive 3-bone chain behind it."""
     names = ("Head", "Tail1", "Tail2", "Tail3")
-    rig = Rig(names=names, parents=np.array([-1, 0, 1, 2]),
-              rest_rotation=np.array([[1.0, 0.0, 0.0, 0.0],
-                                      quat_from_rotvec(np.array([2.6, 0.0, 0.0])),
-                                      [1.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]),
-              rest_offset=np.array([[0.0, 0.0, 1.6], [0.0, 0.2, -0.05], [0.0, 0.1, 0.0],
-                                    [0.0, 0.1, 0.0]]),
-              length=np.array([0.2, 0.1, 0.1, 0.1]),
-              dynamic=np.array([False, True, True, True]),
-              keyed=np.array([True, False, False, False]), frequency=2.0,
-              damping_ratio=0.4, gravity_factor=1.0)
+    rig = Rig(
+        names=names,
+        parents=np.array([-1, 0, 1, 2]),
+        rest_rotation=np.array(
+            [
+                [1.0, 0.0, 0.0, 0.0],
+                quat_from_rotvec(np.array([2.6, 0.0, 0.0])),
+                [1.0, 0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0, 0.0],
+            ]
+        ),
+        rest_offset=np.array(
+            [[0.0, 0.0, 1.6], [0.0, 0.2, -0.05], [0.0, 0.1, 0.0], [0.0, 0.1, 0.0]]
+        ),
+        length=np.array([0.2, 0.1, 0.1, 0.1]),
+        dynamic=np.array([False, True, True, True]),
+        keyed=np.array([True, False, False, False]),
+        frequency=2.0,
+        damping_ratio=0.4,
+        gravity_factor=1.0,
+    )
 
     def motion(t):
         rv = np.zeros((*t.shape, 4, 3))
@@ -178,8 +200,14 @@ def test_passive_chain_tip_meets_a_reachable_target():
 
 def test_out_of_reach_target_is_unreachable_and_never_worse(punch):
     scene, sim = punch
-    con = Constraint("Hand", "LOCATION", scene.contact_time, 8 / FPS, chain_length=2,
-                     target=np.array([0.0, 3.0, 1.4]))
+    con = Constraint(
+        "Hand",
+        "LOCATION",
+        scene.contact_time,
+        8 / FPS,
+        chain_length=2,
+        target=np.array([0.0, 3.0, 1.4]),
+    )
     report = solve(sim, scene.trajectory, [con], TIGHT)
     assert report.status == "UNREACHABLE"
     history = np.array(report.error_history)
@@ -200,8 +228,11 @@ def test_bad_constraints_are_refused(punch):
     with pytest.raises(ValueError, match="not in the armature"):
         solve(sim, scene.trajectory, [Constraint("Foot", "LOCATION", 0.5, 0.2)])
     with pytest.raises(ConstraintError, match="finite"):
-        solve(sim, scene.trajectory, [Constraint("Hand", "LOCATION", 0.5, 0.2,
-                                                 target=np.array([np.nan, 0.0, 0.0]))])
+        solve(
+            sim,
+            scene.trajectory,
+            [Constraint("Hand", "LOCATION", 0.5, 0.2, target=np.array([np.nan, 0.0, 0.0]))],
+        )
 
 
 def test_core_imports_without_blender():
@@ -218,7 +249,8 @@ def test_core_imports_without_blender():
         "    importlib.import_module('ikd_addon.' + m.name)\n"
         "print('ok')\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
-                         check=False)
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=root, capture_output=True, text=True, check=False
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"

@@ -31,8 +31,9 @@ def hand_tail(sim, trajectory, time):
 
 
 def hand_constraint(scene, width):
-    return Constraint("Hand", "LOCATION", scene.contact_time, width,
-                      chain_length=hard_punch_chain(scene))
+    return Constraint(
+        "Hand", "LOCATION", scene.contact_time, width, chain_length=hard_punch_chain(scene)
+    )
 
 
 def test_hard_punches_miss_by_16_to_37_cm_uncorrected(hard):
@@ -83,8 +84,9 @@ def test_width_hint_is_a_width_that_the_solver_then_meets():
     frames = int(message.split("at least ")[1].split(" frames")[0])
     assert frames > 0.1 * SETTINGS.fps
     # The hint is a lower bound: at 2.5x that width the target is met.
-    wide = solve(sim, scene.trajectory,
-                 [hand_constraint(scene, 2.5 * frames / SETTINGS.fps)], SETTINGS)
+    wide = solve(
+        sim, scene.trajectory, [hand_constraint(scene, 2.5 * frames / SETTINGS.fps)], SETTINGS
+    )
     assert wide.status == status.CONVERGED
 
 
@@ -93,10 +95,19 @@ def test_tiny_widths_never_make_things_worse(which):
     scene = punch_arm()
     sim = KDSimulator(scene.rig, KDSettings(5.0 / 24.0))
     tiny = 0.001 / 24.0
-    widths = {"width": tiny, "width_after": 0.0} if which == "width" else {
-        "width": 8.0 / 24.0, "width_after": tiny}
-    con = Constraint("Hand", "LOCATION", scene.contact_time, widths["width"],
-                     width_after=widths["width_after"], chain_length=2)
+    widths = (
+        {"width": tiny, "width_after": 0.0}
+        if which == "width"
+        else {"width": 8.0 / 24.0, "width_after": tiny}
+    )
+    con = Constraint(
+        "Hand",
+        "LOCATION",
+        scene.contact_time,
+        widths["width"],
+        width_after=widths["width_after"],
+        chain_length=2,
+    )
     report = solve(sim, scene.trajectory, [con], SETTINGS)
     result = report.results[0]
     assert result.error <= result.initial_error
@@ -113,8 +124,9 @@ def test_target_beyond_reach_says_by_how_much():
     shoulder = scene.rig.to_world(scene.rig.rest_offset[0])
     reach = float(np.sum(scene.rig.length))
     target = shoulder + np.array([0.0, reach + 0.12, 0.0])
-    con = Constraint("Hand", "LOCATION", scene.contact_time, 8 / 24.0, chain_length=2,
-                     target=target)
+    con = Constraint(
+        "Hand", "LOCATION", scene.contact_time, 8 / 24.0, chain_length=2, target=target
+    )
     report = solve(sim, scene.trajectory, [con], SETTINGS)
     assert report.status == status.UNREACHABLE
     assert report.iterations <= 4
@@ -150,8 +162,9 @@ def test_paper_fixed_step_damping_still_converges():
     scene = punch_arm()
     sim = KDSimulator(scene.rig, KDSettings(5.0 / 24.0))
     con = Constraint("Hand", "LOCATION", scene.contact_time, 8 / 24.0, chain_length=2)
-    report = solve(sim, scene.trajectory, [con],
-                   SolverSettings(tolerance_location=1e-5, step_damping=0.8))
+    report = solve(
+        sim, scene.trajectory, [con], SolverSettings(tolerance_location=1e-5, step_damping=0.8)
+    )
     assert report.status == status.CONVERGED
     history = np.array(report.error_history)
     # Each step closes about 80% of the gap, as the paper's damping does.

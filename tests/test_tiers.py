@@ -18,9 +18,14 @@ MODULES = sorted(TESTS.glob("test_*.py"))
 
 
 def collected_modules(tests: Path, *args: str) -> set[str]:
-    out = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p",
-                          "no:cacheprovider", *args], cwd=tests, capture_output=True,
-                         text=True, timeout=300, check=False)
+    out = subprocess.run(
+        [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", *args],
+        cwd=tests,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
     return {line.split("::")[0] for line in out.stdout.splitlines() if "::" in line}
 
@@ -28,8 +33,9 @@ def collected_modules(tests: Path, *args: str) -> set[str]:
 def test_markers_registered_strictly():
     ini = configparser.ConfigParser()
     ini.read(TESTS / "pytest.ini")
-    registered = {line.split(":")[0].strip()
-                  for line in ini["pytest"]["markers"].splitlines() if line.strip()}
+    registered = {
+        line.split(":")[0].strip() for line in ini["pytest"]["markers"].splitlines() if line.strip()
+    }
     assert registered == set(TIERS)
     assert "--strict-markers" in ini["pytest"]["addopts"].split()
 
@@ -56,14 +62,21 @@ def test_core_selection_blocks_blender_modules(tmp_path: Path):
         shutil.copy(TESTS / name, tmp_path / name)
     (tmp_path / "test_probe.py").write_text(
         "import pytest\n\npytestmark = pytest.mark.core\n\n\n"
-        "def test_probe():\n    import bpy  # noqa: F401\n")
+        "def test_probe():\n    import bpy  # noqa: F401\n"
+    )
     # A Blender module imports bpy at the top: under -m core it must not even be imported.
     (tmp_path / "test_blender_probe.py").write_text(
         "import bpy  # noqa: F401\nimport pytest\n\npytestmark = pytest.mark.blender\n\n\n"
-        "def test_blender_probe():\n    pass\n")
-    out = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-                          "-m", "core"], cwd=tmp_path, capture_output=True, text=True,
-                         timeout=300, check=False)
+        "def test_blender_probe():\n    pass\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-m", "core"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert out.returncode == 1, out.stdout[-2000:]
     assert out.stdout.splitlines()[-1].startswith("1 failed in "), "the Blender probe ran"
     assert "ModuleNotFoundError" in out.stdout and "bpy" in out.stdout

@@ -77,15 +77,17 @@ class RecordingLayout:
         check_property(data, name, "prop")
         self.calls.append(("prop", type(data).__name__, name))
 
-    def prop_search(self, data, name: str, search_data, search_name: str, icon: str = "NONE",
-                    **_kw) -> None:
+    def prop_search(
+        self, data, name: str, search_data, search_name: str, icon: str = "NONE", **_kw
+    ) -> None:
         _check_icon(icon)
         check_property(data, name, "prop_search")
         check_property(search_data, search_name, "prop_search")
         self.calls.append(("prop_search", name, search_name))
 
-    def template_list(self, list_type: str, list_id: str, data, name: str, active_data,
-                      active_name: str, **_kw) -> None:
+    def template_list(
+        self, list_type: str, list_id: str, data, name: str, active_data, active_name: str, **_kw
+    ) -> None:
         if not hasattr(bpy.types, list_type):
             raise UIError(f"template_list: no UIList {list_type!r}")
         check_property(data, name, "template_list")

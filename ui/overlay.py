@@ -22,9 +22,14 @@ from ..operators.checks import armature_or_none
 
 log = logging.getLogger(__name__)
 
-COLOURS = {"kinematic": (0.55, 0.55, 0.55, 0.9), "before": (0.95, 0.5, 0.1, 0.9),
-           "after": (0.2, 0.5, 1.0, 1.0), "span": (0.35, 0.75, 1.0, 1.0),
-           "target": (1.0, 0.2, 0.2, 1.0), "contact": (0.2, 0.5, 1.0, 1.0)}
+COLOURS = {
+    "kinematic": (0.55, 0.55, 0.55, 0.9),
+    "before": (0.95, 0.5, 0.1, 0.9),
+    "after": (0.2, 0.5, 1.0, 1.0),
+    "span": (0.35, 0.75, 1.0, 1.0),
+    "target": (1.0, 0.2, 0.2, 1.0),
+    "contact": (0.2, 0.5, 1.0, 1.0),
+}
 SPAN_WIDTH = 4.0
 POINT_SIZE = 8.0
 
@@ -66,20 +71,26 @@ def make_batches(geometry: OverlayGeometry) -> Batches:
     batch of one-pixel lines with a colour per vertex (one draw call; wide lines cost several
     times more to rasterise); the bell spans are wide lines of their own."""
     lines: dict[str, object] = {}
-    parts = [(geometry.lines[k], COLOURS[k]) for k in _PATH_LAYERS
-             if len(geometry.lines.get(k, ()))]
+    parts = [
+        (geometry.lines[k], COLOURS[k]) for k in _PATH_LAYERS if len(geometry.lines.get(k, ()))
+    ]
     if parts:
         pos = np.concatenate([p for p, _ in parts]).astype("float32")
-        colour = np.concatenate([np.tile(np.array(c, "float32"), (len(p), 1))
-                                 for p, c in parts])
-        lines["paths"] = batch_for_shader(path_shader(), "LINES", {"pos": pos,
-                                                                   "color": colour})
+        colour = np.concatenate([np.tile(np.array(c, "float32"), (len(p), 1)) for p, c in parts])
+        lines["paths"] = batch_for_shader(path_shader(), "LINES", {"pos": pos, "color": colour})
     if len(geometry.lines.get("span", ())):
-        lines["span"] = batch_for_shader(line_shader(), "LINES",
-                                         {"pos": geometry.lines["span"].astype("float32")})
+        lines["span"] = batch_for_shader(
+            line_shader(), "LINES", {"pos": geometry.lines["span"].astype("float32")}
+        )
     points = point_shader()
-    return Batches(lines, {k: batch_for_shader(points, "POINTS", {"pos": v.astype("float32")})
-                           for k, v in geometry.points.items() if len(v)})
+    return Batches(
+        lines,
+        {
+            k: batch_for_shader(points, "POINTS", {"pos": v.astype("float32")})
+            for k, v in geometry.points.items()
+            if len(v)
+        },
+    )
 
 
 def draw_batches(batches: Batches, viewport_size: tuple[float, float]) -> None:
@@ -177,8 +188,10 @@ def remove_handlers() -> None:
         bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
         _handle = None
     handlers = [(bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)]
-    handlers += [(getattr(bpy.app.handlers, n), on_data_reloaded)
-                 for n in ("undo_post", "redo_post", "load_post")]
+    handlers += [
+        (getattr(bpy.app.handlers, n), on_data_reloaded)
+        for n in ("undo_post", "redo_post", "load_post")
+    ]
     for handler_list, function in handlers:
         while function in handler_list:
             handler_list.remove(function)

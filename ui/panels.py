@@ -40,8 +40,7 @@ def history_text(errors: list[float], scale: float, unit: str) -> str:
 class IKD_UL_constraints(bpy.types.UIList):
     """One row per constraint: enabled, name, kind, frame, last result."""
 
-    def draw_item(self, context, layout, data, item, icon, active_data, active_propname,
-                  index=0):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
         row = layout.row(align=True)
         row.prop(item, "enabled", text="")
         row.prop(item, "name", text="", emboss=False)
@@ -119,8 +118,7 @@ class IKD_PT_solver(_IKDPanel, bpy.types.Panel):
 _CHAINS_SHOWN = 6
 
 
-def _draw_chains(box: bpy.types.UILayout, obj: bpy.types.Object, scene: bpy.types.Scene
-                 ) -> None:
+def _draw_chains(box: bpy.types.UILayout, obj: bpy.types.Object, scene: bpy.types.Scene) -> None:
     """Each dynamic chain's window and substep rate, as the simulation will run them."""
     try:
         chains = chain_windows(obj, scene)
@@ -131,12 +129,14 @@ def _draw_chains(box: bpy.types.UILayout, obj: bpy.types.Object, scene: bpy.type
         box.label(text="No dynamic bones")
         return
     for chain in chains[:_CHAINS_SHOWN]:
-        box.label(text=f"{chain.top} ({chain.bones}): {chain.window_frames:.0f} frames,"
-                       f" {chain.substep_hz:.0f} Hz", icon="CON_SPLINEIK")
+        box.label(
+            text=f"{chain.top} ({chain.bones}): {chain.window_frames:.0f} frames,"
+            f" {chain.substep_hz:.0f} Hz",
+            icon="CON_SPLINEIK",
+        )
     if len(chains) > _CHAINS_SHOWN:
         longest = max(c.window_frames for c in chains[_CHAINS_SHOWN:])
-        box.label(text=f"{len(chains) - _CHAINS_SHOWN} more chains, up to {longest:.0f}"
-                       " frames")
+        box.label(text=f"{len(chains) - _CHAINS_SHOWN} more chains, up to {longest:.0f}" " frames")
 
 
 class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
@@ -147,8 +147,15 @@ class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
         settings = _armature(context).ikd
         layout = self.layout
         row = layout.row()
-        row.template_list("IKD_UL_constraints", "", settings, "constraints", settings,
-                          "active_constraint_index", rows=3)
+        row.template_list(
+            "IKD_UL_constraints",
+            "",
+            settings,
+            "constraints",
+            settings,
+            "active_constraint_index",
+            rows=3,
+        )
         col = row.column(align=True)
         col.operator("ikd.constraint_add", icon="ADD", text="")
         col.operator("ikd.constraint_remove", icon="REMOVE", text="")

@@ -11,8 +11,7 @@ from .panels import _wrapped
 class IKD_UL_shape_keys(bpy.types.UIList):
     """One row per dynamic shape key: dynamic, name, frequency."""
 
-    def draw_item(self, context, layout, data, item, icon, active_data, active_propname,
-                  index=0):
+    def draw_item(self, context, layout, data, item, icon, active_data, active_propname, index=0):
         row = layout.row(align=True)
         row.prop(item, "dynamic", text="")
         row.label(text=item.name, icon="SHAPEKEY_DATA")
@@ -52,8 +51,15 @@ class IKD_PT_shape_keys(_ShapePanel, bpy.types.Panel):
         settings = obj.ikd
         layout = self.layout
         row = layout.row()
-        row.template_list("IKD_UL_shape_keys", "", settings, "shape_keys", settings,
-                          "active_shape_key_index", rows=3)
+        row.template_list(
+            "IKD_UL_shape_keys",
+            "",
+            settings,
+            "shape_keys",
+            settings,
+            "active_shape_key_index",
+            rows=3,
+        )
         col = row.column(align=True)
         col.operator("ikd.shape_key_add", icon="ADD", text="")
         col.operator("ikd.shape_key_remove", icon="REMOVE", text="")
@@ -100,8 +106,15 @@ class IKD_PT_shape_constraints(_ShapePanel, bpy.types.Panel):
         settings = obj.ikd
         layout = self.layout
         row = layout.row()
-        row.template_list("IKD_UL_constraints", "shapes", settings, "constraints", settings,
-                          "active_constraint_index", rows=3)
+        row.template_list(
+            "IKD_UL_constraints",
+            "shapes",
+            settings,
+            "constraints",
+            settings,
+            "active_constraint_index",
+            rows=3,
+        )
         col = row.column(align=True)
         col.operator("ikd.constraint_add", icon="ADD", text="")
         col.operator("ikd.constraint_remove", icon="REMOVE", text="")
@@ -128,6 +141,11 @@ class IKD_PT_shape_constraints(_ShapePanel, bpy.types.Panel):
                 lines.label(text=line)
 
 
-classes = (IKD_UL_shape_keys, IKD_PT_shape_main, IKD_PT_shape_keys, IKD_PT_shape_solver,
-           IKD_PT_shape_constraints)
+classes = (
+    IKD_UL_shape_keys,
+    IKD_PT_shape_main,
+    IKD_PT_shape_keys,
+    IKD_PT_shape_solver,
+    IKD_PT_shape_constraints,
+)
 register, unregister = bpy.utils.register_classes_factory(classes)

@@ -11,14 +11,18 @@ from ..ikd_addon.overlay_geometry import timeline_geometry
 from ..operators.checks import armature_or_none
 from ..operators.overlay_data import overlay_constraints
 
-COLOURS = {"spans": (0.2, 0.5, 1.0, 0.12), "lines": (0.2, 0.5, 1.0, 0.7),
-           "active": (0.35, 0.75, 1.0, 1.0)}
+COLOURS = {
+    "spans": (0.2, 0.5, 1.0, 0.12),
+    "lines": (0.2, 0.5, 1.0, 0.7),
+    "active": (0.35, 0.75, 1.0, 1.0),
+}
 
 _handle = None
 
 
-def draw_geometry(geometry: dict, viewport_size: tuple[float, float],
-                  line_width: float = 2.0) -> None:
+def draw_geometry(
+    geometry: dict, viewport_size: tuple[float, float], line_width: float = 2.0
+) -> None:
     """Spans as translucent rectangles, frames as lines, in the region's view coordinates."""
     gpu.state.blend_set("ALPHA")
     if len(geometry["spans"]):
@@ -51,15 +55,18 @@ def draw_timeline() -> None:
     region = context.region
     _, bottom = region.view2d.region_to_view(0, 0)
     _, top = region.view2d.region_to_view(0, region.height)
-    draw_geometry(timeline_geometry(overlay_constraints(obj, context.scene), bottom, top),
-                  (float(region.width), float(region.height)))
+    draw_geometry(
+        timeline_geometry(overlay_constraints(obj, context.scene), bottom, top),
+        (float(region.width), float(region.height)),
+    )
 
 
 def add_handlers() -> None:
     global _handle
     if _handle is None:
-        _handle = bpy.types.SpaceDopeSheetEditor.draw_handler_add(draw_timeline, (), "WINDOW",
-                                                                  "POST_VIEW")
+        _handle = bpy.types.SpaceDopeSheetEditor.draw_handler_add(
+            draw_timeline, (), "WINDOW", "POST_VIEW"
+        )
 
 
 def remove_handlers() -> None:

@@ -119,9 +119,21 @@ class FCurveKeys:
         z2 = np.zeros((0, 2))
         z = np.zeros(0)
         codes = np.zeros(0, dtype=np.int8)
-        return cls.unchecked(z2, z2.copy(), z2.copy(), codes, codes.copy(), z, z.copy(),
-                             z.copy(), codes.copy(), codes.copy(), codes.copy(), extrapolation,
-                             float(value))
+        return cls.unchecked(
+            z2,
+            z2.copy(),
+            z2.copy(),
+            codes,
+            codes.copy(),
+            z,
+            z.copy(),
+            z.copy(),
+            codes.copy(),
+            codes.copy(),
+            codes.copy(),
+            extrapolation,
+            float(value),
+        )
 
     constant = empty
 

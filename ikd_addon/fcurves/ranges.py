@@ -14,25 +14,40 @@ import numpy as np
 
 from .keys import FCurveKeys
 
-_ARRAYS = ("co", "handle_left", "handle_right", "interpolation", "easing", "back", "amplitude",
-           "period", "handle_left_type", "handle_right_type", "type")
+_ARRAYS = (
+    "co",
+    "handle_left",
+    "handle_right",
+    "interpolation",
+    "easing",
+    "back",
+    "amplitude",
+    "period",
+    "handle_left_type",
+    "handle_right_type",
+    "type",
+)
 
 
-def key_range(keys: FCurveKeys, start: int, stop: int,
-              extrapolation: str | None = None) -> FCurveKeys:
+def key_range(
+    keys: FCurveKeys, start: int, stop: int, extrapolation: str | None = None
+) -> FCurveKeys:
     """Keys ``start:stop`` of a curve (views, not copies), with its extrapolation or the one
     given (``'CONSTANT'`` for a piece cut out of the middle: it has no ends of its own)."""
     pick = slice(start, stop)
-    return FCurveKeys.unchecked(*(getattr(keys, name)[pick] for name in _ARRAYS),
-                                extrapolation=extrapolation or keys.extrapolation,
-                                default_value=keys.default_value)
+    return FCurveKeys.unchecked(
+        *(getattr(keys, name)[pick] for name in _ARRAYS),
+        extrapolation=extrapolation or keys.extrapolation,
+        default_value=keys.default_value,
+    )
 
 
 def joined(parts: Sequence[FCurveKeys]) -> FCurveKeys:
     """Consecutive key ranges of one curve as one curve (the first part's extrapolation)."""
     arrays = [np.concatenate([getattr(p, name) for p in parts]) for name in _ARRAYS]
-    return FCurveKeys.unchecked(*arrays, extrapolation=parts[0].extrapolation,
-                                default_value=parts[0].default_value)
+    return FCurveKeys.unchecked(
+        *arrays, extrapolation=parts[0].extrapolation, default_value=parts[0].default_value
+    )
 
 
 def deciding_keys(keys: FCurveKeys, first: float, last: float) -> tuple[int, int]:

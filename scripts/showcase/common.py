@@ -49,8 +49,7 @@ class ShotResult:
         return all(s == "CONVERGED" for s in self.statuses)
 
 
-_UNITS = {"LOCATION": ("cm", 100.0), "POSE": ("deg", 180.0 / np.pi),
-          "VELOCITY": ("cm/s", 100.0)}
+_UNITS = {"LOCATION": ("cm", 100.0), "POSE": ("deg", 180.0 / np.pi), "VELOCITY": ("cm/s", 100.0)}
 
 
 def key_pose(obj: bpy.types.Object, frame: int, rotations: dict[str, tuple]) -> None:
@@ -62,18 +61,29 @@ def key_pose(obj: bpy.types.Object, frame: int, rotations: dict[str, tuple]) -> 
         pb.keyframe_insert("rotation_euler", frame=frame, group=name)
 
 
-def make_dynamic(obj: bpy.types.Object, bones, frequency: float, damping: float,
-                 gravity: float = 0.0) -> None:
+def make_dynamic(
+    obj: bpy.types.Object, bones, frequency: float, damping: float, gravity: float = 0.0
+) -> None:
     for name in bones:
         settings = obj.pose.bones[name].ikd
         settings.dynamic = True
         settings.frequency, settings.damping_ratio, settings.gravity_factor = (
-            frequency, damping, gravity)
+            frequency,
+            damping,
+            gravity,
+        )
 
 
-def add_constraint(obj: bpy.types.Object, name: str, bone: str, kind: str, frame: float,
-                   width: float, chain: int, target: bpy.types.Object | None = None
-                   ) -> bpy.types.PropertyGroup:
+def add_constraint(
+    obj: bpy.types.Object,
+    name: str,
+    bone: str,
+    kind: str,
+    frame: float,
+    width: float,
+    chain: int,
+    target: bpy.types.Object | None = None,
+) -> bpy.types.PropertyGroup:
     item = obj.ikd.constraints.add()
     item.name, item.bone, item.kind, item.frame = name, bone, kind, float(frame)
     item.width, item.chain_length, item.target = float(width), chain, target
@@ -83,8 +93,16 @@ def add_constraint(obj: bpy.types.Object, name: str, bone: str, kind: str, frame
 def stick_mesh(name: str, length: float, radius: float) -> bpy.types.Mesh:
     """A tapered four-sided stick along +Y from 0 to ``length`` (a bone's own axis)."""
     r0, r1 = radius, radius * 0.45
-    verts = [(-r0, 0.0, -r0), (r0, 0.0, -r0), (r0, 0.0, r0), (-r0, 0.0, r0),
-             (-r1, length, -r1), (r1, length, -r1), (r1, length, r1), (-r1, length, r1)]
+    verts = [
+        (-r0, 0.0, -r0),
+        (r0, 0.0, -r0),
+        (r0, 0.0, r0),
+        (-r0, 0.0, r0),
+        (-r1, length, -r1),
+        (r1, length, -r1),
+        (r1, length, r1),
+        (-r1, length, r1),
+    ]
     faces = [(0, 1, 2, 3), (7, 6, 5, 4), (0, 4, 5, 1), (1, 5, 6, 2), (2, 6, 7, 3), (3, 7, 4, 0)]
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(verts, [], faces)
@@ -97,9 +115,10 @@ def add_sticks(obj: bpy.types.Object, bones=None, radius: float = 0.02) -> None:
     names = bones if bones is not None else [b.name for b in obj.data.bones]
     for name in names:
         bone = obj.data.bones[name]
-        stick = bpy.data.objects.new(f"{obj.name}.{name}.stick",
-                                     stick_mesh(f"{name}.stick", bone.length,
-                                                min(radius, 0.25 * bone.length)))
+        stick = bpy.data.objects.new(
+            f"{obj.name}.{name}.stick",
+            stick_mesh(f"{name}.stick", bone.length, min(radius, 0.25 * bone.length)),
+        )
         bpy.context.scene.collection.objects.link(stick)
         stick.parent = obj
         stick.parent_type = "BONE"
@@ -139,8 +158,9 @@ def solve_shot(shot: Shot) -> ShotResult:
     for obj in shot.armatures:
         bpy.context.view_layer.objects.active = obj
         source = obj.animation_data.action
-        unsolved[obj.name] = baking.bake_armature(obj, scene,
-                                                  name=source.name + ".KD_unsolved").name
+        unsolved[obj.name] = baking.bake_armature(
+            obj, scene, name=source.name + ".KD_unsolved"
+        ).name
         started = time.perf_counter()
         outcome = solving.solve_armature(obj, bpy.context)
         seconds += time.perf_counter() - started
@@ -154,21 +174,39 @@ def solve_shot(shot: Shot) -> ShotResult:
             final[kind] = max(final.get(kind, 0.0), float(error))
             count += 1
         statuses += [item.status for item in obj.ikd.constraints if item.enabled]
-    return ShotResult(shot, count, initial, final, iterations, seconds, statuses, histories,
-                      unsolved, baked, outcomes)
+    return ShotResult(
+        shot,
+        count,
+        initial,
+        final,
+        iterations,
+        seconds,
+        statuses,
+        histories,
+        unsolved,
+        baked,
+        outcomes,
+    )
 
 
 def errors_text(errors: dict[str, float], precision: str = ".2f") -> str:
-    return ", ".join(f"{errors[k] * _UNITS[k][1]:{precision}} {_UNITS[k][0]}"
-                     for k in ("LOCATION", "POSE", "VELOCITY") if k in errors)
+    return ", ".join(
+        f"{errors[k] * _UNITS[k][1]:{precision}} {_UNITS[k][0]}"
+        for k in ("LOCATION", "POSE", "VELOCITY")
+        if k in errors
+    )
 
 
-TABLE_HEADER = (f"{'scene':<16} {'constraints':>11}  {'uncorrected miss':<22} "
-                f"{'final error':<26} {'iters':>5} {'time (s)':>8}  status")
+TABLE_HEADER = (
+    f"{'scene':<16} {'constraints':>11}  {'uncorrected miss':<22} "
+    f"{'final error':<26} {'iters':>5} {'time (s)':>8}  status"
+)
 
 
 def table_row(result: ShotResult) -> str:
     status = "CONVERGED" if result.converged else "/".join(sorted(set(result.statuses)))
-    return (f"{result.shot.name:<16} {result.constraints:>11}  "
-            f"{errors_text(result.initial):<22} {errors_text(result.final, '.2e'):<26} "
-            f"{result.iterations:>5} {result.seconds:>8.2f}  {status}")
+    return (
+        f"{result.shot.name:<16} {result.constraints:>11}  "
+        f"{errors_text(result.initial):<22} {errors_text(result.final, '.2e'):<26} "
+        f"{result.iterations:>5} {result.seconds:>8.2f}  {status}"
+    )

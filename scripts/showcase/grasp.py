@@ -14,10 +14,11 @@ GRASP = 16
 ARM = (("UpperArm", 0.30), ("Forearm", 0.27), ("Hand", 0.09))
 KEYS = (
     (0, {"UpperArm": (-1.2, 0.0, 0.3), "Forearm": (-1.4, 0.0, 0.0), "Hand": (0.4, 0.0, 0.0)}),
-    (GRASP, {"UpperArm": (-0.55, 0.0, -0.1), "Forearm": (-0.5, 0.0, 0.0),
-             "Hand": (-0.45, 0.0, 0.0)}),
-    (30, {"UpperArm": (-0.55, 0.0, -0.1), "Forearm": (-0.5, 0.0, 0.0),
-          "Hand": (-0.45, 0.0, 0.0)}),
+    (
+        GRASP,
+        {"UpperArm": (-0.55, 0.0, -0.1), "Forearm": (-0.5, 0.0, 0.0), "Hand": (-0.45, 0.0, 0.0)},
+    ),
+    (30, {"UpperArm": (-0.55, 0.0, -0.1), "Forearm": (-0.5, 0.0, 0.0), "Hand": (-0.45, 0.0, 0.0)}),
 )
 
 
@@ -43,5 +44,12 @@ def build(small: bool = False) -> Shot:
     add_constraint(obj, "Hand at rest", "Hand", "VELOCITY", GRASP, 10.0, 2)
     add_sticks(obj, radius=0.02)
     bpy.context.view_layer.objects.active = obj
-    return Shot("grasp", "A hand reaches a cup and arrives at rest", [obj],
-                ("GraspArm", "Hand"), GRASP, view=(1.0, 0.0, 0.2), props=[cup])
+    return Shot(
+        "grasp",
+        "A hand reaches a cup and arrives at rest",
+        [obj],
+        ("GraspArm", "Hand"),
+        GRASP,
+        view=(1.0, 0.0, 0.2),
+        props=[cup],
+    )

@@ -24,8 +24,10 @@ KEYS = (
 
 def build(small: bool = False) -> Shot:
     scene = empty_scene()
-    spec = [("Neck", None, (0.0, 0.0, 1.45), (0.0, 0.0, 1.6)),
-            ("Head", "Neck", (0.0, 0.0, 1.6), (0.0, 0.0, 1.8))]
+    spec = [
+        ("Neck", None, (0.0, 0.0, 1.45), (0.0, 0.0, 1.6)),
+        ("Head", "Neck", (0.0, 0.0, 1.6), (0.0, 0.0, 1.8)),
+    ]
     # A floppy cone that curls backwards, so its tip is well inside the chain's reach.
     head, parent = np.array([0.0, 0.0, 1.8]), "Head"
     for k, name in enumerate(HAT_BONES):
@@ -43,10 +45,17 @@ def build(small: bool = False) -> Shot:
     obj.ikd.window = 16
     scene.frame_start, scene.frame_end = 0, 30 if small else 36
     # No target: the keyed (rigid hat) position of the tip at the frame.
-    add_constraint(obj, "Hat tip where a rigid hat would be", HAT_BONES[-1], "LOCATION",
-                   CONTACT, 16.0, 2)
+    add_constraint(
+        obj, "Hat tip where a rigid hat would be", HAT_BONES[-1], "LOCATION", CONTACT, 16.0, 2
+    )
     add_sticks(obj, ["Neck", "Head"], radius=0.04)
     add_sticks(obj, HAT_BONES, radius=0.03)
     bpy.context.view_layer.objects.active = obj
-    return Shot("hat", "Passive hat on a nodding head", [obj], ("HatRig", HAT_BONES[-1]),
-                CONTACT, view=(1.0, -0.4, 0.1))
+    return Shot(
+        "hat",
+        "Passive hat on a nodding head",
+        [obj],
+        ("HatRig", HAT_BONES[-1]),
+        CONTACT,
+        view=(1.0, -0.4, 0.1),
+    )

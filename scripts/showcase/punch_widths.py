@@ -28,9 +28,23 @@ def build(small: bool = False) -> Shot:
             bpy.context.scene.frame_end = 24
         target = add_empty(f"{name}Target", tail_at(obj, "Hand", CONTACT) + TARGET_OFFSET)
         target.empty_display_type, target.empty_display_size = "SPHERE", 0.03
-        add_constraint(obj, f"Fist hits the target ({width:g} frames)", "Hand", "LOCATION",
-                       CONTACT, width, 2, target)
+        add_constraint(
+            obj,
+            f"Fist hits the target ({width:g} frames)",
+            "Hand",
+            "LOCATION",
+            CONTACT,
+            width,
+            2,
+            target,
+        )
         add_sticks(obj, radius=0.02)
         armatures.append(obj)
-    return Shot("punch_widths", "Relaxed punch, wide (left) and narrow (right) bell",
-                armatures, ("PunchNarrow", "Hand"), CONTACT, view=(1.0, -0.6, 0.4))
+    return Shot(
+        "punch_widths",
+        "Relaxed punch, wide (left) and narrow (right) bell",
+        armatures,
+        ("PunchNarrow", "Hand"),
+        CONTACT,
+        view=(1.0, -0.6, 0.4),
+    )

@@ -39,5 +39,11 @@ def build(small: bool = False) -> Shot:
     obj.ikd.window = 14
     add_constraint(obj, "Fist hits the keyed contact", FIST, "LOCATION", CONTACT, 8.0, 3)
     bpy.context.view_layer.objects.active = obj
-    return Shot("robot_punch", "RobotExpressive Punch, relaxed right arm", [obj],
-                (obj.name, FIST), CONTACT, view=(0.7, -1.0, 0.2))
+    return Shot(
+        "robot_punch",
+        "RobotExpressive Punch, relaxed right arm",
+        [obj],
+        (obj.name, FIST),
+        CONTACT,
+        view=(0.7, -1.0, 0.2),
+    )

@@ -17,12 +17,20 @@ from .common import Shot, add_constraint, add_sticks, key_pose, make_dynamic
 HOLD = 20
 SIDES = ("L", "R")
 ARM = ("upper_arm_fk", "forearm_fk", "hand_fk")
-DOWN = {"upper_arm_fk.L": (0.0, 0.0, -1.1), "forearm_fk.L": (0.0, 0.0, 0.0),
-        "upper_arm_fk.R": (0.0, 0.0, 1.1), "forearm_fk.R": (0.0, 0.0, 0.0)}
+DOWN = {
+    "upper_arm_fk.L": (0.0, 0.0, -1.1),
+    "forearm_fk.L": (0.0, 0.0, 0.0),
+    "upper_arm_fk.R": (0.0, 0.0, 1.1),
+    "forearm_fk.R": (0.0, 0.0, 0.0),
+}
 # The "C" seen from the front, opening to the character's left: the left arm arched over the
 # head, the right arm curved down and in (Euler angles fitted to those elbow and wrist places).
-C_POSE = {"upper_arm_fk.L": (-3.02, 0.01, -1.21), "forearm_fk.L": (-0.31, -0.61, -0.65),
-          "upper_arm_fk.R": (0.56, -0.44, 0.13), "forearm_fk.R": (0.37, -0.33, 0.49)}
+C_POSE = {
+    "upper_arm_fk.L": (-3.02, 0.01, -1.21),
+    "forearm_fk.L": (-0.31, -0.61, -0.65),
+    "upper_arm_fk.R": (0.56, -0.44, 0.13),
+    "forearm_fk.R": (0.37, -0.33, 0.49),
+}
 ARM_BONES = tuple(f"{bone}.{side}" for side in SIDES for bone in ARM)
 DYNAMIC = [f"{bone}.{side}" for side in SIDES for bone in ARM[:2]]
 
@@ -49,8 +57,13 @@ def build(small: bool = False) -> Shot:
         rig.pose.bones[f"upper_arm_parent.{side}"]["IK_FK"] = 1.0  # FK
     rest = {name: (0.0, 0.0, 0.0) for name in C_POSE}
     down = {**rest, **DOWN}
-    for frame, pose in ((0, down), (8, down), (HOLD, {**rest, **C_POSE}),
-                        (HOLD + 6, {**rest, **C_POSE}), (HOLD + 16, down)):
+    for frame, pose in (
+        (0, down),
+        (8, down),
+        (HOLD, {**rest, **C_POSE}),
+        (HOLD + 6, {**rest, **C_POSE}),
+        (HOLD + 16, down),
+    ):
         key_pose(rig, frame, pose)
     make_dynamic(rig, DYNAMIC, frequency=2.0, damping=0.35)
     rig.ikd.auto_window = False
@@ -60,6 +73,12 @@ def build(small: bool = False) -> Shot:
         add_constraint(rig, f"{name} holds the C", name, "POSE", HOLD, 8.0, 0)
     deform = [b.name for b in rig.data.bones if b.use_deform]
     add_sticks(rig, deform, radius=0.035)
-    return Shot("ymca_c", 'The "C" of YMCA, held at its key frame', [rig],
-                ("YMCARig", "hand_fk.L"), HOLD, view=(0.0, -1.0, 0.1),
-                focus=("DEF-spine", "DEF-spine.003", "DEF-spine.006", *ARM_BONES))
+    return Shot(
+        "ymca_c",
+        'The "C" of YMCA, held at its key frame',
+        [rig],
+        ("YMCARig", "hand_fk.L"),
+        HOLD,
+        view=(0.0, -1.0, 0.1),
+        focus=("DEF-spine", "DEF-spine.003", "DEF-spine.006", *ARM_BONES),
+    )
