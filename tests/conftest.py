@@ -54,6 +54,26 @@ def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool 
     return None
 
 
+_exit_status = 0
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    global _exit_status
+    _exit_status = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Leave with pytest's status once everything is reported, without the bpy module's own
+    shutdown: on 4.5 it hangs for good in a C++ exit destructor once the GPU was used (its
+    shader-compilation worker threads are still waiting); see docs/blender_api.md."""
+    if sys.modules.get("bpy") is None:
+        return
+    from scripts.exit_code import leave
+
+    leave(_exit_status)
+
+
 def load_extension():
     """The repository loaded as package ``ikd`` (as Blender would) and registered once."""
     from scripts.batch import ensure_extension
