@@ -19,6 +19,10 @@ MATRIX = ROOT / ".venv-matrix"
 COUNT = re.compile(r"(\d+) (passed|failed|errors?|skipped|xfailed|xpassed|deselected)")
 
 
+RUN_TIMEOUT = 3600
+"""Seconds one version's suite may take (about 8 minutes here): past it, a hang is a failure."""
+
+
 def outcome_counts(output: str) -> dict[str, int]:
     """The counts of pytest's closing line (``3 failed, 180 passed, 2 errors in 60.1s``)."""
     lines = [line for line in output.splitlines() if COUNT.search(line) and " in " in line]
@@ -32,13 +36,23 @@ def outcome_counts(output: str) -> dict[str, int]:
 
 def run_version(version: str) -> tuple[bool, dict[str, int], list[str]]:
     python = MATRIX / version / "bin" / "python"
-    out = subprocess.run(
-        [str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider"],
-        cwd=ROOT / "tests",
-        capture_output=True,
-        text=True,
-        check=False,
-    )
+    try:
+        out = subprocess.run(
+            [str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider"],
+            cwd=ROOT / "tests",
+            capture_output=True,
+            text=True,
+            check=False,
+            timeout=RUN_TIMEOUT,
+        )
+    except subprocess.TimeoutExpired as exc:
+        text = (
+            (exc.stdout or b"").decode(errors="replace")
+            if isinstance(exc.stdout, bytes)
+            else (exc.stdout or "")
+        )
+        (MATRIX / version / "pytest.log").write_text(text)
+        return False, outcome_counts(text), [f"TIMEOUT after {RUN_TIMEOUT} s (a hang)"]
     (MATRIX / version / "pytest.log").write_text(out.stdout + out.stderr)
     problems = [line for line in out.stdout.splitlines() if line.startswith(("FAILED ", "ERROR "))]
     counts = outcome_counts(out.stdout)
