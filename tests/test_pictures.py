@@ -64,7 +64,6 @@ def test_still_shows_the_three_poses(solved_grasp, tmp_path):
 
 
 def test_plots_have_the_stated_size(solved_grasp, tmp_path):
-    pytest.importorskip("matplotlib", reason="matplotlib is in the dev venv only")
     import bpy
 
     shot = solved_grasp.shot
