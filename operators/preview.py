@@ -258,8 +258,10 @@ def restore_static(obj: bpy.types.Object) -> bool:
         settings = getattr(pb, "ikd", None)
         if settings is None or not settings.static_kept:
             continue
-        value = getattr(pb, data_path(pb.rotation_mode))
-        value[:] = tuple(settings.static_rotation)[: len(value)]
+        prop = data_path(pb.rotation_mode)
+        # A whole-tuple assignment: from Blender 5.3 on, a slice assignment to a fresh
+        # rotation_euler resets the bone's rotation_mode to XYZ.
+        setattr(pb, prop, tuple(settings.static_rotation)[: len(getattr(pb, prop))])
         settings.static_kept = False
         _written.pop((obj.name, pb.name), None)
         restored = True

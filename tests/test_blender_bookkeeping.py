@@ -9,7 +9,7 @@ import pytest
 from file_state import action_keys, file_state
 
 from scripts import rig_cases
-from scripts.scenes import assign_action
+from scripts.scenes import add_empty, assign_action
 
 pytestmark = pytest.mark.blender
 
@@ -113,8 +113,10 @@ def second_armature(obj, own_slot: bool):
             write_keys(target.new(fc.data_path, index=fc.array_index), read_keys(fc))
     else:
         assign_action(other, action)
+    # B stands 1 m aside: its target stands aside with it, so both solves are alike.
     for item in other.ikd.constraints:
-        item.target = obj.ikd.constraints[0].target
+        target = obj.ikd.constraints[0].target
+        item.target = add_empty(target.name + ".B", target.location + other.location - obj.location)
     return other
 
 
@@ -126,6 +128,7 @@ def test_two_armatures_in_their_own_slots_clear_independently(arm):
     for obj in (a, b):
         bpy.context.view_layer.objects.active = obj
         assert bpy.ops.ikd.solve() == {"FINISHED"}
+        assert obj.ikd.constraints[0].status == "CONVERGED", obj.ikd.constraints[0].message
     b_solved = slot_keys(b)
     bpy.context.view_layer.objects.active = a
     assert bpy.ops.ikd.clear() == {"FINISHED"}

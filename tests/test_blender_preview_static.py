@@ -62,6 +62,29 @@ def test_preview_on_and_off_leaves_the_static_pose(tail_rig):
     assert np.array_equal(world_tail(obj, "Tail.2"), tip_before)
 
 
+def test_preview_off_keeps_the_rotation_mode_of_euler_bones(tail_rig):
+    obj = tail_rig
+    scene = bpy.context.scene
+    for k, bone in enumerate(rig_cases.TAIL):
+        pb = obj.pose.bones[bone]
+        pb.rotation_mode = "ZXY"
+        pb.rotation_euler = (0.1 * (k + 1), -0.2, 0.3)
+
+    def held() -> dict:
+        return {
+            b: (obj.pose.bones[b].rotation_mode, tuple(obj.pose.bones[b].rotation_euler))
+            for b in rig_cases.TAIL
+        }
+
+    before = held()
+    obj.ikd.live_preview = True
+    for frame in (5, 17, 10):
+        scene.frame_set(frame)
+    assert held() != before, "the preview shows the tail's dynamic pose"
+    obj.ikd.live_preview = False
+    assert held() == before
+
+
 def test_the_preview_equals_the_bake_even_after_a_cycle(tail_rig):
     obj = tail_rig
     scene = bpy.context.scene
