@@ -11,14 +11,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-
-def best_of(count: int, function) -> float:
-    best = float("inf")
-    for _ in range(count):
-        start = time.perf_counter()
-        function()
-        best = min(best, time.perf_counter() - start)
-    return best
+from bench.timing import best_time  # noqa: E402
 
 
 def main() -> None:
@@ -36,26 +29,26 @@ def main() -> None:
     obj = chain_scene(10, 10)
     action = obj.animation_data.action
     frames = np.arange(250, dtype=float)
-    read = best_of(3, lambda: scene_data.read_trajectory(obj, action).sample(frames / 24.0))
+    read = best_time(3, lambda: scene_data.read_trajectory(obj, action).sample(frames / 24.0))
     rows.append(
         ("F-curve read, 101 bones x 250 frames (keys in bulk + numpy evaluation)", read, "")
     )
     bpy.context.view_layer.objects.active = obj
-    bake = best_of(3, lambda: bpy.ops.ikd.bake())
+    bake = best_time(3, lambda: bpy.ops.ikd.bake())
     rows.append(("ikd.bake, 100 dynamic bones x 250 frames, window 8", bake, ""))
     obj.ikd.window = 24
-    bake = best_of(3, lambda: bpy.ops.ikd.bake())
+    bake = best_time(3, lambda: bpy.ops.ikd.bake())
     rows.append(("ikd.bake, 100 dynamic bones x 250 frames, window 24", bake, "target < 500 ms"))
 
     obj = chain_scene(6, 10)
     bpy.context.view_layer.objects.active = obj
     scene = bpy.context.scene
-    plain = best_of(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
+    plain = best_time(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
     start = time.perf_counter()
     obj.ikd.live_preview = True  # computes the whole scene range once
     first = time.perf_counter() - start
-    with_preview = best_of(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
-    handler = best_of(3, lambda: [preview.on_frame_change(scene) for _ in range(100)]) / 100
+    with_preview = best_time(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
+    handler = best_time(3, lambda: [preview.on_frame_change(scene) for _ in range(100)]) / 100
     obj.ikd.live_preview = False
     rows.append(("live preview, 60 dynamic bones x 250 frames: switching on (cache)", first, ""))
     rows.append(("live preview: IKD handler per frame change", handler, "target < 2 ms"))
@@ -80,7 +73,7 @@ def main() -> None:
         target,
     )
     bpy.context.view_layer.objects.active = obj
-    solve = best_of(3, lambda: bpy.ops.ikd.solve())
+    solve = best_time(3, lambda: bpy.ops.ikd.solve())
     rows.append(("ikd.solve, punch (3 bones, width 8): read, solve, write, re-read", solve, ""))
 
     data = ROOT / "tests" / "data" / "cmu_131_01.bvh"
@@ -118,7 +111,7 @@ def long_capture_solve(path: str, copies: int) -> tuple[float, int]:
     item.frame = 283.0 + (copies - 1) * 994
     bpy.context.view_layer.objects.active = obj
     scene = bpy.context.scene
-    return best_of(3, lambda: bpy.ops.ikd.solve()), scene.frame_end - scene.frame_start + 1
+    return best_time(3, lambda: bpy.ops.ikd.solve()), scene.frame_end - scene.frame_start + 1
 
 
 if __name__ == "__main__":

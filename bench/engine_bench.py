@@ -8,19 +8,11 @@ import tracemalloc
 
 import numpy as np
 
+from bench.timing import best_time
 from ikd_addon.demo_rigs import chain_rig, punch_arm
 from ikd_addon.simulation import KDSettings, KDSimulator
 
 FPS = 24.0
-
-
-def _best_of(count: int, function) -> float:
-    best = float("inf")
-    for _ in range(count):
-        start = time.perf_counter()
-        function()
-        best = min(best, time.perf_counter() - start)
-    return best
 
 
 def accuracy_table() -> None:
@@ -62,7 +54,7 @@ def speed_table(frames: int = 250) -> None:
             if bones == 400 and window == 48:
                 continue  # about a minute on two cores; the trend is linear
             sim = KDSimulator(rig, KDSettings(window / FPS, frame_rate=FPS))
-            seconds = _best_of(
+            seconds = best_time(
                 3 if bones < 400 else 1, lambda s=sim, t=trajectory: s.evaluate(t, times)
             )
             rate = 1.0 / sim.plan.chains[0].dt

@@ -7,20 +7,12 @@ geometry (KD paths over the scene range) happens once per edit and is timed apar
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-
-def best_of(count: int, function) -> float:
-    best = float("inf")
-    for _ in range(count):
-        start = time.perf_counter()
-        function()
-        best = min(best, time.perf_counter() - start)
-    return best
+from bench.timing import best_time  # noqa: E402
 
 
 def main() -> None:
@@ -48,7 +40,7 @@ def main() -> None:
     from ikd.ui import overlay
 
     dynamic = sum(pb.ikd.dynamic for pb in obj.pose.bones)
-    build = best_of(3, lambda: overlay_geometry(obj, scene))
+    build = best_time(3, lambda: overlay_geometry(obj, scene))
     geometry = overlay_geometry(obj, scene)
     batches = overlay.make_batches(geometry)
     offscreen = gpu.types.GPUOffScreen(640, 480)
@@ -60,8 +52,8 @@ def main() -> None:
     )
     tiny_batches = overlay.make_batches(tiny)
     with offscreen.bind():
-        redraw = best_of(200, lambda: overlay.draw_batches(batches, (640.0, 480.0)))
-        calls = best_of(200, lambda: overlay.draw_batches(tiny_batches, (640.0, 480.0)))
+        redraw = best_time(200, lambda: overlay.draw_batches(batches, (640.0, 480.0)))
+        calls = best_time(200, lambda: overlay.draw_batches(tiny_batches, (640.0, 480.0)))
     offscreen.free()
     print(
         f"\n## Viewport overlay ({dynamic} dynamic bones, 6 constrained tips, "

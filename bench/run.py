@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench import engine_bench, limits_bench  # noqa: E402
+from bench.timing import best_of  # noqa: E402
 from ikd_addon.constraints import Constraint  # noqa: E402
 from ikd_addon.demo_rigs import (  # noqa: E402
     HARD_PUNCH_WINDOW,
@@ -31,16 +32,6 @@ from ikd_addon.solver import SolverSettings, solve  # noqa: E402
 FPS = 24.0
 WIDTHS = (4, 8, 12, 16, 20, 24)
 TOLERANCE = 1e-5  # metres: 1e-3 cm
-
-
-def best_of(count: int, function) -> tuple[float, object]:
-    """Fastest wall time of ``count`` runs and the last result."""
-    best, result = float("inf"), None
-    for _ in range(count):
-        start = time.perf_counter()
-        result = function()
-        best = min(best, time.perf_counter() - start)
-    return best, result
 
 
 def punch_setup():

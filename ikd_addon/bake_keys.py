@@ -6,30 +6,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .fcurves import FCurveKeys
-
-_FIELDS = (
-    "co",
-    "handle_left",
-    "handle_right",
-    "interpolation",
-    "easing",
-    "back",
-    "amplitude",
-    "period",
-    "handle_left_type",
-    "handle_right_type",
-    "type",
-)
+from .fcurves import FCurveKeys, joined, key_range
 
 
 def sample_keys(frames: np.ndarray, values: np.ndarray) -> FCurveKeys:
     """Linear keys at ``frames`` (handles a third of the way to the neighbours, FREE)."""
     return FCurveKeys.from_points(frames, values, interpolation="LINEAR")
-
-
-def _take(keys: FCurveKeys, mask: np.ndarray) -> list[np.ndarray]:
-    return [getattr(keys, name)[mask] for name in _FIELDS]
 
 
 def spliced_keys(kept: FCurveKeys | None, frames: np.ndarray, values: np.ndarray) -> FCurveKeys:
@@ -41,6 +23,8 @@ def spliced_keys(kept: FCurveKeys | None, frames: np.ndarray, values: np.ndarray
     first, last = float(frames[0]), float(frames[-1])
     before = kept.frames < first - 1e-4
     after = kept.frames > last + 1e-4
-    parts = [_take(kept, before), _take(baked, np.ones(len(baked), bool)), _take(kept, after)]
-    fields = [np.concatenate([part[k] for part in parts]) for k in range(len(_FIELDS))]
-    return FCurveKeys(*fields, extrapolation=kept.extrapolation, default_value=kept.default_value)
+    # Keys are sorted: those before the range are a prefix, those after it a suffix.
+    n = len(kept)
+    return joined(
+        [key_range(kept, 0, int(before.sum())), baked, key_range(kept, n - int(after.sum()), n)]
+    )

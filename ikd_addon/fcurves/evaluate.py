@@ -11,7 +11,7 @@ import numpy as np
 from .bezier import _bezier_float32, _flat_segments, _segment_controls, _segment_u_at, _x_table
 from .codes import BEZIER, BLENDER_KEY_THRESHOLD, CONSTANT, LINEAR
 from .easing import _eval_easing
-from .keys import FCurveKeys
+from .keys import KEY_ARRAYS, FCurveKeys
 
 
 def _extrapolation_slope(keys: FCurveKeys, end: int) -> float:
@@ -103,16 +103,8 @@ _SEG_CONST, _SEG_LINEAR, _SEG_BEZIER, _SEG_EASE = range(4)
 _NO_CODES = np.zeros(0, dtype=np.int8)
 
 
-_EVAL_ARRAYS = (
-    "co",
-    "handle_left",
-    "handle_right",
-    "interpolation",
-    "easing",
-    "back",
-    "amplitude",
-    "period",
-)
+# The arrays that shape the curve: all but the handle and key types.
+_EVAL_ARRAYS = KEY_ARRAYS[:8]
 
 
 @dataclass

@@ -20,6 +20,21 @@ from .codes import (
     _codes,
 )
 
+# Every per-key array of FCurveKeys, in constructor order.
+KEY_ARRAYS = (
+    "co",
+    "handle_left",
+    "handle_right",
+    "interpolation",
+    "easing",
+    "back",
+    "amplitude",
+    "period",
+    "handle_left_type",
+    "handle_right_type",
+    "type",
+)
+
 
 @dataclass(eq=False)
 class FCurveKeys:
@@ -219,21 +234,8 @@ class FCurveKeys:
 
     def same_data(self, other: FCurveKeys) -> bool:
         """True when every key array and the extrapolation are identical (bit for bit)."""
-        arrays = (
-            "co",
-            "handle_left",
-            "handle_right",
-            "interpolation",
-            "easing",
-            "back",
-            "amplitude",
-            "period",
-            "handle_left_type",
-            "handle_right_type",
-            "type",
-        )
         return self.extrapolation == other.extrapolation and all(
-            np.array_equal(getattr(self, a), getattr(other, a)) for a in arrays
+            np.array_equal(getattr(self, a), getattr(other, a)) for a in KEY_ARRAYS
         )
 
     def as_float32(self) -> FCurveKeys:

@@ -12,21 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from .keys import FCurveKeys
-
-_ARRAYS = (
-    "co",
-    "handle_left",
-    "handle_right",
-    "interpolation",
-    "easing",
-    "back",
-    "amplitude",
-    "period",
-    "handle_left_type",
-    "handle_right_type",
-    "type",
-)
+from .keys import KEY_ARRAYS, FCurveKeys
 
 
 def key_range(
@@ -36,7 +22,7 @@ def key_range(
     given (``'CONSTANT'`` for a piece cut out of the middle: it has no ends of its own)."""
     pick = slice(start, stop)
     return FCurveKeys.unchecked(
-        *(getattr(keys, name)[pick] for name in _ARRAYS),
+        *(getattr(keys, name)[pick] for name in KEY_ARRAYS),
         extrapolation=extrapolation or keys.extrapolation,
         default_value=keys.default_value,
     )
@@ -44,7 +30,7 @@ def key_range(
 
 def joined(parts: Sequence[FCurveKeys]) -> FCurveKeys:
     """Consecutive key ranges of one curve as one curve (the first part's extrapolation)."""
-    arrays = [np.concatenate([getattr(p, name) for p in parts]) for name in _ARRAYS]
+    arrays = [np.concatenate([getattr(p, name) for p in parts]) for name in KEY_ARRAYS]
     return FCurveKeys.unchecked(
         *arrays, extrapolation=parts[0].extrapolation, default_value=parts[0].default_value
     )
