@@ -217,17 +217,7 @@ class FCurveKeys:
     def copy(self) -> FCurveKeys:
         """Deep copy (all arrays copied)."""
         return FCurveKeys(
-            self.co.copy(),
-            self.handle_left.copy(),
-            self.handle_right.copy(),
-            self.interpolation.copy(),
-            self.easing.copy(),
-            self.back.copy(),
-            self.amplitude.copy(),
-            self.period.copy(),
-            self.handle_left_type.copy(),
-            self.handle_right_type.copy(),
-            self.type.copy(),
+            *(getattr(self, name).copy() for name in KEY_ARRAYS),
             self.extrapolation,
             self.default_value,
         )
