@@ -157,11 +157,9 @@ def chain_scene(
     return obj
 
 
-def tiled_capture(path: str, copies: int) -> bpy.types.Object:
-    """A long capture: the BVH at ``path`` (CMU units) with every curve's keys repeated
-    ``copies`` times back to back, as linear keys; the scene range covers it all."""
-    from ikd_addon.fcurves import INTERPOLATIONS
-
+def imported_capture(path: str) -> bpy.types.Object:
+    """A fresh file with the BVH at ``path`` imported in CMU units (0.056444 m per unit), its
+    rotation modes and frame rate; the armature."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.import_anim.bvh(
         filepath=path,
@@ -170,7 +168,36 @@ def tiled_capture(path: str, copies: int) -> bpy.types.Object:
         update_scene_duration=True,
         global_scale=0.056444,
     )
+    return next(o for o in bpy.data.objects if o.type == "ARMATURE")
+
+
+def clip_action(obj: bpy.types.Object, clip: str) -> bpy.types.Action:
+    """The glTF clip's action: one per clip (with slots, 4.4 on) or ``<clip>_<object>``."""
+    action = bpy.data.actions.get(clip) or bpy.data.actions.get(f"{clip}_{obj.name}")
+    if action is None:
+        raise LookupError(f"no action for the clip {clip!r} on {obj.name}")
+    return action
+
+
+def imported_clip(path: str, clip: str) -> tuple[bpy.types.Object, bpy.types.Action]:
+    """A fresh file with the glTF at ``path`` imported, its armature playing ``clip`` over the
+    scene range of the clip."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.import_scene.gltf(filepath=path)
     obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    action = clip_action(obj, clip)
+    assign_action(obj, action)
+    scene = bpy.context.scene
+    scene.frame_start, scene.frame_end = (int(f) for f in action.frame_range)
+    return obj, action
+
+
+def tiled_capture(path: str, copies: int) -> bpy.types.Object:
+    """A long capture: the BVH at ``path`` (CMU units) with every curve's keys repeated
+    ``copies`` times back to back, as linear keys; the scene range covers it all."""
+    from ikd_addon.fcurves import INTERPOLATIONS
+
+    obj = imported_capture(path)
     action = obj.animation_data.action
     anim = obj.animation_data
     slot = getattr(anim, "action_slot", None)

@@ -8,8 +8,7 @@ import bpy
 import numpy as np
 import pytest
 
-from scripts.scenes import assign_action, world_tail
-from scripts.showcase.robot_punch import clip_action
+from scripts.scenes import assign_action, imported_capture, imported_clip, world_tail
 
 pytestmark = [pytest.mark.blender, pytest.mark.realdata]
 
@@ -54,28 +53,14 @@ def solve_and_check(
 
 
 def test_gltf_robot_punch(ikd):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=str(DATA / "RobotExpressive.glb"))
-    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    punch = clip_action(obj, "Punch")
-    assign_action(obj, punch)
-    scene = bpy.context.scene
-    scene.frame_start, scene.frame_end = (int(f) for f in punch.frame_range)
+    obj, _punch = imported_clip(str(DATA / "RobotExpressive.glb"), "Punch")
     solve_and_check(
         obj, "Palm2.R", 10, ["UpperArm.R", "LowerArm.R"], frequency=4.0, window=5, width=6.0
     )
 
 
 def test_cmu_walk(ikd):
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(
-        filepath=str(DATA / "cmu_131_01.bvh"),
-        rotate_mode="NATIVE",
-        update_scene_fps=True,
-        update_scene_duration=True,
-        global_scale=0.056444,
-    )
-    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    obj = imported_capture(str(DATA / "cmu_131_01.bvh"))
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 200, 420
     solve_and_check(

@@ -10,7 +10,7 @@ import bpy
 import numpy as np
 import pytest
 
-from scripts.scenes import world_tail
+from scripts.scenes import imported_capture, world_tail
 
 pytestmark = [pytest.mark.blender, pytest.mark.realdata]
 
@@ -20,15 +20,7 @@ ARM = ["RightShoulder", "RightElbow", "RightWrist", "rhand"]
 
 
 def walker(moving: bool) -> bpy.types.Object:
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_anim.bvh(
-        filepath=str(DATA / "cmu_131_01.bvh"),
-        rotate_mode="NATIVE",
-        update_scene_fps=True,
-        update_scene_duration=True,
-        global_scale=0.056444,
-    )
-    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
+    obj = imported_capture(str(DATA / "cmu_131_01.bvh"))
     scene = bpy.context.scene
     scene.frame_start, scene.frame_end = 200, 420
     if moving:  # carried along a turning path, as a character on a moving platform

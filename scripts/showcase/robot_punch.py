@@ -7,7 +7,7 @@ from pathlib import Path
 
 import bpy
 
-from scripts.scenes import assign_action
+from scripts.scenes import imported_clip
 
 from .common import Shot, add_constraint, make_dynamic
 
@@ -17,23 +17,11 @@ FIST = "Palm2.R"
 RELAXED = ("UpperArm.R", "LowerArm.R")
 
 
-def clip_action(obj: bpy.types.Object, clip: str) -> bpy.types.Action:
-    """The glTF clip's action: one per clip (with slots, 4.4 on) or ``<clip>_<object>``."""
-    action = bpy.data.actions.get(clip) or bpy.data.actions.get(f"{clip}_{obj.name}")
-    if action is None:
-        raise LookupError(f"no action for the clip {clip!r} on {obj.name}")
-    return action
-
-
 def build(small: bool = False) -> Shot:
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.import_scene.gltf(filepath=str(DATA / "RobotExpressive.glb"))
-    obj = next(o for o in bpy.data.objects if o.type == "ARMATURE")
-    punch = clip_action(obj, "Punch")
-    assign_action(obj, punch)
+    obj, _punch = imported_clip(str(DATA / "RobotExpressive.glb"), "Punch")
     scene = bpy.context.scene
-    start, end = (int(f) for f in punch.frame_range)
-    scene.frame_start, scene.frame_end = start, min(end, CONTACT + 6) if small else end
+    if small:
+        scene.frame_end = min(scene.frame_end, CONTACT + 6)
     make_dynamic(obj, RELAXED, frequency=2.0, damping=0.4)
     obj.ikd.auto_window = False
     obj.ikd.window = 14
