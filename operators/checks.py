@@ -47,3 +47,15 @@ def require_editable(action: bpy.types.Action) -> bpy.types.Action:
     if not action_editable(action):
         raise IKDError(f"Action '{action.name}' is linked from a library and cannot be edited")
     return action
+
+
+def check_constraint_timing(item, label: str, start: float, end: float) -> None:
+    """A constraint's bell must have a width and its frame must lie within the action's
+    frames ``start`` to ``end`` (bone and shape-key constraints alike)."""
+    if not (item.width > 0.0):
+        raise IKDError(f"Constraint '{label}': the width must be greater than 0")
+    if not (start - 1e-6 <= item.frame <= end + 1e-6):
+        raise IKDError(
+            f"Constraint '{label}': frame {item.frame:g} is outside the action"
+            f" ({start:g} to {end:g})"
+        )

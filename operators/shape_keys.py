@@ -23,7 +23,7 @@ from ..ikd_addon.shape_correction_keys import corrected_shape_keys
 from ..ikd_addon.shape_solver import ShapeConstraint, ShapeSolveReport, solve_shapes
 from ..ikd_addon.shape_trajectory import ShapeKeyTrajectory
 from . import channels, keys
-from .checks import require_editable
+from .checks import check_constraint_timing, require_editable
 from .fcurve_io import read_keys, write_samples
 from .scene_data import scene_fps
 from .shape_io import ShapeChannel, read_values, shape_action, shape_keys_of, shape_setup
@@ -142,13 +142,7 @@ def shape_constraints(
                 f"Constraint '{label}': shape key '{item.shape_key}' is not dynamic"
                 " (add it to the dynamic shape keys)"
             )
-        if not (item.width > 0.0):
-            raise IKDError(f"Constraint '{label}': the width must be greater than 0")
-        if not (start - 1e-6 <= item.frame <= end + 1e-6):
-            raise IKDError(
-                f"Constraint '{label}': frame {item.frame:g} is outside the action"
-                f" ({start:g} to {end:g})"
-            )
+        check_constraint_timing(item, label, start, end)
         target = None
         if item.use_target_value:
             target = float(item.target_value)

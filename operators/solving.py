@@ -30,7 +30,7 @@ from ..ikd_addon.solver import (
 )
 from . import keys, limits, preview
 from .bake_record import unbake
-from .checks import animated_action, require_editable
+from .checks import animated_action, check_constraint_timing, require_editable
 from .played import (
     PlayReport,
     check_dynamic_bones,
@@ -168,13 +168,7 @@ def core_constraints(
             )
         if item.bone not in obj.pose.bones:
             raise IKDError(f"Constraint '{label}': bone '{item.bone}' is not in '{obj.name}'")
-        if not (item.width > 0.0):
-            raise IKDError(f"Constraint '{label}': the width must be greater than 0")
-        if not (start - 1e-6 <= item.frame <= end + 1e-6):
-            raise IKDError(
-                f"Constraint '{label}': frame {item.frame:g} is outside the action"
-                f" ({start:g} to {end:g})"
-            )
+        check_constraint_timing(item, label, start, end)
         target = None
         if item.kind == "LOCATION":
             if item.target is not None:
