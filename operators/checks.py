@@ -6,9 +6,31 @@ wherever it happens.
 
 from __future__ import annotations
 
+import logging
+
 import bpy
 
 from ..ikd_addon.errors import IKDError
+
+log = logging.getLogger(__name__)
+
+
+class RefusingOperator:
+    """Runs ``run``; an ``IKDError`` becomes an error report and the operator is cancelled.
+    Every IKD operator comes through here, so a refusal reads the same wherever it happens."""
+
+    bl_idname: str
+
+    def execute(self, context: bpy.types.Context) -> set[str]:
+        try:
+            return self.run(context)
+        except IKDError as exc:
+            log.info("%s refused: %s", self.bl_idname, exc)
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+
+    def run(self, context: bpy.types.Context) -> set[str]:
+        raise NotImplementedError
 
 
 def armature_or_none(context: bpy.types.Context) -> bpy.types.Object | None:

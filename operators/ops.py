@@ -1,11 +1,10 @@
 """The IKD operators: thin wrappers that check the context, call one module, and report.
 
 Every refusal is an ``IKDError`` (the core's and the Blender side's alike); ``_IKDOperator``
-turns it into ``self.report`` and ``{'CANCELLED'}`` in one place."""
+(through ``checks.RefusingOperator``) turns it into ``self.report`` and ``{'CANCELLED'}`` in one
+place."""
 
 from __future__ import annotations
-
-import logging
 
 import bpy
 from bpy.props import BoolProperty, StringProperty
@@ -14,32 +13,19 @@ from ..ikd_addon.errors import IKDError
 from . import preview, shape_ops
 from .bake_targets import BakeOptions
 from .baking import bake_armature
-from .checks import active_armature, ikd_object_or_none
+from .checks import RefusingOperator, active_armature, ikd_object_or_none
 from .history import clear_histories, store_histories
 from .markers import sync_markers
 from .progress import progress
 from .solving import clear_armature, solve_armature
 
-log = logging.getLogger(__name__)
 
-
-class _IKDOperator:
-    """Runs ``run``; an ``IKDError`` becomes an error report and the operator is cancelled."""
+class _IKDOperator(RefusingOperator):
+    """An operator on the active armature or mesh."""
 
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
         return ikd_object_or_none(context) is not None
-
-    def execute(self, context: bpy.types.Context) -> set[str]:
-        try:
-            return self.run(context)
-        except IKDError as exc:
-            log.info("%s refused: %s", self.bl_idname, exc)
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
-
-    def run(self, context: bpy.types.Context) -> set[str]:
-        raise NotImplementedError
 
 
 class IKD_OT_solve(_IKDOperator, bpy.types.Operator):

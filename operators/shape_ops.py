@@ -7,6 +7,7 @@ import bpy
 
 from ..ikd_addon.errors import IKDError
 from . import shape_preview
+from .checks import RefusingOperator
 from .shape_keys import ShapeOutcome, bake_mesh, clear_mesh, solve_mesh
 
 
@@ -65,17 +66,10 @@ def constraint_add(context: bpy.types.Context) -> None:
     obj.ikd.active_constraint_index = len(obj.ikd.constraints) - 1
 
 
-class _MeshOperator:
+class _MeshOperator(RefusingOperator):
     @classmethod
     def poll(cls, context: bpy.types.Context) -> bool:
         return mesh_or_none(context) is not None
-
-    def execute(self, context: bpy.types.Context) -> set[str]:
-        try:
-            return self.run(context)
-        except IKDError as exc:
-            self.report({"ERROR"}, str(exc))
-            return {"CANCELLED"}
 
 
 class IKD_OT_shape_key_add(_MeshOperator, bpy.types.Operator):
