@@ -24,6 +24,27 @@ def _wrapped(text: str, width: int) -> list[str]:
     return [*lines, line] if line else lines
 
 
+def list_editor(
+    layout,
+    list_type: str,
+    list_id: str,
+    settings,
+    collection: str,
+    index_prop: str,
+    add_op: str,
+    remove_op: str,
+):
+    """A list with its add and remove buttons beside it; the active item, or None."""
+    row = layout.row()
+    row.template_list(list_type, list_id, settings, collection, settings, index_prop, rows=3)
+    col = row.column(align=True)
+    col.operator(add_op, icon="ADD", text="")
+    col.operator(remove_op, icon="REMOVE", text="")
+    items = getattr(settings, collection)
+    index = getattr(settings, index_prop)
+    return items[index] if 0 <= index < len(items) else None
+
+
 _BARS = "▁▂▃▄▅▆▇█"
 
 
@@ -146,30 +167,27 @@ class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
     def draw(self, context: bpy.types.Context) -> None:
         settings = _armature(context).ikd
         layout = self.layout
-        row = layout.row()
-        row.template_list(
+        item = list_editor(
+            layout,
             "IKD_UL_constraints",
             "",
             settings,
             "constraints",
-            settings,
             "active_constraint_index",
-            rows=3,
+            "ikd.constraint_add",
+            "ikd.constraint_remove",
         )
-        col = row.column(align=True)
-        col.operator("ikd.constraint_add", icon="ADD", text="")
-        col.operator("ikd.constraint_remove", icon="REMOVE", text="")
-        index = settings.active_constraint_index
-        if not 0 <= index < len(settings.constraints):
+        if item is None:
             return
-        item = settings.constraints[index]
         col = layout.column()
         col.prop_search(item, "bone", _armature(context).pose, "bones")
         col.prop(item, "kind")
         row = col.row(align=True)
         row.active = not item.marker
         row.prop(item, "frame")
-        row.operator("ikd.constraint_jump", icon="TIME", text="").index = index
+        row.operator(
+            "ikd.constraint_jump", icon="TIME", text=""
+        ).index = settings.active_constraint_index
         row = col.row(align=True)
         row.prop_search(item, "marker", context.scene, "timeline_markers", icon="MARKER")
         row.operator("ikd.constraint_marker", icon="MARKER_HLT", text="")

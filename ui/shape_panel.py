@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 
 from ..operators.shape_ops import mesh_or_none
-from .panels import _wrapped
+from .panels import _wrapped, list_editor
 
 
 class IKD_UL_shape_keys(bpy.types.UIList):
@@ -50,24 +50,19 @@ class IKD_PT_shape_keys(_ShapePanel, bpy.types.Panel):
         obj = mesh_or_none(context)
         settings = obj.ikd
         layout = self.layout
-        row = layout.row()
-        row.template_list(
+        item = list_editor(
+            layout,
             "IKD_UL_shape_keys",
             "",
             settings,
             "shape_keys",
-            settings,
             "active_shape_key_index",
-            rows=3,
+            "ikd.shape_key_add",
+            "ikd.shape_key_remove",
         )
-        col = row.column(align=True)
-        col.operator("ikd.shape_key_add", icon="ADD", text="")
-        col.operator("ikd.shape_key_remove", icon="REMOVE", text="")
-        index = settings.active_shape_key_index
-        if not 0 <= index < len(settings.shape_keys):
+        if item is None:
             layout.label(text="Make a shape key active, then +")
             return
-        item = settings.shape_keys[index]
         col = layout.column()
         col.prop_search(item, "name", obj.data.shape_keys, "key_blocks")
         col.prop(item, "dynamic")
@@ -105,23 +100,18 @@ class IKD_PT_shape_constraints(_ShapePanel, bpy.types.Panel):
         obj = mesh_or_none(context)
         settings = obj.ikd
         layout = self.layout
-        row = layout.row()
-        row.template_list(
+        item = list_editor(
+            layout,
             "IKD_UL_constraints",
             "shapes",
             settings,
             "constraints",
-            settings,
             "active_constraint_index",
-            rows=3,
+            "ikd.constraint_add",
+            "ikd.constraint_remove",
         )
-        col = row.column(align=True)
-        col.operator("ikd.constraint_add", icon="ADD", text="")
-        col.operator("ikd.constraint_remove", icon="REMOVE", text="")
-        index = settings.active_constraint_index
-        if not 0 <= index < len(settings.constraints):
+        if item is None:
             return
-        item = settings.constraints[index]
         col = layout.column()
         col.prop_search(item, "shape_key", obj.data.shape_keys, "key_blocks")
         col.prop(item, "frame")
