@@ -10,7 +10,7 @@ import bpy
 import numpy as np
 
 from scripts.batch import _solving
-from scripts.scenes import world_tail
+from scripts.scenes import add_armature, world_tail
 
 
 @dataclass
@@ -59,6 +59,21 @@ def key_pose(obj: bpy.types.Object, frame: int, rotations: dict[str, tuple]) -> 
         pb.rotation_mode = "XYZ"
         pb.rotation_euler = euler
         pb.keyframe_insert("rotation_euler", frame=frame, group=name)
+
+
+def keyed_arm(
+    name: str, bones: tuple[tuple[str, float], ...], keys: tuple[tuple[int, dict], ...]
+) -> bpy.types.Object:
+    """An arm of ``bones`` ((name, length), each the child of the one before) along +Y at
+    shoulder height, keyed with the Euler poses of ``keys`` ((frame, rotations))."""
+    spec, y, parent = [], 0.0, None
+    for bone, length in bones:
+        spec.append((bone, parent, (0.0, y, 1.3), (0.0, y + length, 1.3)))
+        y, parent = y + length, bone
+    obj = add_armature(name, spec)
+    for frame, pose in keys:
+        key_pose(obj, frame, pose)
+    return obj
 
 
 def make_dynamic(

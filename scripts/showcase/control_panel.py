@@ -6,9 +6,9 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from scripts.scenes import add_armature, add_empty, empty_scene
+from scripts.scenes import add_empty, empty_scene
 
-from .common import Shot, add_box, add_constraint, add_sticks, key_pose, make_dynamic, tail_at
+from .common import Shot, add_box, add_constraint, add_sticks, keyed_arm, make_dynamic, tail_at
 
 PRESSES = (12, 18, 24)
 ARM = (("UpperArm", 0.30), ("Forearm", 0.27), ("Hand", 0.08), ("Finger", 0.06))
@@ -51,13 +51,7 @@ PRESS_DEPTH = np.array([0.0, 0.015, 0.0])  # the target sits just inside each bu
 
 def build(small: bool = False) -> Shot:
     scene = empty_scene()
-    spec, y, parent = [], 0.0, None
-    for name, length in ARM:
-        spec.append((name, parent, (0.0, y, 1.3), (0.0, y + length, 1.3)))
-        y, parent = y + length, name
-    obj = add_armature("PanelArm", spec)
-    for frame, pose in KEYS:
-        key_pose(obj, frame, pose)
+    obj = keyed_arm("PanelArm", ARM, KEYS)
     make_dynamic(obj, [name for name, _ in ARM], frequency=3.0, damping=0.45)
     obj.ikd.auto_window = False
     obj.ikd.window = 10
