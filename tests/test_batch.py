@@ -2,20 +2,14 @@
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
-from pathlib import Path
-
 import bpy
 import numpy as np
 import pytest
+from batch_command import run_batch
 
 from scripts.scenes import add_empty, assign_action, punch_scene, world_tail
 
 pytestmark = pytest.mark.blender
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_batch_solves_bakes_saves_and_reports(ikd, tmp_path):
@@ -34,25 +28,10 @@ def test_batch_solves_bakes_saves_and_reports(ikd, tmp_path):
     shot = tmp_path / "shot.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(shot))
     out_blend, out_json = tmp_path / "out.blend", tmp_path / "out.json"
-    run = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scripts" / "batch.py"),
-            str(shot),
-            "--solve",
-            "--bake",
-            "--output",
-            str(out_blend),
-            "--report",
-            str(out_json),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
+    code, report, stderr = run_batch(
+        str(shot), "--solve", "--bake", "--output", str(out_blend), report=out_json
     )
-    assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
-    report = json.loads(out_json.read_text())
+    assert code == 0, stderr[-2000:]
     assert report["ok"] is True
     (armature,) = report["armatures"]
     assert armature["armature"] == "PunchRig"
@@ -79,34 +58,10 @@ def test_batch_reports_refused_armatures(ikd, tmp_path):
     shot = tmp_path / "bad.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(shot))
     out_json = tmp_path / "bad.json"
-    run = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "scripts" / "batch.py"),
-            str(shot),
-            "--solve",
-            "--report",
-            str(out_json),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-        check=False,
-    )
-    assert run.returncode == 1
-    report = json.loads(out_json.read_text())
+    code, report, _ = run_batch(str(shot), "--solve", report=out_json)
+    assert code == 1
     assert report["ok"] is False
     assert "NoSuchBone" in report["armatures"][0]["error"]
-
-
-def run_batch(*args: str, report: Path | None = None) -> tuple[int, dict | None, str]:
-    """The batch command in a fresh process: exit code, JSON report (if written), stderr."""
-    command = [sys.executable, str(ROOT / "scripts" / "batch.py"), *args]
-    if report is not None:
-        command += ["--report", str(report)]
-    run = subprocess.run(command, capture_output=True, text=True, timeout=600, check=False)
-    document = json.loads(report.read_text()) if report is not None and report.exists() else None
-    return run.returncode, document, run.stderr
 
 
 def test_batch_bakes_every_armature_with_dynamic_bones(ikd, tmp_path):
