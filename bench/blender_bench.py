@@ -18,7 +18,7 @@ def main() -> None:
     import bpy
 
     from scripts.batch import ensure_extension
-    from scripts.scenes import add_empty, chain_scene, punch_scene, world_tail
+    from scripts.scenes import aim_hand, chain_scene, punch_scene
 
     ensure_extension()
     ops_pkg = bpy.types.IKD_OT_solve.__module__.rsplit(".", 1)[0]
@@ -61,18 +61,7 @@ def main() -> None:
     )
 
     obj = punch_scene()
-    scene = bpy.context.scene
-    scene.frame_set(12)
-    target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, -0.01, -0.03]))
-    item = obj.ikd.constraints.add()
-    item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand",
-        12.0,
-        8.0,
-        2,
-        target,
-    )
-    bpy.context.view_layer.objects.active = obj
+    aim_hand(obj, [0.02, -0.01, -0.03])
     solve = best_time(3, lambda: bpy.ops.ikd.solve())
     rows.append(("ikd.solve, punch (3 bones, width 8): read, solve, write, re-read", solve, ""))
 

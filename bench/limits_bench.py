@@ -71,24 +71,14 @@ def refusal_table() -> None:
     import bpy
 
     from scripts.batch import ensure_extension
-    from scripts.scenes import add_empty, punch_scene, world_tail
+    from scripts.scenes import aim_hand, punch_scene
 
     ensure_extension()
     print("\n## Budget refusals: the punch (37 frames) with a 10,000-frame window")
     print(f"{'operator':<10} {'refused in':>11}  message")
     for name in ("bake", "solve"):
         obj = punch_scene()
-        bpy.context.scene.frame_set(12)
-        target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, 0.0, -0.02]))
-        item = obj.ikd.constraints.add()
-        item.bone, item.frame, item.width, item.chain_length, item.target = (
-            "Hand",
-            12.0,
-            8.0,
-            2,
-            target,
-        )
-        bpy.context.view_layer.objects.active = obj
+        aim_hand(obj, [0.02, 0.0, -0.02])
         obj.ikd.window = 10_000
         start = time.perf_counter()
         try:

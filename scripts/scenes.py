@@ -157,6 +157,23 @@ def chain_scene(
     return obj
 
 
+def aim_hand(
+    obj: bpy.types.Object, offset, frame: int = 12, name: str = ""
+) -> tuple[object, bpy.types.Object]:
+    """A LOCATION constraint on the punch's hand at ``frame`` (width 8, chain 2) whose target
+    Empty stands ``offset`` (metres) from where the keys put the hand then; ``obj`` is made
+    active. The constraint item and the target."""
+    bpy.context.scene.frame_set(frame)
+    target = add_empty("Target", world_tail(obj, "Hand") + np.asarray(offset, float))
+    item = obj.ikd.constraints.add()
+    if name:
+        item.name = name
+    item.bone, item.frame, item.width, item.chain_length = "Hand", float(frame), 8.0, 2
+    item.target = target
+    bpy.context.view_layer.objects.active = obj
+    return item, target
+
+
 def imported_capture(path: str) -> bpy.types.Object:
     """A fresh file with the BVH at ``path`` imported in CMU units (0.056444 m per unit), its
     rotation modes and frame rate; the armature."""

@@ -17,7 +17,6 @@ sys.path.insert(0, str(ROOT))
 
 import bpy  # noqa: E402, I001 - bpy first: it makes addon_utils importable
 import addon_utils  # noqa: E402
-import numpy as np  # noqa: E402
 
 zip_path = Path(sys.argv[1])
 result = bpy.ops.extensions.package_install_files(
@@ -29,15 +28,10 @@ if not enabled:
     addon_utils.enable(module, default_set=True)
     enabled = module in {a.module for a in bpy.context.preferences.addons}
 
-from scripts.scenes import add_empty, punch_scene, world_tail  # noqa: E402
+from scripts.scenes import aim_hand, punch_scene  # noqa: E402
 
 obj = punch_scene(reset=False)
-scene = bpy.context.scene
-scene.frame_set(12)
-target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, 0.0, -0.02]))
-item = obj.ikd.constraints.add()
-item.bone, item.frame, item.width, item.chain_length, item.target = "Hand", 12.0, 8.0, 2, target
-bpy.context.view_layer.objects.active = obj
+item, _ = aim_hand(obj, [0.02, 0.0, -0.02])
 solve = bpy.ops.ikd.solve()
 operator_module = bpy.types.IKD_OT_solve.__module__
 installed = Path(os.environ["BLENDER_USER_RESOURCES"]).rglob("blender_manifest.toml")

@@ -7,24 +7,14 @@ import numpy as np
 import pytest
 from batch_command import run_batch
 
-from scripts.scenes import add_empty, assign_action, punch_scene, world_tail
+from scripts.scenes import aim_hand, assign_action, punch_scene, world_tail
 
 pytestmark = pytest.mark.blender
 
 
 def test_batch_solves_bakes_saves_and_reports(ikd, tmp_path):
     obj = punch_scene()
-    bpy.context.scene.frame_set(12)
-    target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.0, -0.02, -0.03]))
-    item = obj.ikd.constraints.add()
-    item.name = "contact"
-    item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand",
-        12.0,
-        8.0,
-        2,
-        target,
-    )
+    aim_hand(obj, [0.0, -0.02, -0.03], name="contact")
     shot = tmp_path / "shot.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(shot))
     out_blend, out_json = tmp_path / "out.blend", tmp_path / "out.json"

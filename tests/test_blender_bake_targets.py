@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from refusal import action_curves, curve_state, refused
 
-from scripts.scenes import add_empty, assign_action, punch_scene, world_tail
+from scripts.scenes import aim_hand, assign_action, punch_scene, world_tail
 
 pytestmark = pytest.mark.blender
 
@@ -181,17 +181,7 @@ def test_in_place_writes_the_kd_motion_over_the_range_and_keeps_the_keys_outside
 def test_in_place_on_a_solved_action_clear_gives_the_animators_keys(punch):
     obj = punch
     scene = bpy.context.scene
-    scene.frame_set(CONTACT)
-    target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, -0.01, -0.03]))
-    item = obj.ikd.constraints.add()
-    item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand",
-        float(CONTACT),
-        8.0,
-        2,
-        target,
-    )
-    bpy.context.view_layer.objects.active = obj
+    _, target = aim_hand(obj, [0.02, -0.01, -0.03], CONTACT)
     action = obj.animation_data.action
     animators = action_curves(action)
     assert bpy.ops.ikd.solve() == {"FINISHED"}

@@ -10,7 +10,7 @@ from ikd_addon.bells import Bell
 from ikd_addon.correction import BellTerm, Correction
 from ikd_addon.rotation_modes import ROTATION_MODES, data_path
 from ikd_addon.rotations import quat_angle_between
-from scripts.scenes import add_armature, add_empty, empty_scene, punch_scene, world_tail
+from scripts.scenes import add_armature, aim_hand, empty_scene, punch_scene
 
 pytestmark = pytest.mark.blender
 
@@ -96,17 +96,7 @@ def snapshot(obj) -> dict:
 @pytest.fixture
 def punch(ikd):
     obj = punch_scene()
-    bpy.context.scene.frame_set(12)
-    target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, 0.0, -0.02]))
-    item = obj.ikd.constraints.add()
-    item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand",
-        12.0,
-        8.0,
-        2,
-        target,
-    )
-    bpy.context.view_layer.objects.active = obj
+    item, target = aim_hand(obj, [0.02, 0.0, -0.02])
     return obj, item, target
 
 

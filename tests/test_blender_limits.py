@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from refusal import file_state, refused
 
-from scripts.scenes import add_empty, punch_scene, world_tail
+from scripts.scenes import aim_hand, punch_scene
 
 pytestmark = pytest.mark.blender
 
@@ -19,18 +19,7 @@ CONTACT = 12
 @pytest.fixture
 def punch(ikd):
     obj = punch_scene()
-    bpy.context.scene.frame_set(CONTACT)
-    target = add_empty("Target", world_tail(obj, "Hand") + np.array([0.02, 0.0, -0.02]))
-    item = obj.ikd.constraints.add()
-    item.name = "contact"
-    item.bone, item.frame, item.width, item.chain_length, item.target = (
-        "Hand",
-        float(CONTACT),
-        8.0,
-        2,
-        target,
-    )
-    bpy.context.view_layer.objects.active = obj
+    item, target = aim_hand(obj, [0.02, 0.0, -0.02], CONTACT, name="contact")
     return obj, item, target
 
 
