@@ -31,6 +31,16 @@ def _keys(fc) -> tuple:
     return tuple(parts)
 
 
+def slot_keys(action: bpy.types.Action, owner: bpy.types.ID) -> dict:
+    """Every key of the curves of ``owner``'s slot in ``action``, by channel, exactly."""
+    from ikd.operators import channels
+
+    return {
+        (fc.data_path, fc.array_index): _keys(fc)
+        for fc in channels.fcurve_collection(action, owner) or []
+    }
+
+
 def action_keys(action: bpy.types.Action) -> dict:
     return {(fc.data_path, fc.array_index, k): _keys(fc) for k, fc in enumerate(_curves(action))}
 

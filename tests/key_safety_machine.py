@@ -21,7 +21,7 @@ import tempfile
 
 import bpy
 import numpy as np
-from file_state import _keys
+from file_state import _keys, slot_keys
 from hypothesis import strategies as st
 from hypothesis.stateful import RuleBasedStateMachine, invariant, rule
 
@@ -31,14 +31,9 @@ from scripts.scenes import assign_action
 KEYED = ("UpperArm", "Forearm", "Hand")
 
 
-def _slot_curves(obj: bpy.types.Object, action: bpy.types.Action | None = None):
-    from ikd.operators import channels
-
-    return channels.fcurve_collection(action or obj.animation_data.action, obj) or []
-
-
-def slot_keys(obj: bpy.types.Object, action: bpy.types.Action | None = None) -> dict:
-    return {(fc.data_path, fc.array_index): _keys(fc) for fc in _slot_curves(obj, action)}
+def armature_keys(obj: bpy.types.Object, action: bpy.types.Action | None = None) -> dict:
+    """The keys of ``obj``'s slot in ``action`` (its own action by default), by channel."""
+    return slot_keys(action or obj.animation_data.action, obj)
 
 
 class KeySafety(RuleBasedStateMachine):
@@ -51,7 +46,7 @@ class KeySafety(RuleBasedStateMachine):
         obj, _ = rig_cases.case_scene("plain", tail=True)
         self.name = obj.name
         self.names = {b: b for b in KEYED}  # original name -> current name
-        self.animator = slot_keys(obj)
+        self.animator = armature_keys(obj)
         self.static = self._unkeyed_values(obj)
         self.folder = tempfile.mkdtemp(prefix="ikd-key-safety-")
         self.saves = 0
@@ -92,7 +87,7 @@ class KeySafety(RuleBasedStateMachine):
     @rule()
     def clear(self) -> None:
         self._run(bpy.ops.ikd.clear)
-        assert slot_keys(self.obj) == self.animator
+        assert armature_keys(self.obj) == self.animator
 
     @rule()
     def bake(self) -> None:
@@ -163,7 +158,7 @@ class KeySafety(RuleBasedStateMachine):
             assign_action(obj, trial)
             bpy.context.view_layer.objects.active = obj
             bpy.ops.ikd.clear()
-            assert slot_keys(obj, trial) == self.animator
+            assert armature_keys(obj, trial) == self.animator
         finally:
             assign_action(obj, action)
             if trial.ikd.original is not None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import bpy
 import pytest
-from file_state import action_keys, file_state
+from file_state import action_keys, file_state, slot_keys
 
 from scripts import rig_cases
 from scripts.scenes import add_empty, assign_action
@@ -16,15 +16,9 @@ pytestmark = pytest.mark.blender
 HAS_SLOTS = "slots" in bpy.types.Action.bl_rna.properties
 
 
-def slot_keys(obj) -> dict:
+def armature_keys(obj) -> dict:
     """The keys of the armature's own slot, by channel."""
-    from file_state import _keys
-    from ikd.operators import channels
-
-    return {
-        (fc.data_path, fc.array_index): _keys(fc)
-        for fc in channels.fcurve_collection(obj.animation_data.action, obj) or []
-    }
+    return slot_keys(obj.animation_data.action, obj)
 
 
 def renamed(keys: dict, old: str, new: str) -> dict:
@@ -40,14 +34,14 @@ def arm(ikd):
 @pytest.mark.parametrize("resolve", [False, True])
 def test_a_renamed_corrected_bone_gets_its_keys_back(arm, resolve):
     obj = arm
-    before = slot_keys(obj)
+    before = armature_keys(obj)
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     obj.data.bones["Forearm"].name = "Elbow"
     if resolve:
         assert bpy.ops.ikd.solve() == {"FINISHED"}
         assert obj.ikd.constraints[0].status == "CONVERGED"
     assert bpy.ops.ikd.clear() == {"FINISHED"}
-    assert slot_keys(obj) == renamed(before, "Forearm", "Elbow")
+    assert armature_keys(obj) == renamed(before, "Forearm", "Elbow")
     assert obj.animation_data.action.ikd.original is None
 
 
@@ -78,14 +72,14 @@ def test_resolving_keeps_the_animators_edits_and_clear_gives_them_back(arm):
     for attr in ("co", "handle_left", "handle_right"):
         getattr(last, attr)[1] += 0.2
     value = last.co[1]
-    edited = slot_keys(obj)
+    edited = armature_keys(obj)
     obj.ikd.constraints[0].width = 10.0
     bpy.ops.ikd.solve()
     fc = channels.find_fcurve(action, obj, path, 1)
     assert fc.keyframe_points[len(fc.keyframe_points) - 1].co[1] == value
     assert obj.ikd.constraints[0].status == "CONVERGED"
     assert bpy.ops.ikd.clear() == {"FINISHED"}
-    after = slot_keys(obj)
+    after = armature_keys(obj)
     assert after[(path, 1)] == edited[(path, 1)], "the edited channel is the animator's now"
     untouched = [k for k in edited if k[0].startswith('pose.bones["UpperArm"]')]
     assert untouched and all(after[k] == edited[k] for k in untouched)
@@ -124,20 +118,20 @@ def second_armature(obj, own_slot: bool):
 def test_two_armatures_in_their_own_slots_clear_independently(arm):
     a = arm
     b = second_armature(a, own_slot=True)
-    a_before, b_before = slot_keys(a), slot_keys(b)
+    a_before, b_before = armature_keys(a), armature_keys(b)
     for obj in (a, b):
         bpy.context.view_layer.objects.active = obj
         assert bpy.ops.ikd.solve() == {"FINISHED"}
         assert obj.ikd.constraints[0].status == "CONVERGED", obj.ikd.constraints[0].message
-    b_solved = slot_keys(b)
+    b_solved = armature_keys(b)
     bpy.context.view_layer.objects.active = a
     assert bpy.ops.ikd.clear() == {"FINISHED"}
-    assert slot_keys(a) == a_before
-    assert slot_keys(b) == b_solved, "B keeps its correction"
+    assert armature_keys(a) == a_before
+    assert armature_keys(b) == b_solved, "B keeps its correction"
     assert a.animation_data.action.ikd.original is not None, "B's originals are still kept"
     bpy.context.view_layer.objects.active = b
     assert bpy.ops.ikd.clear() == {"FINISHED"}
-    assert slot_keys(b) == b_before
+    assert armature_keys(b) == b_before
     assert a.animation_data.action.ikd.original is None
 
 

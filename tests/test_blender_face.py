@@ -6,6 +6,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 import pytest
+from file_state import slot_keys
 
 from scripts.face_scenes import (
     JAW_BONE_FRAME,
@@ -30,26 +31,6 @@ def face(ikd):
 
 def key_action(obj) -> bpy.types.Action:
     return obj.data.shape_keys.animation_data.action
-
-
-def all_keys(action, owner) -> dict:
-    """Every key of every F-curve of the owner's slot, as exact float32 data."""
-    from ikd.operators import channels
-
-    out = {}
-    for fc in channels.fcurve_collection(action, owner) or []:
-        n = len(fc.keyframe_points)
-        data = []
-        for attr, width in (("co", 2), ("handle_left", 2), ("handle_right", 2)):
-            buf = np.empty(n * width, np.float32)
-            fc.keyframe_points.foreach_get(attr, buf)
-            data.append(buf.tobytes())
-        for attr in ("interpolation", "handle_left_type", "handle_right_type", "easing"):
-            buf = np.empty(n, np.int32)
-            fc.keyframe_points.foreach_get(attr, buf)
-            data.append(buf.tobytes())
-        out[(fc.data_path, fc.array_index)] = (tuple(data), fc.extrapolation)
-    return out
 
 
 def play(obj, action, frames) -> np.ndarray:
@@ -121,16 +102,16 @@ def test_clear_restores_the_keys_bit_for_bit(face):
     obj, _ = face
     key = obj.data.shape_keys
     action = key_action(obj)
-    before = all_keys(action, key)
+    before = slot_keys(action, key)
     add_shape_constraint(obj, "Smile", SMILE_FRAME, width=6.0)
     assert bpy.ops.ikd.solve() == {"FINISHED"}
-    assert all_keys(action, key) != before, "the solve writes corrected keys"
+    assert slot_keys(action, key) != before, "the solve writes corrected keys"
     assert action.ikd.original is not None
     obj.ikd.constraints[0].width = 9.0  # a re-solve starts from the animator's keys
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     assert obj.ikd.constraints[0].status == "CONVERGED"
     assert bpy.ops.ikd.clear() == {"FINISHED"}
-    assert all_keys(action, key) == before
+    assert slot_keys(action, key) == before
     assert action.ikd.original is None
     assert not any(a.name.endswith(".IKD_original") for a in bpy.data.actions)
 
@@ -142,10 +123,10 @@ def test_a_re_solve_replaces_the_correction(face):
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     item.width = 9.0
     assert bpy.ops.ikd.solve() == {"FINISHED"}
-    resolved = all_keys(key_action(obj), key)
+    resolved = slot_keys(key_action(obj), key)
     assert bpy.ops.ikd.clear() == {"FINISHED"}
     assert bpy.ops.ikd.solve() == {"FINISHED"}
-    assert all_keys(key_action(obj), key) == resolved
+    assert slot_keys(key_action(obj), key) == resolved
 
 
 def test_the_head_turn_puffs_the_cheeks(face):
@@ -164,7 +145,7 @@ def test_live_preview_is_history_free_equals_the_bake_and_leaves_nothing(face, t
     scene = bpy.context.scene
     key = obj.data.shape_keys
     action = key_action(obj)
-    before = all_keys(action, key)
+    before = slot_keys(action, key)
     frames = [30, 5, 60, 18, 29, 30]
     expected = baked(obj, frames)
     obj.ikd.live_preview = True
@@ -180,7 +161,7 @@ def test_live_preview_is_history_free_equals_the_bake_and_leaves_nothing(face, t
         assert key.key_blocks["CheekPuff"].value == shown[-1, 2], "shown again after saving"
     finally:
         obj.ikd.live_preview = False
-    assert all_keys(action, key) == before, "the preview never writes into the action"
+    assert slot_keys(action, key) == before, "the preview never writes into the action"
     assert key.key_blocks["CheekPuff"].value == 0.0, "the unkeyed value is back"
     scene.frame_set(18)
     assert key.key_blocks["Smile"].value == 1.0, "the keyed values are back"
@@ -193,7 +174,7 @@ def test_bad_input_is_refused_and_changes_nothing(face):
     obj, rig = face
     key = obj.data.shape_keys
     action = key_action(obj)
-    before = all_keys(action, key)
+    before = slot_keys(action, key)
     item = add_shape_constraint(obj, "Frown", SMILE_FRAME)
     assert "not in 'Face'" in refused()
     item.shape_key = "Basis"
@@ -217,13 +198,13 @@ def test_bad_input_is_refused_and_changes_nothing(face):
     smile.keyframe_points[1].co[1] = float("nan")
     assert "NaN" in refused()
     smile.keyframe_points[1].co[1] = good
-    before = all_keys(action, key)
+    before = slot_keys(action, key)
     assert action.ikd.original is None
     bpy.context.view_layer.objects.active = None
     with pytest.raises(RuntimeError, match="poll"):
         bpy.ops.ikd.solve()
     bpy.context.view_layer.objects.active = obj
-    assert all_keys(action, key) == before
+    assert slot_keys(action, key) == before
     assert not any(a.name.endswith(".IKD_original") for a in bpy.data.actions)
 
 
@@ -296,15 +277,15 @@ def test_a_shape_key_without_keys_gets_a_correction_that_clear_removes(face):
     obj, _ = face
     key = obj.data.shape_keys
     action = key_action(obj)
-    before = all_keys(action, key)
+    before = slot_keys(action, key)
     obj.ikd.shape_keys["CheekPuff"].inertia_gain = 0.0
     add_shape_constraint(obj, "CheekPuff", 30, width=6.0, target=0.5)
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     assert obj.ikd.constraints[0].status == "CONVERGED"
-    assert ('key_blocks["CheekPuff"].value', 0) in all_keys(action, key)
+    assert ('key_blocks["CheekPuff"].value', 0) in slot_keys(action, key)
     assert abs(baked(obj, [30])[0, 2] - 0.5) < 1e-4
     assert bpy.ops.ikd.clear() == {"FINISHED"}
-    assert all_keys(action, key) == before
+    assert slot_keys(action, key) == before
 
 
 def test_keyed_shape_key_settings_tense_the_smile(face):

@@ -5,32 +5,13 @@ from __future__ import annotations
 import bpy
 import numpy as np
 import pytest
+from file_state import slot_keys
 
 from scripts.scenes import add_empty, punch_scene, world_tail
 
 pytestmark = pytest.mark.blender
 
 CONTACT = 12
-
-
-def all_keys(action: bpy.types.Action, obj: bpy.types.Object) -> dict:
-    """Every key of every F-curve of the object's slot, as exact float32 data."""
-    from ikd.operators import channels
-
-    out = {}
-    for fc in channels.fcurve_collection(action, obj) or []:
-        n = len(fc.keyframe_points)
-        data = []
-        for attr, width in (("co", 2), ("handle_left", 2), ("handle_right", 2)):
-            buf = np.empty(n * width, np.float32)
-            fc.keyframe_points.foreach_get(attr, buf)
-            data.append(buf.tobytes())
-        for attr in ("interpolation", "handle_left_type", "handle_right_type", "easing"):
-            buf = np.empty(n, np.int32)
-            fc.keyframe_points.foreach_get(attr, buf)
-            data.append(buf.tobytes())
-        out[(fc.data_path, fc.array_index)] = (tuple(data), fc.extrapolation)
-    return out
 
 
 def add_constraint(
@@ -90,12 +71,12 @@ def test_solve_then_bake_hits_the_target(punch):
 def test_clear_restores_every_key_bit_for_bit(punch):
     obj, target, _ = punch
     action = obj.animation_data.action
-    before = all_keys(action, obj)
+    before = slot_keys(action, obj)
     add_constraint(obj, target)
     assert bpy.ops.ikd.solve() == {"FINISHED"}
-    assert all_keys(action, obj) != before
+    assert slot_keys(action, obj) != before
     assert bpy.ops.ikd.clear() == {"FINISHED"}
-    assert all_keys(action, obj) == before
+    assert slot_keys(action, obj) == before
     assert action.ikd.original is None
     assert not any(a.name.endswith(".IKD_original") for a in bpy.data.actions)
 
@@ -107,10 +88,10 @@ def test_resolving_replaces_the_previous_correction(punch):
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     item.width = 12.0
     assert bpy.ops.ikd.solve() == {"FINISHED"}
-    twice = all_keys(action, obj)
+    twice = slot_keys(action, obj)
     assert bpy.ops.ikd.clear() == {"FINISHED"}
     assert bpy.ops.ikd.solve() == {"FINISHED"}
-    assert all_keys(action, obj) == twice, "the width-8 correction must not pile up"
+    assert slot_keys(action, obj) == twice, "the width-8 correction must not pile up"
     assert np.linalg.norm(baked_tail(obj, CONTACT) - np.array(target.location)) < 1e-4
 
 
@@ -182,12 +163,12 @@ def test_live_preview_is_history_free_and_equals_the_bake(punch):
 def test_preview_never_writes_into_the_action(punch):
     obj, target, _ = punch
     action = obj.animation_data.action
-    before = all_keys(action, obj)
+    before = slot_keys(action, obj)
     obj.ikd.live_preview = True
     for frame in (3, 12, 30):
         bpy.context.scene.frame_set(frame)
     obj.ikd.live_preview = False
-    assert all_keys(action, obj) == before
+    assert slot_keys(action, obj) == before
 
 
 def test_preview_follows_key_and_setting_edits(punch):
