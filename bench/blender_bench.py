@@ -71,7 +71,7 @@ def main() -> None:
             seconds, frames = long_capture_solve(str(data), copies)
             rows.append(
                 (
-                    f"ikd.solve, CMU walk x{copies} ({frames} frames at 120 fps), relaxed" " arm",
+                    f"ikd.solve, CMU walk x{copies} ({frames} frames at 120 fps), relaxed arm",
                     seconds,
                     "read and sampled: the windows' span only",
                 )

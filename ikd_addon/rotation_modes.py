@@ -343,7 +343,7 @@ def quaternions_to_bone_channels(
     quats = np.asarray(quats, dtype=np.float64)
     if quats.shape[-2] != len(modes) or len(references) != len(modes):
         raise ValueError(
-            f"{len(modes)} modes for {quats.shape[-2]} bones and " f"{len(references)} references"
+            f"{len(modes)} modes for {quats.shape[-2]} bones and {len(references)} references"
         )
     out: list[FloatArray] = [np.empty(0)] * len(modes)
     by_mode: dict[str, list[int]] = {}

@@ -219,7 +219,7 @@ def _keyed_settings(
         raise RigError("The keyed shape key settings have NaN or infinite values")
     if np.any(values[..., 0] <= 0.0) or np.any(values[..., 1] < 0.0):
         raise RigError(
-            "A keyed shape key frequency must stay above 0 Hz and its damping at 0" " or above"
+            "A keyed shape key frequency must stay above 0 Hz and its damping at 0 or above"
         )
     values = np.tile(values, (variants, 1, 1))  # [N, C, 2]
     w0 = 2.0 * np.pi * values[..., 0].T

@@ -37,9 +37,7 @@ class ShapeConstraint:
 
     def bell(self) -> Bell:
         if not (np.isfinite(self.time) and np.isfinite(self.width)):
-            raise ConstraintError(
-                f"Shape key '{self.shape_key}': frame and width must be" " finite"
-            )
+            raise ConstraintError(f"Shape key '{self.shape_key}': frame and width must be finite")
         return Bell(self.time, self.width, self.width_after, self.shape)
 
 

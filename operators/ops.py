@@ -89,7 +89,7 @@ class IKD_OT_bake(_IKDOperator, BakeOptions, bpy.types.Operator):
                 baked = shape_ops.bake(context, self.action_name, self.assign)
             scene = context.scene
             self.report(
-                {"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-" f"{scene.frame_end})"
+                {"INFO"}, f"Baked '{baked.name}' (frames {scene.frame_start}-{scene.frame_end})"
             )
             return {"FINISHED"}
         obj = active_armature(context)

@@ -89,9 +89,7 @@ def _ik_chains(obj: bpy.types.Object, report: PlayReport) -> None:
             count = con.chain_count
             bone, depth = pb.bone, 0
             while bone is not None and (count == 0 or depth < count):
-                reason = (
-                    f"the {con.type.replace('_', ' ')} constraint '{con.name}' of" f" '{pb.name}'"
-                )
+                reason = f"the {con.type.replace('_', ' ')} constraint '{con.name}' of '{pb.name}'"
                 report.add(bone.name, reason)
                 report.unkeyable.setdefault(bone.name, reason)
                 bone, depth = bone.parent, depth + 1

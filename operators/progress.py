@@ -11,7 +11,7 @@ import bpy
 
 @contextmanager
 def progress(
-    context: bpy.types.Context, text: str = "IKD working (Blender waits until it" " is done)"
+    context: bpy.types.Context, text: str = "IKD working (Blender waits until it is done)"
 ) -> Iterator[None]:
     """Progress from 0 to 1 around the block; ended however the block ends."""
     wm = getattr(context, "window_manager", None)

@@ -28,7 +28,7 @@ KIND_ITEMS = (
     (
         "SHAPE",
         "Shape Key",
-        "The dynamic shape key reaches its keyed value (or the target value)" " at this frame",
+        "The dynamic shape key reaches its keyed value (or the target value) at this frame",
     ),
 )
 SHAPE_ITEMS = (
@@ -164,7 +164,7 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
     )
     shape_key: StringProperty(
         name="Shape Key",
-        description="The dynamic shape key that must" " reach its value (SHAPE constraints)",
+        description="The dynamic shape key that must reach its value (SHAPE constraints)",
     )
     use_target_value: BoolProperty(
         name="Use Target Value",
@@ -173,19 +173,19 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
     )
     target_value: FloatProperty(
         name="Target Value",
-        description="The shape key value to" " reach at this frame (SHAPE)",
+        description="The shape key value to reach at this frame (SHAPE)",
         default=1.0,
     )
     status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE")
     error: FloatProperty(
         name="Error",
-        description="Distance to the target after the last" " solve (m, rad or m/s)",
+        description="Distance to the target after the last solve (m, rad or m/s)",
         default=0.0,
     )
     iterations: IntProperty(name="Iterations", default=0)
     message: StringProperty(
         name="Message",
-        description="What the last solve says about an unmet target, and what" " to try",
+        description="What the last solve says about an unmet target, and what to try",
         default="",
     )
     error_history: StringProperty(

@@ -106,7 +106,7 @@ def _check_inertia(item) -> None:
     bone = rig.data.bones.get(item.inertia_bone)
     if bone is None:
         raise IKDError(
-            f"{label}: bone '{item.inertia_bone}' is not in '{rig.name}' (pick the" " inertia bone)"
+            f"{label}: bone '{item.inertia_bone}' is not in '{rig.name}' (pick the inertia bone)"
         )
     while bone is not None:
         if rig.pose.bones[bone.name].ikd.dynamic:

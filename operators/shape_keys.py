@@ -135,7 +135,7 @@ def shape_constraints(
             )
         if item.shape_key not in key.key_blocks:
             raise IKDError(
-                f"Constraint '{label}': shape key '{item.shape_key}' is not in" f" '{obj.name}'"
+                f"Constraint '{label}': shape key '{item.shape_key}' is not in '{obj.name}'"
             )
         if item.shape_key not in dynamic:
             raise IKDError(
@@ -147,9 +147,7 @@ def shape_constraints(
         if item.use_target_value:
             target = float(item.target_value)
             if not np.isfinite(target) or abs(target) > 1e6:
-                raise IKDError(
-                    f"Constraint '{label}': the target value {target:g} is not" " usable"
-                )
+                raise IKDError(f"Constraint '{label}': the target value {target:g} is not usable")
         out.append(
             ShapeConstraint(
                 item.shape_key,

@@ -157,7 +157,7 @@ def _draw_chains(box: bpy.types.UILayout, obj: bpy.types.Object, scene: bpy.type
         )
     if len(chains) > _CHAINS_SHOWN:
         longest = max(c.window_frames for c in chains[_CHAINS_SHOWN:])
-        box.label(text=f"{len(chains) - _CHAINS_SHOWN} more chains, up to {longest:.0f}" " frames")
+        box.label(text=f"{len(chains) - _CHAINS_SHOWN} more chains, up to {longest:.0f} frames")
 
 
 class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
