@@ -7,6 +7,7 @@ import bpy
 from bpy.app.handlers import persistent
 
 from ..ikd_addon.errors import IKDError
+from . import app_handlers
 
 
 def follow_marker(item, scene: bpy.types.Scene) -> bool:
@@ -42,11 +43,12 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph=None) -> None:
                     follow_marker(item, scene)
 
 
+_HANDLERS = (("depsgraph_update_post", on_depsgraph_update),)
+
+
 def register() -> None:
-    if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
-        bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
+    app_handlers.add(_HANDLERS)
 
 
 def unregister() -> None:
-    while on_depsgraph_update in bpy.app.handlers.depsgraph_update_post:
-        bpy.app.handlers.depsgraph_update_post.remove(on_depsgraph_update)
+    app_handlers.remove(_HANDLERS)

@@ -25,7 +25,7 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
-from . import preview_refill
+from . import app_handlers, preview_refill
 
 log = logging.getLogger(__name__)
 
@@ -352,8 +352,13 @@ def on_save_post(*_args: object) -> None:
         refresh(bpy.context.scene)
 
 
-_RELOAD_HANDLERS = ("undo_post", "redo_post", "load_post")
-_SAVE_HANDLERS = (("save_pre", on_save_pre), ("save_post", on_save_post))
+_HANDLERS = (
+    ("frame_change_post", on_frame_change),
+    ("depsgraph_update_post", on_depsgraph_update),
+    *((name, on_data_reloaded) for name in app_handlers.RELOADS),
+    ("save_pre", on_save_pre),
+    ("save_post", on_save_post),
+)
 
 
 def on_toggle(obj: bpy.types.Object) -> None:
@@ -368,30 +373,11 @@ def on_toggle(obj: bpy.types.Object) -> None:
 
 
 def register() -> None:
-    if on_frame_change not in bpy.app.handlers.frame_change_post:
-        bpy.app.handlers.frame_change_post.append(on_frame_change)
-    if on_depsgraph_update not in bpy.app.handlers.depsgraph_update_post:
-        bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
-    for name in _RELOAD_HANDLERS:
-        handlers = getattr(bpy.app.handlers, name)
-        if on_data_reloaded not in handlers:
-            handlers.append(on_data_reloaded)
-    for name, fn in _SAVE_HANDLERS:
-        handlers = getattr(bpy.app.handlers, name)
-        if fn not in handlers:
-            handlers.append(fn)
+    app_handlers.add(_HANDLERS)
 
 
 def unregister() -> None:
-    pairs = [
-        (bpy.app.handlers.frame_change_post, on_frame_change),
-        (bpy.app.handlers.depsgraph_update_post, on_depsgraph_update),
-    ]
-    pairs += [(getattr(bpy.app.handlers, name), on_data_reloaded) for name in _RELOAD_HANDLERS]
-    pairs += [(getattr(bpy.app.handlers, name), fn) for name, fn in _SAVE_HANDLERS]
-    for handlers, fn in pairs:
-        while fn in handlers:
-            handlers.remove(fn)
+    app_handlers.remove(_HANDLERS)
     if bpy.app.timers.is_registered(refill_step):
         bpy.app.timers.unregister(refill_step)
     try:

@@ -21,6 +21,8 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
+from . import app_handlers
+
 log = logging.getLogger(__name__)
 
 
@@ -211,26 +213,18 @@ def on_toggle(obj: bpy.types.Object) -> None:
 _HANDLERS = (
     ("frame_change_post", on_frame_change),
     ("depsgraph_update_post", on_depsgraph_update),
-    ("undo_post", on_data_reloaded),
-    ("redo_post", on_data_reloaded),
-    ("load_post", on_data_reloaded),
+    *((name, on_data_reloaded) for name in app_handlers.RELOADS),
     ("save_pre", on_save_pre),
     ("save_post", on_save_post),
 )
 
 
 def register() -> None:
-    for name, fn in _HANDLERS:
-        handlers = getattr(bpy.app.handlers, name)
-        if fn not in handlers:
-            handlers.append(fn)
+    app_handlers.add(_HANDLERS)
 
 
 def unregister() -> None:
-    for name, fn in _HANDLERS:
-        handlers = getattr(bpy.app.handlers, name)
-        while fn in handlers:
-            handlers.remove(fn)
+    app_handlers.remove(_HANDLERS)
     try:
         for obj in _meshes():
             restore_static(obj)

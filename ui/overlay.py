@@ -18,6 +18,7 @@ from bpy.app.handlers import persistent
 from gpu_extras.batch import batch_for_shader
 
 from ..ikd_addon.overlay_geometry import OverlayGeometry
+from ..operators import app_handlers
 from ..operators.checks import armature_or_none
 
 log = logging.getLogger(__name__)
@@ -171,15 +172,20 @@ def unregister() -> None:
     remove_handlers()
 
 
+def _handlers() -> tuple:
+    return (
+        ("depsgraph_update_post", on_depsgraph_update),
+        *((name, on_data_reloaded) for name in app_handlers.RELOADS),
+    )
+
+
 def add_handlers() -> None:
     """The draw handler and the handlers that keep its batches fresh."""
     global _handle
     if _handle is not None:
         return
     _handle = bpy.types.SpaceView3D.draw_handler_add(draw_viewport, (), "WINDOW", "POST_VIEW")
-    bpy.app.handlers.depsgraph_update_post.append(on_depsgraph_update)
-    for name in ("undo_post", "redo_post", "load_post"):
-        getattr(bpy.app.handlers, name).append(on_data_reloaded)
+    app_handlers.add(_handlers())
 
 
 def remove_handlers() -> None:
@@ -187,14 +193,7 @@ def remove_handlers() -> None:
     if _handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
         _handle = None
-    handlers = [(bpy.app.handlers.depsgraph_update_post, on_depsgraph_update)]
-    handlers += [
-        (getattr(bpy.app.handlers, n), on_data_reloaded)
-        for n in ("undo_post", "redo_post", "load_post")
-    ]
-    for handler_list, function in handlers:
-        while function in handler_list:
-            handler_list.remove(function)
+    app_handlers.remove(_handlers())
     invalidate()
 
 
