@@ -20,16 +20,10 @@ def main() -> None:
     import gpu
 
     from scripts.batch import ensure_extension
-    from scripts.scenes import chain_scene
+    from scripts.scenes import chain_scene, start_gpu
 
     ensure_extension()
-    scene = bpy.context.scene
-    scene.render.engine = "BLENDER_WORKBENCH"
-    scene.render.resolution_x = scene.render.resolution_y = 4
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    scene.collection.objects.link(camera)
-    scene.camera = camera
-    bpy.ops.render.render()  # creates the GPU context the gpu module needs headless
+    start_gpu(bpy.context.scene)
     obj = chain_scene(chains=6, depth=10, frames=120)
     scene = bpy.context.scene
     for c in range(6):

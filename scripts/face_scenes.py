@@ -283,23 +283,11 @@ def write_face_demo(output) -> dict:
 def write_tension_demo(output) -> dict:
     """tension.blend: the tensing punch, its hand on a target at the contact, solved and
     baked. Returns the hand's dynamic deviation before, at and after the contact."""
-    from scripts.scenes import add_empty, assign_action, world_tail
+    from scripts.scenes import aim_hand, assign_action, world_tail
 
     rig = tension_scene()
     scene = bpy.context.scene
-    scene.frame_set(CONTACT)
-    target = add_empty("PunchTarget", world_tail(rig, "Hand") + np.array([0.02, -0.01, -0.03]))
-    bpy.context.view_layer.objects.active = rig
-    item = rig.ikd.constraints.add()
-    item.name = "Hand hits the target"
-    item.bone, item.kind, item.frame, item.width, item.chain_length = (
-        "Hand",
-        "LOCATION",
-        float(CONTACT),
-        8.0,
-        2,
-    )
-    item.target = target
+    item, _ = aim_hand(rig, [0.02, -0.01, -0.03], CONTACT, "Hand hits the target", "PunchTarget")
     frames = (CONTACT - 6, CONTACT, CONTACT + 12)
     source = rig.animation_data.action
     bpy.ops.ikd.bake(action_name=source.name + ".KD_unsolved")

@@ -158,13 +158,17 @@ def chain_scene(
 
 
 def aim_hand(
-    obj: bpy.types.Object, offset, frame: int = 12, name: str = ""
+    obj: bpy.types.Object,
+    offset,
+    frame: int = 12,
+    name: str = "",
+    target_name: str = "Target",
 ) -> tuple[object, bpy.types.Object]:
     """A LOCATION constraint on the punch's hand at ``frame`` (width 8, chain 2) whose target
     Empty stands ``offset`` (metres) from where the keys put the hand then; ``obj`` is made
     active. The constraint item and the target."""
     bpy.context.scene.frame_set(frame)
-    target = add_empty("Target", world_tail(obj, "Hand") + np.asarray(offset, float))
+    target = add_empty(target_name, world_tail(obj, "Hand") + np.asarray(offset, float))
     item = obj.ikd.constraints.add()
     if name:
         item.name = name
@@ -172,6 +176,17 @@ def aim_hand(
     item.target = target
     bpy.context.view_layer.objects.active = obj
     return item, target
+
+
+def start_gpu(scene: bpy.types.Scene) -> None:
+    """The bpy module starts without a GPU context; a tiny Workbench render of ``scene``
+    creates one, after which the gpu module draws into offscreen buffers."""
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.resolution_x = scene.render.resolution_y = 4
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    bpy.ops.render.render()
 
 
 def imported_capture(path: str) -> bpy.types.Object:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from scripts.face_scenes import CONTACT, RELAXED, TENSE, key_tension, tension_scene
-from scripts.scenes import add_empty, assign_action, world_tail
+from scripts.scenes import aim_hand, assign_action, world_tail
 
 pytestmark = pytest.mark.blender
 
@@ -73,19 +73,7 @@ def test_jumping_to_a_frame_shows_what_playing_to_it_shows(ikd):
 
 def test_the_solve_converges_with_keyed_tension(ikd):
     rig = tension_scene()
-    scene = bpy.context.scene
-    scene.frame_set(CONTACT)
-    target = add_empty("Target", world_tail(rig, "Hand") + np.array([0.02, -0.01, -0.03]))
-    bpy.context.view_layer.objects.active = rig
-    item = rig.ikd.constraints.add()
-    item.bone, item.kind, item.frame, item.width, item.chain_length = (
-        "Hand",
-        "LOCATION",
-        float(CONTACT),
-        8.0,
-        2,
-    )
-    item.target = target
+    item, _ = aim_hand(rig, [0.02, -0.01, -0.03], CONTACT)
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     assert item.status == "CONVERGED", item.message
     assert item.error < 1e-4

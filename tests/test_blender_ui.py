@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from scripts.scenes import add_empty, punch_scene, world_tail
+from scripts.scenes import add_empty, punch_scene, start_gpu, world_tail
 
 pytestmark = pytest.mark.blender
 
@@ -18,16 +18,9 @@ SIZE = 96
 
 @pytest.fixture(scope="module")
 def gpu_ready(ikd):
-    """The bpy module starts without a GPU context; a Workbench render creates one, after
-    which the gpu module draws into offscreen buffers."""
+    """A fresh file with a GPU context to draw into offscreen buffers."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    scene = bpy.context.scene
-    scene.render.engine = "BLENDER_WORKBENCH"
-    scene.render.resolution_x = scene.render.resolution_y = 4
-    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
-    scene.collection.objects.link(camera)
-    scene.camera = camera
-    bpy.ops.render.render()
+    start_gpu(bpy.context.scene)
     return ikd
 
 
