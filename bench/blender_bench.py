@@ -21,9 +21,9 @@ def main() -> None:
     from scripts.scenes import aim_hand, chain_scene, punch_scene
 
     ensure_extension()
-    ops_pkg = bpy.types.IKD_OT_solve.__module__.rsplit(".", 1)[0]
-    scene_data = sys.modules[ops_pkg + ".scene_data"]
-    preview = sys.modules[ops_pkg + ".preview"]
+    ops_pkg = bpy.types.IKD_OT_solve.__module__.split(".operators.")[0] + ".operators"
+    scene_data = sys.modules[ops_pkg + ".reading.scene_data"]
+    preview = sys.modules[ops_pkg + ".preview.bones"]
     rows = []
 
     obj = chain_scene(10, 10)

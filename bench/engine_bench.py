@@ -1,5 +1,5 @@
 """KD engine tables for ``make bench``: accuracy against a fine integration, and speed over
-windows and rig sizes (DESIGN.md section 8, the engine issue's table)."""
+windows and rig sizes (the targets in docs/performance.md)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import tracemalloc
 import numpy as np
 
 from bench.timing import best_time
-from ikd_addon.demo_rigs import chain_rig, punch_arm
-from ikd_addon.simulation import KDSettings, KDSimulator
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from scripts.demo_rigs import chain_rig, punch_arm
 
 FPS = 24.0
 

@@ -8,10 +8,10 @@ import tracemalloc
 
 import numpy as np
 
-from ikd_addon import budget
-from ikd_addon.demo_rigs import chain_rig, punch_arm
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.trajectory import PoseSamples
+from ikd_addon.dynamics import budget
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.motion.trajectory import PoseSamples
+from scripts.demo_rigs import chain_rig, punch_arm
 
 FPS = 24.0
 

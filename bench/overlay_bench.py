@@ -30,7 +30,7 @@ def main() -> None:
         item = obj.ikd.constraints.add()
         item.bone, item.kind, item.frame, item.width = f"Chain{c}.9", "LOCATION", 40.0, 8.0
     bpy.context.view_layer.objects.active = obj
-    from ikd.operators.overlay_data import overlay_geometry
+    from ikd.operators.preview.overlay_data import overlay_geometry
     from ikd.ui import overlay
 
     dynamic = sum(pb.ikd.dynamic for pb in obj.pose.bones)

@@ -53,9 +53,9 @@ def edit_rows() -> list[tuple[str, float]]:
     obj.ikd.window = 24
     bpy.context.view_layer.objects.active = obj
     scene = bpy.context.scene
-    ops_pkg = bpy.types.IKD_OT_solve.__module__.rsplit(".", 1)[0]
-    preview = sys.modules[ops_pkg + ".preview"]
-    channels = sys.modules[ops_pkg + ".channels"]
+    ops_pkg = bpy.types.IKD_OT_solve.__module__.split(".operators.")[0] + ".operators"
+    preview = sys.modules[ops_pkg + ".preview.bones"]
+    channels = sys.modules[ops_pkg + ".curves.channels"]
     obj.ikd.live_preview = True
     scene.frame_set(120)
     fc = channels.find_fcurve(

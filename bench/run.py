@@ -1,4 +1,4 @@
-"""IKD benchmark: run with ``make bench``. Prints the tables of DESIGN.md section 8.
+"""IKD benchmark: run with ``make bench``. Prints the tables of docs/performance.md.
 
 Core tables (numpy only): the paper's convergence table, the target grid, solve time per width,
 the six hard punches, KD evaluation time. With ``--blender`` (the default when bpy imports) it
@@ -19,15 +19,15 @@ sys.path.insert(0, str(ROOT))
 
 from bench import engine_bench, limits_bench  # noqa: E402
 from bench.timing import best_of  # noqa: E402
-from ikd_addon.constraints import Constraint  # noqa: E402
-from ikd_addon.demo_rigs import (  # noqa: E402
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator  # noqa: E402
+from ikd_addon.solver.constraints import Constraint  # noqa: E402
+from ikd_addon.solver.solve import SolverSettings, solve  # noqa: E402
+from scripts.demo_rigs import (  # noqa: E402
     HARD_PUNCH_WINDOW,
     HARD_PUNCHES,
     hard_punch_chain,
     punch_arm,
 )
-from ikd_addon.simulation import KDSettings, KDSimulator  # noqa: E402
-from ikd_addon.solver import SolverSettings, solve  # noqa: E402
 
 FPS = 24.0
 WIDTHS = (4, 8, 12, 16, 20, 24)

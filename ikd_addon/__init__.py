@@ -4,13 +4,13 @@ Pure numpy (never imports bpy or mathutils), so it runs under plain pytest, in p
 inside Blender alike. Times are in seconds, angles in radians, positions in armature units.
 """
 
-from .constraints import Constraint
-from .correction import CorrectedTrajectory, Correction
+from .dynamics.rig import Rig
+from .dynamics.simulation import KDPose, KDSettings, KDSimulator, recommended_window
 from .errors import ConstraintError, FCurveError, IKDError, RigError
-from .rig import Rig
-from .simulation import KDPose, KDSettings, KDSimulator, recommended_window
-from .solver import SolveReport, SolverSettings, solve
-from .trajectory import FunctionTrajectory, PoseSamples, SampledTrajectory
+from .motion.trajectory import FunctionTrajectory, PoseSamples, SampledTrajectory
+from .solver.constraints import Constraint
+from .solver.correction import CorrectedTrajectory, Correction
+from .solver.solve import SolveReport, SolverSettings, solve
 
 __all__ = [
     "Constraint",

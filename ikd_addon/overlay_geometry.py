@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .solver.bells import width_after_of
+
 PATHS = ("kinematic", "before", "after")
 
 
@@ -24,8 +26,7 @@ class OverlayConstraint:
 
     @property
     def span(self) -> tuple[float, float]:
-        after = self.width_after if self.width_after > 0.0 else self.width
-        return self.frame - self.width, self.frame + after
+        return self.frame - self.width, self.frame + width_after_of(self.width, self.width_after)
 
 
 @dataclass

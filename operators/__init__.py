@@ -1,10 +1,13 @@
-"""Blender side of IKD: property groups, F-curve I/O and thin operators."""
+"""Blender side of IKD: property groups, reading what Blender plays, writing keys and bakes, the
+preview and the thin operators (one folder each)."""
 
 from __future__ import annotations
 
-from . import markers, ops, preview, properties, shape_ops, shape_preview, timeline_ops
+from .ops import ikd_ops, shape_ops, timeline_ops
+from .preview import bones, engine, shapes  # noqa: F401 (the adapters join the engine)
+from .settings import markers, properties
 
-_modules = (properties, ops, shape_ops, timeline_ops, preview, shape_preview, markers)
+_modules = (properties, ikd_ops, shape_ops, timeline_ops, engine, markers)
 
 
 def register() -> None:

@@ -58,10 +58,19 @@ def _unregister_at_exit(module) -> None:
 
 def _solving():
     """The operators package of whichever copy of the extension is registered."""
+
+    root = _extension_root()
+    return (
+        importlib.import_module(root + ".operators.sides.armature"),
+        importlib.import_module(root + ".operators.writing.baking"),
+    )
+
+
+def _extension_root() -> str:
+    """The package name of whichever copy of the extension is registered (``bl_ext...``)."""
     import bpy
 
-    name = bpy.types.IKD_OT_solve.__module__.rsplit(".", 1)[0]
-    return importlib.import_module(name + ".solving"), importlib.import_module(name + ".baking")
+    return bpy.types.IKD_OT_solve.__module__.split(".operators.")[0]
 
 
 def armature_report(obj, outcome=None, baked=None, error: str = "") -> dict:
@@ -232,13 +241,11 @@ def _budget(seconds: float | None):
     """The time budget asked for on the command line (a context manager)."""
     import contextlib
 
-    import bpy
-
     if seconds is None:
         return contextlib.nullcontext()
-    name = bpy.types.IKD_OT_solve.__module__.rsplit(".", 1)[0]
-    limits = importlib.import_module(name + ".limits")
-    budget = importlib.import_module(name.rsplit(".", 1)[0] + ".ikd_addon.budget")
+    root = _extension_root()
+    limits = importlib.import_module(root + ".operators.checks.limits")
+    budget = importlib.import_module(root + ".ikd_addon.dynamics.budget")
     return limits.budget(budget.Budget(seconds=seconds if seconds > 0 else float("inf")))
 
 

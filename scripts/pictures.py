@@ -66,10 +66,10 @@ def convergence_figure(
 ) -> Path:
     """The paper's performance figure on the core punch: one line per width, with (0.8) and
     without (1.0) step damping."""
-    from ikd_addon.constraints import Constraint
-    from ikd_addon.demo_rigs import PUNCH_FPS, punch_arm
-    from ikd_addon.simulation import KDSettings, KDSimulator
-    from ikd_addon.solver import SolverSettings, solve
+    from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+    from ikd_addon.solver.constraints import Constraint
+    from ikd_addon.solver.solve import SolverSettings, solve
+    from scripts.demo_rigs import PUNCH_FPS, punch_arm
 
     scene = punch_arm()
     sim = KDSimulator(scene.rig, KDSettings(5.0 / PUNCH_FPS))

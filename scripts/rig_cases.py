@@ -15,7 +15,7 @@ from collections.abc import Callable
 import bpy
 import numpy as np
 
-from ikd_addon.demo_rigs import punch_arm
+from scripts.demo_rigs import punch_arm
 from scripts.scenes import add_armature, add_empty, empty_scene, world_tail
 
 CONTACT = 12
@@ -120,7 +120,7 @@ def _driver(obj: bpy.types.Object) -> None:
 
 def _nla(obj: bpy.types.Object) -> None:
     """The shoulder's sway moves into an NLA strip under the action."""
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     anim = obj.animation_data
     action = anim.action
@@ -230,7 +230,7 @@ def loop_scene(loop: str) -> bpy.types.Object:
     "cycles" (a Cycles modifier on every curve) or "none" (keys only: no loop)."""
     obj = arm_scene()
     action = obj.animation_data.action
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     curves = channels.fcurve_collection(action, obj)
     for fc in list(curves):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ikd_addon.demo_rigs import punch_arm
+from scripts.demo_rigs import punch_arm
 
 PUNCH_KEY_FRAMES = (0, 2, 12, 14, 24, 36)
 PUNCH_BONES = (("UpperArm", 0.30), ("Forearm", 0.28), ("Hand", 0.09))
@@ -41,7 +41,7 @@ def add_armature(name: str, bones: list[tuple[str, str | None, tuple, tuple]]) -
 def punch_scene(
     frequency: float = 5.0, damping: float = 0.5, window: int = 5, reset: bool = True
 ) -> bpy.types.Object:
-    """The 3-bone punch of ``ikd_addon.demo_rigs`` keyed on a few key poses, all bones dynamic.
+    """The 3-bone punch of ``scripts.demo_rigs`` keyed on a few key poses, all bones dynamic.
 
     ``reset`` starts from an empty factory scene (which also disables extensions).
     """

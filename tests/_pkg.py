@@ -13,6 +13,6 @@ from conftest import load_extension
 
 
 def import_extension_module(name: str) -> ModuleType:
-    """``import_extension_module("operators.fcurve_io")`` -> module ``ikd.operators.fcurve_io``."""
+    """``import_extension_module("operators.curves.fcurve_io")`` imports ``ikd.operators...``."""
     load_extension()
     return importlib.import_module(f"ikd.{name}")

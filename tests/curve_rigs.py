@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ikd_addon import rotation_modes as rm
-from ikd_addon.action_trajectory import ActionTrajectory, BoneCurves, ChannelCurve
 from ikd_addon.fcurves import FCurveKeys
+from ikd_addon.motion.action_trajectory import ActionTrajectory, BoneCurves, ChannelCurve
+from ikd_addon.numerics import rotation_modes as rm
 
 FPS = 24.0
 MODES = ["XYZ", "QUATERNION", "ZXY", "XYZ", "AXIS_ANGLE", "QUATERNION"]

@@ -33,7 +33,7 @@ def _keys(fc) -> tuple:
 
 def slot_keys(action: bpy.types.Action, owner: bpy.types.ID) -> dict:
     """Every key of the curves of ``owner``'s slot in ``action``, by channel, exactly."""
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     return {
         (fc.data_path, fc.array_index): _keys(fc)

@@ -104,7 +104,7 @@ class KeySafety(RuleBasedStateMachine):
         delta=st.floats(-0.2, 0.2).filter(lambda d: abs(d) > 1e-3),
     )
     def edit_key(self, bone: str, channel: int, key: int, delta: float) -> None:
-        from ikd.operators import channels
+        from ikd.operators.curves import channels
 
         obj = self.obj
         path = channels.bone_path(self.names[bone], "rotation_quaternion")
@@ -173,7 +173,7 @@ class KeySafety(RuleBasedStateMachine):
         obj = self.obj
         if not obj.ikd.live_preview:
             return
-        from ikd.operators.kd_pose import kd_frames
+        from ikd.operators.reading.kd_pose import kd_frames
 
         scene = bpy.context.scene
         frame = scene.frame_current

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ikd_addon.rig import Rig
-from ikd_addon.rotations import quat_conjugate, quat_multiply, quat_rotate, quat_to_rotvec
-from ikd_addon.trajectory import Trajectory
+from ikd_addon.dynamics.rig import Rig
+from ikd_addon.motion.trajectory import Trajectory
+from ikd_addon.numerics.rotations import quat_conjugate, quat_multiply, quat_rotate, quat_to_rotvec
 
 
 def _log(q: np.ndarray) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""Tier 1: sampling an action's curves into poses (``ikd_addon.action_trajectory``)."""
+"""Tier 1: sampling an action's curves into poses (``ikd_addon.motion.action_trajectory``)."""
 
 from __future__ import annotations
 
@@ -6,13 +6,9 @@ import numpy as np
 import pytest
 from curve_rigs import FPS, trajectory
 
-from ikd_addon import rotation_modes as rm
-from ikd_addon.action_trajectory import (
-    ActionTrajectory,
-    ChannelCurve,
-    evaluate_channels,
-)
 from ikd_addon.fcurves import FCurveKeys, evaluate
+from ikd_addon.motion.action_trajectory import ActionTrajectory, ChannelCurve, evaluate_channels
+from ikd_addon.numerics import rotation_modes as rm
 
 pytestmark = pytest.mark.core
 

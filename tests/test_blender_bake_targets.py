@@ -26,7 +26,7 @@ def punch(ikd):
 
 
 def curve(action, obj, path, index=0):
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     return channels.find_fcurve(action, obj, path, index)
 
@@ -36,7 +36,7 @@ def key_frames(fcurve) -> list[float]:
 
 
 def kd_values(obj, bone: str, frames) -> np.ndarray:
-    from ikd.operators.kd_pose import kd_frames
+    from ikd.operators.reading.kd_pose import kd_frames
 
     result = kd_frames(obj, np.asarray(frames, float))
     return result.values[result.bones.index(bone)]

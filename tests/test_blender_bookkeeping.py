@@ -60,7 +60,7 @@ def test_a_corrected_bone_gone_without_trace_is_refused(arm):
 
 
 def test_resolving_keeps_the_animators_edits_and_clear_gives_them_back(arm):
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     obj = arm
     action = obj.animation_data.action
@@ -87,7 +87,7 @@ def test_resolving_keeps_the_animators_edits_and_clear_gives_them_back(arm):
 
 def second_armature(obj, own_slot: bool):
     """A copy of ``obj`` on the same action: in a slot of its own, or in ``obj``'s slot."""
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     other = obj.copy()
     other.data = obj.data.copy()
@@ -101,7 +101,7 @@ def second_armature(obj, own_slot: bool):
         other.animation_data.action_slot = slot
         source = channels.fcurve_collection(action, obj)
         target = channels.fcurve_collection(action, other, create=True)
-        from ikd.operators.fcurve_io import read_keys, write_keys
+        from ikd.operators.curves.fcurve_io import read_keys, write_keys
 
         for fc in source:
             write_keys(target.new(fc.data_path, index=fc.array_index), read_keys(fc))

@@ -191,7 +191,7 @@ def test_bad_input_is_refused_and_changes_nothing(face):
     obj.ikd.shape_keys["CheekPuff"].inertia_bone = "Jaw"
     assert "dynamic bone 'Jaw'" in refused()
     obj.ikd.shape_keys["CheekPuff"].inertia_bone = "Face"
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     smile = channels.find_fcurve(action, key, 'key_blocks["Smile"].value', 0)
     good = smile.keyframe_points[1].co[1]
@@ -244,7 +244,7 @@ def rotation_angle(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def test_the_preview_follows_setting_and_key_edits(face):
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     obj, _ = face
     scene = bpy.context.scene
@@ -289,7 +289,7 @@ def test_a_shape_key_without_keys_gets_a_correction_that_clear_removes(face):
 
 
 def test_keyed_shape_key_settings_tense_the_smile(face):
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     obj, _ = face
     frames = np.arange(0, 61)

@@ -6,10 +6,10 @@ import bpy
 import numpy as np
 import pytest
 
-from ikd_addon.bells import Bell
-from ikd_addon.correction import BellTerm, Correction
-from ikd_addon.rotation_modes import ROTATION_MODES, data_path
-from ikd_addon.rotations import quat_angle_between
+from ikd_addon.numerics.rotation_modes import ROTATION_MODES, data_path
+from ikd_addon.numerics.rotations import quat_angle_between
+from ikd_addon.solver.bells import Bell
+from ikd_addon.solver.correction import BellTerm, Correction
 from scripts.scenes import add_armature, aim_hand, empty_scene, punch_scene
 
 pytestmark = pytest.mark.blender
@@ -45,8 +45,9 @@ def keyed_two_bone(mode: str) -> bpy.types.Object:
 
 @pytest.mark.parametrize("mode", ROTATION_MODES)
 def test_every_rotation_mode_round_trips(ikd, mode):
-    from ikd.ikd_addon.correction_keys import corrected_keys
-    from ikd.operators import keys, scene_data
+    from ikd.ikd_addon.keys.correction_keys import corrected_keys
+    from ikd.operators.reading import scene_data
+    from ikd.operators.writing import keys
 
     obj = keyed_two_bone(mode)
     action = obj.animation_data.action
@@ -79,7 +80,7 @@ def test_every_rotation_mode_round_trips(ikd, mode):
 
 
 def snapshot(obj) -> dict:
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     action = obj.animation_data.action if obj.animation_data else None
     curves = channels.fcurve_collection(action, obj) if action else None
@@ -155,7 +156,7 @@ def test_frame_outside_the_action(punch):
 
 def test_nan_keys(punch):
     obj, _, _ = punch
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     fc = channels.find_fcurve(
         obj.animation_data.action, obj, 'pose.bones["Forearm"].rotation_quaternion', 1
@@ -197,7 +198,7 @@ def test_linked_action_is_refused(punch, tmp_path):
 
 def test_failed_write_leaves_keys_untouched(punch, monkeypatch):
     obj, _, _ = punch
-    from ikd.operators import keys
+    from ikd.operators.writing import keys
 
     before = snapshot(obj)
     calls = {"n": 0}
@@ -221,7 +222,7 @@ def test_failed_write_leaves_keys_untouched(punch, monkeypatch):
 
 def test_corrected_channel_with_modifiers_is_refused(punch):
     obj, _, _ = punch
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     fc = channels.find_fcurve(
         obj.animation_data.action, obj, 'pose.bones["Forearm"].rotation_quaternion', 0

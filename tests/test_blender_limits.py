@@ -62,7 +62,7 @@ def test_a_target_cleared_on_purpose_means_the_keyed_tip(punch):
 @pytest.mark.parametrize("operator", ["solve", "bake"])
 def test_absurd_keys_are_refused(punch, channel, value, operator):
     obj, _, _ = punch
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     fcurve = channels.find_fcurve(obj.animation_data.action, obj, channel, 1)
     key = fcurve.keyframe_points[2]
@@ -85,7 +85,7 @@ def test_absurd_location_keys_are_refused(punch):
 def test_an_infinite_handle_is_refused(punch):
     """Blender stores an infinite handle as the largest float, 3.4e38."""
     obj, _, _ = punch
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     fcurve = channels.find_fcurve(
         obj.animation_data.action, obj, 'pose.bones["Hand"].rotation_quaternion', 0
@@ -124,7 +124,7 @@ def test_a_megahertz_substep_rate_is_refused(punch):
 
 def test_the_preview_refuses_a_ten_thousand_frame_window_and_shows_the_keys(punch):
     obj, _, _ = punch
-    from ikd.operators import preview
+    from ikd.operators.preview import bones as preview
 
     scene = bpy.context.scene
     scene.frame_set(20)
@@ -147,11 +147,12 @@ def test_a_bake_in_memory_sized_batches_equals_one_batch(punch):
     """A long shot is baked in batches when it would not fit the memory budget at once;
     every window is independent, so the keys are bitwise the same."""
     obj, _, _ = punch
-    from ikd.ikd_addon import budget as costs
-    from ikd.operators import channels, limits
-    from ikd.operators.kd_pose import kd_frames
-    from ikd.operators.scene_data import read_trajectory
-    from ikd.operators.solving import simulator
+    from ikd.ikd_addon.dynamics import budget as costs
+    from ikd.operators.checks import limits
+    from ikd.operators.curves import channels
+    from ikd.operators.reading.kd_pose import kd_frames
+    from ikd.operators.reading.kd_setup import simulator
+    from ikd.operators.reading.scene_data import read_trajectory
 
     frames = np.arange(0.0, 37.0)
     whole = kd_frames(obj, frames)
@@ -172,8 +173,8 @@ def test_a_bake_in_memory_sized_batches_equals_one_batch(punch):
 
 
 def test_a_frame_that_alone_exceeds_the_memory_budget_is_refused(punch):
-    from ikd.ikd_addon.budget import Budget
-    from ikd.operators import limits
+    from ikd.ikd_addon.dynamics.budget import Budget
+    from ikd.operators.checks import limits
 
     with limits.budget(Budget(memory=1e4)):
         refused(("Computing 37 frames", "the budget is 0 MB"), bpy.ops.ikd.bake)

@@ -19,7 +19,7 @@ LOOPS = ("range", "cycles")
 
 
 def kd_at(obj, frames) -> np.ndarray:
-    from ikd.operators.kd_pose import kd_frames
+    from ikd.operators.reading.kd_pose import kd_frames
 
     result = kd_frames(obj, np.array(frames, float))
     return np.stack(result.values, axis=1)  # [frames, bones, channels]

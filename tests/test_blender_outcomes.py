@@ -15,7 +15,7 @@ CONTACT = 12
 
 def key_data(obj) -> dict:
     """Every key of the armature's action as exact bytes."""
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     out = {}
     for fc in channels.fcurve_collection(obj.animation_data.action, obj) or []:
@@ -60,7 +60,7 @@ def test_tiny_width_writes_nothing_and_says_why(punch, field):
 
 
 def test_unreachable_message_reaches_item_summary_and_batch_report(punch):
-    from ikd.operators.solving import solve_armature
+    from ikd.operators.sides.armature import solve_armature
 
     from scripts import batch
 

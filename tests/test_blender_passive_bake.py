@@ -13,7 +13,7 @@ pytestmark = pytest.mark.blender
 
 
 def test_a_passive_bone_is_baked_into_new_curves(ikd):
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     rig = punch_scene()
     action = rig.animation_data.action

@@ -30,7 +30,7 @@ def test_the_solve_meets_the_pose_blender_shows(ikd, case):
 def test_a_bone_its_keys_do_not_drive_is_not_corrected(ikd):
     """Copy Rotation sets the upper arm: its keys stay as the animator made them."""
     obj, _ = rig_cases.case_scene("copy_rotation")
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     action = obj.animation_data.action
     path = channels.bone_path("UpperArm", "rotation_quaternion")
@@ -38,7 +38,7 @@ def test_a_bone_its_keys_do_not_drive_is_not_corrected(ikd):
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     after = [tuple(p.co) for p in channels.find_fcurve(action, obj, path, 0).keyframe_points]
     assert after == before
-    assert path not in {p for p, _, _ in ikd.operators.keys.written_channels(action, obj)}
+    assert path not in {p for p, _, _ in ikd.operators.writing.keys.written_channels(action, obj)}
 
 
 def test_a_constraint_with_no_directly_keyed_bone_left_is_refused(ikd):

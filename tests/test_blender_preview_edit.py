@@ -23,7 +23,7 @@ def edited(ikd):
     scene = bpy.context.scene
     obj.ikd.live_preview = True
     scene.frame_set(54)
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     fc = channels.find_fcurve(
         obj.animation_data.action, obj, channels.bone_path("Chain0.1", "rotation_euler"), 0
@@ -41,13 +41,13 @@ def shown(obj) -> np.ndarray:
 
 
 def baked(obj, frames) -> np.ndarray:
-    from ikd.operators.kd_pose import kd_frames
+    from ikd.operators.reading.kd_pose import kd_frames
 
     return np.stack(kd_frames(obj, np.array(frames, float)).values, axis=1)
 
 
 def test_an_edit_marks_only_the_frames_it_reaches(edited):
-    from ikd.operators import preview
+    from ikd.operators.preview import bones as preview
 
     cache = preview._caches[edited.name]
     window = edited.ikd.window
@@ -70,7 +70,7 @@ def test_no_frame_is_ever_stale(edited):
 
 
 def test_the_timer_refill_gives_the_full_rebuild_bit_for_bit(edited):
-    from ikd.operators import preview
+    from ikd.operators.preview import bones as preview
 
     steps = 0
     while preview.refill_step() is not None:
@@ -81,5 +81,5 @@ def test_the_timer_refill_gives_the_full_rebuild_bit_for_bit(edited):
     preview.invalidate(edited.name)
     bpy.context.scene.frame_set(54)
     fresh = preview._caches[edited.name]
-    for a, b in zip(cache.values, fresh.values, strict=True):
+    for a, b in zip(cache.frames.values, fresh.frames.values, strict=True):
         np.testing.assert_array_equal(a, b)

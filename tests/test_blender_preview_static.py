@@ -28,7 +28,7 @@ def static_tail(obj) -> dict:
 
 
 def baked_rotations(obj, frame: int) -> dict:
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     source = obj.animation_data.action
     assert bpy.ops.ikd.bake() == {"FINISHED"}

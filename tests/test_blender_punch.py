@@ -98,7 +98,7 @@ def test_resolving_replaces_the_previous_correction(punch):
 def test_animator_keys_stay_where_they_were(punch):
     obj, target, _ = punch
     action = obj.animation_data.action
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     frames_before = {
         (fc.data_path, fc.array_index): [k.co[0] for k in fc.keyframe_points]
@@ -143,7 +143,7 @@ def test_live_preview_is_history_free_and_equals_the_bake(punch):
         source = obj.animation_data.action
         assert bpy.ops.ikd.bake() == {"FINISHED"}
         baked = bpy.data.actions[source.name + ".KD"]
-        from ikd.operators import channels
+        from ikd.operators.curves import channels
 
         for pb in obj.pose.bones:
             values = tuple(
@@ -235,7 +235,7 @@ def test_sidebar_panels_and_list_are_registered(punch):
 def test_resolve_uses_edits_made_after_the_last_solve(punch):
     """A key edited on a channel IKD did not write is part of the next solve."""
     obj, _, _ = punch
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     item = add_constraint(obj, None, width=6.0, kind="POSE", bone="Forearm", chain=0)
     assert bpy.ops.ikd.solve() == {"FINISHED"}
@@ -270,11 +270,11 @@ def test_resolve_uses_edits_made_after_the_last_solve(punch):
 
 def test_threaded_evaluation_of_an_action_is_bitwise_identical(punch):
     obj, _, _ = punch
-    from ikd.operators import scene_data, solving
+    from ikd.operators.reading import kd_setup, scene_data
 
     trajectory = scene_data.read_trajectory(obj, obj.animation_data.action)
     assert trajectory.thread_safe
-    sim = solving.simulator(obj, trajectory)
+    sim = kd_setup.simulator(obj, trajectory)
     times = np.arange(0, 37) / trajectory.fps
     one = sim.evaluate(trajectory, times, workers=1)
     two = sim.evaluate(trajectory, times, workers=2)
@@ -284,7 +284,7 @@ def test_threaded_evaluation_of_an_action_is_bitwise_identical(punch):
 
 def test_preview_cache_is_dropped_when_a_file_is_loaded(punch, tmp_path):
     obj, _, _ = punch
-    from ikd.operators import preview
+    from ikd.operators.preview import bones as preview
 
     obj.ikd.live_preview = True
     bpy.context.scene.frame_set(5)
@@ -298,7 +298,7 @@ def test_preview_cache_is_dropped_when_a_file_is_loaded(punch, tmp_path):
 
 def test_each_chain_gets_its_own_window_from_its_dynamics(punch):
     obj, _, _ = punch
-    from ikd.operators.solving import chain_windows
+    from ikd.operators.reading.kd_setup import chain_windows
 
     obj.ikd.auto_window = True
     (chain,) = chain_windows(obj, bpy.context.scene)

@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from ikd_addon.demo_rigs import punch_arm
+from scripts.demo_rigs import punch_arm
 from scripts.scenes import add_empty, empty_scene
 
 pytestmark = pytest.mark.blender

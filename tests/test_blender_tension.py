@@ -80,7 +80,7 @@ def test_the_solve_converges_with_keyed_tension(ikd):
 
 
 def test_keyed_tension_sets_the_windows_and_rates(ikd):
-    from ikd.operators.solving import chain_windows
+    from ikd.operators.reading.kd_setup import chain_windows
 
     rig = tension_scene(keyed=False, frequency=TENSE)
     rig.ikd.auto_window = True
@@ -92,7 +92,7 @@ def test_keyed_tension_sets_the_windows_and_rates(ikd):
 
 
 def test_a_keyed_frequency_at_zero_is_refused_and_changes_nothing(ikd):
-    from ikd.operators import channels
+    from ikd.operators.curves import channels
 
     rig = tension_scene()
     bpy.context.view_layer.objects.active = rig

@@ -88,7 +88,7 @@ def pixel_of(view, point) -> tuple[int, int]:
 
 
 def test_overlay_geometry_of_a_solved_punch(solved):
-    from ikd.operators.overlay_data import overlay_geometry
+    from ikd.operators.preview.overlay_data import overlay_geometry
 
     obj, target = solved
     geometry = overlay_geometry(obj, bpy.context.scene)
@@ -116,7 +116,7 @@ def test_overlay_geometry_of_a_solved_punch(solved):
 
 
 def test_overlay_draws_into_an_offscreen_buffer(gpu_ready, solved):
-    from ikd.operators.overlay_data import overlay_geometry
+    from ikd.operators.preview.overlay_data import overlay_geometry
     from ikd.ui import overlay
 
     obj, target = solved
@@ -140,7 +140,7 @@ def test_overlay_draws_into_an_offscreen_buffer(gpu_ready, solved):
 
 def test_timeline_draws_spans_and_frames(gpu_ready, solved):
     from ikd.ikd_addon.overlay_geometry import timeline_geometry
-    from ikd.operators.overlay_data import overlay_constraints
+    from ikd.operators.preview.overlay_data import overlay_constraints
     from ikd.ui import timeline
     from mathutils import Matrix
 
@@ -208,7 +208,7 @@ def test_constraint_follows_its_marker(solved):
     assert item.frame == 14.0 and item.status == "CONVERGED"
     marker.frame = 13
     bpy.context.view_layer.update()
-    from ikd.operators import markers
+    from ikd.operators.settings import markers
 
     markers.on_depsgraph_update(scene)
     assert item.frame == 13.0

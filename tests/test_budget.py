@@ -11,13 +11,13 @@ import tracemalloc
 import numpy as np
 import pytest
 
-from ikd_addon import budget
 from ikd_addon import fcurves as fc
-from ikd_addon.bake_keys import sample_keys, spliced_keys
-from ikd_addon.budget import Budget
-from ikd_addon.demo_rigs import chain_rig, punch_arm
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.trajectory import PoseSamples
+from ikd_addon.dynamics import budget
+from ikd_addon.dynamics.budget import Budget
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.keys.bake_keys import sample_keys, spliced_keys
+from ikd_addon.motion.trajectory import PoseSamples
+from scripts.demo_rigs import chain_rig, punch_arm
 
 pytestmark = pytest.mark.core
 

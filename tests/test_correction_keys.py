@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from curve_rigs import FPS, trajectory
 
-from ikd_addon.bells import Bell
-from ikd_addon.correction import BellTerm, Correction
-from ikd_addon.correction_keys import corrected_keys, merged_intervals
 from ikd_addon.errors import FCurveError
-from ikd_addon.rotations import quat_angle_between
+from ikd_addon.keys.correction_keys import corrected_keys, merged_intervals
+from ikd_addon.numerics.rotations import quat_angle_between
+from ikd_addon.solver.bells import Bell
+from ikd_addon.solver.correction import BellTerm, Correction
 
 pytestmark = pytest.mark.core
 

@@ -1,4 +1,4 @@
-"""Tier 1: the seven dynamics requirements of DESIGN.md section 3, numpy only."""
+"""Tier 1: the seven dynamics requirements of docs/physics.md, numpy only."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from ikd_addon.demo_rigs import punch_arm, smoothstep
-from ikd_addon.rig import Rig, RigError
-from ikd_addon.rotations import quat_angle_between, quat_from_rotvec, quat_multiply
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.trajectory import FunctionTrajectory, PoseSamples, SampledTrajectory
+from ikd_addon.dynamics.rig import Rig, RigError
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.motion.trajectory import FunctionTrajectory, PoseSamples, SampledTrajectory
+from ikd_addon.numerics.rotations import quat_angle_between, quat_from_rotvec, quat_multiply
+from scripts.demo_rigs import punch_arm, smoothstep
 
 pytestmark = pytest.mark.core
 

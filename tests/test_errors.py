@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from ikd_addon import fcurves
-from ikd_addon.bells import Bell
-from ikd_addon.constraints import Constraint
-from ikd_addon.demo_rigs import punch_arm
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
 from ikd_addon.errors import ConstraintError, FCurveError, IKDError, RigError
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.solver import solve
+from ikd_addon.solver.bells import Bell
+from ikd_addon.solver.constraints import Constraint
+from ikd_addon.solver.solve import solve
+from scripts.demo_rigs import punch_arm
 
 pytestmark = pytest.mark.core
 

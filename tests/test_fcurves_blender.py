@@ -1,4 +1,4 @@
-"""ikd_addon.fcurves against Blender itself, and operators.fcurve_io (needs the bpy module)."""
+"""ikd_addon.fcurves against Blender itself, and operators.curves.fcurve_io (needs bpy)."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from _pkg import import_extension_module
 pytestmark = pytest.mark.blender
 
 fc = import_extension_module("ikd_addon.fcurves")
-fio = import_extension_module("operators.fcurve_io")
-channels = import_extension_module("operators.channels")
-at = import_extension_module("ikd_addon.action_trajectory")
+fio = import_extension_module("operators.curves.fcurve_io")
+channels = import_extension_module("operators.curves.channels")
+at = import_extension_module("ikd_addon.motion.action_trajectory")
 
 SEED = 20250215
 EPS32 = float(np.finfo(np.float32).eps)
@@ -417,8 +417,8 @@ def test_trajectory_sample_is_channel_by_channel(fcurve_bag):
     gives what evaluating each channel and converting each bone on its own gives."""
     import bpy
 
-    sd = import_extension_module("operators.scene_data")
-    rm = import_extension_module("ikd_addon.rotation_modes")
+    sd = import_extension_module("operators.reading.scene_data")
+    rm = import_extension_module("ikd_addon.numerics.rotation_modes")
     ob, _ = fcurve_bag
     bpy.ops.object.mode_set(mode="EDIT")
     for i in range(1, 6):

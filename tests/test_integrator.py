@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from reference_kd import simulate
 
-from ikd_addon.demo_rigs import punch_arm, smoothstep
-from ikd_addon.rig import Rig, RigError
-from ikd_addon.rotations import quat_from_rotvec
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.trajectory import FunctionTrajectory, PoseSamples
+from ikd_addon.dynamics.rig import Rig, RigError
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.motion.trajectory import FunctionTrajectory, PoseSamples
+from ikd_addon.numerics.rotations import quat_from_rotvec
+from scripts.demo_rigs import punch_arm, smoothstep
 
 pytestmark = pytest.mark.core
 

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ikd_addon.constraints import Constraint
-from ikd_addon.demo_rigs import HARD_PUNCH_WINDOW, HARD_PUNCHES
-from ikd_addon.group_solver import Group
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.solver import _chain_for, default_targets
-from ikd_addon.step_planner import plan_step
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.solver.constraints import Constraint
+from ikd_addon.solver.group_solver import Group
+from ikd_addon.solver.solve import _chain_for, default_targets
+from ikd_addon.solver.step_planner import plan_step
+from scripts.demo_rigs import HARD_PUNCH_WINDOW, HARD_PUNCHES
 
 pytestmark = pytest.mark.core
 

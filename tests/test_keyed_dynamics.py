@@ -7,10 +7,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from ikd_addon.demo_rigs import punch_arm, smoothstep
-from ikd_addon.rig import RigError
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.trajectory import FunctionTrajectory, PoseSamples
+from ikd_addon.dynamics.rig import RigError
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.motion.trajectory import FunctionTrajectory, PoseSamples
+from scripts.demo_rigs import punch_arm, smoothstep
 
 pytestmark = pytest.mark.core
 

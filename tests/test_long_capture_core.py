@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from ikd_addon import fcurves as fc
-from ikd_addon.constraints import Constraint
-from ikd_addon.correction_keys import offset_span
-from ikd_addon.solver import sample_span
+from ikd_addon.keys.correction_keys import offset_span
+from ikd_addon.solver.constraints import Constraint
+from ikd_addon.solver.solve import sample_span
 
 pytestmark = pytest.mark.core
 

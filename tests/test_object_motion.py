@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ikd_addon.constraints import Constraint
-from ikd_addon.demo_rigs import smoothstep
-from ikd_addon.rig import Rig
-from ikd_addon.rotations import quat_from_rotvec
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.solver import SolverSettings, solve
-from ikd_addon.trajectory import FunctionTrajectory, PoseSamples, SampledTrajectory
+from ikd_addon.dynamics.rig import Rig
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.motion.trajectory import FunctionTrajectory, PoseSamples, SampledTrajectory
+from ikd_addon.numerics.rotations import quat_from_rotvec
+from ikd_addon.solver.constraints import Constraint
+from ikd_addon.solver.solve import SolverSettings, solve
+from scripts.demo_rigs import smoothstep
 
 pytestmark = pytest.mark.core
 

@@ -28,10 +28,13 @@ def test_zip_holds_the_extension_and_not_the_dev_files(built_zip):
     assert {
         "blender_manifest.toml",
         "__init__.py",
-        "ikd_addon/solver.py",
-        "operators/ops.py",
+        "ikd_addon/solver/solve.py",
+        "operators/ops/ikd_ops.py",
+        "operators/preview/engine.py",
         "ui/panels.py",
     } <= names
+    # What Blender runs, nothing test-only: the demo rigs live with the scripts.
+    assert not any("demo_rigs" in n for n in names)
     assert not any(
         n.startswith(
             ("tests/", "bench/", "docs/", "scripts/", ".ci/", ".venv", "requirements", "Makefile")

@@ -1,4 +1,4 @@
-"""Tier 1: ikd_addon.rotation_modes against its own definitions (numpy only)."""
+"""Tier 1: ikd_addon.numerics.rotation_modes against its own definitions (numpy only)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from rotation_samples import (
     same_rotation_error,
 )
 
-from ikd_addon import rotation_modes as rm
+from ikd_addon.numerics import rotation_modes as rm
 
 pytestmark = pytest.mark.core
 

@@ -1,4 +1,4 @@
-"""Tier 2: ikd_addon.rotation_modes against mathutils and Blender's own pose evaluation."""
+"""Tier 2: ikd_addon.numerics.rotation_modes against mathutils and Blender's own pose evaluation."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from rotation_samples import (
     same_rotation_error,
 )
 
-from ikd_addon import rotation_modes as rm
+from ikd_addon.numerics import rotation_modes as rm
 
 pytestmark = pytest.mark.blender
 

@@ -8,12 +8,12 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from ikd_addon.demo_rigs import smoothstep
+from ikd_addon.dynamics.simulation import KDSettings
 from ikd_addon.errors import RigError
-from ikd_addon.rotations import quat_from_rotvec
-from ikd_addon.scalar_kd import ScalarChannels, ScalarSamples, ScalarSimulator
-from ikd_addon.shape_solver import ShapeConstraint, solve_shapes
-from ikd_addon.simulation import KDSettings
+from ikd_addon.numerics.rotations import quat_from_rotvec
+from ikd_addon.shapes.scalar_kd import ScalarChannels, ScalarSamples, ScalarSimulator
+from ikd_addon.shapes.shape_solver import ShapeConstraint, solve_shapes
+from scripts.demo_rigs import smoothstep
 
 pytestmark = pytest.mark.core
 

@@ -8,14 +8,14 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from ikd_addon.action_trajectory import ActionTrajectory, ChannelCurve
+from ikd_addon.dynamics.simulation import KDSettings
 from ikd_addon.fcurves import FCurveKeys, evaluate
-from ikd_addon.rotations import quat_from_rotvec
-from ikd_addon.scalar_kd import ScalarChannels, ScalarSimulator
-from ikd_addon.shape_correction_keys import corrected_shape_keys
-from ikd_addon.shape_solver import ShapeConstraint, solve_shapes
-from ikd_addon.shape_trajectory import ShapeKeyTrajectory, inertia_motion
-from ikd_addon.simulation import KDSettings
+from ikd_addon.motion.action_trajectory import ActionTrajectory, ChannelCurve
+from ikd_addon.numerics.rotations import quat_from_rotvec
+from ikd_addon.shapes.scalar_kd import ScalarChannels, ScalarSimulator
+from ikd_addon.shapes.shape_correction_keys import corrected_shape_keys
+from ikd_addon.shapes.shape_solver import ShapeConstraint, solve_shapes
+from ikd_addon.shapes.shape_trajectory import ShapeKeyTrajectory, inertia_motion
 
 pytestmark = pytest.mark.core
 

@@ -9,15 +9,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ikd_addon.bells import Bell
-from ikd_addon.constraints import Constraint, ConstraintError
-from ikd_addon.correction import BellTerm, Correction
-from ikd_addon.demo_rigs import punch_arm, smoothstep
-from ikd_addon.rig import Rig
-from ikd_addon.rotations import quat_angle_between, quat_from_rotvec
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.solver import SolverSettings, solve
-from ikd_addon.trajectory import FunctionTrajectory, PoseSamples
+from ikd_addon.dynamics.rig import Rig
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.motion.trajectory import FunctionTrajectory, PoseSamples
+from ikd_addon.numerics.rotations import quat_angle_between, quat_from_rotvec
+from ikd_addon.solver.bells import Bell
+from ikd_addon.solver.constraints import Constraint, ConstraintError
+from ikd_addon.solver.correction import BellTerm, Correction
+from ikd_addon.solver.solve import SolverSettings, solve
+from scripts.demo_rigs import punch_arm, smoothstep
 
 pytestmark = pytest.mark.core
 
@@ -245,8 +245,8 @@ def test_core_imports_without_blender():
         "            raise ImportError('blocked ' + name)\n"
         "sys.meta_path.insert(0, Block())\n"
         "import pkgutil, importlib, ikd_addon\n"
-        "for m in pkgutil.iter_modules(ikd_addon.__path__):\n"
-        "    importlib.import_module('ikd_addon.' + m.name)\n"
+        "for m in pkgutil.walk_packages(ikd_addon.__path__, 'ikd_addon.'):\n"
+        "    importlib.import_module(m.name)\n"
         "print('ok')\n"
     )
     out = subprocess.run(

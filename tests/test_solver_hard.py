@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ikd_addon import status
-from ikd_addon.constraints import Constraint
-from ikd_addon.demo_rigs import HARD_PUNCH_WINDOW, HARD_PUNCHES, hard_punch_chain, punch_arm
-from ikd_addon.simulation import KDSettings, KDSimulator
-from ikd_addon.solver import SolverSettings, solve
+from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.solver import status
+from ikd_addon.solver.constraints import Constraint
+from ikd_addon.solver.solve import SolverSettings, solve
+from scripts.demo_rigs import HARD_PUNCH_WINDOW, HARD_PUNCHES, hard_punch_chain, punch_arm
 
 pytestmark = pytest.mark.core
 

@@ -19,7 +19,8 @@ from gpu_extras.batch import batch_for_shader
 
 from ..ikd_addon.overlay_geometry import OverlayGeometry
 from ..operators import app_handlers
-from ..operators.checks import armature_or_none
+from ..operators.checks.context import armature_or_none
+from ..operators.preview.overlay_data import overlay_geometry
 
 log = logging.getLogger(__name__)
 
@@ -124,8 +125,6 @@ def draw_batches(batches: Batches, viewport_size: tuple[float, float]) -> None:
 def batches_for(obj: bpy.types.Object, scene: bpy.types.Scene) -> Batches:
     batches = _cache.get(obj.name)
     if batches is None:
-        from ..operators.overlay_data import overlay_geometry
-
         batches = make_batches(overlay_geometry(obj, scene))
         _cache[obj.name] = batches
     return batches

@@ -6,10 +6,10 @@ import math
 
 import bpy
 
-from ..operators.checks import armature_or_none as _armature
-from ..operators.history import history
-from ..operators.scene_data import IKDError
-from ..operators.solving import chain_windows
+from ..ikd_addon.errors import IKDError
+from ..operators.checks.context import armature_or_none as _armature
+from ..operators.ops.history import history
+from ..operators.reading.kd_setup import chain_windows
 
 
 def _wrapped(text: str, width: int) -> list[str]:

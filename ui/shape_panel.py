@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import bpy
 
-from ..operators.shape_ops import mesh_or_none
+from ..operators.ops.shape_ops import mesh_or_none
 from .panels import _wrapped, list_editor
 
 

@@ -8,8 +8,8 @@ import gpu
 from gpu_extras.batch import batch_for_shader
 
 from ..ikd_addon.overlay_geometry import timeline_geometry
-from ..operators.checks import armature_or_none
-from ..operators.overlay_data import overlay_constraints
+from ..operators.checks.context import armature_or_none
+from ..operators.preview.overlay_data import overlay_constraints
 
 COLOURS = {
     "spans": (0.2, 0.5, 1.0, 0.12),

@@ -1,0 +1,1 @@
+"""Kinodynamics: the rig, its dynamic chains, their windows and the window simulation (KD)."""

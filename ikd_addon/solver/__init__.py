@@ -1,0 +1,1 @@
+"""Inverse kinodynamics: constraints, bells, corrections and the solver that meets the targets."""

@@ -1,0 +1,396 @@
+"""One live-preview engine for every kind of dynamic channel (bones, shape keys).
+
+The viewport shows the KD value of the current frame however it was reached. The scene range
+is computed in one batch (what ``ikd.bake`` writes) and cached per object; a frame change
+copies the cached row onto the channels. A key edit marks only the frames it can reach; a
+marked frame is computed before it is shown, so a stale one never is, and a timer brings the
+rest forward. Subframes and frames outside the range go through the cached simulator as
+well. Nothing is written into any action.
+
+Looking never changes the animator's data: where no key sets a channel (a tail, a shape key
+without keys) the value the preview writes would become the channel's static value. So each
+adapter keeps that value aside before the first write, reads it as the static value
+meanwhile, and puts it back when the preview stops, while anything samples what Blender plays
+(:func:`held`), before a save (and after it, whether or not it succeeded), and when the
+extension is disabled.
+
+An adapter says, for its kind of object, what is previewed and how to compute, write and
+restore it; this module owns the cache, the edit spans, the refill, the hold and the
+handlers, so the kinds cannot drift apart.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import bpy
+import numpy as np
+from bpy.app.handlers import persistent
+
+from .. import app_handlers
+
+log = logging.getLogger(__name__)
+
+REFILL_CHUNK = 16  # frames per timer call: a window simulation costs its steps, batched or not
+
+
+@dataclass
+class Frames:
+    """An adapter's KD values over frames: per channel ``[F, n]``, and what it needs to write
+    them (``context``: the bones' properties, keyed flags, the simulator...)."""
+
+    channels: list[str]
+    values: list[np.ndarray]
+    context: object = None
+
+
+@dataclass
+class Cache:
+    frame_start: int
+    frame_end: int
+    action: str
+    inputs: tuple
+    frames: Frames
+    keys: object | None = None  # the keys the values came from (None: any edit rebuilds)
+    window_frames: float = 0.0
+    dirty: np.ndarray = field(default=None)  # per frame: an edit reached it
+
+    def __post_init__(self) -> None:
+        if self.dirty is None:
+            self.dirty = np.zeros(self.frame_end - self.frame_start + 1, dtype=bool)
+
+    def row(self, frame: float) -> int | None:
+        """The cache row of a whole ``frame`` in range, else None (a subframe or outside)."""
+        k = int(round(frame)) - self.frame_start
+        if abs(frame - round(frame)) > 1e-6 or not 0 <= k <= self.frame_end - self.frame_start:
+            return None
+        return k
+
+
+class Adapter(Protocol):
+    """What the engine needs to know about one kind of previewed object."""
+
+    kind: str
+    other_actions_matter: bool  # an edit of any other action drops the cache
+
+    def previewed(self, scene: bpy.types.Scene) -> list[bpy.types.Object]: ...
+
+    def owners(self) -> list[bpy.types.Object]:
+        """Every object that may hold a kept static value."""
+
+    def action_name(self, obj: bpy.types.Object) -> str: ...
+
+    def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple:
+        """What the values depend on besides keys and IKD settings (compared on each show)."""
+
+    def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
+        """Compute ``frames`` from scratch (the frame range fields are set by the engine)."""
+
+    def compute(self, obj: bpy.types.Object, cache: Cache, frames: np.ndarray) -> Frames:
+        """Compute ``frames`` again with what the cache keeps (its simulator)."""
+
+    def key_snapshot(self, obj: bpy.types.Object) -> object: ...
+
+    def edited_frames(self, cache: Cache, after: object) -> np.ndarray | None:
+        """Mask of cached frames an edit reaches; None: rebuild."""
+
+    def write(self, obj: bpy.types.Object, frames: Frames, row: list[np.ndarray]) -> bool:
+        """Show ``row`` (per channel); True if the animator had changed a static value
+        meanwhile (then the cache is rebuilt and shown again)."""
+
+    def restore_static(self, obj: bpy.types.Object) -> bool: ...
+
+    def forget_written(self) -> None: ...
+
+
+class Preview:
+    """The cache and the show of one adapter's objects."""
+
+    def __init__(self, adapter: Adapter) -> None:
+        self.adapter = adapter
+        self.caches: dict[str, Cache] = {}
+        self.errors: dict[str, str] = {}  # object -> why its preview cannot run
+
+    def invalidate(self, obj_name: str | None = None) -> None:
+        if obj_name is None:
+            self.caches.clear()
+        else:
+            self.caches.pop(obj_name, None)
+
+    def cache_for(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> Cache:
+        cache = self.caches.get(obj.name)
+        inputs = self.adapter.inputs(obj, scene)
+        action = self.adapter.action_name(obj)
+        if cache is None or (cache.frame_start, cache.frame_end, cache.action, cache.inputs) != (
+            scene.frame_start,
+            scene.frame_end,
+            action,
+            inputs,
+        ):
+            frames = np.arange(scene.frame_start, scene.frame_end + 1, dtype=float)
+            cache = self.adapter.build(obj, frames)
+            cache.frame_start, cache.frame_end = scene.frame_start, scene.frame_end
+            cache.action, cache.inputs = action, inputs
+            cache.dirty = np.zeros(len(frames), dtype=bool)
+            self.caches[obj.name] = cache
+        return cache
+
+    def fill(self, obj: bpy.types.Object, cache: Cache, rows: np.ndarray) -> bool:
+        """Compute the cached ``rows`` again; False if the channels changed (cache dropped)."""
+        result = self.adapter.compute(obj, cache, cache.frame_start + rows.astype(float))
+        if result.channels != cache.frames.channels:
+            self.invalidate(obj.name)
+            return False
+        for values, new in zip(cache.frames.values, result.values, strict=True):
+            values[rows] = new
+        cache.dirty[rows] = False
+        return True
+
+    def values_at(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple[Frames, list]:
+        """The channels and their values at the scene's current frame, subframe included."""
+        frame = scene.frame_current_final
+        cache = self.cache_for(obj, scene)
+        k = cache.row(frame)
+        if k is None:
+            single = self.adapter.compute(obj, cache, np.array([frame]))
+            if single.channels == cache.frames.channels:
+                return cache.frames, [v[0] for v in single.values]
+            self.invalidate(obj.name)
+            cache = self.cache_for(obj, scene)
+            single = self.adapter.compute(obj, cache, np.array([frame]))
+            return cache.frames, [v[0] for v in single.values]
+        if cache.dirty[k] and not self.fill(obj, cache, np.array([k])):
+            cache = self.cache_for(obj, scene)
+        return cache.frames, [v[k] for v in cache.frames.values]
+
+    def apply(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
+        """Show the KD values of ``obj`` at the current frame. False if nothing to do."""
+        if not self.adapter.action_name(obj):
+            return False
+        frames, row = self.values_at(obj, scene)
+        if self.adapter.write(obj, frames, row):
+            self.invalidate(obj.name)
+            frames, row = self.values_at(obj, scene)
+            self.adapter.write(obj, frames, row)
+        return True
+
+    def show(self, scene: bpy.types.Scene) -> None:
+        for obj in self.adapter.previewed(scene):
+            try:
+                self.apply(obj, scene)
+                self.errors.pop(obj.name, None)
+            except Exception as exc:
+                if self.errors.get(obj.name) != str(exc):
+                    log.warning("IKD live preview of %s: %s", obj.name, exc)
+                self.errors[obj.name] = str(exc)
+
+    def keys_edited(self, action_name: str) -> bool:
+        """Mark the frames an edit of ``action_name`` reaches; True if any cache changed."""
+        touched = False
+        for name, cache in list(self.caches.items()):
+            if cache.action != action_name:
+                if self.adapter.other_actions_matter or cache.keys is None:
+                    self.invalidate(name)
+                    touched = True
+                continue
+            touched = True
+            obj = bpy.data.objects.get(name)
+            if obj is None or cache.keys is None:
+                self.invalidate(name)
+                continue
+            after = self.adapter.key_snapshot(obj)
+            mask = self.adapter.edited_frames(cache, after)
+            if mask is None:
+                self.invalidate(name)
+                continue
+            cache.keys = after
+            cache.dirty |= mask
+        return touched
+
+    def refill_chunk(self) -> bool:
+        """Compute one chunk of dirty frames of one object; False if none was dirty."""
+        for name, cache in list(self.caches.items()):
+            obj = bpy.data.objects.get(name)
+            rows = np.flatnonzero(cache.dirty)[:REFILL_CHUNK]
+            if obj is None or not rows.size:
+                continue
+            try:
+                self.fill(obj, cache, rows)
+            except Exception as exc:
+                log.warning("IKD live preview of %s: %s", name, exc)
+                self.invalidate(name)
+            return True
+        return False
+
+    def restore_all(self) -> None:
+        for obj in self.adapter.owners():
+            self.adapter.restore_static(obj)
+
+    def toggled(self, obj: bpy.types.Object, scene: bpy.types.Scene, on: bool) -> None:
+        self.invalidate(obj.name)
+        self.errors.pop(obj.name, None)
+        if on:
+            on_frame_change(scene)
+        else:
+            self.adapter.restore_static(obj)
+            scene.frame_set(scene.frame_current, subframe=scene.frame_subframe)
+
+
+_previews: list[Preview] = []
+_hold = 0
+_applying = False
+
+
+def engine(adapter: Adapter) -> Preview:
+    """The preview of ``adapter``'s kind (made once, shown by the shared handlers)."""
+    for preview in _previews:
+        if type(preview.adapter) is type(adapter):
+            return preview
+    preview = Preview(adapter)
+    _previews.append(preview)
+    return preview
+
+
+def invalidate_all() -> None:
+    for preview in _previews:
+        preview.invalidate()
+
+
+def is_held() -> bool:
+    return _hold > 0
+
+
+@contextmanager
+def held() -> Iterator[None]:
+    """Blender's own values while inside: no preview shows or rebuilds, and every kept static
+    value is back in place, so sampling what Blender plays (frame changes) reads the
+    animator's data. Call :func:`refresh` after to show the preview again."""
+    global _hold
+    _hold += 1
+    try:
+        if _hold == 1:
+            for preview in _previews:
+                preview.restore_all()
+        yield
+    finally:
+        _hold -= 1
+
+
+@contextmanager
+def visiting_frames(scene: bpy.types.Scene) -> Iterator[None]:
+    """Visit frames to read what Blender plays: every preview held, the scene's frame and
+    subframe put back afterwards."""
+    frame, subframe = scene.frame_current, scene.frame_subframe
+    with held():
+        try:
+            yield
+        finally:
+            scene.frame_set(frame, subframe=subframe)
+
+
+def refresh(scene: bpy.types.Scene | None = None) -> None:
+    """Show every preview at the current frame again (after a hold or a save)."""
+    on_frame_change(scene or bpy.context.scene)
+
+
+def refill_step() -> float | None:
+    """One chunk of dirty frames (a ``bpy.app.timers`` callback: 0.0 = call again soon)."""
+    for preview in _previews:
+        if preview.refill_chunk():
+            return 0.0
+    return None
+
+
+def _schedule_refill() -> None:
+    if not bpy.app.timers.is_registered(refill_step):
+        bpy.app.timers.register(refill_step, first_interval=0.0)
+
+
+@persistent
+def on_frame_change(scene: bpy.types.Scene, depsgraph=None) -> None:
+    global _applying
+    if _applying or _hold:
+        return
+    _applying = True
+    try:
+        for preview in _previews:
+            preview.show(scene)
+    finally:
+        _applying = False
+
+
+@persistent
+def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
+    if _applying or _hold or not any(p.caches for p in _previews):
+        return
+    edited = False
+    for update in depsgraph.updates:
+        if isinstance(update.id, bpy.types.Action):
+            name = getattr(update.id, "original", update.id).name
+            for preview in _previews:
+                edited |= preview.keys_edited(name)
+        elif isinstance(update.id, bpy.types.Object) and update.is_updated_transform:
+            for preview in _previews:  # moved by hand: the placement drives the dynamics
+                preview.invalidate(update.id.name)
+    if edited:
+        _schedule_refill()
+        on_frame_change(scene)
+
+
+@persistent
+def on_data_reloaded(*_args: object) -> None:
+    """Undo, redo and file loads replace the data wholesale: forget every cached value."""
+    for preview in _previews:
+        preview.invalidate()
+        preview.adapter.forget_written()
+
+
+@persistent
+def on_save_pre(*_args: object) -> None:
+    """The file gets the animator's static values, never the preview's."""
+    global _hold
+    for preview in _previews:
+        preview.restore_all()
+    _hold += 1
+
+
+@persistent
+def on_save_post(*_args: object) -> None:
+    """After a save, whether it succeeded or failed: show the preview again."""
+    global _hold
+    _hold = max(0, _hold - 1)
+    if bpy.context.scene is not None:
+        refresh(bpy.context.scene)
+
+
+_HANDLERS = (
+    ("frame_change_post", on_frame_change),
+    ("depsgraph_update_post", on_depsgraph_update),
+    *((name, on_data_reloaded) for name in app_handlers.RELOADS),
+    ("save_pre", on_save_pre),
+    ("save_post", on_save_post),
+    ("save_post_fail", on_save_post),  # a failed save must not leave the preview held
+)
+
+
+def register() -> None:
+    app_handlers.add(_HANDLERS)
+
+
+def unregister() -> None:
+    global _hold
+    app_handlers.remove(_HANDLERS)
+    if bpy.app.timers.is_registered(refill_step):
+        bpy.app.timers.unregister(refill_step)
+    for preview in _previews:
+        try:
+            preview.restore_all()
+        except (AttributeError, RuntimeError) as exc:  # data not reachable while Blender quits
+            log.debug("IKD preview: static values not restored on unregister: %s", exc)
+        preview.invalidate()
+        preview.adapter.forget_written()
+    _hold = 0

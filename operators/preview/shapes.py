@@ -1,0 +1,145 @@
+"""The live preview of a mesh's dynamic shape keys: the engine's adapter for key blocks.
+
+The engine caches each dynamic shape key's value, computed exactly as ``ikd.bake`` computes it
+(``reading.shape_kd``). A key edit of the shape-key action refills the frames it reaches; a
+change of a shape key's IKD settings drops the cache. A shape key without keys would keep the
+preview's value as its static value, so that value is kept on its ``Object.ikd`` item before
+the first write and put back whenever the engine asks (see ``engine``).
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from ..reading.shape_kd import shape_kd_frames
+from . import engine, refill
+from .engine import Cache, Frames
+
+
+class ShapeAdapter:
+    kind = "shape keys"
+    # Keyed frequency and damping live in the mesh object's own action, inertia in a rig's.
+    other_actions_matter = True
+
+    def __init__(self) -> None:
+        # (object, shape key) -> the value the preview last wrote into an unkeyed shape key,
+        # to tell the animator's edit (the new static value) from the preview's own.
+        self.written: dict[tuple[str, str], float] = {}
+
+    def previewed(self, scene: bpy.types.Scene) -> list[bpy.types.Object]:
+        return [
+            o
+            for o in scene.objects
+            if o.type == "MESH" and o.ikd.live_preview and o.data.shape_keys is not None
+        ]
+
+    def owners(self) -> list[bpy.types.Object]:
+        return [o for o in bpy.data.objects if o.type == "MESH" and len(o.ikd.shape_keys)]
+
+    def action_name(self, obj: bpy.types.Object) -> str:
+        key = obj.data.shape_keys
+        anim = key.animation_data if key is not None else None
+        return anim.action.name if anim is not None and anim.action is not None else ""
+
+    def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple:
+        """The frame rate (inertia bones' motion is read as Blender plays it each build)."""
+        return (scene.render.fps, scene.render.fps_base)
+
+    def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
+        result = shape_kd_frames(obj, frames)
+        # Inertia bones are read as Blender poses them: any edit rebuilds such a mesh.
+        incremental = not result.inertia
+        return Cache(
+            0,
+            len(frames) - 1,
+            "",
+            (),
+            Frames(
+                result.names,
+                [result.values[:, [c]] for c in range(len(result.names))],
+                result.keyed,
+            ),
+            keys=refill.key_snapshot(obj.data.shape_keys) if incremental else None,
+            window_frames=result.window_frames,
+        )
+
+    def compute(self, obj: bpy.types.Object, cache: Cache, frames: np.ndarray) -> Frames:
+        result = shape_kd_frames(obj, frames)
+        values = [result.values[:, [c]] for c in range(len(result.names))]
+        return Frames(result.names, values, result.keyed)
+
+    def key_snapshot(self, obj: bpy.types.Object) -> object:
+        return refill.key_snapshot(obj.data.shape_keys)
+
+    def edited_frames(self, cache: Cache, after: object) -> np.ndarray | None:
+        return refill.edited_frames(
+            cache.keys, after, cache.window_frames, cache.frame_start, cache.frame_end
+        )
+
+    def write(self, obj: bpy.types.Object, frames: Frames, row: list[np.ndarray]) -> bool:
+        blocks = obj.data.shape_keys.key_blocks
+        items = {item.name: item for item in obj.ikd.shape_keys}
+        edited = False
+        for name, keyed in zip(frames.channels, frames.context, strict=True):
+            if not keyed:
+                edited |= self._keep_static(obj, items[name], blocks[name])
+        if edited:
+            return True
+        for name, value, keyed in zip(frames.channels, row, frames.context, strict=True):
+            block = blocks[name]
+            block.value = float(value[0])
+            if not keyed:
+                self.written[(obj.name, name)] = block.value
+        return False
+
+    def _keep_static(self, obj: bpy.types.Object, item, block) -> bool:
+        """Keep an unkeyed shape key's own value before the preview first writes it; a value
+        that differs from what the preview last wrote was set by the animator: the new
+        static value (True then)."""
+        if not item.static_kept:
+            item.static_value = block.value
+            item.static_kept = True
+            return False
+        last = self.written.get((obj.name, item.name))
+        if last is not None and block.value != last:
+            item.static_value = block.value
+            self.written[(obj.name, item.name)] = block.value
+            return True
+        return False
+
+    def restore_static(self, obj: bpy.types.Object) -> bool:
+        """Put back the own value of every shape key the preview wrote. True if any."""
+        key = obj.data.shape_keys if obj.type == "MESH" else None
+        restored = False
+        for item in obj.ikd.shape_keys:
+            if not item.static_kept:
+                continue
+            if key is not None and item.name in key.key_blocks:
+                key.key_blocks[item.name].value = item.static_value
+            item.static_kept = False
+            self.written.pop((obj.name, item.name), None)
+            restored = True
+        return restored
+
+    def forget_written(self) -> None:
+        self.written.clear()
+
+
+PREVIEW = engine.engine(ShapeAdapter())
+invalidate = PREVIEW.invalidate
+__all__ = ["apply", "invalidate", "restore_static"]
+
+
+def apply(obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
+    """Set the dynamic shape keys of ``obj`` to their KD values at the current frame."""
+    return PREVIEW.apply(obj, scene)
+
+
+def restore_static(obj: bpy.types.Object) -> bool:
+    return PREVIEW.adapter.restore_static(obj)
+
+
+def on_toggle(obj: bpy.types.Object) -> None:
+    """``live_preview`` of a mesh changed: show the KD values, or put the keyed ones back."""
+    PREVIEW.toggled(obj, bpy.context.scene, obj.ikd.live_preview)

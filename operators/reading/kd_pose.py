@@ -1,0 +1,64 @@
+"""The KD pose of an armature's dynamic bones over frames: shared by bake and live preview,
+so both show exactly the same numbers."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import bpy
+import numpy as np
+
+from ...ikd_addon.dynamics.simulation import KDSimulator
+from ...ikd_addon.numerics import rotation_modes
+from ..checks import limits
+from ..checks.context import animated_action
+from .kd_setup import longest_window, simulator
+from .played import check_dynamic_bones, check_followers, check_not_editing, play_report, played
+from .scene_data import ActionTrajectory, influencing_bones, read_trajectory
+
+
+@dataclass
+class KDFrames:
+    """Rotation channel values per dynamic bone per frame, in each bone's rotation mode."""
+
+    frames: np.ndarray
+    bones: list[str]
+    modes: list[str]
+    values: list[np.ndarray]  # per bone [F, n]
+    keyed: list[np.ndarray]  # per bone [n]: which rotation channels a key sets
+
+
+def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory:
+    """The kinematic input of ``frames``' windows as Blender plays it (keys and the rest)."""
+    check_not_editing(obj)
+    report = play_report(obj)
+    check_dynamic_bones(obj, report)
+    check_followers(obj, influencing_bones(obj, []))
+    trajectory = read_trajectory(obj, animated_action(obj))
+    reach = longest_window(obj, trajectory.fps) * trajectory.fps
+    result = played(
+        obj, trajectory, float(np.min(frames)) - reach, float(np.max(frames)), report=report
+    )
+    result.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
+    return result.trajectory
+
+
+def kd_frames(
+    obj: bpy.types.Object,
+    frames: np.ndarray,
+    trajectory: ActionTrajectory | None = None,
+    sim: KDSimulator | None = None,
+) -> KDFrames:
+    """KD local rotations of the dynamic bones at ``frames`` as channel values (``sim``: a
+    simulator of this rig and its settings made before, which the keys do not change)."""
+    frames = np.asarray(frames, float)
+    trajectory = trajectory or kd_trajectory(obj, frames)
+    sim = sim or simulator(obj, trajectory)
+    local = limits.local_rotations(obj, sim, trajectory, frames)
+    dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
+    modes = [trajectory.bones[b].mode for b in dynamic]
+    references = trajectory.rotation_values(dynamic, frames)
+    values = rotation_modes.quaternions_to_bone_channels(modes, local[:, dynamic], references)
+    bones = [trajectory.bones[b].name for b in dynamic]
+    keyed = [np.array([c.keyed for c in trajectory.bones[b].rotation]) for b in dynamic]
+    return KDFrames(frames, bones, modes, values, keyed)

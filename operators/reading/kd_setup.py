@@ -1,0 +1,75 @@
+"""The simulation of an armature as its IKD settings ask: the rig, the plan (chains, windows,
+rates), the simulator and the solver settings. Everything that simulates a rig builds it here."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import bpy
+
+from ...ikd_addon.dynamics.simulation import KDPlan, KDSettings, KDSimulator, make_plan
+from ...ikd_addon.solver.solve import SolverSettings
+from .scene_data import ActionTrajectory, build_rig, scene_fps
+
+
+@dataclass
+class ChainWindow:
+    """A dynamic chain as the simulation runs it: its top bone, size, window and rate."""
+
+    top: str
+    bones: int
+    window_frames: float
+    substep_hz: float
+
+
+def kd_settings(obj: bpy.types.Object, fps: float) -> KDSettings:
+    s = obj.ikd
+    return KDSettings(
+        s.window / fps,
+        s.substep_hz,
+        auto_window=s.auto_window,
+        echo_tolerance=s.echo_tolerance,
+        frame_rate=fps,
+    )
+
+
+def rig_plan(obj: bpy.types.Object, fps: float) -> KDPlan:
+    """The simulation plan of ``obj``'s rig (chains, windows, rates: not the keys)."""
+    return make_plan(build_rig(obj, None), kd_settings(obj, fps))
+
+
+def longest_window(obj: bpy.types.Object, fps: float) -> float:
+    """Seconds of keys before a frame that its KD pose reads: the longest chain window."""
+    return rig_plan(obj, fps).max_window
+
+
+def chain_windows(obj: bpy.types.Object, scene: bpy.types.Scene) -> list[ChainWindow]:
+    """Each dynamic chain's window (frames) and substep rate, for the sidebar."""
+    fps = scene_fps(scene)
+    plan = rig_plan(obj, fps)
+    out = []
+    for chain in plan.chains:
+        top = plan.rig.names[int(plan.structure.bones[chain.members[0]])]
+        rate = 1.0 / chain.dt if chain.steps else 0.0
+        out.append(ChainWindow(top, int(chain.members.size), chain.window * fps, rate))
+    return out
+
+
+def solver_settings(obj: bpy.types.Object) -> SolverSettings:
+    s = obj.ikd
+    return SolverSettings(
+        tolerance_location=s.tolerance,
+        tolerance_rotation=s.tolerance,
+        tolerance_velocity=10.0 * s.tolerance,
+        max_iterations=s.max_iterations,
+        step_damping=s.step_damping,
+        fps=scene_fps(bpy.context.scene),
+    )
+
+
+def simulator(
+    obj: bpy.types.Object, trajectory: ActionTrajectory, uncorrectable: set[str] | None = None
+) -> KDSimulator:
+    """The simulator of ``obj``; ``uncorrectable`` bones count as unkeyed for the solver (no
+    key can move them, so it corrects the next keyed bone up the chain instead)."""
+    return KDSimulator(build_rig(obj, trajectory, uncorrectable), kd_settings(obj, trajectory.fps))
