@@ -13,8 +13,6 @@ the first write and put back whenever the engine asks (see ``engine``).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 
 import bpy
@@ -177,7 +175,7 @@ invalidate = PREVIEW.invalidate
 refresh = engine.refresh
 refill_step = engine.refill_step
 on_frame_change = engine.on_frame_change
-__all__ = ["REFILL_CHUNK", "apply", "invalidate", "refresh", "restore_static", "suspended"]
+__all__ = ["REFILL_CHUNK", "apply", "invalidate", "refresh", "restore_static"]
 
 
 def apply(obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
@@ -187,13 +185,6 @@ def apply(obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
 
 def restore_static(obj: bpy.types.Object) -> bool:
     return PREVIEW.adapter.restore_static(obj)
-
-
-@contextmanager
-def suspended() -> Iterator[None]:
-    """Blender's own pose while inside (every preview held); call :func:`refresh` after."""
-    with engine.held():
-        yield
 
 
 def on_toggle(obj: bpy.types.Object) -> None:

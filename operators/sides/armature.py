@@ -31,6 +31,7 @@ from ...ikd_addon.solver.solve import (
 from ..checks import limits
 from ..checks.context import animated_action, check_constraint_timing, require_editable
 from ..preview import bones as preview
+from ..preview import engine
 from ..preview.engine import visiting_frames
 from ..reading.kd_setup import rig_plan, simulator, solver_settings
 from ..reading.played import (
@@ -153,7 +154,7 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     The preview is held back meanwhile: the solve reads what Blender plays frame by frame,
     and those frame changes neither show nor rebuild it."""
     try:
-        with preview.suspended():
+        with engine.held():
             return _solve(obj, context)
     finally:
         preview.invalidate(obj.name)
