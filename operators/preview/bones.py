@@ -35,6 +35,7 @@ class BoneContext:
     keyed: list[np.ndarray]  # per bone: which rotation channels a key sets
     sim: KDSimulator
     incremental: bool  # only keys move the bones: an edit refills the frames it reaches
+    watched: list[str]  # the dynamic bones and their ancestors: their modes and parents count
 
 
 class BoneAdapter:
@@ -56,20 +57,22 @@ class BoneAdapter:
         anim = obj.animation_data
         return anim.action.name if anim is not None and anim.action is not None else ""
 
-    def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple:
-        """Gravity, frame rate, the rest pose, the rotation modes and the parenting."""
+    def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene, cache: Cache) -> tuple:
+        """Gravity, frame rate, the rest pose, and the rotation modes and parents of the bones
+        the dynamics read (a big rig's other bones cost nothing here)."""
         bones = obj.data.bones
         rest = np.empty(len(bones) * 16, np.float32)
         bones.foreach_get("matrix_local", rest)
         pose = obj.pose.bones
+        watched = cache.frames.context.watched
         return (
             tuple(scene.gravity),
             scene.use_gravity,
             scene.render.fps,
             scene.render.fps_base,
             rest.tobytes(),
-            tuple(pb.rotation_mode for pb in pose),
-            tuple(b.parent.name if b.parent else "" for b in bones),
+            tuple(pose[name].rotation_mode if name in pose else "" for name in watched),
+            tuple(_parent_name(bones.get(name)) for name in watched),
         )
 
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
@@ -80,7 +83,11 @@ class BoneAdapter:
         # bones (what else Blender plays is read over the whole range: rebuilt whole).
         incremental = trajectory.offsets is None and trajectory.cycle is None
         context = BoneContext(
-            [data_path(mode) for mode in result.modes], result.keyed, sim, incremental
+            [data_path(mode) for mode in result.modes],
+            result.keyed,
+            sim,
+            incremental,
+            _with_ancestors(obj, result.bones),
         )
         return Cache(
             0,
@@ -167,6 +174,27 @@ class BoneAdapter:
 
     def forget_written(self) -> None:
         self.written.clear()
+
+
+def _parent_name(bone: bpy.types.Bone | None) -> str:
+    if bone is None:
+        return "\0"  # the bone is gone
+    return bone.parent.name if bone.parent else ""
+
+
+def _with_ancestors(obj: bpy.types.Object, names: list[str]) -> list[str]:
+    """``names`` and every bone above them, parents first."""
+    bones = obj.data.bones
+    seen: dict[str, None] = {}
+    for name in names:
+        chain = []
+        bone = bones.get(name)
+        while bone is not None and bone.name not in seen:
+            chain.append(bone.name)
+            bone = bone.parent
+        for item in reversed(chain):
+            seen[item] = None
+    return list(seen)
 
 
 PREVIEW = engine.engine(BoneAdapter())

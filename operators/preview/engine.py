@@ -84,8 +84,9 @@ class Adapter(Protocol):
 
     def action_name(self, obj: bpy.types.Object) -> str: ...
 
-    def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple:
-        """What the values depend on besides keys and IKD settings (compared on each show)."""
+    def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene, cache: Cache) -> tuple:
+        """What the values of ``cache`` depend on besides keys and IKD settings (compared on
+        each show, so it must be cheap)."""
 
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
         """Compute ``frames`` from scratch (the frame range fields are set by the engine)."""
@@ -123,18 +124,18 @@ class Preview:
 
     def cache_for(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> Cache:
         cache = self.caches.get(obj.name)
-        inputs = self.adapter.inputs(obj, scene)
         action = self.adapter.action_name(obj)
-        if cache is None or (cache.frame_start, cache.frame_end, cache.action, cache.inputs) != (
-            scene.frame_start,
-            scene.frame_end,
-            action,
-            inputs,
+        if (
+            cache is None
+            or (cache.frame_start, cache.frame_end, cache.action)
+            != (scene.frame_start, scene.frame_end, action)
+            or cache.inputs != self.adapter.inputs(obj, scene, cache)
         ):
             frames = np.arange(scene.frame_start, scene.frame_end + 1, dtype=float)
             cache = self.adapter.build(obj, frames)
             cache.frame_start, cache.frame_end = scene.frame_start, scene.frame_end
-            cache.action, cache.inputs = action, inputs
+            cache.action = action
+            cache.inputs = self.adapter.inputs(obj, scene, cache)
             cache.dirty = np.zeros(len(frames), dtype=bool)
             self.caches[obj.name] = cache
         return cache

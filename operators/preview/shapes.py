@@ -42,7 +42,7 @@ class ShapeAdapter:
         anim = key.animation_data if key is not None else None
         return anim.action.name if anim is not None and anim.action is not None else ""
 
-    def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple:
+    def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene, cache: Cache) -> tuple:
         """The frame rate (inertia bones' motion is read as Blender plays it each build)."""
         return (scene.render.fps, scene.render.fps_base)
 
