@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from batch_command import run_batch
 
-from scripts.scenes import aim_hand, assign_action, punch_scene, world_tail
+from scripts.scenes import add_empty, aim_hand, assign_action, punch_scene, world_tail
 
 pytestmark = pytest.mark.blender
 
@@ -22,7 +22,9 @@ def test_batch_solves_bakes_saves_and_reports(ikd, tmp_path):
         str(shot), "--solve", "--bake", "--output", str(out_blend), report=out_json
     )
     assert code == 0, stderr[-2000:]
-    assert report["ok"] is True
+    assert report["ok"] is True and report["exit_code"] == 0 and report["scripts"] == "off"
+    assert report["file"] == str(shot) and report["output"] == str(out_blend)
+    assert report["missed_targets"] == []
     (armature,) = report["armatures"]
     assert armature["armature"] == "PunchRig"
     (constraint,) = armature["constraints"]
@@ -126,3 +128,29 @@ def test_batch_time_budget(ikd, tmp_path):
     assert code == 1
     (armature,) = report["armatures"]
     assert "the budget is" in armature["error"] and "baked_action" not in armature
+
+
+def test_batch_missed_target_exits_4_unless_allowed(ikd, tmp_path):
+    """A target beyond the chain's reach is UNREACHABLE: the solve did its best, the command
+    says it missed (exit 4, ok false) unless --allow-missed-targets; the result is saved."""
+    obj = punch_scene()
+    shoulder = np.array(obj.matrix_world @ obj.data.bones["UpperArm"].head_local)
+    far = add_empty("Far", shoulder + np.array([0.0, 0.97, 0.0]))
+    item = obj.ikd.constraints.add()
+    item.name, item.bone, item.frame, item.width, item.chain_length = "reach", "Hand", 12.0, 8.0, 2
+    item.target = far
+    shot = tmp_path / "far.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(shot))
+    out = tmp_path / "out.blend"
+    code, report, _ = run_batch(
+        str(shot), "--solve", "--bake", "--output", str(out), report=tmp_path / "r.json"
+    )
+    assert code == 4
+    assert report["ok"] is False and report["exit_code"] == 4
+    missed = [{"armature": "PunchRig", "constraint": "reach", "status": "UNREACHABLE"}]
+    assert report["missed_targets"] == missed
+    assert report["armatures"][0]["baked_action"] == "PunchRigAction.KD" and out.exists()
+    code, report, _ = run_batch(
+        str(shot), "--solve", "--allow-missed-targets", report=tmp_path / "a.json"
+    )
+    assert code == 0 and report["ok"] is True and report["missed_targets"] == missed

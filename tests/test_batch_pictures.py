@@ -34,6 +34,7 @@ def test_batch_writes_pictures(ikd, tmp_path):
     )
     assert code == 0, stderr[-2000:]
     (armature,) = report["armatures"]
+    assert report["picture_names"] == {"GraspArm": "GraspArm"}
     written = {Path(p).name for p in armature["pictures"]}
     assert written == {"GraspArm_still.png", "GraspArm_convergence.png", "GraspArm_path.png"}
     for name in written:
