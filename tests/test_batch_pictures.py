@@ -3,6 +3,8 @@ pictures as valid PNGs of the stated sizes, and leaves no extra action in the sa
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 
 import bpy
@@ -13,6 +15,13 @@ from png_read import not_blank, png_size, read_png
 from scripts import pictures
 
 pytestmark = pytest.mark.blender
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def readme_report() -> dict:
+    """The JSON example of the README's "Headless batch" section."""
+    section = README.read_text(encoding="utf-8").split("## Headless batch", 1)[1]
+    return json.loads(re.search(r"```json\n(.*?)```", section, re.S).group(1))
 
 
 def test_batch_writes_pictures(ikd, tmp_path):
@@ -35,6 +44,10 @@ def test_batch_writes_pictures(ikd, tmp_path):
     assert code == 0, stderr[-2000:]
     (armature,) = report["armatures"]
     assert report["picture_names"] == {"GraspArm": "GraspArm"}
+    example = readme_report()  # the README shows what the command writes
+    assert example.keys() == report.keys()
+    assert example["armatures"][0].keys() == armature.keys()
+    assert report["file"] == str(shot) and report["output"] == str(out_blend)
     written = {Path(p).name for p in armature["pictures"]}
     assert written == {"GraspArm_still.png", "GraspArm_convergence.png", "GraspArm_path.png"}
     for name in written:
