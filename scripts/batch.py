@@ -197,12 +197,11 @@ def process(
                     written = batch_pictures.armature_pictures(
                         paths, obj, history, unsolved.name, baked.name
                     )
+                    report["picture_name"] = stems[obj.name]
                     report["pictures"] = [str(p) for p in written]
                 except Exception as exc:  # a picture failing is this armature's error
                     report["error"], ok = f"pictures: {type(exc).__name__}: {exc}", False
             bpy.data.actions.remove(unsolved)
-        if obj.name in stems:
-            report["picture_name"] = stems[obj.name]
         reports.append(report)
     return reports, ok
 
