@@ -115,7 +115,7 @@ def inputs(args: argparse.Namespace, blend: Path | None) -> list[tuple[str, Path
     """The files the run reads, which nothing may write over."""
     named = [("input file", blend)]
     if args.merge is not None:
-        named += [(f"chunk file {p}", p) for p in chunk_files([m for m in args.merge])]
+        named += [(f"chunk file {p}", p) for p in chunk_files(args.merge)]
     return named
 
 
