@@ -37,7 +37,17 @@ def test_zip_holds_the_extension_and_not_the_dev_files(built_zip):
     assert not any("demo_rigs" in n for n in names)
     assert not any(
         n.startswith(
-            ("tests/", "bench/", "docs/", "scripts/", ".ci/", ".venv", "requirements", "Makefile")
+            (
+                "tests/",
+                "bench/",
+                "docs/",
+                "scripts/",
+                "pipeline/",
+                ".ci/",
+                ".venv",
+                "requirements",
+                "Makefile",
+            )
         )
         for n in names
     )
