@@ -46,12 +46,16 @@ def summary(
     seconds: float,
     message: str = "",
     source: str = "",
+    subject: str = "constraint",
+    unitless: bool = False,
 ) -> str:
-    """The one-line report of a solve, e.g. for ``Operator.report`` and the batch JSON."""
+    """The one-line report of a solve, e.g. for ``Operator.report`` and the batch JSON
+    (``unitless``: shape-key values, not metres)."""
     where = f" ({source})" if source else ""
+    worst = f"{worst_error_m:.2e}" if unitless else f"{worst_error_m * 1e3:.4f} mm"
     line = (
-        f"IKD {status.lower()}: {plural(constraints, 'constraint')}, "
+        f"IKD {status.lower()}: {plural(constraints, subject)}, "
         f"{plural(iterations, 'iteration')}, "
-        f"max error {worst_error_m * 1e3:.4f} mm{where}, {seconds * 1e3:.0f} ms"
+        f"max error {worst}{where}, {seconds * 1e3:.0f} ms"
     )
     return f"{line}; {message}" if message else line

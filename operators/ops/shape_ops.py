@@ -8,7 +8,8 @@ import bpy
 from ...ikd_addon.errors import IKDError
 from ..checks.context import RefusingOperator
 from ..preview import shapes as shape_preview
-from ..sides.mesh import ShapeOutcome, bake_mesh, clear_mesh, solve_mesh
+from ..sides.mesh import bake_mesh, clear_mesh, solve_mesh
+from ..sides.outcome import SolveOutcome
 
 
 def mesh_or_none(context: bpy.types.Context) -> bpy.types.Object | None:
@@ -29,7 +30,7 @@ def active_mesh(context: bpy.types.Context) -> bpy.types.Object:
     return obj
 
 
-def solve(context: bpy.types.Context) -> ShapeOutcome:
+def solve(context: bpy.types.Context) -> SolveOutcome:
     outcome = solve_mesh(active_mesh(context), context)
     shape_preview.invalidate()
     return outcome

@@ -198,23 +198,9 @@ def _with_ancestors(obj: bpy.types.Object, names: list[str]) -> list[str]:
 
 
 PREVIEW = engine.engine(BoneAdapter())
+# The bone preview's handles, for the operators, the tests and the bench.
 _caches = PREVIEW.caches
-invalidate = PREVIEW.invalidate
-refresh = engine.refresh
-refill_step = engine.refill_step
-on_frame_change = engine.on_frame_change
+apply, invalidate, on_toggle = PREVIEW.apply, PREVIEW.invalidate, PREVIEW.toggled
+restore_static = PREVIEW.adapter.restore_static
+refresh, refill_step, on_frame_change = engine.refresh, engine.refill_step, engine.on_frame_change
 __all__ = ["REFILL_CHUNK", "apply", "invalidate", "refresh", "restore_static"]
-
-
-def apply(obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
-    """Pose the dynamic bones of ``obj`` at the scene's current frame. False if nothing to do."""
-    return PREVIEW.apply(obj, scene)
-
-
-def restore_static(obj: bpy.types.Object) -> bool:
-    return PREVIEW.adapter.restore_static(obj)
-
-
-def on_toggle(obj: bpy.types.Object) -> None:
-    """Called when ``live_preview`` changes: show the KD pose, or put the keyed pose back."""
-    PREVIEW.toggled(obj, bpy.context.scene, obj.ikd.live_preview)

@@ -231,10 +231,12 @@ class Preview:
         for obj in self.adapter.owners():
             self.adapter.restore_static(obj)
 
-    def toggled(self, obj: bpy.types.Object, scene: bpy.types.Scene, on: bool) -> None:
+    def toggled(self, obj: bpy.types.Object) -> None:
+        """``live_preview`` of ``obj`` changed: show the KD values, or put Blender's back."""
+        scene = bpy.context.scene
         self.invalidate(obj.name)
         self.errors.pop(obj.name, None)
-        if on:
+        if obj.ikd.live_preview:
             on_frame_change(scene)
         else:
             self.adapter.restore_static(obj)

@@ -127,19 +127,6 @@ class ShapeAdapter:
 
 
 PREVIEW = engine.engine(ShapeAdapter())
-invalidate = PREVIEW.invalidate
-__all__ = ["apply", "invalidate", "restore_static"]
-
-
-def apply(obj: bpy.types.Object, scene: bpy.types.Scene) -> bool:
-    """Set the dynamic shape keys of ``obj`` to their KD values at the current frame."""
-    return PREVIEW.apply(obj, scene)
-
-
-def restore_static(obj: bpy.types.Object) -> bool:
-    return PREVIEW.adapter.restore_static(obj)
-
-
-def on_toggle(obj: bpy.types.Object) -> None:
-    """``live_preview`` of a mesh changed: show the KD values, or put the keyed ones back."""
-    PREVIEW.toggled(obj, bpy.context.scene, obj.ikd.live_preview)
+# The shape-key preview's handles, for the operators and the tests.
+apply, invalidate, on_toggle = PREVIEW.apply, PREVIEW.invalidate, PREVIEW.toggled
+restore_static = PREVIEW.adapter.restore_static

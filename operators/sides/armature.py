@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -45,35 +44,11 @@ from ..reading.played import (
 from ..reading.scene_data import ActionTrajectory, influencing_bones, read_trajectory, scene_fps
 from ..writing import keys
 from ..writing.bake_record import unbake
+from .outcome import SolveOutcome
 
 log = logging.getLogger(__name__)
 
 _SPAN_MARGIN = 2.0  # frames of keys read beyond what the windows and bells touch
-
-
-@dataclass
-class SolveOutcome:
-    """What a solve did, for the operator's report and the batch JSON."""
-
-    report: SolveReport
-    errors: np.ndarray
-    reread_errors: np.ndarray
-    seconds: float
-    channels_written: int
-    status: str = "NONE"
-    message: str = ""
-
-    def summary(self) -> str:
-        worst = float(np.max(self.reread_errors)) if self.reread_errors.size else 0.0
-        return st.summary(
-            self.status,
-            len(self.errors),
-            self.report.iterations,
-            worst,
-            self.seconds,
-            self.message,
-            source="re-read from the keys",
-        )
 
 
 def core_constraints(

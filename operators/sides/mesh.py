@@ -10,7 +10,6 @@ evaluation before a result counts.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 import bpy
 import numpy as np
@@ -19,10 +18,9 @@ from ...ikd_addon.errors import IKDError
 from ...ikd_addon.fcurves import FCurveKeys
 from ...ikd_addon.motion.action_trajectory import ChannelCurve
 from ...ikd_addon.shapes.shape_correction_keys import corrected_shape_keys
-from ...ikd_addon.shapes.shape_solver import ShapeConstraint, ShapeSolveReport, solve_shapes
+from ...ikd_addon.shapes.shape_solver import ShapeConstraint, solve_shapes
 from ...ikd_addon.shapes.shape_trajectory import ShapeKeyTrajectory
 from ...ikd_addon.solver import status as st
-from ...ikd_addon.wording import plural
 from ..checks.context import check_constraint_timing, require_editable
 from ..curves import channels
 from ..curves.fcurve_io import read_keys, write_samples
@@ -30,6 +28,7 @@ from ..reading.scene_data import scene_fps
 from ..reading.shape_io import ShapeChannel, read_values, shape_action, shape_keys_of, shape_setup
 from ..reading.shape_kd import shape_kd_frames
 from ..writing import keys
+from .outcome import SolveOutcome
 
 
 def bake_mesh(
@@ -61,26 +60,6 @@ def bake_mesh(
     if assign:
         channels.assign_action(key, baked)
     return baked
-
-
-@dataclass
-class ShapeOutcome:
-    """What a shape key solve did, for the operator's report."""
-
-    report: ShapeSolveReport
-    errors: np.ndarray  # re-read through Blender
-    seconds: float
-    channels_written: int
-    status: str = "NONE"
-    message: str = ""
-
-    def summary(self) -> str:
-        worst = float(np.max(self.errors)) if self.errors.size else 0.0
-        line = (
-            f"IKD {self.status.lower()}: {plural(len(self.errors), 'shape key constraint')}, max"
-            f" error {worst:.2e} (re-read from the keys), {self.seconds * 1e3:.0f} ms"
-        )
-        return f"{line}; {self.message}" if self.message else line
 
 
 def shape_constraints(
@@ -162,7 +141,7 @@ def animator_values(
     return trajectory.with_keys(replaced)
 
 
-def solve_mesh(obj: bpy.types.Object, context: bpy.types.Context) -> ShapeOutcome:
+def solve_mesh(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     """Solve every enabled SHAPE constraint of ``obj``; write the correction into its
     shape-key action."""
     started = time.perf_counter()
@@ -225,8 +204,16 @@ def solve_mesh(obj: bpy.types.Object, context: bpy.types.Context) -> ShapeOutcom
     message = next(
         (f"{item.name or item.shape_key}: {item.message}" for item in items if item.message), ""
     )
-    return ShapeOutcome(
-        report, errors, time.perf_counter() - started, len(new_keys), status, message
+    return SolveOutcome(
+        report,
+        np.array([r.error for r in report.results]),
+        errors,
+        time.perf_counter() - started,
+        len(new_keys),
+        status,
+        message,
+        subject="shape key constraint",
+        unitless=True,
     )
 
 
