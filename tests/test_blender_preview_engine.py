@@ -169,3 +169,26 @@ def test_a_rotation_mode_change_is_shown_at_once(ikd):
         np.testing.assert_allclose(tuple(pb.rotation_euler), fresh.values[index][0], atol=1e-6)
     finally:
         obj.ikd.live_preview = False
+
+
+def test_a_new_parent_is_shown_at_once(ikd):
+    from ikd.operators.reading.kd_pose import kd_frames
+
+    made = _bones()
+    obj = made.obj
+    obj.ikd.live_preview = True
+    try:
+        _visit(20)
+        before = made.shown()
+        bpy.ops.object.mode_set(mode="EDIT")
+        edit = obj.data.edit_bones
+        edit["Chain0.2"].use_connect = False
+        edit["Chain0.2"].parent = edit["Chain1.0"]
+        bpy.ops.object.mode_set(mode="POSE")
+        _visit(20)
+        fresh = np.stack(kd_frames(obj, np.array([20.0])).values, axis=1)[0]
+        assert np.max(np.abs(fresh - before)) > 1e-4, "the new parent changes the dynamics"
+        np.testing.assert_allclose(made.shown(), fresh, atol=1e-6)
+    finally:
+        bpy.ops.object.mode_set(mode="OBJECT")
+        obj.ikd.live_preview = False

@@ -36,6 +36,37 @@ class BoneContext:
     sim: KDSimulator
     incremental: bool  # only keys move the bones: an edit refills the frames it reaches
     watched: list[str]  # the dynamic bones and their ancestors: their modes and parents count
+    parents: tuple = ()  # the parent of each watched bone when the cache was made
+    groups: list[_Channels] | None = None  # the bones per rotation property, made on first show
+
+
+@dataclass
+class _Channels:
+    """The dynamic bones that share one rotation property, as rows of the pose's bulk arrays."""
+
+    prop: str
+    width: int
+    rows: np.ndarray  # pose-bone indices
+    bones: np.ndarray  # indices into the cached channels
+    unkeyed: np.ndarray  # [len(rows), width]: no key sets the channel (its value is static)
+
+
+def _channel_groups(obj: bpy.types.Object, frames: Frames) -> list[_Channels]:
+    context: BoneContext = frames.context
+    index = {pb.name: i for i, pb in enumerate(obj.pose.bones)}
+    by_prop: dict[str, list[int]] = {}
+    for k, prop in enumerate(context.props):
+        by_prop.setdefault(prop, []).append(k)
+    return [
+        _Channels(
+            prop,
+            len(context.keyed[ks[0]]),
+            np.array([index[frames.channels[k]] for k in ks]),
+            np.array(ks),
+            ~np.array([context.keyed[k] for k in ks], dtype=bool),
+        )
+        for prop, ks in by_prop.items()
+    ]
 
 
 class BoneAdapter:
@@ -43,9 +74,14 @@ class BoneAdapter:
     other_actions_matter = False  # keyed settings live in the armature's own action
 
     def __init__(self) -> None:
-        # (object, bone) -> the rotation the preview last wrote, to tell an animator's edit
-        # of an unkeyed channel (it becomes the new static value) from the preview's own.
-        self.written: dict[tuple[str, str], tuple[float, ...]] = {}
+        # object -> rotation property -> every pose bone's values as the preview last left
+        # them, to tell an animator's edit of an unkeyed channel (it becomes the new static
+        # value) from the preview's own.
+        self.written: dict[str, dict[str, np.ndarray]] = {}
+        self.kept: set[str] = set()  # objects whose dynamic bones have their static pose kept
+        # Objects whose armature data changed since their parents were read: bones can only be
+        # parented anew through the armature, so the parents are read again only then.
+        self.restructured: set[str] = set()
 
     def previewed(self, scene: bpy.types.Scene) -> list[bpy.types.Object]:
         return [o for o in scene.objects if o.type == "ARMATURE" and o.ikd.live_preview]
@@ -58,36 +94,44 @@ class BoneAdapter:
         return anim.action.name if anim is not None and anim.action is not None else ""
 
     def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene, cache: Cache) -> tuple:
-        """Gravity, frame rate, the rest pose, and the rotation modes and parents of the bones
-        the dynamics read (a big rig's other bones cost nothing here)."""
+        """Gravity, frame rate, the rest pose, the rotation modes (bulk reads), and the parents
+        of the bones the dynamics read, read again only after the armature changed."""
         bones = obj.data.bones
         rest = np.empty(len(bones) * 16, np.float32)
         bones.foreach_get("matrix_local", rest)
-        pose = obj.pose.bones
-        watched = cache.frames.context.watched
+        modes = np.empty(len(obj.pose.bones), np.int32)
+        obj.pose.bones.foreach_get("rotation_mode", modes)
+        context: BoneContext = cache.frames.context
+        parents = context.parents
+        if obj.name in self.restructured:
+            self.restructured.discard(obj.name)
+            parents = _parents(obj, context.watched)
         return (
             tuple(scene.gravity),
             scene.use_gravity,
             scene.render.fps,
             scene.render.fps_base,
             rest.tobytes(),
-            tuple(pose[name].rotation_mode if name in pose else "" for name in watched),
-            tuple(_parent_name(bones.get(name)) for name in watched),
+            modes.tobytes(),
+            parents,
         )
 
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
+        self.kept.discard(obj.name)  # the dynamic bones may have changed: keep them anew
         trajectory = kd_trajectory(obj, frames)
         sim = simulator(obj, trajectory)
         result = kd_frames(obj, frames, trajectory, sim)
         # Frames an edit reaches are known from the keys alone when only keys move the
         # bones (what else Blender plays is read over the whole range: rebuilt whole).
         incremental = trajectory.offsets is None and trajectory.cycle is None
+        watched = _with_ancestors(obj, result.bones)
         context = BoneContext(
             [data_path(mode) for mode in result.modes],
             result.keyed,
             sim,
             incremental,
-            _with_ancestors(obj, result.bones),
+            watched,
+            _parents(obj, watched),
         )
         return Cache(
             0,
@@ -117,44 +161,59 @@ class BoneAdapter:
         )
 
     def write(self, obj: bpy.types.Object, frames: Frames, row: list[np.ndarray]) -> bool:
+        """One bulk read and one bulk write per rotation property, whatever the bone count."""
         context: BoneContext = frames.context
-        bones = obj.pose.bones
+        if context.groups is None:
+            context.groups = _channel_groups(obj, frames)
+        pose = obj.pose.bones
+        if obj.name not in self.kept:
+            self._keep_static(obj, frames)
+        last = self.written.setdefault(obj.name, {})
+        now = {}
         edited = False
-        for name, prop, keyed in zip(frames.channels, context.props, context.keyed, strict=True):
-            edited |= self._keep_static(obj, bones[name], prop, keyed)
-        if edited:  # the animator moved an unkeyed bone: its static pose is an input
+        for group in context.groups:
+            values = np.empty(len(pose) * group.width, np.float32)
+            pose.foreach_get(group.prop, values)
+            now[group.prop] = values = values.reshape(len(pose), group.width)
+            before = last.get(group.prop)
+            if before is not None and before.shape == values.shape:
+                moved = (values[group.rows] != before[group.rows]) & group.unkeyed
+                if moved.any():  # the animator set an unkeyed channel: a new static value
+                    self._new_static(pose, group, values, moved)
+                    before[group.rows] = values[group.rows]
+                    edited = True
+        if edited:  # the static pose is an input: recompute, then show
             return True
-        for name, prop, value in zip(frames.channels, context.props, row, strict=True):
-            pb = bones[name]
-            setattr(pb, prop, value)
-            self.written[(obj.name, name)] = tuple(getattr(pb, prop))
+        for group in context.groups:
+            values = now[group.prop]
+            values[group.rows] = np.stack([row[k] for k in group.bones])
+            pose.foreach_set(group.prop, values.ravel())
+            last[group.prop] = values
+        # A bulk write runs no property update: tag the pose, as a channel assignment would,
+        # so that Blender evaluates it again after the frame-change handlers.
+        obj.update_tag(refresh={"DATA"})
         return False
 
-    def _keep_static(
-        self, obj: bpy.types.Object, pb: bpy.types.PoseBone, prop: str, keyed: np.ndarray
-    ) -> bool:
-        """Keep the bone's static rotation before the preview first writes it; an unkeyed
-        value that differs from what the preview last wrote was set by the animator: it is
-        the new static value (True then)."""
-        current = tuple(getattr(pb, prop))
-        settings = pb.ikd
-        if not settings.static_kept:
-            settings.static_rotation = (*current, 0.0)[:4] if len(current) == 3 else current
-            settings.static_kept = True
-            return False
-        last = self.written.get((obj.name, pb.name))
-        if last is None or len(last) != len(current):
-            return False
-        static = list(settings.static_rotation)
-        changed = False
-        for i, (now, before) in enumerate(zip(current, last, strict=True)):
-            if not keyed[i] and now != before:
-                static[i] = now
-                changed = True
-        if changed:
+    def _keep_static(self, obj: bpy.types.Object, frames: Frames) -> None:
+        """Keep each dynamic bone's static rotation before the preview first writes it."""
+        context: BoneContext = frames.context
+        pose = obj.pose.bones
+        for name, prop in zip(frames.channels, context.props, strict=True):
+            pb = pose[name]
+            settings = pb.ikd
+            if not settings.static_kept:
+                current = tuple(getattr(pb, prop))
+                settings.static_rotation = (*current, 0.0)[:4] if len(current) == 3 else current
+                settings.static_kept = True
+        self.kept.add(obj.name)
+
+    def _new_static(self, pose, group: _Channels, values: np.ndarray, moved: np.ndarray) -> None:
+        for r in np.flatnonzero(moved.any(axis=1)):
+            settings = pose[int(group.rows[r])].ikd
+            static = list(settings.static_rotation)
+            for i in np.flatnonzero(moved[r]):
+                static[i] = float(values[group.rows[r], i])
             settings.static_rotation = static
-            self.written[(obj.name, pb.name)] = current
-        return changed
 
     def restore_static(self, obj: bpy.types.Object) -> bool:
         """Put back the static rotation of every bone the preview wrote. True if any."""
@@ -168,12 +227,26 @@ class BoneAdapter:
             # rotation_euler resets the bone's rotation_mode to XYZ.
             setattr(pb, prop, tuple(settings.static_rotation)[: len(getattr(pb, prop))])
             settings.static_kept = False
-            self.written.pop((obj.name, pb.name), None)
             restored = True
+        self.written.pop(obj.name, None)
+        self.kept.discard(obj.name)
         return restored
 
     def forget_written(self) -> None:
         self.written.clear()
+        self.kept.clear()
+
+    def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
+        if isinstance(update.id, bpy.types.Armature):
+            data = getattr(update.id, "original", update.id)
+            self.restructured.update(
+                o.name for o in bpy.data.objects if o.type == "ARMATURE" and o.data == data
+            )
+
+
+def _parents(obj: bpy.types.Object, names: list[str]) -> tuple[str, ...]:
+    bones = obj.data.bones
+    return tuple(_parent_name(bones.get(name)) for name in names)
 
 
 def _parent_name(bone: bpy.types.Bone | None) -> str:

@@ -107,6 +107,9 @@ class Adapter(Protocol):
 
     def forget_written(self) -> None: ...
 
+    def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
+        """A datablock other than an action changed (for inputs too dear to read each show)."""
+
 
 class Preview:
     """The cache and the show of one adapter's objects."""
@@ -336,9 +339,12 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
             name = getattr(update.id, "original", update.id).name
             for preview in _previews:
                 edited |= preview.keys_edited(name)
-        elif isinstance(update.id, bpy.types.Object) and update.is_updated_transform:
-            for preview in _previews:  # moved by hand: the placement drives the dynamics
-                preview.invalidate(update.id.name)
+        else:
+            for preview in _previews:
+                preview.adapter.data_updated(update)
+            if isinstance(update.id, bpy.types.Object) and update.is_updated_transform:
+                for preview in _previews:  # moved by hand: the placement drives the dynamics
+                    preview.invalidate(update.id.name)
     if edited:
         _schedule_refill()
         on_frame_change(scene)

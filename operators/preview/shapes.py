@@ -125,6 +125,9 @@ class ShapeAdapter:
     def forget_written(self) -> None:
         self.written.clear()
 
+    def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
+        pass
+
 
 PREVIEW = engine.engine(ShapeAdapter())
 # The shape-key preview's handles, for the operators and the tests.
