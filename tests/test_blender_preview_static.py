@@ -126,7 +126,8 @@ def test_saving_under_the_preview_writes_the_static_pose(tail_rig, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=path)
     obj = bpy.data.objects["ArmRig"]
     for bone in rig_cases.TAIL:
-        assert obj.pose.bones[bone].ikd.static_kept is False
+        settings = obj.pose.bones[bone].ikd  # the record stays: it is the animator's pose
+        assert tuple(settings.static_rotation) == before[bone][1]
         assert tuple(obj.pose.bones[bone].rotation_quaternion) == before[bone][1]
 
 

@@ -124,9 +124,15 @@ def location_channels(pose_bone: bpy.types.PoseBone) -> list[Channel]:
 
 
 def current_value(pose_bone: bpy.types.PoseBone, channel: Channel) -> float:
-    """The channel's static value: what the bone holds where no key sets it (the live
-    preview's pose of a bone is not its static value: the preview keeps that aside)."""
+    """The channel's static value: what the bone holds where no key sets it (what the live
+    preview or a played bake left in a dynamic bone is not: IKD keeps the animator's value,
+    see ``reading.static_pose``)."""
     settings = getattr(pose_bone, "ikd", None)
-    if settings is not None and settings.static_kept and channel.prop.startswith("rotation"):
+    if (
+        settings is not None
+        and settings.static_kept
+        and settings.dynamic
+        and channel.prop.startswith("rotation")
+    ):
         return float(settings.static_rotation[channel.index])
     return float(getattr(pose_bone, channel.prop)[channel.index])

@@ -22,6 +22,7 @@ import numpy as np
 
 from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics.rotation_modes import data_path
+from ..reading import static_pose
 from ..reading.kd_pose import kd_frames, kd_trajectory
 from ..reading.kd_setup import simulator
 from ..reading.scene_data import read_trajectory
@@ -42,11 +43,6 @@ class BoneContext:
 class BoneAdapter:
     kind = "bones"
     other_actions_matter = False  # keyed settings live in the armature's own action
-
-    def __init__(self) -> None:
-        # (object, bone) -> the rotation the preview last wrote, to tell an animator's edit
-        # of an unkeyed channel (it becomes the new static value) from the preview's own.
-        self.written: dict[tuple[str, str], tuple[float, ...]] = {}
 
     def previewed(self, scene: bpy.types.Scene) -> list[bpy.types.Object]:
         return [o for o in scene.objects if o.type == "ARMATURE" and o.ikd.live_preview]
@@ -112,63 +108,36 @@ class BoneAdapter:
         )
 
     def write(self, obj: bpy.types.Object, frames: Frames, row: list[np.ndarray]) -> bool:
-        context: BoneContext = frames.context
+        if static_pose.settle(obj, keep=True, restore=False):
+            return True  # the animator moved an unkeyed bone: its static pose is an input
         bones = obj.pose.bones
-        edited = False
-        for name, prop, keyed in zip(frames.channels, context.props, context.keyed, strict=True):
-            edited |= self._keep_static(obj, bones[name], prop, keyed)
-        if edited:  # the animator moved an unkeyed bone: its static pose is an input
-            return True
-        for name, prop, value in zip(frames.channels, context.props, row, strict=True):
+        for name, prop, value in zip(frames.channels, frames.context.props, row, strict=True):
             pb = bones[name]
             setattr(pb, prop, value)
-            self.written[(obj.name, name)] = tuple(getattr(pb, prop))
+            static_pose.note_shown(obj, pb, tuple(getattr(pb, prop)))
         return False
 
-    def _keep_static(
-        self, obj: bpy.types.Object, pb: bpy.types.PoseBone, prop: str, keyed: np.ndarray
-    ) -> bool:
-        """Keep the bone's static rotation before the preview first writes it; an unkeyed
-        value that differs from what the preview last wrote was set by the animator: it is
-        the new static value (True then)."""
-        current = tuple(getattr(pb, prop))
-        settings = pb.ikd
-        if not settings.static_kept:
-            settings.static_rotation = (*current, 0.0)[:4] if len(current) == 3 else current
-            settings.static_kept = True
-            return False
-        last = self.written.get((obj.name, pb.name))
-        if last is None or len(last) != len(current):
-            return False
-        static = list(settings.static_rotation)
-        changed = False
-        for i, (now, before) in enumerate(zip(current, last, strict=True)):
-            if not keyed[i] and now != before:
-                static[i] = now
-                changed = True
-        if changed:
-            settings.static_rotation = static
-            self.written[(obj.name, pb.name)] = current
-        return changed
+    def settle(self, scene: bpy.types.Scene, objects: list[bpy.types.Object]) -> None:
+        """Objects not previewed: what a played bake left goes back (the preview settles
+        its own objects as it writes them)."""
+        for obj in objects:
+            if obj.type == "ARMATURE" and not obj.ikd.live_preview:
+                static_pose.settle(obj, keep=static_pose.could_write(obj))
 
     def restore_static(self, obj: bpy.types.Object) -> bool:
-        """Put back the static rotation of every bone the preview wrote. True if any."""
-        restored = False
-        for pb in obj.pose.bones:
-            settings = getattr(pb, "ikd", None)
-            if settings is None or not settings.static_kept:
-                continue
-            prop = data_path(pb.rotation_mode)
-            # A whole-tuple assignment: from Blender 5.3 on, a slice assignment to a fresh
-            # rotation_euler resets the bone's rotation_mode to XYZ.
-            setattr(pb, prop, tuple(settings.static_rotation)[: len(getattr(pb, prop))])
-            settings.static_kept = False
-            self.written.pop((obj.name, pb.name), None)
-            restored = True
-        return restored
+        """Put back the static rotation of every bone IKD keeps one of (an edit made since
+        the last write is kept first)."""
+        if obj.pose is None:
+            return False
+        static_pose.settle(obj, keep=False, restore=False)
+        static_pose.put_back(obj)
+        return True
+
+    def persist(self) -> None:
+        static_pose.persist()
 
     def forget_written(self) -> None:
-        self.written.clear()
+        static_pose.forget()
 
 
 PREVIEW = engine.engine(BoneAdapter())

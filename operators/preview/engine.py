@@ -104,6 +104,13 @@ class Adapter(Protocol):
 
     def restore_static(self, obj: bpy.types.Object) -> bool: ...
 
+    def settle(self, scene: bpy.types.Scene, objects: list[bpy.types.Object]) -> None:
+        """Objects not previewed that Blender evaluated: what a played bake left in a
+        static value goes back (see ``reading.static_pose``)."""
+
+    def persist(self) -> None:
+        """Before a save: what tells a leftover from the animator's edit goes into the file."""
+
     def forget_written(self) -> None: ...
 
 
@@ -318,6 +325,7 @@ def on_frame_change(scene: bpy.types.Scene, depsgraph=None) -> None:
     _applying = True
     try:
         for preview in _previews:
+            preview.adapter.settle(scene, list(scene.objects))
             preview.show(scene)
     finally:
         _applying = False
@@ -325,7 +333,22 @@ def on_frame_change(scene: bpy.types.Scene, depsgraph=None) -> None:
 
 @persistent
 def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
-    if _applying or _hold or not any(p.caches for p in _previews):
+    global _applying
+    if _applying or _hold:
+        return
+    updated = [
+        bpy.data.objects.get(u.id.name)
+        for u in depsgraph.updates
+        if isinstance(u.id, bpy.types.Object)
+    ]
+    if updated:  # an action switched back: what the old one played is not a static pose
+        _applying = True
+        try:
+            for preview in _previews:
+                preview.adapter.settle(scene, [o for o in updated if o is not None])
+        finally:
+            _applying = False
+    if not any(p.caches for p in _previews):
         return
     edited = False
     for update in depsgraph.updates:
@@ -355,6 +378,7 @@ def on_save_pre(*_args: object) -> None:
     global _hold
     for preview in _previews:
         preview.restore_all()
+        preview.adapter.persist()
     _hold += 1
 
 

@@ -122,6 +122,12 @@ class ShapeAdapter:
             restored = True
         return restored
 
+    def settle(self, scene: bpy.types.Scene, objects: list[bpy.types.Object]) -> None:
+        """Shape keys have no bakes played into their own values: nothing to settle."""
+
+    def persist(self) -> None:
+        """The shape-key preview puts every own value back before a save: nothing to keep."""
+
     def forget_written(self) -> None:
         self.written.clear()
 

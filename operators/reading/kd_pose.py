@@ -12,6 +12,7 @@ from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics import rotation_modes
 from ..checks import limits
 from ..checks.context import animated_action
+from . import static_pose
 from .kd_setup import longest_window, simulator
 from .played import check_dynamic_bones, check_followers, check_not_editing, play_report, played
 from .scene_data import ActionTrajectory, influencing_bones, read_trajectory
@@ -31,6 +32,7 @@ class KDFrames:
 def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory:
     """The kinematic input of ``frames``' windows as Blender plays it (keys and the rest)."""
     check_not_editing(obj)
+    static_pose.settle(obj, keep=True)  # the animator's static pose, not what IKD left
     report = play_report(obj)
     check_dynamic_bones(obj, report)
     check_followers(obj, influencing_bones(obj, []))

@@ -101,10 +101,13 @@ class IKD_PG_bone(bpy.types.PropertyGroup):
         soft_max=2.0,
         update=_settings_changed,
     )
-    # The bone's static rotation while the live preview shows its dynamic pose (the preview
-    # writes the pose channels; these keep the animator's values to put back).
-    static_kept: BoolProperty(name="Static Pose Kept", default=False)
-    static_rotation: FloatVectorProperty(name="Static Rotation", size=4)
+    # The animator's static rotation of a dynamic bone, kept from the first time IKD or a bake
+    # it made could write the bone; and what IKD or an action last put there, to tell a
+    # leftover from the animator's edit (reading.static_pose).
+    static_kept: BoolProperty(name="Static Pose Kept", default=False, options={"HIDDEN"})
+    static_rotation: FloatVectorProperty(name="Static Rotation", size=4, options={"HIDDEN"})
+    shown_kept: BoolProperty(name="Shown Pose Kept", default=False, options={"HIDDEN"})
+    shown_rotation: FloatVectorProperty(name="Shown Rotation", size=4, options={"HIDDEN"})
 
 
 class IKD_PG_constraint(bpy.types.PropertyGroup):
