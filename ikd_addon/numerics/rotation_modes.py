@@ -358,3 +358,56 @@ def quaternions_to_bone_channels(
         for col, k in enumerate(ks):
             out[k] = np.ascontiguousarray(converted[..., col, :])
     return out
+
+
+def continuous_channels(mode: str, quats: ArrayLike, reference: ArrayLike) -> FloatArray:
+    """Channel values ``[F, ..., n]`` of the rotations ``quats`` ``[F, ..., 4]`` (frames first)
+    that make a continuous curve: the first frame nearest ``reference[0]``, each next one the
+    equivalent nearest the frame before (an Euler filter; quaternions keep a continuous sign).
+
+    Keys written from these interpolate through the short way between frames, where values
+    nearest a fixed reference can jump a whole branch (a turn, or the other Euler triple).
+    """
+    n = channel_count(mode)
+    q = _normalize_quat_blender(_as_float(quats, 4, "quats"))
+    ref = _as_float(reference, n, "reference")
+    q, ref = _broadcast_last(q, ref)
+    if q.shape[0] == 0:
+        return np.empty(ref.shape)
+    if mode == "QUATERNION":
+        out = _quat_to_quat_channels(q, ref)
+        flip = np.sum(out[1:] * out[:-1], axis=-1) < 0.0
+        sign = np.cumprod(np.where(flip, -1.0, 1.0), axis=0)
+        out[1:] *= sign[..., None]
+        return out
+    out = np.empty(ref.shape)
+    previous = ref[0]
+    for f in range(q.shape[0]):
+        previous = quaternion_to_channels(mode, q[f], previous)
+        out[f] = previous
+    return out
+
+
+def continuous_bone_channels(
+    modes: list[str], quats: ArrayLike, references: list[ArrayLike]
+) -> list[FloatArray]:
+    """:func:`quaternions_to_bone_channels` for keys a frame apart: each bone's curve made
+    continuous over the frames (``quats`` ``[F, bones, 4]``, ``references[k]`` ``[F, n]``)."""
+    quats = np.asarray(quats, dtype=np.float64)
+    if quats.ndim != 3 or quats.shape[1] != len(modes) or len(references) != len(modes):
+        raise ValueError(
+            f"{len(modes)} modes for quaternions {quats.shape} and {len(references)} references"
+        )
+    out: list[FloatArray] = [np.empty(0)] * len(modes)
+    by_mode: dict[str, list[int]] = {}
+    for k, mode in enumerate(modes):
+        by_mode.setdefault(mode, []).append(k)
+    for mode, ks in by_mode.items():
+        converted = continuous_channels(
+            mode,
+            quats[:, ks, :],
+            np.stack([np.asarray(references[k], float) for k in ks], axis=-2),
+        )
+        for col, k in enumerate(ks):
+            out[k] = np.ascontiguousarray(converted[:, col, :])
+    return out

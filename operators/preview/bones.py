@@ -73,7 +73,7 @@ class BoneAdapter:
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
         trajectory = kd_trajectory(obj, frames)
         sim = simulator(obj, trajectory)
-        result = kd_frames(obj, frames, trajectory, sim)
+        result = kd_frames(obj, frames, trajectory, sim, continuous=False)
         # Frames an edit reaches are known from the keys alone when only keys move the
         # bones (what else Blender plays is read over the whole range: rebuilt whole).
         incremental = trajectory.offsets is None and trajectory.cycle is None
@@ -94,9 +94,9 @@ class BoneAdapter:
         context: BoneContext = cache.frames.context
         if context.incremental:  # only keys move the bones: read them, keep the simulator
             trajectory = read_trajectory(obj, obj.animation_data.action)
-            result = kd_frames(obj, frames, trajectory, context.sim)
+            result = kd_frames(obj, frames, trajectory, context.sim, continuous=False)
         else:  # the placement of a moving object is read with the frames: all anew
-            result = kd_frames(obj, frames)
+            result = kd_frames(obj, frames, continuous=False)
         return Frames(result.bones, result.values, context)
 
     def key_snapshot(self, obj: bpy.types.Object) -> object:

@@ -50,9 +50,16 @@ def kd_frames(
     frames: np.ndarray,
     trajectory: ActionTrajectory | None = None,
     sim: KDSimulator | None = None,
+    continuous: bool = True,
 ) -> KDFrames:
     """KD local rotations of the dynamic bones at ``frames`` as channel values (``sim``: a
-    simulator of this rig and its settings made before, which the keys do not change)."""
+    simulator of this rig and its settings made before, which the keys do not change).
+
+    ``continuous`` (what a bake writes): each frame's values are the equivalent nearest the
+    frame before (an Euler filter, a continuous quaternion sign), so keys a frame apart
+    interpolate the short way. Otherwise (the preview, which computes frames one by one)
+    each frame is nearest the animator's channels at that frame: the same rotation, but
+    where they differ by a whole branch the triples do (compare poses, not triples)."""
     frames = np.asarray(frames, float)
     trajectory = trajectory or kd_trajectory(obj, frames)
     sim = sim or simulator(obj, trajectory)
@@ -60,7 +67,12 @@ def kd_frames(
     dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
     modes = [trajectory.bones[b].mode for b in dynamic]
     references = trajectory.rotation_values(dynamic, frames)
-    values = rotation_modes.quaternions_to_bone_channels(modes, local[:, dynamic], references)
+    convert = (
+        rotation_modes.continuous_bone_channels
+        if continuous
+        else rotation_modes.quaternions_to_bone_channels
+    )
+    values = convert(modes, local[:, dynamic], references)
     bones = [trajectory.bones[b].name for b in dynamic]
     keyed = [np.array([c.keyed for c in trajectory.bones[b].rotation]) for b in dynamic]
     return KDFrames(frames, bones, modes, values, keyed)

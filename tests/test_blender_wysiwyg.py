@@ -1,0 +1,161 @@
+"""Tier 2: what you see is the KD pose. A played bake never becomes the static pose of the
+unkeyed bones (switching back to the source, a re-bake, the preview); bakes are continuous
+curves and equal the preview between frames within the interpolation of one key a frame."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+import pytest
+from whip_rig import FRAMES, TAIL, tips, whip_scene
+
+from scripts import rig_cases
+from scripts.scenes import assign_action, world_tail
+
+pytestmark = pytest.mark.blender
+
+
+def kd(obj, frames):
+    from ikd.operators.reading.kd_pose import kd_frames
+
+    return kd_frames(obj, np.asarray(frames, float))
+
+
+def tail_static(obj) -> dict:
+    return {b: tuple(obj.pose.bones[b].rotation_quaternion) for b in rig_cases.TAIL}
+
+
+@pytest.fixture
+def tail_rig(ikd):
+    obj = rig_cases.arm_scene(tail=True)
+    bpy.context.view_layer.objects.active = obj
+    return obj
+
+
+@pytest.mark.parametrize("played", ["scrubbed", "rendered"])
+def test_a_played_bake_does_not_become_the_static_pose(tail_rig, tmp_path, played):
+    obj = tail_rig
+    scene = bpy.context.scene
+    source = obj.animation_data.action
+    static = tail_static(obj)
+    first = kd(obj, range(0, 37))
+    assert bpy.ops.ikd.bake(assign=True) == {"FINISHED"}
+    if played == "scrubbed":
+        for frame in (3, 17, 30, 20):
+            scene.frame_set(frame)
+    else:
+        add_camera(scene)
+        scene.frame_start, scene.frame_end = 18, 21
+        scene.render.filepath = str(tmp_path / "bake_")
+        bpy.ops.render.render(animation=True)
+        scene.frame_start, scene.frame_end = 0, 36
+    assert tail_static(obj) != static, "the bake played into the tail"
+    assign_action(obj, source)
+    bpy.context.view_layer.update()
+    assert tail_static(obj) == static
+    again = kd(obj, range(0, 37))
+    for a, b in zip(first.values, again.values, strict=True):
+        np.testing.assert_array_equal(a, b)
+    obj.ikd.live_preview = True
+    for frame in (10, 30):
+        scene.frame_set(frame)
+        shown = world_tail(obj, "Tail.2")
+        obj.ikd.live_preview = False
+        bake_tip = _bake_tip(obj, frame)
+        obj.ikd.live_preview = True
+        assert np.linalg.norm(shown - bake_tip) < 1e-5
+
+
+def add_camera(scene) -> None:
+    """A tiny Workbench render of the arm from the side, boxes on the tail bones."""
+    import bmesh  # importable once bpy is
+    from mathutils import Vector
+
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.render.resolution_x, scene.render.resolution_y = 64, 48
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    scene.display.render_aa = "OFF"
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    scene.collection.objects.link(camera)
+    scene.camera = camera
+    camera.location = (1.6, 0.35, 1.4)
+    aim = Vector((0.0, 0.35, 1.4)) - camera.location
+    camera.rotation_euler = aim.to_track_quat("-Z", "Y").to_euler()
+    obj = bpy.data.objects["ArmRig"]
+    for bone in rig_cases.TAIL:
+        mesh = bpy.data.meshes.new(bone)
+        bm = bmesh.new()
+        bmesh.ops.create_cube(bm, size=0.04)
+        bm.to_mesh(mesh)
+        bm.free()
+        box = bpy.data.objects.new(bone + "Box", mesh)
+        scene.collection.objects.link(box)
+        box.parent, box.parent_type, box.parent_bone = obj, "BONE", bone
+
+
+def _bake_tip(obj, frame: int) -> np.ndarray:
+    scene = bpy.context.scene
+    source = obj.animation_data.action
+    assign_action(obj, bpy.data.actions[source.name + ".KD"])
+    scene.frame_set(frame)
+    tip = world_tail(obj, "Tail.2")
+    assign_action(obj, source)
+    bpy.context.view_layer.update()
+    return tip
+
+
+def test_an_edit_of_the_static_pose_after_a_bake_is_the_animators(tail_rig):
+    obj = tail_rig
+    assert bpy.ops.ikd.bake() == {"FINISHED"}
+    pb = obj.pose.bones["Tail.1"]
+    pb.rotation_quaternion = (1.0, 0.0, 0.0, 0.0)
+    bpy.context.view_layer.update()
+    assert bpy.ops.ikd.bake() == {"FINISHED"}
+    assert tuple(pb.rotation_quaternion) == (1.0, 0.0, 0.0, 0.0)
+    assert tuple(pb.ikd.static_rotation) == (1.0, 0.0, 0.0, 0.0)
+
+
+def test_a_bake_left_playing_in_a_saved_file_is_no_static_pose(tail_rig, tmp_path):
+    obj = tail_rig
+    scene = bpy.context.scene
+    static = tail_static(obj)
+    assert bpy.ops.ikd.bake(assign=True) == {"FINISHED"}
+    scene.frame_set(20)
+    path = str(tmp_path / "bake_playing.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    obj = bpy.data.objects["ArmRig"]
+    assign_action(obj, bpy.data.actions["ArmRigAction"])
+    bpy.context.view_layer.update()
+    assert tail_static(obj) == static
+
+
+@pytest.mark.parametrize("mode", ["XYZ", "ZXY", "QUATERNION"])
+def test_bakes_are_continuous_and_equal_the_preview_between_frames(ikd, mode):
+    from ikd.ikd_addon.numerics import rotation_modes as rm
+
+    obj = whip_scene("XYZ" if mode == "QUATERNION" else mode)
+    if mode == "QUATERNION":
+        for bone in TAIL:
+            pb = obj.pose.bones[bone]
+            q = pb.rotation_euler.to_quaternion()
+            pb.rotation_mode = "QUATERNION"
+            pb.rotation_quaternion = q
+    frames = np.arange(FRAMES[0], FRAMES[1] + 1.0)
+    baked = kd(obj, frames)
+    for bone, values in zip(baked.bones, baked.values, strict=True):
+        quats = rm.channels_to_quaternion(mode, values)
+        turn = 2.0 * np.arccos(np.clip(np.abs(np.sum(quats[1:] * quats[:-1], axis=1)), 0, 1))
+        # a step of the triple is the step of the pose (no branch jump), give or take the
+        # faster Euler angles away from gimbal lock
+        step = np.abs(np.diff(values, axis=0)).max(axis=1)
+        assert np.all(step <= 2.0 * turn + 1e-6), bone
+    assert bpy.ops.ikd.bake() == {"FINISHED"}
+    half = np.arange(FRAMES[0], FRAMES[1]) + 0.5
+    obj.ikd.live_preview = True
+    shown = tips(obj, half)
+    obj.ikd.live_preview = False
+    assign_action(obj, bpy.data.actions[obj.animation_data.action.name + ".KD"])
+    played = tips(obj, half)
+    assert np.max(np.linalg.norm(shown - played, axis=-1)) < 0.005
