@@ -159,3 +159,32 @@ def test_bakes_are_continuous_and_equal_the_preview_between_frames(ikd, mode):
     assign_action(obj, bpy.data.actions[obj.animation_data.action.name + ".KD"])
     played = tips(obj, half)
     assert np.max(np.linalg.norm(shown - played, axis=-1)) < 0.005
+
+
+@pytest.mark.parametrize("edit", ["constraint", "driver", "nla"])
+def test_constraint_driver_and_nla_edits_drop_the_preview(tail_rig, edit):
+    obj = tail_rig
+    scene = bpy.context.scene
+    obj.ikd.live_preview = True
+    scene.frame_set(14)
+    if edit == "constraint":
+        con = obj.pose.bones["UpperArm"].constraints.new("COPY_ROTATION")
+        con.target, con.subtarget = obj, "Ctrl"
+        bpy.context.view_layer.update()
+        con.influence = 0.5
+    elif edit == "driver":
+        fcurve = obj.pose.bones["UpperArm"].driver_add("location", 2)
+        fcurve.driver.type = "SCRIPTED"
+        fcurve.driver.expression = "0.05"
+    else:
+        track = obj.animation_data.nla_tracks.new()
+        strip = track.strips.new("Sway", 0, obj.animation_data.action.copy())
+        strip.blend_type = "ADD"
+        strip.influence = 0.5
+    bpy.context.view_layer.update()
+    scene.frame_set(15)
+    shown = {b: np.array(obj.pose.bones[b].rotation_quaternion) for b in rig_cases.TAIL}
+    fresh = kd(obj, [15])
+    for bone, values in zip(fresh.bones, fresh.values, strict=True):
+        if bone in shown:
+            assert np.max(np.abs(shown[bone] - values[0])) < 1e-6, bone

@@ -3,12 +3,13 @@
 What the engine caches are the rotation channels of the dynamic bones, computed exactly as
 ``ikd.bake`` computes them (``reading.kd_pose``). The cache is dropped when keys (only the
 frames an edit reaches), IKD settings, the object's placement (moved by hand), gravity, the
-frame rate, the frame range, the rest pose, a rotation mode, the parenting or the static pose
-of an unkeyed dynamic bone change; a solve's own frame changes neither show nor rebuild it.
+frame rate, the frame range, the rest pose, a rotation mode, the parenting, a constraint (its
+kind, switch, influence or target), a driver, the NLA or the static pose of an unkeyed
+dynamic bone change; a solve's own frame changes neither show nor rebuild it.
 
 Where no key sets a rotation channel (a tail, hair) the value the preview writes would be the
-bone's static pose, so the static rotation is kept in ``PoseBone.ikd.static_rotation`` before
-the first write and put back whenever the engine asks (see ``engine``).
+bone's static pose, so IKD keeps the animator's static rotation (``reading.static_pose``)
+before the first write and puts it back whenever the engine asks (see ``engine``).
 """
 
 from __future__ import annotations
@@ -40,6 +41,60 @@ class BoneContext:
     incremental: bool  # only keys move the bones: an edit refills the frames it reaches
 
 
+def _constraint(con: bpy.types.Constraint) -> tuple:
+    target = getattr(con, "target", None)
+    return (
+        con.name,
+        con.type,
+        con.mute,
+        getattr(con, "enabled", True),
+        round(con.influence, 9),
+        target.name if target is not None else "",
+        getattr(con, "subtarget", ""),
+    )
+
+
+def constraint_state(obj: bpy.types.Object) -> tuple:
+    """The object's and its bones' constraints (kind, switch, influence, target)."""
+    bones = tuple(
+        (pb.name, tuple(_constraint(c) for c in pb.constraints))
+        for pb in obj.pose.bones
+        if len(pb.constraints)
+    )
+    return tuple(_constraint(c) for c in obj.constraints), bones
+
+
+def animation_state(obj: bpy.types.Object) -> tuple:
+    """The drivers (paths and expressions) and the NLA (tracks, strips, their actions)."""
+    anim = obj.animation_data
+    if anim is None:
+        return ()
+    drivers = tuple(
+        (fc.data_path, fc.array_index, fc.mute, fc.driver.expression, fc.driver.type)
+        for fc in anim.drivers
+    )
+    nla = tuple(
+        (
+            track.name,
+            track.mute,
+            track.is_solo,
+            tuple(
+                (
+                    s.action.name if s.action else "",
+                    s.frame_start,
+                    s.frame_end,
+                    s.mute,
+                    s.influence,
+                    s.blend_type,
+                )
+                for s in track.strips
+            ),
+        )
+        for track in anim.nla_tracks
+    )
+    return drivers, nla, anim.action_blend_type, anim.action_influence
+
+
 class BoneAdapter:
     kind = "bones"
     other_actions_matter = False  # keyed settings live in the armature's own action
@@ -69,6 +124,11 @@ class BoneAdapter:
             tuple(pb.rotation_mode for pb in pose),
             tuple(b.parent.name if b.parent else "" for b in bones),
         )
+
+    def edit_inputs(self, obj: bpy.types.Object) -> tuple:
+        """The constraints, the drivers and the NLA: read when Blender reports an edit of
+        the object, not on every frame change (that must stay cheap)."""
+        return constraint_state(obj), animation_state(obj)
 
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
         trajectory = kd_trajectory(obj, frames)
@@ -108,11 +168,26 @@ class BoneAdapter:
         )
 
     def write(self, obj: bpy.types.Object, frames: Frames, row: list[np.ndarray]) -> bool:
-        if static_pose.settle(obj, keep=True, restore=False):
-            return True  # the animator moved an unkeyed bone: its static pose is an input
+        context: BoneContext = frames.context
         bones = obj.pose.bones
-        for name, prop, value in zip(frames.channels, frames.context.props, row, strict=True):
+        for name, prop, keyed, value in zip(
+            frames.channels, context.props, context.keyed, row, strict=True
+        ):
             pb = bones[name]
+            last = static_pose.last_noted(obj.name, name)
+            current = tuple(getattr(pb, prop))
+            touched = (
+                last is None
+                or len(last) != len(current)
+                or any(
+                    now != before and not k
+                    for now, before, k in zip(current, last, keyed, strict=True)
+                )
+            )
+            # Not what the preview last wrote: the whole rule (an animator's edit of an
+            # unkeyed bone is a new static pose, an input: rebuild).
+            if touched and static_pose.settle(obj, keep=True, restore=False):
+                return True
             setattr(pb, prop, value)
             static_pose.note_shown(obj, pb, tuple(getattr(pb, prop)))
         return False

@@ -57,6 +57,7 @@ class Cache:
     frames: Frames
     keys: object | None = None  # the keys the values came from (None: any edit rebuilds)
     window_frames: float = 0.0
+    edit_inputs: tuple = ()  # what Blender reports edits of (constraints, drivers, NLA)
     dirty: np.ndarray = field(default=None)  # per frame: an edit reached it
 
     def __post_init__(self) -> None:
@@ -86,6 +87,9 @@ class Adapter(Protocol):
 
     def inputs(self, obj: bpy.types.Object, scene: bpy.types.Scene) -> tuple:
         """What the values depend on besides keys and IKD settings (compared on each show)."""
+
+    def edit_inputs(self, obj: bpy.types.Object) -> tuple:
+        """What else they depend on, compared when Blender reports an edit of the object."""
 
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
         """Compute ``frames`` from scratch (the frame range fields are set by the engine)."""
@@ -142,9 +146,16 @@ class Preview:
             cache = self.adapter.build(obj, frames)
             cache.frame_start, cache.frame_end = scene.frame_start, scene.frame_end
             cache.action, cache.inputs = action, inputs
+            cache.edit_inputs = self.adapter.edit_inputs(obj)
             cache.dirty = np.zeros(len(frames), dtype=bool)
             self.caches[obj.name] = cache
         return cache
+
+    def edited(self, obj: bpy.types.Object) -> None:
+        """Blender reports an edit of ``obj``: drop its cache if what it depends on changed."""
+        cache = self.caches.get(obj.name)
+        if cache is not None and self.adapter.edit_inputs(obj) != cache.edit_inputs:
+            self.invalidate(obj.name)
 
     def fill(self, obj: bpy.types.Object, cache: Cache, rows: np.ndarray) -> bool:
         """Compute the cached ``rows`` again; False if the channels changed (cache dropped)."""
@@ -359,6 +370,12 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
         elif isinstance(update.id, bpy.types.Object) and update.is_updated_transform:
             for preview in _previews:  # moved by hand: the placement drives the dynamics
                 preview.invalidate(update.id.name)
+        elif isinstance(update.id, bpy.types.Object):
+            obj = bpy.data.objects.get(update.id.name)
+            for preview in _previews:  # a constraint, a driver, the NLA
+                if obj is not None and obj.name in preview.caches:
+                    preview.edited(obj)
+                    edited |= obj.name not in preview.caches
     if edited:
         _schedule_refill()
         on_frame_change(scene)

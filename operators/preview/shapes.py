@@ -122,6 +122,10 @@ class ShapeAdapter:
             restored = True
         return restored
 
+    def edit_inputs(self, obj: bpy.types.Object) -> tuple:
+        """Everything a shape key's KD depends on is in ``inputs``."""
+        return ()
+
     def settle(self, scene: bpy.types.Scene, objects: list[bpy.types.Object]) -> None:
         """Shape keys have no bakes played into their own values: nothing to settle."""
 

@@ -34,6 +34,11 @@ def note_shown(obj: bpy.types.Object, pb: bpy.types.PoseBone, value: tuple[float
     _shown[(obj.name, pb.name)] = value
 
 
+def last_noted(obj_name: str, bone: str) -> tuple[float, ...] | None:
+    """What was noted for the bone in this session (None: nothing yet)."""
+    return _shown.get((obj_name, bone))
+
+
 def shown(obj: bpy.types.Object, pb: bpy.types.PoseBone) -> tuple[float, ...] | None:
     """The value IKD or an action last put into the bone (kept in the file by :func:`persist`)."""
     value = _shown.get((obj.name, pb.name))
