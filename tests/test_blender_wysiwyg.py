@@ -188,3 +188,27 @@ def test_constraint_driver_and_nla_edits_drop_the_preview(tail_rig, edit):
     for bone, values in zip(fresh.bones, fresh.values, strict=True):
         if bone in shown:
             assert np.max(np.abs(shown[bone] - values[0])) < 1e-6, bone
+
+
+def test_a_refusal_and_a_stopped_preview_are_kept_for_the_sidebar(tail_rig):
+    from file_state import file_state
+
+    from ikd.operators.checks.context import last_refusal
+    from ikd.operators.preview import bones
+
+    obj = tail_rig
+    assert bpy.ops.ikd.bake(assign=True) == {"FINISHED"}
+    before = file_state()
+    with pytest.raises(RuntimeError):
+        bpy.ops.ikd.bake()  # it plays its bake: refused
+    assert file_state() == before
+    label, why = last_refusal[obj.name]
+    assert "plays the bake" in why and label
+    assign_action(obj, bpy.data.actions["ArmRigAction"])
+    assert bpy.ops.ikd.bake() == {"FINISHED"}
+    assert obj.name not in last_refusal
+    fcurve = obj.pose.bones["Forearm"].driver_add("location", 2)
+    fcurve.driver.expression = "0.01"
+    obj.ikd.live_preview = True
+    bpy.context.scene.frame_set(5)
+    assert "driver" in bones.PREVIEW.errors[obj.name]

@@ -8,7 +8,9 @@ import bpy
 
 from ..ikd_addon.errors import IKDError
 from ..operators.checks.context import armature_or_none as _armature
+from ..operators.checks.context import last_refusal
 from ..operators.ops.history import history
+from ..operators.preview import bones as bone_preview
 from ..operators.reading.kd_setup import chain_windows
 
 
@@ -85,15 +87,31 @@ class IKD_PT_main(_IKDPanel, bpy.types.Panel):
     bl_label = "Inverse Kinodynamics"
 
     def draw(self, context: bpy.types.Context) -> None:
-        settings = _armature(context).ikd
+        obj = _armature(context)
+        settings = obj.ikd
         layout = self.layout
         row = layout.row(align=True)
         row.prop(settings, "live_preview", toggle=True, icon="PLAY")
         row.prop(settings, "show_overlay", toggle=True, icon="CURVE_PATH")
+        why = bone_preview.PREVIEW.errors.get(obj.name) if settings.live_preview else None
+        if why:  # the viewport shows the keyed motion: say so, and why
+            outcome(layout, "Live preview stopped: the viewport shows the keys", why)
         row = layout.row(align=True)
         row.operator("ikd.solve", icon="CON_KINEMATIC")
         row.operator("ikd.clear", icon="X")
         layout.operator("ikd.bake", icon="ACTION")
+        refused = last_refusal.get(obj.name)
+        if refused:
+            outcome(layout, f"{refused[0]}: refused, nothing changed", refused[1])
+
+
+def outcome(layout, title: str, message: str) -> None:
+    """A box with what happened and why, wrapped to the sidebar."""
+    box = layout.box()
+    box.label(text=title, icon="ERROR")
+    col = box.column(align=True)
+    for line in _wrapped(message, 40):
+        col.label(text=line)
 
 
 class IKD_PT_dynamics(_IKDPanel, bpy.types.Panel):
@@ -204,7 +222,8 @@ class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
         col.prop(item, "shape")
         col.prop(item, "chain_length")
         box = layout.box()
-        box.label(text=f"Last result: {item.status.title()}")
+        status = bpy.types.UILayout.enum_item_name(item, "status", item.status)
+        box.label(text=f"Last result: {status}")
         if item.status != "NONE":
             unit = {"LOCATION": "mm", "POSE": "mrad", "VELOCITY": "mm/s"}.get(item.kind, "")
             box.label(text=f"Error {item.error * 1e3:.4f} {unit}, {item.iterations} iterations")

@@ -16,19 +16,31 @@ from ...ikd_addon.solver.bells import check_widths
 log = logging.getLogger(__name__)
 
 
+# Object name -> (operator label, why it refused) of the last IKD operator run on it. Kept in
+# the session only, outside the file and undo: a refused operator changes nothing there.
+last_refusal: dict[str, tuple[str, str]] = {}
+
+
 class RefusingOperator:
     """Runs ``run``; an ``IKDError`` becomes an error report and the operator is cancelled.
-    Every IKD operator comes through here, so a refusal reads the same wherever it happens."""
+    Every IKD operator comes through here, so a refusal reads the same wherever it happens,
+    and the sidebar shows the last one (:data:`last_refusal`)."""
 
     bl_idname: str
+    bl_label: str
 
     def execute(self, context: bpy.types.Context) -> set[str]:
+        obj = context.active_object
+        name = obj.name if obj is not None else ""
         try:
-            return self.run(context)
+            result = self.run(context)
         except IKDError as exc:
             log.info("%s refused: %s", self.bl_idname, exc)
             self.report({"ERROR"}, str(exc))
+            last_refusal[name] = (getattr(self, "bl_label", self.bl_idname), str(exc))
             return {"CANCELLED"}
+        last_refusal.pop(name, None)
+        return result
 
     def run(self, context: bpy.types.Context) -> set[str]:
         raise NotImplementedError

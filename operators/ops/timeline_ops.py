@@ -39,8 +39,7 @@ class IKD_OT_constraint_jump(_IKDOperator, bpy.types.Operator):
 
 
 class IKD_OT_constraint_marker(_IKDOperator, bpy.types.Operator):
-    """Add a timeline marker at the active constraint's frame and make the constraint follow
-    it"""
+    """Add a timeline marker at the constraint's frame; the constraint follows the marker"""
 
     bl_idname = "ikd.constraint_marker"
     bl_label = "Follow a New Marker"

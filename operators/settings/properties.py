@@ -116,7 +116,13 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
     name: StringProperty(name="Name", default="Constraint")
     enabled: BoolProperty(name="Enabled", description="Solve this constraint", default=True)
     bone: StringProperty(name="Bone", description="The bone that must hit the target")
-    kind: EnumProperty(name="Kind", items=KIND_ITEMS, default="LOCATION")
+    kind: EnumProperty(
+        name="Kind",
+        description="What the constraint asks of the bone at its frame: a pose, a tip"
+        " location or a tip velocity",
+        items=KIND_ITEMS,
+        default="LOCATION",
+    )
     frame: FloatProperty(name="Frame", description="The frame where the target must be met")
     width: FloatProperty(
         name="Width",
@@ -156,8 +162,19 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
         description="Use the stored location below instead of where the keys put the tip",
         default=False,
     )
-    target_location: FloatVectorProperty(name="Target Location", size=3, subtype="TRANSLATION")
-    target_velocity: FloatVectorProperty(name="Target Velocity", size=3, subtype="VELOCITY")
+    target_location: FloatVectorProperty(
+        name="Target Location",
+        description="Where the bone's tip must be at the frame, in world space (scene units)",
+        size=3,
+        subtype="TRANSLATION",
+    )
+    target_velocity: FloatVectorProperty(
+        name="Target Velocity",
+        description="The velocity the bone's tip must have at the frame, in world space"
+        " (scene units per second; zero: the tip stops)",
+        size=3,
+        subtype="VELOCITY",
+    )
     marker: StringProperty(
         name="Marker",
         description="A timeline marker whose frame this constraint follows"
@@ -250,7 +267,14 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
         soft_max=0.01,
         precision=6,
     )
-    max_iterations: IntProperty(name="Max Iterations", default=10, min=1, soft_max=50)
+    max_iterations: IntProperty(
+        name="Max Iterations",
+        description="How many solver steps a solve may take before it keeps the closest"
+        " result it found",
+        default=10,
+        min=1,
+        soft_max=50,
+    )
     step_damping: FloatProperty(
         name="Step Damping",
         description="Fraction of each solver step taken (1 = full steps with line search;"
