@@ -3,12 +3,13 @@
 What the engine caches are the rotation channels of the dynamic bones, computed exactly as
 ``ikd.bake`` computes them (``reading.kd_pose``). The cache is dropped when keys (only the
 frames an edit reaches), IKD settings, the object's placement (moved by hand), gravity, the
-frame rate, the frame range, the rest pose, a rotation mode, the parenting or the static pose
-of an unkeyed dynamic bone change; a solve's own frame changes neither show nor rebuild it.
+frame rate, the frame range, the rest pose, a rotation mode, the parenting, a constraint (its
+kind, switch, influence or target), a driver, the NLA or the static pose of an unkeyed
+dynamic bone change; a solve's own frame changes neither show nor rebuild it.
 
 Where no key sets a rotation channel (a tail, hair) the value the preview writes would be the
-bone's static pose, so the static rotation is kept in ``PoseBone.ikd.static_rotation`` before
-the first write and put back whenever the engine asks (see ``engine``).
+bone's static pose, so IKD keeps the animator's static rotation (``reading.static_pose``)
+before the first write and puts it back whenever the engine asks (see ``engine``).
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ import numpy as np
 
 from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics.rotation_modes import data_path
+from ..reading import static_pose
 from ..reading.kd_pose import kd_frames, kd_trajectory
 from ..reading.kd_setup import simulator
 from ..reading.scene_data import read_trajectory
@@ -69,16 +71,69 @@ def _channel_groups(obj: bpy.types.Object, frames: Frames) -> list[_Channels]:
     ]
 
 
+def _constraint(con: bpy.types.Constraint) -> tuple:
+    target = getattr(con, "target", None)
+    return (
+        con.name,
+        con.type,
+        con.mute,
+        getattr(con, "enabled", True),
+        round(con.influence, 9),
+        target.name if target is not None else "",
+        getattr(con, "subtarget", ""),
+    )
+
+
+def constraint_state(obj: bpy.types.Object) -> tuple:
+    """The object's and its bones' constraints (kind, switch, influence, target)."""
+    bones = tuple(
+        (pb.name, tuple(_constraint(c) for c in pb.constraints))
+        for pb in obj.pose.bones
+        if len(pb.constraints)
+    )
+    return tuple(_constraint(c) for c in obj.constraints), bones
+
+
+def animation_state(obj: bpy.types.Object) -> tuple:
+    """The drivers (paths and expressions) and the NLA (tracks, strips, their actions)."""
+    anim = obj.animation_data
+    if anim is None:
+        return ()
+    drivers = tuple(
+        (fc.data_path, fc.array_index, fc.mute, fc.driver.expression, fc.driver.type)
+        for fc in anim.drivers
+    )
+    nla = tuple(
+        (
+            track.name,
+            track.mute,
+            track.is_solo,
+            tuple(
+                (
+                    s.action.name if s.action else "",
+                    s.frame_start,
+                    s.frame_end,
+                    s.mute,
+                    s.influence,
+                    s.blend_type,
+                )
+                for s in track.strips
+            ),
+        )
+        for track in anim.nla_tracks
+    )
+    return drivers, nla, anim.action_blend_type, anim.action_influence
+
+
 class BoneAdapter:
     kind = "bones"
     other_actions_matter = False  # keyed settings live in the armature's own action
 
     def __init__(self) -> None:
         # object -> rotation property -> every pose bone's values as the preview last left
-        # them, to tell an animator's edit of an unkeyed channel (it becomes the new static
-        # value) from the preview's own.
+        # them: a frame change whose unkeyed channels still hold them needs no look at the
+        # static pose (``reading.static_pose`` has the rule).
         self.written: dict[str, dict[str, np.ndarray]] = {}
-        self.kept: set[str] = set()  # objects whose dynamic bones have their static pose kept
         # Objects whose armature data changed since their parents were read: bones can only be
         # parented anew through the armature, so the parents are read again only then.
         self.restructured: set[str] = set()
@@ -116,11 +171,15 @@ class BoneAdapter:
             parents,
         )
 
+    def edit_inputs(self, obj: bpy.types.Object) -> tuple:
+        """The constraints, the drivers and the NLA: read when Blender reports an edit of
+        the object, not on every frame change (that must stay cheap)."""
+        return constraint_state(obj), animation_state(obj)
+
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
-        self.kept.discard(obj.name)  # the dynamic bones may have changed: keep them anew
         trajectory = kd_trajectory(obj, frames)
         sim = simulator(obj, trajectory)
-        result = kd_frames(obj, frames, trajectory, sim)
+        result = kd_frames(obj, frames, trajectory, sim, continuous=False)
         # Frames an edit reaches are known from the keys alone when only keys move the
         # bones (what else Blender plays is read over the whole range: rebuilt whole).
         incremental = trajectory.offsets is None and trajectory.cycle is None
@@ -147,9 +206,9 @@ class BoneAdapter:
         context: BoneContext = cache.frames.context
         if context.incremental:  # only keys move the bones: read them, keep the simulator
             trajectory = read_trajectory(obj, obj.animation_data.action)
-            result = kd_frames(obj, frames, trajectory, context.sim)
+            result = kd_frames(obj, frames, trajectory, context.sim, continuous=False)
         else:  # the placement of a moving object is read with the frames: all anew
-            result = kd_frames(obj, frames)
+            result = kd_frames(obj, frames, continuous=False)
         return Frames(result.bones, result.values, context)
 
     def key_snapshot(self, obj: bpy.types.Object) -> object:
@@ -166,75 +225,68 @@ class BoneAdapter:
         if context.groups is None:
             context.groups = _channel_groups(obj, frames)
         pose = obj.pose.bones
-        if obj.name not in self.kept:
-            self._keep_static(obj, frames)
-        last = self.written.setdefault(obj.name, {})
+        last = self.written.get(obj.name)
         now = {}
-        edited = False
+        touched = last is None
         for group in context.groups:
             values = np.empty(len(pose) * group.width, np.float32)
             pose.foreach_get(group.prop, values)
             now[group.prop] = values = values.reshape(len(pose), group.width)
-            before = last.get(group.prop)
-            if before is not None and before.shape == values.shape:
-                moved = (values[group.rows] != before[group.rows]) & group.unkeyed
-                if moved.any():  # the animator set an unkeyed channel: a new static value
-                    self._new_static(pose, group, values, moved)
-                    before[group.rows] = values[group.rows]
-                    edited = True
-        if edited:  # the static pose is an input: recompute, then show
+            before = None if last is None else last.get(group.prop)
+            if (
+                before is None
+                or before.shape != values.shape
+                or ((values[group.rows] != before[group.rows]) & group.unkeyed).any()
+            ):
+                touched = True
+        # Not what the preview last wrote: the whole rule (an animator's edit of an unkeyed
+        # bone is a new static pose, an input: rebuild).
+        if touched and static_pose.settle(obj, keep=True, restore=False):
+            self.written.pop(obj.name, None)
             return True
+        last = self.written.setdefault(obj.name, {})
         for group in context.groups:
             values = now[group.prop]
             values[group.rows] = np.stack([row[k] for k in group.bones])
             pose.foreach_set(group.prop, values.ravel())
             last[group.prop] = values
+            static_pose.note_shown_rows(
+                obj.name, [frames.channels[k] for k in group.bones], values[group.rows]
+            )
         # A bulk write runs no property update: tag the pose, as a channel assignment would,
         # so that Blender evaluates it again after the frame-change handlers.
         obj.update_tag(refresh={"DATA"})
         return False
 
-    def _keep_static(self, obj: bpy.types.Object, frames: Frames) -> None:
-        """Keep each dynamic bone's static rotation before the preview first writes it."""
-        context: BoneContext = frames.context
-        pose = obj.pose.bones
-        for name, prop in zip(frames.channels, context.props, strict=True):
-            pb = pose[name]
-            settings = pb.ikd
-            if not settings.static_kept:
-                current = tuple(getattr(pb, prop))
-                settings.static_rotation = (*current, 0.0)[:4] if len(current) == 3 else current
-                settings.static_kept = True
-        self.kept.add(obj.name)
-
-    def _new_static(self, pose, group: _Channels, values: np.ndarray, moved: np.ndarray) -> None:
-        for r in np.flatnonzero(moved.any(axis=1)):
-            settings = pose[int(group.rows[r])].ikd
-            static = list(settings.static_rotation)
-            for i in np.flatnonzero(moved[r]):
-                static[i] = float(values[group.rows[r], i])
-            settings.static_rotation = static
+    def settle(
+        self, scene: bpy.types.Scene, objects: list[bpy.types.Object], frame_change: bool
+    ) -> None:
+        """Objects not previewed: what a played bake left goes back (the preview settles
+        its own objects as it writes them). On a frame change only where a bake plays: an
+        armature IKD writes nothing into costs nothing there."""
+        for obj in objects:
+            if obj.type != "ARMATURE" or obj.ikd.live_preview:
+                continue
+            playing = static_pose.bake_plays(obj)
+            if playing or not frame_change:
+                static_pose.settle(obj, keep=playing)
 
     def restore_static(self, obj: bpy.types.Object) -> bool:
-        """Put back the static rotation of every bone the preview wrote. True if any."""
-        restored = False
-        for pb in obj.pose.bones:
-            settings = getattr(pb, "ikd", None)
-            if settings is None or not settings.static_kept:
-                continue
-            prop = data_path(pb.rotation_mode)
-            # A whole-tuple assignment: from Blender 5.3 on, a slice assignment to a fresh
-            # rotation_euler resets the bone's rotation_mode to XYZ.
-            setattr(pb, prop, tuple(settings.static_rotation)[: len(getattr(pb, prop))])
-            settings.static_kept = False
-            restored = True
+        """Put back the static rotation of every bone IKD keeps one of (an edit made since
+        the last write is kept first)."""
+        if obj.pose is None:
+            return False
+        static_pose.settle(obj, keep=False, restore=False)
+        static_pose.put_back(obj)
         self.written.pop(obj.name, None)
-        self.kept.discard(obj.name)
-        return restored
+        return True
+
+    def persist(self) -> None:
+        static_pose.persist()
 
     def forget_written(self) -> None:
+        static_pose.forget()
         self.written.clear()
-        self.kept.clear()
 
     def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
         if isinstance(update.id, bpy.types.Armature):

@@ -57,6 +57,7 @@ class Cache:
     frames: Frames
     keys: object | None = None  # the keys the values came from (None: any edit rebuilds)
     window_frames: float = 0.0
+    edit_inputs: tuple = ()  # what Blender reports edits of (constraints, drivers, NLA)
     dirty: np.ndarray = field(default=None)  # per frame: an edit reached it
 
     def __post_init__(self) -> None:
@@ -88,6 +89,9 @@ class Adapter(Protocol):
         """What the values of ``cache`` depend on besides keys and IKD settings (compared on
         each show, so it must be cheap)."""
 
+    def edit_inputs(self, obj: bpy.types.Object) -> tuple:
+        """What else they depend on, compared when Blender reports an edit of the object."""
+
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
         """Compute ``frames`` from scratch (the frame range fields are set by the engine)."""
 
@@ -104,6 +108,15 @@ class Adapter(Protocol):
         meanwhile (then the cache is rebuilt and shown again)."""
 
     def restore_static(self, obj: bpy.types.Object) -> bool: ...
+
+    def settle(
+        self, scene: bpy.types.Scene, objects: list[bpy.types.Object], frame_change: bool
+    ) -> None:
+        """Objects not previewed that Blender evaluated: what a played bake left in a
+        static value goes back (see ``reading.static_pose``)."""
+
+    def persist(self) -> None:
+        """Before a save: what tells a leftover from the animator's edit goes into the file."""
 
     def forget_written(self) -> None: ...
 
@@ -139,9 +152,16 @@ class Preview:
             cache.frame_start, cache.frame_end = scene.frame_start, scene.frame_end
             cache.action = action
             cache.inputs = self.adapter.inputs(obj, scene, cache)
+            cache.edit_inputs = self.adapter.edit_inputs(obj)
             cache.dirty = np.zeros(len(frames), dtype=bool)
             self.caches[obj.name] = cache
         return cache
+
+    def edited(self, obj: bpy.types.Object) -> None:
+        """Blender reports an edit of ``obj``: drop its cache if what it depends on changed."""
+        cache = self.caches.get(obj.name)
+        if cache is not None and self.adapter.edit_inputs(obj) != cache.edit_inputs:
+            self.invalidate(obj.name)
 
     def fill(self, obj: bpy.types.Object, cache: Cache, rows: np.ndarray) -> bool:
         """Compute the cached ``rows`` again; False if the channels changed (cache dropped)."""
@@ -324,6 +344,7 @@ def on_frame_change(scene: bpy.types.Scene, depsgraph=None) -> None:
     _applying = True
     try:
         for preview in _previews:
+            preview.adapter.settle(scene, list(scene.objects), frame_change=True)
             preview.show(scene)
     finally:
         _applying = False
@@ -331,7 +352,24 @@ def on_frame_change(scene: bpy.types.Scene, depsgraph=None) -> None:
 
 @persistent
 def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
-    if _applying or _hold or not any(p.caches for p in _previews):
+    global _applying
+    if _applying or _hold:
+        return
+    updated = [
+        bpy.data.objects.get(u.id.name)
+        for u in depsgraph.updates
+        if isinstance(u.id, bpy.types.Object)
+    ]
+    if updated:  # an action switched back: what the old one played is not a static pose
+        _applying = True
+        try:
+            for preview in _previews:
+                preview.adapter.settle(
+                    scene, [o for o in updated if o is not None], frame_change=False
+                )
+        finally:
+            _applying = False
+    if not any(p.caches for p in _previews):
         return
     edited = False
     for update in depsgraph.updates:
@@ -345,6 +383,12 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
             if isinstance(update.id, bpy.types.Object) and update.is_updated_transform:
                 for preview in _previews:  # moved by hand: the placement drives the dynamics
                     preview.invalidate(update.id.name)
+            elif isinstance(update.id, bpy.types.Object):
+                obj = bpy.data.objects.get(update.id.name)
+                for preview in _previews:  # a constraint, a driver, the NLA
+                    if obj is not None and obj.name in preview.caches:
+                        preview.edited(obj)
+                        edited |= obj.name not in preview.caches
     if edited:
         _schedule_refill()
         on_frame_change(scene)
@@ -364,6 +408,7 @@ def on_save_pre(*_args: object) -> None:
     global _hold
     for preview in _previews:
         preview.restore_all()
+        preview.adapter.persist()
     _hold += 1
 
 

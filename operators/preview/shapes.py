@@ -122,6 +122,18 @@ class ShapeAdapter:
             restored = True
         return restored
 
+    def edit_inputs(self, obj: bpy.types.Object) -> tuple:
+        """Everything a shape key's KD depends on is in ``inputs``."""
+        return ()
+
+    def settle(
+        self, scene: bpy.types.Scene, objects: list[bpy.types.Object], frame_change: bool
+    ) -> None:
+        """Shape keys have no bakes played into their own values: nothing to settle."""
+
+    def persist(self) -> None:
+        """The shape-key preview puts every own value back before a save: nothing to keep."""
+
     def forget_written(self) -> None:
         self.written.clear()
 

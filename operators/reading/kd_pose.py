@@ -12,6 +12,7 @@ from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics import rotation_modes
 from ..checks import limits
 from ..checks.context import animated_action
+from . import static_pose
 from .kd_setup import longest_window, simulator
 from .played import check_dynamic_bones, check_followers, check_not_editing, play_report, played
 from .scene_data import ActionTrajectory, influencing_bones, read_trajectory
@@ -31,6 +32,7 @@ class KDFrames:
 def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory:
     """The kinematic input of ``frames``' windows as Blender plays it (keys and the rest)."""
     check_not_editing(obj)
+    static_pose.settle(obj, keep=True)  # the animator's static pose, not what IKD left
     report = play_report(obj)
     check_dynamic_bones(obj, report)
     check_followers(obj, influencing_bones(obj, []))
@@ -48,9 +50,16 @@ def kd_frames(
     frames: np.ndarray,
     trajectory: ActionTrajectory | None = None,
     sim: KDSimulator | None = None,
+    continuous: bool = True,
 ) -> KDFrames:
     """KD local rotations of the dynamic bones at ``frames`` as channel values (``sim``: a
-    simulator of this rig and its settings made before, which the keys do not change)."""
+    simulator of this rig and its settings made before, which the keys do not change).
+
+    ``continuous`` (what a bake writes): each frame's values are the equivalent nearest the
+    frame before (an Euler filter, a continuous quaternion sign), so keys a frame apart
+    interpolate the short way. Otherwise (the preview, which computes frames one by one)
+    each frame is nearest the animator's channels at that frame: the same rotation, but
+    where they differ by a whole branch the triples do (compare poses, not triples)."""
     frames = np.asarray(frames, float)
     trajectory = trajectory or kd_trajectory(obj, frames)
     sim = sim or simulator(obj, trajectory)
@@ -58,7 +67,12 @@ def kd_frames(
     dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
     modes = [trajectory.bones[b].mode for b in dynamic]
     references = trajectory.rotation_values(dynamic, frames)
-    values = rotation_modes.quaternions_to_bone_channels(modes, local[:, dynamic], references)
+    convert = (
+        rotation_modes.continuous_bone_channels
+        if continuous
+        else rotation_modes.quaternions_to_bone_channels
+    )
+    values = convert(modes, local[:, dynamic], references)
     bones = [trajectory.bones[b].name for b in dynamic]
     keyed = [np.array([c.keyed for c in trajectory.bones[b].rotation]) for b in dynamic]
     return KDFrames(frames, bones, modes, values, keyed)

@@ -101,10 +101,13 @@ class IKD_PG_bone(bpy.types.PropertyGroup):
         soft_max=2.0,
         update=_settings_changed,
     )
-    # The bone's static rotation while the live preview shows its dynamic pose (the preview
-    # writes the pose channels; these keep the animator's values to put back).
-    static_kept: BoolProperty(name="Static Pose Kept", default=False)
-    static_rotation: FloatVectorProperty(name="Static Rotation", size=4)
+    # The animator's static rotation of a dynamic bone, kept from the first time IKD or a bake
+    # it made could write the bone; and what IKD or an action last put there, to tell a
+    # leftover from the animator's edit (reading.static_pose).
+    static_kept: BoolProperty(name="Static Pose Kept", default=False, options={"HIDDEN"})
+    static_rotation: FloatVectorProperty(name="Static Rotation", size=4, options={"HIDDEN"})
+    shown_kept: BoolProperty(name="Shown Pose Kept", default=False, options={"HIDDEN"})
+    shown_rotation: FloatVectorProperty(name="Shown Rotation", size=4, options={"HIDDEN"})
 
 
 class IKD_PG_constraint(bpy.types.PropertyGroup):
@@ -113,7 +116,13 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
     name: StringProperty(name="Name", default="Constraint")
     enabled: BoolProperty(name="Enabled", description="Solve this constraint", default=True)
     bone: StringProperty(name="Bone", description="The bone that must hit the target")
-    kind: EnumProperty(name="Kind", items=KIND_ITEMS, default="LOCATION")
+    kind: EnumProperty(
+        name="Kind",
+        description="What the constraint asks of the bone at its frame: a pose, a tip"
+        " location or a tip velocity",
+        items=KIND_ITEMS,
+        default="LOCATION",
+    )
     frame: FloatProperty(name="Frame", description="The frame where the target must be met")
     width: FloatProperty(
         name="Width",
@@ -153,8 +162,19 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
         description="Use the stored location below instead of where the keys put the tip",
         default=False,
     )
-    target_location: FloatVectorProperty(name="Target Location", size=3, subtype="TRANSLATION")
-    target_velocity: FloatVectorProperty(name="Target Velocity", size=3, subtype="VELOCITY")
+    target_location: FloatVectorProperty(
+        name="Target Location",
+        description="Where the bone's tip must be at the frame, in world space (scene units)",
+        size=3,
+        subtype="TRANSLATION",
+    )
+    target_velocity: FloatVectorProperty(
+        name="Target Velocity",
+        description="The velocity the bone's tip must have at the frame, in world space"
+        " (scene units per second; zero: the tip stops)",
+        size=3,
+        subtype="VELOCITY",
+    )
     marker: StringProperty(
         name="Marker",
         description="A timeline marker whose frame this constraint follows"
@@ -247,7 +267,14 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
         soft_max=0.01,
         precision=6,
     )
-    max_iterations: IntProperty(name="Max Iterations", default=10, min=1, soft_max=50)
+    max_iterations: IntProperty(
+        name="Max Iterations",
+        description="How many solver steps a solve may take before it keeps the closest"
+        " result it found",
+        default=10,
+        min=1,
+        soft_max=50,
+    )
     step_damping: FloatProperty(
         name="Step Damping",
         description="Fraction of each solver step taken (1 = full steps with line search;"
