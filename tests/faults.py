@@ -4,6 +4,8 @@ imported them) raises, once or from then on.
 
 These are the extension's own functions, not Blender's: Blender runs for real underneath, so a
 fault leaves whatever the operator had written until then in the file, as an interrupt would.
+The rollback's own writers (``writing.transaction``) are bound apart and never fail here: they
+are what puts the file back.
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ import bpy
 import numpy as np
 import pytest
 from faults import faults
-from file_state import differences, file_state, slot_curves, slot_keys
+from file_state import differences, file_state, slot_keys
 
 from scripts import rig_cases
 from scripts.scenes import assign_action, punch_scene
@@ -111,6 +111,7 @@ def test_a_refused_in_place_rebake_keeps_groups_flags_and_modifiers(ikd):
         if pb.name in ("Forearm", "Hand", *rig_cases.TAIL):
             pb.ikd.dynamic = True
     select_only(obj, [])
+    bpy.context.view_layer.update()  # the pose as the edited curves play it
     before = file_state()
     assert run(bpy.ops.ikd.bake, target="IN_PLACE", bones="SELECTED") == {"CANCELLED"}
     assert differences(before, file_state()) == []

@@ -44,6 +44,7 @@ from ..reading.played import (
 from ..reading.scene_data import ActionTrajectory, influencing_bones, read_trajectory, scene_fps
 from ..writing import keys
 from ..writing.bake_record import unbake
+from ..writing.transaction import Transaction, atomic
 
 log = logging.getLogger(__name__)
 
@@ -218,14 +219,12 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     correction, errors = refine(sim, report, lambda c: trajectory.with_keys(keys_for(c)), settings)
     initial = np.array([r.initial_error for r in report.results])
     _refuse_if_worse(cons, errors, initial, settings, "would miss")
-    had_original = action.ikd.original is not None
-    snapshot: dict | None = None
+    txn = Transaction()  # every write of this solve is undone together if anything stops it
+    txn.keep_pose(obj)
 
     def realize(c: Correction):
         """Write the keys of ``c`` and read back what Blender plays."""
-        nonlocal snapshot
-        saved = keys.write_correction(action, obj, keys_for(c))
-        snapshot = snapshot or saved
+        keys.write_correction(action, obj, keys_for(c), txn)
         reread = read_trajectory(obj, action, use_blender=True, bones=bones)
         return played(obj, reread, *span, bones=bones, report=report_play).trajectory
 
@@ -241,12 +240,10 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
         log.debug("IKD wrote %d channel(s) of '%s'", len(new_keys), action.name)
         reread_errors = constraint_errors(sim, blender_played, cons, report.targets, settings)
         _refuse_if_worse(cons, reread_errors, initial, settings, "miss")
-    except Exception:
-        if snapshot is not None:
-            keys.restore_snapshot(action, obj, snapshot)
-        if not had_original:
-            keys.clear(action, obj)
+    except BaseException:
+        txn.rollback()
         raise
+    txn.release()
     report.correction = correction
     _fill(items, report, reread_errors, settings)
     status = st.combined(item.status for item in items)
@@ -371,8 +368,12 @@ def _fill(items: list, report: SolveReport, errors: np.ndarray, settings: Solver
 
 
 def clear_armature(obj: bpy.types.Object) -> int:
+    """Clear an in-place bake and the corrections of ``obj``: all of it, or (on any failure)
+    nothing."""
     action = require_editable(animated_action(obj))
-    count = unbake(obj, action) + keys.clear(action, obj)
+    with atomic() as txn:
+        txn.keep_pose(obj)
+        count = unbake(obj, action, txn) + keys.clear(action, obj, txn)
     for item in obj.ikd.constraints:
         item.status = st.NONE
         item.error = 0.0

@@ -30,6 +30,7 @@ from ..reading.scene_data import scene_fps
 from ..reading.shape_io import ShapeChannel, read_values, shape_action, shape_keys_of, shape_setup
 from ..reading.shape_kd import shape_kd_frames
 from ..writing import keys
+from ..writing.transaction import atomic
 
 
 def bake_mesh(
@@ -45,19 +46,23 @@ def bake_mesh(
     if existing is source:
         raise IKDError("The baked action cannot replace its own source")
     baked = source.copy()
-    baked.ikd.original = None
-    baked.ikd.written = "[]"
+    try:
+        baked.ikd.original = None
+        baked.ikd.written = "[]"
+        baked.use_fake_user = True  # kept when the file is saved, even while not assigned
+        curves = channels.fcurve_collection(baked, key, create=True)
+        for c, shape in enumerate(result.names):
+            path = ShapeChannel(shape).data_path
+            fcurve = curves.find(path, index=0) or channels.new_fcurve(curves, path, 0, shape)
+            write_samples(fcurve, frames, result.values[:, c])
+    except BaseException:  # an interrupt too: no half-made copy is left behind
+        bpy.data.actions.remove(baked)
+        raise
     if existing is not None:
         existing.name = name + ".old"
         if existing.users == 0:
             bpy.data.actions.remove(existing)
     baked.name = name
-    baked.use_fake_user = True  # kept when the file is saved, even while not assigned
-    curves = channels.fcurve_collection(baked, key, create=True)
-    for c, shape in enumerate(result.names):
-        path = ShapeChannel(shape).data_path
-        fcurve = curves.find(path, index=0) or channels.new_fcurve(curves, path, 0, shape)
-        write_samples(fcurve, frames, result.values[:, c])
     if assign:
         channels.assign_action(key, baked)
     return baked
@@ -189,28 +194,28 @@ def solve_mesh(obj: bpy.types.Object, context: bpy.types.Context) -> ShapeOutcom
         ]
     )
     initial = np.array([r.initial_error for r in report.results])
-    had_original = action.ikd.original is not None
-    snapshot = keys.write_correction(action, key, new_keys)
-    reread = ShapeKeyTrajectory(
-        read_values(obj, action, setup.items, use_blender=True),
-        fps,
-        setup.trajectory.inertia,
-        setup.trajectory.settings,
-    )
-    errors = np.abs(sim.evaluate(reread, times)[np.arange(len(cons)), channel] - targets)
-    worse = [
-        i for i in range(len(cons)) if errors[i] > max(initial[i], tolerance) * (1.0 + 1e-6) + 1e-12
-    ]
-    if worse:
-        keys.restore_snapshot(action, key, snapshot)
-        if not had_original:
-            keys.clear(action, key)
-        i = worse[0]
-        raise IKDError(
-            f"Constraint '{items[i].name or cons[i].shape_key}': the correction written as keys"
-            f" misses by {errors[i]:.3g}, more than the uncorrected {initial[i]:.3g}, so nothing"
-            " was written (keys sit on frames, so a bell needs at least 1 frame each side)"
+    with atomic() as txn:  # any failure, and a correction that does worse, writes nothing
+        keys.write_correction(action, key, new_keys, txn)
+        reread = ShapeKeyTrajectory(
+            read_values(obj, action, setup.items, use_blender=True),
+            fps,
+            setup.trajectory.inertia,
+            setup.trajectory.settings,
         )
+        errors = np.abs(sim.evaluate(reread, times)[np.arange(len(cons)), channel] - targets)
+        worse = [
+            i
+            for i in range(len(cons))
+            if errors[i] > max(initial[i], tolerance) * (1.0 + 1e-6) + 1e-12
+        ]
+        if worse:
+            i = worse[0]
+            raise IKDError(
+                f"Constraint '{items[i].name or cons[i].shape_key}': the correction written as"
+                f" keys misses by {errors[i]:.3g}, more than the uncorrected {initial[i]:.3g}, so"
+                " nothing was written (keys sit on frames, so a bell needs at least 1 frame"
+                " each side)"
+            )
     for item, result, error in zip(items, report.results, errors, strict=True):
         item.status = st.from_error(float(error), tolerance)
         item.error = float(error)

@@ -8,8 +8,6 @@ touched.
 
 from __future__ import annotations
 
-import json
-
 import bpy
 import numpy as np
 from bpy.props import EnumProperty, IntProperty
@@ -20,8 +18,8 @@ from ..checks.context import animated_action, require_editable
 from ..curves import channels
 from ..curves.fcurve_io import read_keys, write_keys
 from ..reading.kd_pose import kd_frames
-from . import keys
-from .bake_record import keep_copy, unbake
+from .bake_record import baked_bone_names, keep_copy, put_back, record
+from .transaction import atomic
 
 TARGET_ITEMS = (
     (
@@ -92,9 +90,12 @@ def selected_bones(obj: bpy.types.Object) -> list[str]:
     return [pb.name for pb in obj.pose.bones if _is_selected(pb)]
 
 
-def baked_bones(obj: bpy.types.Object, bones: list[str] | None) -> list[str]:
-    """The dynamic bones a bake writes: ``bones`` (checked) or every dynamic bone."""
-    dynamic = [pb.name for pb in obj.pose.bones if pb.ikd.dynamic]
+def baked_bones(
+    obj: bpy.types.Object, bones: list[str] | None, also_dynamic: list[str] = ()
+) -> list[str]:
+    """The dynamic bones a bake writes: ``bones`` (checked) or every dynamic bone
+    (``also_dynamic``: bones a previous in-place bake made static, dynamic again first)."""
+    dynamic = [pb.name for pb in obj.pose.bones if pb.ikd.dynamic or pb.name in also_dynamic]
     if not dynamic:
         raise IKDError(f"'{obj.name}' has no dynamic bone to bake")
     if bones is None:
@@ -116,45 +117,39 @@ def bake_in_place(
     """The KD motion of ``bones`` over frames ``first..last`` written into the source action.
 
     A previous in-place bake is put back first (its bones are dynamic again); if anything
-    fails, the action, the bookkeeping and the bones' settings are as they were.
+    stops it, the action, the bookkeeping, the bones' settings and poses are as they were.
     """
     action = require_editable(animated_action(obj))
-    saved = keys.snapshot(action, obj)
-    saved_record = action.ikd.baked
+    names = baked_bones(obj, bones, baked_bone_names(obj, action))  # refused before writing
     previous = action.ikd.before_bake
-    dynamic_before = {pb.name: pb.ikd.dynamic for pb in obj.pose.bones}
-    kept = None
-    try:
-        unbake(obj, action, drop_copy=False)
-        names = baked_bones(obj, bones)
+    with atomic() as txn:
+        txn.keep_action(action)
+        txn.keep_curves(action, obj)
+        txn.keep_pose(obj)
+        put_back(obj, action, txn)
         frames = np.arange(first, last + 1, dtype=float)
         result = kd_frames(obj, frames)
         kept = keep_copy(action)
         curves = channels.fcurve_collection(action, obj, create=True)
         written = []
+        static = []
         for bone, values in zip(result.bones, result.values, strict=True):
             if bone not in names:
                 continue
-            for ch in channels.rotation_channels(obj.pose.bones[bone]):
+            pb = obj.pose.bones[bone]
+            for ch in channels.rotation_channels(pb):
                 fcurve = curves.find(ch.data_path, index=ch.index)
                 created = fcurve is None
                 if created:
+                    static.append((ch.data_path, ch.index, channels.current_value(pb, ch)))
                     fcurve = channels.new_fcurve(curves, ch.data_path, ch.index, bone)
                 old = None if created else read_keys(fcurve)
                 write_keys(fcurve, spliced_keys(old, frames, values[:, ch.index]))
                 written.append((ch.data_path, ch.index, created))
-    except Exception:
-        keys.restore_snapshot(action, obj, saved)
-        action.ikd.baked = saved_record
-        for name, flag in dynamic_before.items():
-            obj.pose.bones[name].ikd.dynamic = flag
-        if kept is not None:
-            bpy.data.actions.remove(kept)
-        raise
-    action.ikd.baked = json.dumps({"bones": names, "channels": written, "frames": [first, last]})
-    action.ikd.before_bake = kept
-    if previous is not None:
-        bpy.data.actions.remove(previous)
-    for name in names:
-        obj.pose.bones[name].ikd.dynamic = False
+        record(obj, action, names, written, (first, last), static)
+        action.ikd.before_bake = kept
+        if previous is not None:
+            txn.discard(previous)
+        for name in names:
+            obj.pose.bones[name].ikd.dynamic = False
     return action

@@ -1,7 +1,10 @@
 """``ikd.bake``: the KD motion written into a new action (the source left alone) or in place.
 
 A re-bake replaces ``<action>.KD`` where it is: whatever played the old bake (the armature, an
-NLA strip) plays the new one, and no old copies pile up.
+NLA strip) plays the new one, and no old copies pile up. A bake never replaces another
+object's: where another object plays the same action (or baked ``<action>.KD`` already), the
+bake is named per object, ``<action>.<object>.KD``. Each bake names the object it was baked
+from (the custom property ``ikd_baked_from``).
 """
 
 from __future__ import annotations
@@ -22,10 +25,52 @@ def _copies_kept(action: bpy.types.Action) -> bool:
     return any(a.ikd.original == action or a.ikd.before_bake == action for a in bpy.data.actions)
 
 
-def _replaceable(existing: bpy.types.Action | None, source: bpy.types.Action, name: str) -> None:
+BAKED_FROM = "ikd_baked_from"
+
+
+def _baked_from_another(existing: bpy.types.Action | None, obj: bpy.types.Object) -> str:
+    """The other object whose bake ``existing`` is ("" if none)."""
+    if existing is None:
+        return ""
+    owner = existing.get(BAKED_FROM)
+    return owner if isinstance(owner, str) and owner != obj.name else ""
+
+
+def _plays_source(other: bpy.types.Object, source: bpy.types.Action, obj: bpy.types.Object) -> bool:
+    """``other`` plays ``source``, or a bake of it that is not ``obj``'s."""
+    anim = other.animation_data
+    playing = anim.action if anim is not None else None
+    if playing is None:
+        return False
+    return playing == source or (
+        playing.ikd.bake_source == source and bool(_baked_from_another(playing, obj))
+    )
+
+
+def bake_name(obj: bpy.types.Object, source: bpy.types.Action) -> str:
+    """``<action>.KD``, or ``<action>.<object>.KD`` where another object shares the action
+    (plays it, or its own bake of it) or ``<action>.KD`` is another object's bake."""
+    shared = any(
+        other is not obj and _plays_source(other, source, obj) for other in bpy.data.objects
+    )
+    common = f"{source.name}.KD"
+    if shared or _baked_from_another(bpy.data.actions.get(common), obj):
+        return f"{source.name}.{obj.name}.KD"
+    return common
+
+
+def _replaceable(
+    existing: bpy.types.Action | None,
+    source: bpy.types.Action,
+    name: str,
+    obj: bpy.types.Object,
+) -> None:
     """Refuse a bake name taken by something a re-bake must not replace."""
     if existing is None:
         return
+    other = _baked_from_another(existing, obj)
+    if other:
+        raise IKDError(f"Action '{name}' is the bake of '{other}': bake under another name")
     if existing is source:
         raise IKDError("The baked action cannot replace its own source")
     if existing.library is not None:
@@ -64,9 +109,9 @@ def bake_armature(
     if target == "IN_PLACE":
         return bake_in_place(obj, first, last, bones)
     names = set(baked_bones(obj, bones))
-    name = name or f"{source.name}.KD"
+    name = name or bake_name(obj, source)
     existing = bpy.data.actions.get(name)
-    _replaceable(existing, source, name)
+    _replaceable(existing, source, name, obj)
     times = np.arange(first, last + 1, dtype=float)
     result = kd_frames(obj, times)
     baked = source.copy()
@@ -76,6 +121,7 @@ def bake_armature(
         baked.ikd.written = "[]"
         baked.ikd.baked = ""
         baked.ikd.bake_source = source
+        baked[BAKED_FROM] = obj.name
         baked.use_fake_user = True  # kept when the file is saved, even while not assigned
         curves = channels.fcurve_collection(baked, obj, create=True)
         for bone, values in zip(result.bones, result.values, strict=True):
@@ -86,7 +132,7 @@ def bake_armature(
                 if fcurve is None:
                     fcurve = channels.new_fcurve(curves, ch.data_path, ch.index, bone)
                 write_samples(fcurve, times, values[:, ch.index])
-    except Exception:
+    except BaseException:  # an interrupt too: no half-made copy is left behind
         bpy.data.actions.remove(baked)
         raise
     if existing is not None:

@@ -34,6 +34,7 @@ from ..checks.context import require_editable
 from ..curves import channels
 from ..curves.fcurve_io import read_keys, write_keys
 from ..reading.scene_data import ActionTrajectory, live_curve, read_trajectory
+from .transaction import Transaction, atomic
 
 ORIGINAL_SUFFIX = ".IKD_original"
 _REST_MATCH = 1e-6
@@ -73,7 +74,7 @@ def _bones(owner) -> bpy.types.ArmatureBones | None:
     return data.bones if isinstance(data, bpy.types.Armature) else None
 
 
-def _rest(obj: bpy.types.Object, bone: str) -> list[float]:
+def rest_of(obj: bpy.types.Object, bone: str) -> list[float]:
     bones = _bones(obj)
     b = bones.get(bone) if bones is not None else None
     return [*b.head_local, *b.tail_local] if b is not None else []
@@ -181,7 +182,7 @@ def ledger(action: bpy.types.Action, obj: bpy.types.Object) -> Ledger:
             continue
         bone = _bone_of(entry.path)
         if bones is not None and bone and bone not in bones:
-            new = renames.get(bone) or _find_by_rest(obj, entry.rest)
+            new = renames.get(bone) or find_by_rest(obj, entry.rest)
             if new is None:
                 raise IKDError(
                     f"Bone '{bone}', whose keys IKD corrected, is no longer in '{obj.name}' and"
@@ -200,7 +201,7 @@ def ledger(action: bpy.types.Action, obj: bpy.types.Object) -> Ledger:
     return Ledger(mine, edited, deleted, others, renames)
 
 
-def _find_by_rest(obj: bpy.types.Object, rest: list[float]) -> str | None:
+def find_by_rest(obj: bpy.types.Object, rest: list[float]) -> str | None:
     if len(rest) != 6:
         return None
     hits = [
@@ -300,117 +301,120 @@ def ensure_original(action: bpy.types.Action) -> bpy.types.Action:
     return original
 
 
-def restore(action: bpy.types.Action, obj: bpy.types.Object, book: Ledger | None = None) -> int:
+def restore(
+    action: bpy.types.Action,
+    obj: bpy.types.Object,
+    book: Ledger | None = None,
+    spare: set[tuple[str, int]] | frozenset = frozenset(),
+) -> tuple[int, list[tuple[str, int]]]:
     """Put the animator's keys back on every channel IKD wrote for ``obj`` (edited channels
-    keep the edit). Returns the channels restored."""
+    keep the edit). The curves IKD created are not removed here but returned, except those in
+    ``spare`` (about to be written again): a caller removes them after its last write, so a
+    rollback finds every curve still there. Returns the channels restored and those to
+    remove."""
     original = action.ikd.original
     if original is None:
-        return 0
+        return 0, []
     book = book or ledger(action, obj)
     book.commit(action, obj)
     curves = channels.fcurve_collection(action, obj)
     count = 0
+    removed = []
     for entry in book.mine:
         fcurve = curves.find(entry.path, index=entry.index) if curves is not None else None
         if fcurve is None:
             continue
         source = channels.find_fcurve(original, obj, entry.path, entry.index)
         if entry.created or source is None:
-            curves.remove(fcurve)
+            if (entry.path, entry.index) not in spare:
+                removed.append((entry.path, entry.index))
         else:
             write_keys(fcurve, read_keys(source))
         count += 1
     _save(action, book.others)
     _tag(action)
-    return count
+    return count, removed
 
 
-def clear(action: bpy.types.Action, obj: bpy.types.Object) -> int:
-    """Remove ``obj``'s IKD corrections: its keys are the animator's again. The kept copy
-    goes once no slot has a correction left."""
-    count = restore(action, obj)
+def remove_curves(
+    txn: Transaction, action: bpy.types.Action, owner: bpy.types.ID, removed: list
+) -> None:
+    """The curves of ``removed`` out of play, removed when ``txn`` is released."""
+    for path, index in removed:
+        txn.hold(action, owner, path, index)
+
+
+def keep(txn: Transaction, action: bpy.types.Action, obj: bpy.types.ID, wanted=None) -> None:
+    """What a correction or Clear of ``obj`` can touch, into ``txn``: the channels IKD wrote
+    and ``wanted`` (all of the slot when None), here and in the kept original."""
+    channels_now = None
+    if wanted is not None:
+        channels_now = list(
+            dict.fromkeys([*wanted, *((p, i) for p, i, _ in written_channels(action, obj))])
+        )
+    txn.keep_action(action)
+    txn.keep_curves(action, obj, channels_now)
     original = action.ikd.original
-    if original is not None and not _entries(action):
-        action.ikd.original = None
-        bpy.data.actions.remove(original)
+    if original is not None:
+        # A rename moves the original's curves to new paths: keep all of them then.
+        renamed = any(
+            _bone_of(p) and _bones(obj) is not None and _bone_of(p) not in _bones(obj)
+            for p, _, _ in written_channels(action, obj)
+        )
+        txn.keep_curves(original, obj, None if renamed else channels_now)
+
+
+def clear(action: bpy.types.Action, obj: bpy.types.Object, txn: Transaction | None = None) -> int:
+    """Remove ``obj``'s IKD corrections: its keys are the animator's again. The kept copy
+    goes once no slot has a correction left. On any failure nothing changes."""
+    with atomic(txn) as txn:
+        keep(txn, action, obj)
+        count, removed = restore(action, obj)
+        remove_curves(txn, action, obj, removed)
+        original = action.ikd.original
+        if original is not None and not _entries(action):
+            action.ikd.original = None
+            txn.discard(original)
     return count
 
 
 def write_correction(
-    action: bpy.types.Action, obj: bpy.types.Object, new_keys: dict[tuple[str, int], FCurveKeys]
-) -> dict:
-    """Replace the previous correction with ``new_keys``; on any failure nothing changes.
-    Returns the channels as they were (for :func:`restore_snapshot`)."""
+    action: bpy.types.Action,
+    obj: bpy.types.Object,
+    new_keys: dict[tuple[str, int], FCurveKeys],
+    txn: Transaction | None = None,
+) -> None:
+    """Replace the previous correction with ``new_keys``; on any failure nothing changes
+    (inside ``txn``, its rollback puts everything back)."""
     require_editable(action)
-    ensure_original(action)
-    saved = snapshot(action, obj, new_keys)
-    try:
+    with atomic(txn) as txn:
+        keep(txn, action, obj, list(new_keys))
+        ensure_original(action)
         book = ledger(action, obj)
-        restore(action, obj, book)
+        keep(txn, action, obj, list(new_keys))  # the original made just now
+        _, removed = restore(action, obj, book, spare=set(new_keys))
         curves = channels.fcurve_collection(action, obj, create=True)
         kept = channels.fcurve_collection(action.ikd.original, obj, create=True)
         slot = slot_id(obj)
         written = []
+        created_before = {(p, i) for p, i in removed}
+        created_before |= {(e.path, e.index) for e in book.mine if e.created}
         for (path, index), keys in new_keys.items():
             fcurve = curves.find(path, index=index)
-            created = fcurve is None
-            if created:
+            created = fcurve is None or (path, index) in created_before
+            if fcurve is None:
                 fcurve = channels.new_fcurve(curves, path, index, _bone_of(path))
-            else:
+            elif not created:
                 # The animator's keys of this channel as they are now are its original
                 # (the copy may predate them: another slot's solve made it, or an edit).
                 _copy_curve(curves, kept, path, index)
             write_keys(fcurve, keys)
             written.append(
-                Entry(slot, path, index, created, digest(fcurve), _rest(obj, _bone_of(path)))
+                Entry(slot, path, index, created, digest(fcurve), rest_of(obj, _bone_of(path)))
             )
         _save(action, book.others + written)
+        remove_curves(txn, action, obj, [c for c in removed if c not in new_keys])
         _tag(action)
-    except Exception:
-        restore_snapshot(action, obj, saved)
-        raise
-    return saved
-
-
-def snapshot(
-    action: bpy.types.Action,
-    obj: bpy.types.Object,
-    new_keys: dict[tuple[str, int], FCurveKeys] | None = None,
-) -> dict:
-    """The keys of every channel a correction can touch: those IKD wrote before and those
-    in ``new_keys`` (all channels when None), to put back with :func:`restore_snapshot`."""
-    curves = channels.fcurve_collection(action, obj)
-    data: dict[tuple[str, int], FCurveKeys | None] = {}
-    if curves is not None:
-        if new_keys is None:
-            wanted = [(fc.data_path, fc.array_index) for fc in curves]
-        else:
-            wanted = list(
-                dict.fromkeys([*new_keys, *((p, i) for p, i, _ in written_channels(action, obj))])
-            )
-        for path, index in wanted:
-            fc = curves.find(path, index=index)
-            data[(path, index)] = read_keys(fc) if fc is not None else None
-    return {"curves": data, "written": action.ikd.written, "all": new_keys is None}
-
-
-def restore_snapshot(action: bpy.types.Action, obj: bpy.types.Object, saved: dict) -> None:
-    """Put the channels of a :func:`snapshot` back exactly (curves it did not have removed)."""
-    curves = channels.fcurve_collection(action, obj, create=True)
-    if saved["all"]:
-        for fc in list(curves):
-            if (fc.data_path, fc.array_index) not in saved["curves"]:
-                curves.remove(fc)
-    for (path, index), keys in saved["curves"].items():
-        fc = curves.find(path, index=index)
-        if keys is None:
-            if fc is not None:
-                curves.remove(fc)
-            continue
-        fc = fc or curves.new(path, index=index)
-        write_keys(fc, keys)
-    action.ikd.written = saved["written"]
-    _tag(action)
 
 
 def _tag(action: bpy.types.Action) -> None:
