@@ -1,16 +1,21 @@
 """A stateful random test of the animator's data (hypothesis' RuleBasedStateMachine).
 
-The arm of ``scripts.rig_cases`` with an unkeyed dynamic tail: solves, key edits, bone renames,
-width changes, Clear, bake, preview on and off, frame jumps, and save and reload, in any
-order. After every step:
+The arm of ``scripts.rig_cases`` with an unkeyed dynamic tail, and everything IKD and the
+animator may do to it in any order: Solve, Clear, bakes into a new action and in place with
+their options (bones, frame range), keys inserted, deleted and moved, bones renamed, another
+action played and back, settings changed, the preview on and off, frame jumps, save and reload.
+Solve, Clear and the bakes run with faults injected at a random write point (an exception, a
+MemoryError from then on, a KeyboardInterrupt; ``faults``). Checked:
 
-- Clear would give back exactly the keys the animator made, edits included (checked on a copy
-  of the action and of its kept original, so the run goes on undisturbed);
+- a faulted operator leaves the whole file (``file_state``: every curve property, every
+  action, every pose and static pose) exactly as it was, and leaves nothing behind;
+- Clear gives back exactly the keys the animator made, edits included (after each step, on a
+  copy of the action and its kept original, while no in-place bake is held; by Clear itself);
 - with the preview on, it shows what a bake writes at the current frame;
-- no pose value of an unkeyed bone has changed (the tail's static pose, every location and
-  scale).
+- no pose value of an unkeyed bone changes (while no in-place bake plays them).
 
-Shared by the test suite (a fixed seed, 200 steps) and the benchmark (a longer run).
+``KeySafety.runs`` counts each rule's runs (and the faults injected, the operators that
+finished) over all examples, for the test to assert and the benchmark to print.
 """
 
 from __future__ import annotations
@@ -18,17 +23,23 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+from collections import Counter
 
 import bpy
 import numpy as np
-from file_state import _keys, slot_keys
+from faults import faults
+from file_state import _keys, differences, file_state, slot_keys
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, invariant, rule
+from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
 
 from scripts import rig_cases
 from scripts.scenes import assign_action
 
 KEYED = ("UpperArm", "Forearm", "Hand")
+FAULT_KINDS = (RuntimeError, MemoryError, KeyboardInterrupt)
+FAULTS = st.one_of(
+    st.none(), st.tuples(st.integers(1, 40), st.sampled_from(range(len(FAULT_KINDS))))
+)
 
 
 def armature_keys(obj: bpy.types.Object, action: bpy.types.Action | None = None) -> dict:
@@ -36,17 +47,30 @@ def armature_keys(obj: bpy.types.Object, action: bpy.types.Action | None = None)
     return slot_keys(action or obj.animation_data.action, obj)
 
 
+def _path(bone: str) -> str:
+    from ikd.operators.curves import channels
+
+    return channels.bone_path(bone, "rotation_quaternion")
+
+
 class KeySafety(RuleBasedStateMachine):
     """One armature, its animator's keys, and everything IKD may do to them."""
 
     checked = 0  # states checked over all runs (one after set-up, one after every step)
+    runs: Counter = Counter()
 
     def __init__(self) -> None:
         super().__init__()
         obj, _ = rig_cases.case_scene("plain", tail=True)
         self.name = obj.name
         self.names = {b: b for b in KEYED}  # original name -> current name
-        self.animator = armature_keys(obj)
+        main = obj.animation_data.action
+        main.use_fake_user = True  # kept by a save while the other action plays
+        alt = main.copy()
+        alt.name = "Alternative"
+        alt.use_fake_user = True
+        self.actions = [main.name, alt.name]
+        self.animator = {a: armature_keys(obj, bpy.data.actions[a]) for a in self.actions}
         self.static = self._unkeyed_values(obj)
         self.folder = tempfile.mkdtemp(prefix="ikd-key-safety-")
         self.saves = 0
@@ -54,6 +78,13 @@ class KeySafety(RuleBasedStateMachine):
     @property
     def obj(self) -> bpy.types.Object:
         return bpy.data.objects[self.name]
+
+    @property
+    def playing(self) -> str:
+        return self.obj.animation_data.action.name
+
+    def _in_place(self) -> bool:
+        return any(bpy.data.actions[a].ikd.baked for a in self.actions)
 
     def _unkeyed_values(self, obj: bpy.types.Object) -> dict:
         out = {}
@@ -72,50 +103,113 @@ class KeySafety(RuleBasedStateMachine):
     def _original_name(self, name: str) -> str:
         return next((k for k, v in self.names.items() if v == name), name)
 
-    def _run(self, op) -> None:
+    def _run(self, rule: str, fault, op, **kwargs) -> None:
+        """Run an operator (with a fault injected when ``fault``); a refusal is allowed, a
+        faulted run must change nothing."""
+        KeySafety.runs[rule] += 1
         bpy.context.view_layer.objects.active = self.obj
-        # A refusal is allowed; the invariants say whether it changed anything.
-        with contextlib.suppress(RuntimeError):
-            op()
+        bpy.context.view_layer.update()
+        before = file_state() if fault is not None else None
+        fail_at, kind = fault if fault is not None else (None, 0)
+        error = FAULT_KINDS[kind]
+        result = {"CANCELLED"}
+        with faults(fail_at, error, persistent=error is MemoryError) as counter:
+            try:
+                result = op(**kwargs)
+            except RuntimeError:
+                pass
+            except (MemoryError, KeyboardInterrupt):
+                if not counter.raised:
+                    raise
+        if counter.raised:
+            KeySafety.runs["faults injected"] += 1
+            changed = differences(before, file_state())
+            assert not changed, (rule, fault, counter.where, changed)
+        elif result == {"FINISHED"}:
+            KeySafety.runs[f"{rule} finished"] += 1
 
-    # -- rules ---------------------------------------------------------------------------
+    # -- IKD -----------------------------------------------------------------------------
 
-    @rule()
-    def solve(self) -> None:
-        self._run(bpy.ops.ikd.solve)
+    @rule(fault=FAULTS)
+    def solve(self, fault) -> None:
+        self._run("solve", fault, bpy.ops.ikd.solve)
 
-    @rule()
-    def clear(self) -> None:
-        self._run(bpy.ops.ikd.clear)
-        assert armature_keys(self.obj) == self.animator
+    @rule(fault=FAULTS)
+    def clear(self, fault) -> None:
+        self._run("clear", fault, bpy.ops.ikd.clear)
+        if fault is None:
+            assert armature_keys(self.obj) == self.animator[self.playing]
 
-    @rule()
-    def bake(self) -> None:
-        self._run(bpy.ops.ikd.bake)
+    @rule(
+        fault=FAULTS,
+        in_place=st.booleans(),
+        selected=st.sets(st.sampled_from(("Forearm", "Hand", *rig_cases.TAIL))),
+        custom=st.one_of(st.none(), st.tuples(st.integers(-2, 30), st.integers(0, 40))),
+    )
+    def bake(self, fault, in_place: bool, selected: set, custom) -> None:
+        obj = self.obj
+        kwargs = {"target": "IN_PLACE" if in_place else "NEW"}
+        if selected:
+            for pb in obj.pose.bones:
+                name = self._original_name(pb.name)
+                if hasattr(pb, "select"):
+                    pb.select = name in selected
+                else:
+                    pb.bone.select = name in selected
+            kwargs["bones"] = "SELECTED"
+        if custom is not None:
+            kwargs.update(frame_range="CUSTOM", frame_start=custom[0], frame_end=custom[1])
+        self._run("bake in place" if in_place else "bake new", fault, bpy.ops.ikd.bake, **kwargs)
 
-    @rule(width=st.floats(2.0, 12.0))
-    def change_width(self, width: float) -> None:
-        self.obj.ikd.constraints[0].width = width
+    # -- the animator --------------------------------------------------------------------
 
+    def _curve(self, bone: str, channel: int):
+        from ikd.operators.curves import channels
+
+        obj = self.obj
+        return channels.find_fcurve(
+            obj.animation_data.action, obj, _path(self.names[bone]), channel
+        )
+
+    def _edited(self, fc) -> None:
+        self.animator[self.playing][(fc.data_path, fc.array_index)] = _keys(fc)
+
+    @precondition(lambda self: not self._in_place())
     @rule(
         bone=st.sampled_from(KEYED),
         channel=st.integers(0, 3),
         key=st.integers(0, 5),
         delta=st.floats(-0.2, 0.2).filter(lambda d: abs(d) > 1e-3),
     )
-    def edit_key(self, bone: str, channel: int, key: int, delta: float) -> None:
-        from ikd.operators.curves import channels
-
-        obj = self.obj
-        path = channels.bone_path(self.names[bone], "rotation_quaternion")
-        fc = channels.find_fcurve(obj.animation_data.action, obj, path, channel)
+    def move_key(self, bone: str, channel: int, key: int, delta: float) -> None:
+        KeySafety.runs["move key"] += 1
+        fc = self._curve(bone, channel)
         point = fc.keyframe_points[min(key, len(fc.keyframe_points) - 1)]
         for attr in ("co", "handle_left", "handle_right"):
             getattr(point, attr)[1] += delta
-        self.animator[(path, channel)] = _keys(fc)
+        self._edited(fc)
 
+    @precondition(lambda self: not self._in_place())
+    @rule(bone=st.sampled_from(KEYED), channel=st.integers(0, 3), frame=st.integers(1, 35))
+    def insert_key(self, bone: str, channel: int, frame: int) -> None:
+        KeySafety.runs["insert key"] += 1
+        fc = self._curve(bone, channel)
+        fc.keyframe_points.insert(frame + 0.5, fc.evaluate(frame + 0.5) + 0.01)
+        self._edited(fc)
+
+    @precondition(lambda self: not self._in_place())
+    @rule(bone=st.sampled_from(KEYED), channel=st.integers(0, 3), key=st.integers(1, 4))
+    def delete_key(self, bone: str, channel: int, key: int) -> None:
+        KeySafety.runs["delete key"] += 1
+        fc = self._curve(bone, channel)
+        if len(fc.keyframe_points) > 3:
+            fc.keyframe_points.remove(fc.keyframe_points[min(key, len(fc.keyframe_points) - 2)])
+        self._edited(fc)
+
+    @precondition(lambda self: self.playing == self.actions[0])
     @rule(bone=st.sampled_from(KEYED))
     def rename(self, bone: str) -> None:
+        KeySafety.runs["rename"] += 1
         obj = self.obj
         old = self.names[bone]
         new = bone + ".r" if old == bone else bone
@@ -124,20 +218,46 @@ class KeySafety(RuleBasedStateMachine):
         for item in obj.ikd.constraints:
             if item.bone == old:
                 item.bone = new
-        self.animator = {
-            (p.replace(f'["{old}"]', f'["{new}"]'), i): v for (p, i), v in self.animator.items()
+        main = self.actions[0]
+        self.animator[main] = {
+            (p.replace(f'["{old}"]', f'["{new}"]'), i): v
+            for (p, i), v in self.animator[main].items()
         }
+
+    @precondition(lambda self: all(k == v for k, v in self.names.items()))
+    @rule()
+    def switch_action(self) -> None:
+        KeySafety.runs["switch action"] += 1
+        other = self.actions[1] if self.playing == self.actions[0] else self.actions[0]
+        assign_action(self.obj, bpy.data.actions[other])
+
+    @rule(
+        what=st.sampled_from(("width", "frequency", "window")),
+        value=st.floats(0.0, 1.0),
+    )
+    def change_setting(self, what: str, value: float) -> None:
+        KeySafety.runs["change setting"] += 1
+        obj = self.obj
+        if what == "width":
+            obj.ikd.constraints[0].width = 2.0 + 10.0 * value
+        elif what == "frequency":
+            obj.pose.bones[self.names["Hand"]].ikd.frequency = 2.0 + 6.0 * value
+        else:
+            obj.ikd.window = 3 + int(5 * value)
 
     @rule()
     def toggle_preview(self) -> None:
+        KeySafety.runs["toggle preview"] += 1
         self.obj.ikd.live_preview = not self.obj.ikd.live_preview
 
     @rule(frame=st.integers(-2, 40))
     def jump(self, frame: int) -> None:
+        KeySafety.runs["jump"] += 1
         bpy.context.scene.frame_set(frame)
 
     @rule()
     def save_and_reload(self) -> None:
+        KeySafety.runs["save and reload"] += 1
         self.saves += 1
         path = os.path.join(self.folder, f"shot{self.saves}.blend")
         bpy.ops.wm.save_as_mainfile(filepath=path)
@@ -147,9 +267,17 @@ class KeySafety(RuleBasedStateMachine):
     # -- invariants ----------------------------------------------------------------------
 
     @invariant()
+    def nothing_is_left_behind(self) -> None:
+        names = [a.name for a in bpy.data.actions]
+        assert not [n for n in names if n[-4:-3] == "." and n[-3:].isdigit()], names
+        assert not [n for n in names if ".old" in n], names
+
+    @invariant()
     def clear_gives_back_the_animators_keys(self) -> None:
         obj = self.obj
         action = obj.animation_data.action
+        if action.ikd.baked or action.ikd.bake_source is not None:
+            return  # an in-place bake is checked by Clear itself; a bake has no animator
         items = [(i.status, i.error, i.iterations, i.message) for i in obj.ikd.constraints]
         trial = action.copy()
         if action.ikd.original is not None:
@@ -157,8 +285,9 @@ class KeySafety(RuleBasedStateMachine):
         try:
             assign_action(obj, trial)
             bpy.context.view_layer.objects.active = obj
-            bpy.ops.ikd.clear()
-            assert armature_keys(obj, trial) == self.animator
+            with contextlib.suppress(RuntimeError):
+                bpy.ops.ikd.clear()
+            assert armature_keys(obj, trial) == self.animator[action.name]
         finally:
             assign_action(obj, action)
             if trial.ikd.original is not None:
@@ -177,12 +306,18 @@ class KeySafety(RuleBasedStateMachine):
 
         scene = bpy.context.scene
         frame = scene.frame_current
-        baked = kd_frames(obj, np.array([float(frame)]))
+        try:
+            baked = kd_frames(obj, np.array([float(frame)]))
+        except Exception as exc:  # the preview shows nothing where a bake is refused
+            if type(exc).__name__ != "IKDError":
+                raise
+            return
         for bone, values in zip(baked.bones, baked.values, strict=True):
             shown = np.array(obj.pose.bones[bone].rotation_quaternion)
             assert np.max(np.abs(shown - values[0])) < 1e-6, (bone, frame)
 
     @invariant()
     def unkeyed_pose_values_stay(self) -> None:
-        assert self._unkeyed_values(self.obj) == self.static
+        if not self._in_place():
+            assert self._unkeyed_values(self.obj) == self.static
         KeySafety.checked += 1

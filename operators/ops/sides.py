@@ -42,6 +42,8 @@ class ArmatureSide:
         with progress(context):
             baked = bake_armature(self.obj, context.scene, name, assign, **settings)
         first, last = settings["frames"]
+        if settings["target"] == "IN_PLACE":  # the baked bones are no longer dynamic
+            engine.invalidate_all()
         where = " in place" if settings["target"] == "IN_PLACE" else ""
         return f"Baked '{baked.name}'{where} (frames {first}-{last})"
 
