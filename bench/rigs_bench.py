@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-KEY_SAFETY_STEPS = int(os.environ.get("IKD_KEY_SAFETY_STEPS", "1000"))
+KEY_SAFETY_STEPS = int(os.environ.get("IKD_KEY_SAFETY_STEPS", "2000"))
 
 
 def case_rows() -> list[tuple[str, str, float, float, float]]:
@@ -105,11 +105,14 @@ def main() -> None:
     from test_blender_key_safety import run_machine
 
     start = time.perf_counter()
-    steps = run_machine(KEY_SAFETY_STEPS, 20261217)
+    steps, runs = run_machine(KEY_SAFETY_STEPS, 20261217)
     print(
-        f"\nkey safety: {steps} random steps (solve, edit, rename, width, Clear, bake,"
-        f" preview, jump, save and reload) held every check, {time.perf_counter() - start:.0f} s"
+        f"\nkey safety: {steps} random steps held every check (faults injected included),"
+        f" {time.perf_counter() - start:.0f} s"
     )
+    print(f"{'rule':<28} {'runs':>6}")
+    for rule, count in sorted(runs.items()):
+        print(f"{rule:<28} {count:>6}")
 
 
 if __name__ == "__main__":
