@@ -139,10 +139,10 @@ def test_two_armatures_on_one_slot_are_refused(arm):
     a = arm
     b = second_armature(a, own_slot=False)
     before = file_state()
+    keys = action_keys(a.animation_data.action)
     for obj in (a, b):
         bpy.context.view_layer.objects.active = obj
         with pytest.raises(RuntimeError, match="plays the same action"):
             bpy.ops.ikd.solve()
     assert file_state() == before
-    keys = action_keys(a.animation_data.action)
-    assert keys == before["actions"][a.animation_data.action.name][0]
+    assert action_keys(a.animation_data.action) == keys
