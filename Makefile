@@ -9,15 +9,30 @@ CORE_VENV := .venv-core
 CORE_PY := $(CORE_VENV)/bin/python
 CORE_STAMP := $(CORE_VENV)/.installed-$(shell sha1sum requirements-core.txt | cut -c1-12)
 
-# The Blender versions the whole suite runs on (`make test-matrix`), one venv each.
+# The Blender versions the suite runs on (`make test-matrix`), one venv each. `make test` has
+# run the Blender tiers on the bpy of requirements-dev.txt already: `make test-matrix-rest` (CI)
+# runs the other versions.
 MATRIX_VERSIONS := 4.2.23 4.5.17 5.0.1 5.3.1
+DEV_BPY := $(shell sed -n 's/^bpy==//p' requirements-dev.txt)
+MATRIX_REST := $(filter-out $(DEV_BPY),$(MATRIX_VERSIONS))
 MATRIX := .venv-matrix
 MATRIX_HASH := $(shell sha1sum requirements-matrix.txt | cut -c1-12)
 # bpy 5.3 is built for Python 3.13, the earlier wheels for Python 3.11.
 matrix_python = $(if $(filter 5.3.%,$(1)),PYENV_VERSION=3.13.0 python3.13,$(PYTHON))
 matrix_stamp = $(MATRIX)/$(1)/.installed-$(MATRIX_HASH)
 
-.PHONY: demo test test-core test-matrix bench build lint clean venv
+# The Blender tiers on both cores (pytest-xdist); each test module stays on one worker, as its
+# tests share module fixtures and Blender's one open file.
+WORKERS ?= 2
+XDIST = -n $(WORKERS) --dist loadfile
+
+# $(call stage,NAME,COMMAND): run COMMAND and print its wall time, `stage NAME: 12.3 s`, to
+# stderr (CI's log keeps them), failing or not.
+stage = @start=$$(date +%s%N); $(2); status=$$?; \
+	ms=$$(( ($$(date +%s%N) - start) / 1000000 )); \
+	printf 'stage %s: %d.%d s\n' '$(1)' $$((ms / 1000)) $$((ms % 1000 / 100)) >&2; exit $$status
+
+.PHONY: demo test test-core test-blender test-matrix test-matrix-rest bench build lint clean venv
 
 $(STAMP): requirements-dev.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -48,19 +63,26 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(PY) scripts/demo.py --output out
 
-# ruff, then tier 1 where bpy is not installed, then the whole suite with bpy.
+# ruff, then tier 1 where bpy is not installed, then the Blender tiers (every other test) with
+# bpy: the whole suite, each test once.
 test: $(STAMP) $(CORE_STAMP)
-	$(PY) -m ruff check .
-	$(PY) -m ruff format --check .
-	cd tests && ../$(CORE_PY) -m pytest -q -m core
-	cd tests && ../$(PY) -m pytest -q
+	$(call stage,ruff,$(PY) -m ruff check . && $(PY) -m ruff format --check .)
+	$(call stage,core,cd tests && ../$(CORE_PY) -m pytest -q -m core)
+	$(call stage,blender,cd tests && ../$(PY) -m pytest -q -m "not core" $(XDIST))
 
 test-core: $(CORE_STAMP)
 	cd tests && ../$(CORE_PY) -m pytest -q -m core
 
-# The whole suite on every Blender version above; one line `bpy <version>: N passed` each.
+test-blender: $(STAMP)
+	cd tests && ../$(PY) -m pytest -q -m "not core" $(XDIST)
+
+# The Blender tiers on every version above, plus the core tier on 5.3 (numpy 2, Python 3.13;
+# see scripts/run_matrix.py); one line `bpy <version>: N passed` each.
 test-matrix: $(foreach v,$(MATRIX_VERSIONS),$(call matrix_stamp,$(v)))
-	$(PYTHON) scripts/run_matrix.py $(MATRIX_VERSIONS)
+	WORKERS=$(WORKERS) $(PYTHON) scripts/run_matrix.py $(MATRIX_VERSIONS)
+
+test-matrix-rest: $(foreach v,$(MATRIX_REST),$(call matrix_stamp,$(v)))
+	WORKERS=$(WORKERS) $(PYTHON) scripts/run_matrix.py $(MATRIX_REST)
 
 bench: $(STAMP)
 	$(PY) bench/run.py

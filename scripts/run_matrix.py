@@ -1,17 +1,22 @@
-"""Run the whole suite on every Blender version of the matrix (``make test-matrix``).
+"""Run the suite on every Blender version of the matrix (``make test-matrix``).
 
     python scripts/run_matrix.py 4.2.23 4.5.17 5.0.1 5.3.1
 
-Each version runs in its own venv ``.venv-matrix/<version>/`` (the Makefile creates them); the
-full pytest output goes to ``.venv-matrix/<version>/pytest.log``. Prints one line per version,
-``bpy <version>: N passed``, and exits non-zero if any version has a failure.
+Each version runs in its own venv ``.venv-matrix/<version>/`` (the Makefile creates them), one
+version at a time on ``WORKERS`` pytest-xdist workers (2 unless the environment says otherwise);
+the full pytest output goes to ``.venv-matrix/<version>/pytest.log``. Every version runs the
+Blender tiers (``-m "not core"``); the core tier runs too only where ``.venv-core`` (Python 3.11,
+numpy 1.26) does not already cover it. Prints one line per version, ``bpy <version>: N passed``,
+with its wall time on stderr, and exits non-zero if any version has a failure.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -20,7 +25,21 @@ COUNT = re.compile(r"(\d+) (passed|failed|errors?|skipped|xfailed|xpassed|desele
 
 
 RUN_TIMEOUT = 3600
-"""Seconds one version's suite may take (about 8 minutes here): past it, a hang is a failure."""
+"""Seconds one version's suite may take (two minutes or so here): past it, a hang is a failure."""
+
+WITH_CORE_TIER = ("5.3.",)
+"""The versions (prefixes) that run the core tier as well: bpy 5.3 is built for Python 3.13
+and comes with numpy 2 (requirements-matrix.txt); the others share .venv-core's Python 3.11 and
+numpy 1.26, where ``make test`` has run the core tier already."""
+
+
+def pytest_command(version: str) -> list[str]:
+    """The pytest run of one version: its tiers, on ``WORKERS`` xdist workers, whole modules
+    to a worker."""
+    python = MATRIX / version / "bin" / "python"
+    tiers = [] if version.startswith(WITH_CORE_TIER) else ["-m", "not core"]
+    workers = ["-n", os.environ.get("WORKERS", "2"), "--dist", "loadfile"]
+    return [str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider", *tiers, *workers]
 
 
 def outcome_counts(output: str) -> dict[str, int]:
@@ -35,10 +54,9 @@ def outcome_counts(output: str) -> dict[str, int]:
 
 
 def run_version(version: str) -> tuple[bool, dict[str, int], list[str]]:
-    python = MATRIX / version / "bin" / "python"
     try:
         out = subprocess.run(
-            [str(python), "-m", "pytest", "-q", "-p", "no:cacheprovider"],
+            pytest_command(version),
             cwd=ROOT / "tests",
             capture_output=True,
             text=True,
@@ -67,7 +85,9 @@ def main(versions: list[str]) -> int:
     total: dict[str, int] = {}
     failed_versions = []
     for version in versions:
+        start = time.monotonic()
         ok, counts, problems = run_version(version)
+        seconds = time.monotonic() - start
         for kind, n in counts.items():
             total[kind] = total.get(kind, 0) + n
         shown = ", ".join(f"{n} {kind}" for kind, n in counts.items()) or "no test ran"
@@ -77,6 +97,7 @@ def main(versions: list[str]) -> int:
             for line in problems:
                 print(f"    {line}")
             print(f"    log: {(MATRIX / version / 'pytest.log').relative_to(ROOT)}", flush=True)
+        print(f"stage bpy {version}: {seconds:.1f} s", file=sys.stderr, flush=True)
     failed = total.get("failed", 0) + total.get("error", 0)
     print(f"matrix: {total.get('passed', 0)} passed, {failed} failed")
     if failed_versions:

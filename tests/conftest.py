@@ -12,7 +12,22 @@ from pathlib import Path
 
 import pytest
 
-os.environ.setdefault("BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="ikd-blender-user-"))
+
+def own_blender_user_folder() -> None:
+    """A temporary Blender user folder (preferences, extensions), set before bpy is imported.
+    An xdist worker inherits the controller's environment, so each worker makes its own: two
+    Blenders must not install into, or read preferences from, one folder."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker:
+        folder = tempfile.mkdtemp(prefix=f"ikd-blender-user-{worker}-")
+        os.environ["BLENDER_USER_RESOURCES"] = folder
+    else:
+        os.environ.setdefault(
+            "BLENDER_USER_RESOURCES", tempfile.mkdtemp(prefix="ikd-blender-user-")
+        )
+
+
+own_blender_user_folder()
 
 TIERS = ("core", "blender", "packaging", "realdata")
 BLENDER_MODULES = ("bpy", "mathutils", "bmesh", "bpy_extras", "gpu", "addon_utils")
