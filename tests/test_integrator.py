@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from reference_kd import simulate
@@ -222,6 +224,13 @@ def step_chain(
     return rig, FunctionTrajectory(count, motion)
 
 
+def whole_history(rig: Rig, times: np.ndarray) -> KDSimulator:
+    """Windows that start before the step (t = 1 s, the chain at rest until then) for every
+    time in ``times``: the chain's whole response, which no longer window changes."""
+    frames = math.ceil((times.max() - 1.0) * FPS) + 1
+    return KDSimulator(rig, KDSettings(frames / FPS, frame_rate=FPS))
+
+
 @pytest.mark.parametrize("depth", [1, 3, 5])
 def test_automatic_window_leaves_at_most_the_echo_tolerance(depth):
     """After a step of the keyed driver, a window that starts once the step is over forgets
@@ -232,19 +241,20 @@ def test_automatic_window_leaves_at_most_the_echo_tolerance(depth):
         rig, KDSettings(0.0, auto_window=True, echo_tolerance=tolerance, frame_rate=FPS)
     )
     window = sim.window
-    long = KDSimulator(rig, KDSettings(4.0 * window, frame_rate=FPS))
     kin = KDSimulator(rig, KDSettings(0.0))
     swing = np.arange(1.0, 1.0 + window, 1.0 / 240.0)  # fine enough to catch the peaks
     response = np.linalg.norm(
-        long.evaluate(traj, swing).tail[:, -1] - kin.evaluate(traj, swing).tail[:, -1], axis=-1
+        whole_history(rig, swing).evaluate(traj, swing).tail[:, -1]
+        - kin.evaluate(traj, swing).tail[:, -1],
+        axis=-1,
     ).max()
     times = STEP_END + np.arange(0.5 * window, 2.0 * window, 1.0 / 120.0)
-    settled = long.evaluate(traj, times).tail[:, -1]
+    settled = whole_history(rig, times).evaluate(traj, times).tail[:, -1]
 
     def echo(w: float) -> float:
-        pose = KDSimulator(rig, KDSettings(w, frame_rate=FPS)).evaluate(traj, times)
-        after = times - w >= STEP_END - 1e-9
-        return float(np.linalg.norm(pose.tail[after, -1] - settled[after], axis=-1).max())
+        after = times - w >= STEP_END - 1e-9  # the windows that start once the step is over
+        pose = KDSimulator(rig, KDSettings(w, frame_rate=FPS)).evaluate(traj, times[after])
+        return float(np.linalg.norm(pose.tail[:, -1] - settled[after], axis=-1).max())
 
     assert echo(window) <= tolerance * response
     # A much shorter window leaves more than the tolerance: the automatic one is not padded.
