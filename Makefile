@@ -21,8 +21,8 @@ MATRIX_HASH := $(shell sha1sum requirements-matrix.txt | cut -c1-12)
 matrix_python = $(if $(filter 5.3.%,$(1)),PYENV_VERSION=3.13.0 python3.13,$(PYTHON))
 matrix_stamp = $(MATRIX)/$(1)/.installed-$(MATRIX_HASH)
 
-# The Blender tiers on both cores (pytest-xdist); each test module stays on one worker, as its
-# tests share module fixtures and Blender's one open file.
+# Both cores (pytest-xdist) for each tier; each test module stays on one worker, as its tests
+# share module fixtures and Blender's one open file.
 WORKERS ?= 2
 XDIST = -n $(WORKERS) --dist loadfile
 
@@ -67,11 +67,11 @@ demo: $(STAMP)
 # bpy: the whole suite, each test once.
 test: $(STAMP) $(CORE_STAMP)
 	$(call stage,ruff,$(PY) -m ruff check . && $(PY) -m ruff format --check .)
-	$(call stage,core,cd tests && ../$(CORE_PY) -m pytest -q -m core)
+	$(call stage,core,cd tests && ../$(CORE_PY) -m pytest -q -m core $(XDIST))
 	$(call stage,blender,cd tests && ../$(PY) -m pytest -q -m "not core" $(XDIST))
 
 test-core: $(CORE_STAMP)
-	cd tests && ../$(CORE_PY) -m pytest -q -m core
+	cd tests && ../$(CORE_PY) -m pytest -q -m core $(XDIST)
 
 test-blender: $(STAMP)
 	cd tests && ../$(PY) -m pytest -q -m "not core" $(XDIST)
