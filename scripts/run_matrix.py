@@ -25,7 +25,8 @@ COUNT = re.compile(r"(\d+) (passed|failed|errors?|skipped|xfailed|xpassed|desele
 
 
 RUN_TIMEOUT = 3600
-"""Seconds one version's suite may take (two minutes or so here): past it, a hang is a failure."""
+"""Seconds one version's suite may take (5 to 6 minutes here on a loaded machine, far less on
+an idle one): past it, a hang is a failure."""
 
 WITH_CORE_TIER = ("5.3.",)
 """The versions (prefixes) that run the core tier as well: bpy 5.3 is built for Python 3.13
