@@ -5,9 +5,11 @@ Each scene of ``scripts/showcase`` is built procedurally, its uncorrected KD mot
 ``<scene>.blend`` with the extension's settings in place. Writes into ``--output`` (default
 ``out/``): the blends, ``report.json`` (every constraint's result, as the batch command writes
 it), and the pictures: ``convergence.png`` (the paper's performance figure), and per scene
-``<scene>_path.png`` (end effector over time) and ``<scene>_still.png`` (Workbench still of the
-contact frame). Prints one summary table. ``--images DIR`` also copies the README's pictures
-there (``docs/images``).
+``<scene>_path.png`` (end effector over time) and ``<scene>_still.png`` (960 x 540 Workbench
+still of the contact frame: keyed, KD without IKD and KD with IKD side by side, with a legend).
+``punch_widths``, ``hat``, the Rigify ``braid`` (pictured only, no blend) and the face get an
+animated GIF of the whole shot (``<name>.gif``). Prints one summary table. ``--images DIR``
+also copies the README's pictures there (``docs/images``).
 Without ``--scenes``, also ``face.blend`` and ``tension.blend`` (``scripts/face_scenes.py``:
 shape keys and keyed dynamics settings).
 """
@@ -28,7 +30,11 @@ sys.path.insert(0, str(ROOT))
 
 README_IMAGES = (
     "convergence.png",
+    "punch_widths.gif",
     "punch_widths_path.png",
+    "hat.gif",
+    "braid.gif",
+    "face.gif",
     "punch_widths_still.png",
     "hat_still.png",
     "control_panel_still.png",
@@ -36,13 +42,16 @@ README_IMAGES = (
     "grasp_still.png",
     "robot_punch_still.png",
 )
+ANIMATED = ("punch_widths", "hat", "braid")  # scenes that also get a GIF (and the face)
+PICTURED_ONLY = ("braid",)  # scenes the demo solves and pictures but does not save
 
 
 def shot_pictures(output: Path, result) -> list[Path]:
-    """The path plot and the still of one solved shot."""
+    """The path plot, the still and (for ``ANIMATED`` scenes) the animation of one shot."""
     import bpy
 
-    from scripts import pictures
+    from scripts import animation, pictures
+    from scripts.comparisons import shot_comparison
 
     shot = result.shot
     scene = bpy.context.scene
@@ -68,27 +77,10 @@ def shot_pictures(output: Path, result) -> list[Path]:
             f"{shot.name}: {bone}",
         )
     ]
-    armatures = [
-        (
-            o,
-            {
-                "kinematic": pictures.animator_action(o),
-                "KD before": result.unsolved[o.name],
-                "KD after": result.baked[o.name],
-            },
-        )
-        for o in shot.armatures
-    ]
-    written.append(
-        pictures.still(
-            output / f"{shot.name}_still.png",
-            armatures,
-            shot.contact,
-            shot.view,
-            shot.props,
-            focus=shot.focus,
-        )
-    )
+    comparison = shot_comparison(result)
+    written.append(animation.still(output / f"{shot.name}_still.png", comparison))
+    if shot.name in ANIMATED:
+        written.append(animation.animation(output / f"{shot.name}.gif", comparison))
     return written
 
 
@@ -107,6 +99,14 @@ def effector_target(obj, bone: str, frame: int, keyed: np.ndarray) -> np.ndarray
     return keyed
 
 
+def face_animation(output: Path) -> Path:
+    """``face.gif`` from the face.blend the demo wrote (opened here: the open file changes)."""
+    from scripts import animation
+    from scripts.comparisons import face_comparison
+
+    return animation.animation(output / "face.gif", face_comparison(output / "face.blend"))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -115,6 +115,7 @@ def main() -> None:
     parser.add_argument("--scenes", nargs="*", help="only these scenes (default: all)")
     parser.add_argument("--images", type=Path, help="copy the README's pictures here")
     args = parser.parse_args()
+    begun = time.perf_counter()
     output = args.output.resolve()
     output.mkdir(parents=True, exist_ok=True)
 
@@ -122,27 +123,30 @@ def main() -> None:
 
     from scripts import pictures
     from scripts.batch import armature_report, ensure_extension
-    from scripts.showcase import SCENES
+    from scripts.showcase import SCENES, braid
     from scripts.showcase.common import TABLE_HEADER, solve_shot, table_row
 
     ensure_extension()
-    names = args.scenes or list(SCENES)
-    unknown = sorted(set(names) - set(SCENES))
+    builders = {**SCENES, "braid": braid.build}
+    names = args.scenes or list(builders)
+    unknown = sorted(set(names) - set(builders))
     if unknown:
-        raise SystemExit(f"unknown scene(s) {unknown}; the scenes are {list(SCENES)}")
+        raise SystemExit(f"unknown scene(s) {unknown}; the scenes are {list(builders)}")
     written = [pictures.convergence_figure(output / "convergence.png")]
     rows, reports, failed = [], [], []
     for name in names:
         started = time.perf_counter()
-        shot = SCENES[name]()
+        shot = builders[name]()
         result = solve_shot(shot)
-        blend = output / f"{name}.blend"
-        bpy.ops.wm.save_as_mainfile(filepath=str(blend))
-        written.append(blend)
+        blend = None
+        if name not in PICTURED_ONLY:
+            blend = output / f"{name}.blend"
+            bpy.ops.wm.save_as_mainfile(filepath=str(blend))
+            written.append(blend)
         reports.append(
             {
                 "scene": name,
-                "file": str(blend),
+                "file": str(blend) if blend else None,
                 "armatures": [
                     armature_report(
                         o, result.outcomes[o.name], bpy.data.actions[result.baked[o.name]]
@@ -163,11 +167,6 @@ def main() -> None:
     report = output / "report.json"
     report.write_text(json.dumps({"scenes": reports}, indent=2))
     written.append(report)
-    if args.images:
-        args.images.mkdir(parents=True, exist_ok=True)
-        for image in README_IMAGES:
-            if (output / image).exists():
-                shutil.copyfile(output / image, args.images / image)
     for path in written:
         print(f"wrote {path}")
     print("\n## Showcase scenes (errors as Blender plays the solved keys)")
@@ -178,6 +177,13 @@ def main() -> None:
 
         if not write_demos(output):
             failed.append("face/tension")
+        print(f"wrote {face_animation(output)}")
+    if args.images:
+        args.images.mkdir(parents=True, exist_ok=True)
+        for image in README_IMAGES:
+            if (output / image).exists():
+                shutil.copyfile(output / image, args.images / image)
+    print(f"demo done in {time.perf_counter() - begun:.0f} s", flush=True)
     if failed:
         raise SystemExit(f"scene(s) not converged: {', '.join(failed)}")
 
