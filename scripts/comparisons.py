@@ -105,10 +105,11 @@ def face_comparison(blend: Path) -> Comparison:
 
     from scripts.face_scenes import SMILE_FRAME
 
-    import addon_utils
-
-    # Rigify (enabled by the Rigify scenes) checks every armature of a file it loads.
-    addon_utils.disable("rigify", default_set=True)
+    # Rigify's load handler outlives Rigify when a factory reset turns it off (the Rigify
+    # scenes enable it), and fails on every armature of a file loaded afterwards.
+    handlers = bpy.app.handlers.load_post
+    for handler in [h for h in handlers if getattr(h, "__module__", "").startswith("rigify")]:
+        handlers.remove(handler)
     bpy.ops.wm.open_mainfile(filepath=str(blend))
     rig = bpy.data.objects["HeadRig"]
     face = bpy.data.objects["Face"]
@@ -130,6 +131,6 @@ def face_comparison(blend: Path) -> Comparison:
         SMILE_FRAME,
         {SMILE_FRAME: "the smile's SHAPE constraint"},
         focus=("Head",),
-        readout=("Smile", "CheekPuff"),
+        readout=("Smile", "JawOpen"),
         panel=(240, 260),
     )

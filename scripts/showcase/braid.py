@@ -20,6 +20,14 @@ CONTACT = 24
 BRAID = tuple("braid" if k == 0 else f"braid.{k:03d}" for k in range(4))
 # The deform bones drawn: the spine up to the head, the shoulders and upper arms, the braid.
 STICKS = ("DEF-spine", "DEF-shoulder", "DEF-upper_arm", "DEF-braid")
+# The bones the pictures are framed on: the head, the shoulders and the braid.
+FOCUS = (
+    "DEF-spine.003",
+    "DEF-spine.006",
+    "DEF-shoulder.L",
+    "DEF-shoulder.R",
+    *(f"DEF-{name}" for name in BRAID),
+)
 # (frame, Euler of the head control): a nod that settles.
 KEYS = (
     (0, (0.0, 0.0, 0.0)),
@@ -29,6 +37,7 @@ KEYS = (
     (34, (0.2, 0.0, 0.0)),
     (44, (0.0, 0.0, 0.0)),
 )
+
 
 def _metarig_with_braid() -> bpy.types.Object:
     """Rigify's basic human metarig with a four-bone braid behind the head."""
@@ -104,6 +113,5 @@ def build(small: bool = False) -> Shot:
         ("BraidRig", BRAID[-1]),
         CONTACT,
         view=(1.0, 0.2, 0.15),  # from the side: the braid swings across the picture
-        focus=("DEF-spine.003", "DEF-spine.006", "DEF-shoulder.L", "DEF-shoulder.R")
-        + tuple(f"DEF-{name}" for name in BRAID),
+        focus=FOCUS,
     )
