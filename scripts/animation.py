@@ -42,6 +42,7 @@ class Comparison:
     marker_radius: float = 0.02
     readout: tuple[str, ...] = ()  # shape keys whose played values are printed per panel
     panel: tuple[int, int] = ANIMATION_PANEL  # pixels of one panel of the animation
+    props: Sequence = ()  # objects every panel shows and frames (buttons, a cup)
 
 
 def _rgb(colour) -> tuple[int, int, int]:
@@ -123,6 +124,7 @@ def animation(path: Path, comparison: Comparison, panel: tuple[int, int] | None 
         comparison.focus,
         comparison.marker_radius,
         anti_aliasing="FXAA",
+        props=comparison.props,
     ) as stage:
         for frame in comparison.frames:
             panels, captions = _panels(stage, comparison, frame)
@@ -162,6 +164,7 @@ def still(path: Path, comparison: Comparison, size: tuple[int, int] = STILL_SIZE
         panel,
         comparison.focus,
         comparison.marker_radius,
+        props=comparison.props,
     ) as stage:
         panels, captions = _panels(stage, comparison, frame)
     picture = _compose(panels, labels, colours, captions, _legend)

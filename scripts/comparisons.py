@@ -95,6 +95,7 @@ def shot_comparison(result) -> Comparison:
         notes,
         focus=shot.focus,
         panel=(240, 210) if len(variants) > 3 else ANIMATION_PANEL,
+        props=shot.props,
     )
 
 

@@ -8,7 +8,7 @@ Frames may be rendered in any order: KD is history-free, and the copies play bak
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,7 +45,7 @@ class _Copy:
             obj.hide_render = not visible
 
 
-def _copy_rig(obj, suffix: str, own_shapes: bool):
+def copy_rig(obj, suffix: str, own_shapes: bool):
     """A copy of an armature object and of the meshes parented to it (armature modifiers
     pointed at the copy; with ``own_shapes`` each mesh gets its own data and shape keys)."""
     import bpy
@@ -91,11 +91,18 @@ def _marker(name: str, location, radius: float):
     return obj
 
 
+def world_corners(obj) -> list[np.ndarray]:
+    """The corners of an object's evaluated bounding box in world space."""
+    import bpy
+
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    matrix = evaluated.matrix_world
+    return [np.array(matrix @ type(matrix.translation)(c)) for c in evaluated.bound_box]
+
+
 def _points(copy: _Copy, focus: tuple[str, ...]) -> list[np.ndarray]:
     """Where the copy is now, relative to its own origin: its focus bones (all bones when
     empty) and, without focus, its meshes' bounding boxes."""
-    import bpy
-
     arm = copy.arm
     points = [
         np.array(arm.matrix_world @ getattr(pb, end))
@@ -104,25 +111,24 @@ def _points(copy: _Copy, focus: tuple[str, ...]) -> list[np.ndarray]:
         for end in ("head", "tail")
     ]
     if not focus:
-        depsgraph = bpy.context.evaluated_depsgraph_get()
-        for part in copy.parts:
-            evaluated = part.evaluated_get(depsgraph)
-            matrix = evaluated.matrix_world
-            points += [np.array(matrix @ type(matrix.translation)(c)) for c in evaluated.bound_box]
+        points += [c for part in copy.parts for c in world_corners(part)]
     points += [np.array(m.location) for m in copy.markers]
     return [p - copy.offset for p in points]
 
 
-def _camera(scene, points: np.ndarray, view, size: tuple[int, int], margin: float):
-    """An orthographic camera looking at ``points`` from direction ``view``."""
+def ortho_camera(
+    scene, points: np.ndarray, view, size: tuple[int, int], margin: float, name: str = "IKDCamera"
+):
+    """An orthographic camera (the scene's camera now) looking at ``points`` from direction
+    ``view``, ``margin`` times wider than they are in a render of ``size``."""
     import bpy
     from mathutils import Vector
 
     centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
     direction = Vector(view).normalized()
-    data = bpy.data.cameras.new("IKDPanelCamera")
+    data = bpy.data.cameras.new(name)
     data.type = "ORTHO"
-    camera = bpy.data.objects.new("IKDPanelCamera", data)
+    camera = bpy.data.objects.new(name, data)
     scene.collection.objects.link(camera)
     rotation = (-direction).to_track_quat("-Z", "Y")
     camera.rotation_euler = rotation.to_euler()
@@ -202,10 +208,12 @@ def staged(
     marker_radius: float = 0.02,
     anti_aliasing: str = "5",
     margin: float = 1.12,
+    props: Sequence = (),
 ) -> Iterator[Stage]:
     """The scene set up to render ``variants`` panel by panel; one camera frames every
-    variant over all ``frames``, so panels and frames line up. Everything added is removed and
-    the render settings are put back afterwards."""
+    variant and the ``props`` (objects every panel shows) over all ``frames``, so panels and
+    frames line up. Everything added is removed and the render settings are put back
+    afterwards."""
     import bpy
 
     from scripts.scenes import assign_action
@@ -225,7 +233,7 @@ def staged(
     temporary = tempfile.TemporaryDirectory(prefix="ikd-panels-")
     try:
         for k, variant in enumerate(variants):
-            arm, parts = _copy_rig(
+            arm, parts = copy_rig(
                 variant.armature, f".panel{k}", own_shapes=variant.shape_action is not None
             )
             added += [arm, *parts]
@@ -258,8 +266,9 @@ def staged(
             bpy.context.view_layer.update()
             for copy in copies:
                 points += _points(copy, focus)
+            points += [c for prop in props for c in world_corners(prop)]
         _setup_render(scene, panel_size, anti_aliasing)
-        camera = _camera(scene, np.array(points), view, panel_size, margin)
+        camera = ortho_camera(scene, np.array(points), view, panel_size, margin, "IKDPanelCamera")
         added.append(camera)
         yield Stage(scene, copies, camera, camera.location.copy(), Path(temporary.name))
     finally:

@@ -1,6 +1,8 @@
-"""The pictures of the demo and of ``batch.py --pictures``: the convergence plot, the end
-effector's path over time, and a Workbench still of the contact frame (kinematic pose as
-wireframe, KD before and after the solve). Plots need matplotlib (dev venv); stills need bpy.
+"""The plots of the demo and of ``batch.py --pictures`` (the convergence plot, the end
+effector's path over time), and the batch command's Workbench still of the contact frame (the
+kinematic pose as wireframe over the KD poses before and after the solve; the demo's
+side-by-side stills and animations are ``scripts/animation.py``'s). Plots need matplotlib
+(dev venv); stills need bpy.
 """
 
 from __future__ import annotations
@@ -150,70 +152,6 @@ def animator_action(obj) -> str:
     return (action.ikd.original or action).name
 
 
-def _copy_with_children(obj, suffix: str):
-    """A copy of an armature object and of the objects parented to it (their armature
-    modifiers pointed at the copy), linked into the scene."""
-    import bpy
-
-    collection = bpy.context.scene.collection
-    arm = obj.copy()
-    arm.name = obj.name + suffix
-    collection.objects.link(arm)
-    for pb in arm.pose.bones:  # bone constraints aimed at the rig itself (Rigify's) follow
-        for constraint in pb.constraints:
-            if getattr(constraint, "target", None) == obj:
-                constraint.target = arm
-    parts = [arm]
-    for child in obj.children:
-        if child.type != "MESH":
-            continue
-        part = child.copy()
-        collection.objects.link(part)
-        part.parent = arm
-        part.matrix_parent_inverse = child.matrix_parent_inverse.copy()
-        for modifier in part.modifiers:
-            if modifier.type == "ARMATURE" and modifier.object == obj:
-                modifier.object = arm
-        parts.append(part)
-    return arm, parts[1:]
-
-
-def _world_corners(obj) -> list[np.ndarray]:
-    """The corners of an object's evaluated bounding box in world space."""
-    import bpy
-
-    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
-    return [
-        np.array(evaluated.matrix_world @ type(evaluated.matrix_world.translation)(c))
-        for c in evaluated.bound_box
-    ]
-
-
-def _frame_camera(scene, points: np.ndarray, view, size: tuple[int, int]):
-    """An orthographic camera looking at ``points`` from direction ``view``."""
-    import bpy
-    from mathutils import Vector
-
-    centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
-    direction = Vector(view).normalized()
-    data = bpy.data.cameras.new("IKDStillCamera")
-    data.type = "ORTHO"
-    camera = bpy.data.objects.new("IKDStillCamera", data)
-    scene.collection.objects.link(camera)
-    rotation = (-direction).to_track_quat("-Z", "Y")
-    camera.rotation_euler = rotation.to_euler()
-    camera.location = Vector(centre) + direction * 10.0
-    right = rotation @ Vector((1.0, 0.0, 0.0))
-    up = rotation @ Vector((0.0, 1.0, 0.0))
-    relative = points - centre
-    width = np.ptp(relative @ np.array(right)) + 1e-3
-    height = np.ptp(relative @ np.array(up)) + 1e-3
-    data.ortho_scale = 1.15 * max(width, height * size[0] / size[1])
-    data.clip_end = 100.0
-    scene.camera = camera
-    return camera
-
-
 def still(
     path: Path,
     armatures: list,
@@ -231,6 +169,7 @@ def still(
     pairs (action names). Everything added for the render is removed again."""
     import bpy
 
+    from scripts.panels import copy_rig, ortho_camera, world_corners
     from scripts.scenes import assign_action
 
     scene = bpy.context.scene
@@ -240,7 +179,7 @@ def still(
         points = []
         for obj, actions in armatures:
             for label, action in actions.items():
-                arm, parts = _copy_with_children(obj, f".{label}")
+                arm, parts = copy_rig(obj, f".{label}", own_shapes=False)
                 added += [arm, *parts]
                 assign_action(arm, bpy.data.actions[action])
                 arm.ikd.live_preview = False
@@ -264,10 +203,10 @@ def still(
                             np.array(obj.matrix_world @ pb.tail),
                         ]
             elif not focus:
-                points += _world_corners(obj)
+                points += world_corners(obj)
         for prop in props:
-            points += _world_corners(prop)
-        added.append(_frame_camera(scene, np.array(points), view, size))
+            points += world_corners(prop)
+        added.append(ortho_camera(scene, np.array(points), view, size, 1.15, "IKDStillCamera"))
         world = bpy.data.worlds.new("IKDStillWorld")
         world.color = (0.92, 0.92, 0.9)
         scene.world = world
