@@ -96,16 +96,21 @@ def _legend(draw, width: int, top: int) -> None:
 
 
 def _panels(stage, comparison: Comparison, frame: int) -> tuple[list, list[str]]:
-    """Every variant's panel at ``frame`` and its caption (the shape keys' played values)."""
+    """Every variant's panel at ``frame`` (one render, cut at the panel edges) and its
+    caption (the shape keys' played values)."""
     from PIL import Image
 
-    panels, captions = [], []
-    for k in range(len(comparison.variants)):
-        with Image.open(stage.render(frame, k)) as image:
-            panels.append(image.convert("RGB"))
-        captions.append(
-            "  ".join(f"{name} {stage.shape_value(k, name):.2f}" for name in comparison.readout)
-        )
+    width = stage.panel_width
+    with Image.open(stage.render(frame)) as image:
+        picture = image.convert("RGB")
+    panels = [
+        picture.crop((k * width, 0, (k + 1) * width, picture.size[1]))
+        for k in range(len(comparison.variants))
+    ]
+    captions = [
+        "  ".join(f"{name} {stage.shape_value(k, name):.2f}" for name in comparison.readout)
+        for k in range(len(comparison.variants))
+    ]
     return panels, captions
 
 

@@ -1,6 +1,7 @@
 """Side-by-side Workbench renders of one motion played several ways (keyed, KD without IKD, KD
-with IKD): each way gets its own copy of the rig, and each panel is rendered with only its copy
-visible, through the same camera, so the compared poses never overlap (needs bpy).
+with IKD): each way gets its own copy of the rig (and of the props), moved one panel to the
+right of the one before, and one orthographic render per frame sees them all; cut at the panel
+edges, the compared poses never overlap (needs bpy).
 
 Frames may be rendered in any order: KD is history-free, and the copies play baked actions.
 """
@@ -40,9 +41,13 @@ class _Copy:
     markers: list
     offset: np.ndarray  # the copy's origin relative to the first variant's
 
-    def show(self, visible: bool) -> None:
-        for obj in (self.arm, *self.parts, *self.markers):  # a hidden rig is not evaluated
-            obj.hide_render = not visible
+    def move(self, shift: np.ndarray) -> None:
+        """Move the copy (its parts follow the armature) and its markers by ``shift``."""
+        from mathutils import Matrix
+
+        self.arm.matrix_world = Matrix.Translation(tuple(shift)) @ self.arm.matrix_world
+        for marker in self.markers:
+            marker.location = tuple(np.array(marker.location) + shift)
 
 
 def copy_rig(obj, suffix: str, own_shapes: bool):
@@ -116,60 +121,64 @@ def _points(copy: _Copy, focus: tuple[str, ...]) -> list[np.ndarray]:
     return [p - copy.offset for p in points]
 
 
-def ortho_camera(
-    scene, points: np.ndarray, view, size: tuple[int, int], margin: float, name: str = "IKDCamera"
-):
-    """An orthographic camera (the scene's camera now) looking at ``points`` from direction
-    ``view``, ``margin`` times wider than they are in a render of ``size``."""
-    import bpy
+def _fit(points: np.ndarray, view, size: tuple[int, int], margin: float):
+    """The centre of ``points``, the camera rotation that looks at them from direction
+    ``view``, its right axis, and the world units per pixel that fit them ``margin`` times
+    over into a render of ``size``."""
     from mathutils import Vector
 
     centre = (points.min(axis=0) + points.max(axis=0)) / 2.0
-    direction = Vector(view).normalized()
-    data = bpy.data.cameras.new(name)
-    data.type = "ORTHO"
-    camera = bpy.data.objects.new(name, data)
-    scene.collection.objects.link(camera)
-    rotation = (-direction).to_track_quat("-Z", "Y")
-    camera.rotation_euler = rotation.to_euler()
-    camera.location = Vector(centre) + direction * 10.0
+    rotation = (-Vector(view).normalized()).to_track_quat("-Z", "Y")
     right = np.array(rotation @ Vector((1.0, 0.0, 0.0)))
     up = np.array(rotation @ Vector((0.0, 1.0, 0.0)))
     relative = points - centre
     width = np.ptp(relative @ right) + 1e-3
     height = np.ptp(relative @ up) + 1e-3
-    aspect = size[0] / size[1]
-    # The orthographic scale spans the longer side of the render.
-    if aspect >= 1.0:
-        data.ortho_scale = margin * max(width, height * aspect)
-    else:
-        data.ortho_scale = margin * max(height, width / aspect)
-    data.clip_end = 100.0
+    per_pixel = margin * max(width / size[0], height / size[1])
+    return centre, rotation, right, per_pixel
+
+
+def _add_camera(scene, name: str, centre, rotation, view, scale: float):
+    """An orthographic camera at ``centre`` seen from ``view``, ``scale`` across its longer
+    side; it becomes the scene's camera."""
+    import bpy
+    from mathutils import Vector
+
+    data = bpy.data.cameras.new(name)
+    data.type, data.ortho_scale, data.clip_end = "ORTHO", scale, 100.0
+    camera = bpy.data.objects.new(name, data)
+    scene.collection.objects.link(camera)
+    camera.rotation_euler = rotation.to_euler()
+    camera.location = Vector(tuple(centre)) + Vector(view).normalized() * 10.0
     scene.camera = camera
     return camera
 
 
+def ortho_camera(
+    scene, points: np.ndarray, view, size: tuple[int, int], margin: float, name: str = "IKDCamera"
+):
+    """An orthographic camera (the scene's camera now) looking at ``points`` from direction
+    ``view``, ``margin`` times wider than they are in a render of ``size``."""
+    centre, rotation, _, per_pixel = _fit(points, view, size, margin)
+    # The orthographic scale spans the longer side of the render.
+    return _add_camera(scene, name, centre, rotation, view, per_pixel * max(size))
+
+
 @dataclass
 class Stage:
-    """The copies in the scene and the camera that sees them; ``render`` one panel."""
+    """The copies side by side in the scene and the camera that sees them all."""
 
     scene: object
     copies: list[_Copy]
-    camera: object
-    base: object  # the camera's location for the first variant
+    panel_width: int  # pixels
     directory: Path
 
-    def render(self, frame: int, index: int) -> Path:
-        """The panel of variant ``index`` at ``frame`` as a PNG (overwritten next time)."""
+    def render(self, frame: int) -> Path:
+        """All the panels at ``frame`` side by side, as a PNG (overwritten next time)."""
         import bpy
 
-        if self.scene.frame_current != frame:
-            self.scene.frame_set(frame)
-        for k, copy in enumerate(self.copies):
-            copy.show(k == index)
-        offset = self.copies[index].offset
-        self.camera.location = self.base + type(self.base)(offset)
-        path = self.directory / "panel.png"
+        self.scene.frame_set(frame)
+        path = self.directory / "panels.png"
         self.scene.render.filepath = str(path)
         bpy.ops.render.render(write_still=True)
         return path
@@ -210,11 +219,12 @@ def staged(
     margin: float = 1.12,
     props: Sequence = (),
 ) -> Iterator[Stage]:
-    """The scene set up to render ``variants`` panel by panel; one camera frames every
-    variant and the ``props`` (objects every panel shows) over all ``frames``, so panels and
-    frames line up. Everything added is removed and the render settings are put back
-    afterwards."""
+    """The scene set up to render ``variants`` side by side, a panel of ``panel_size`` each;
+    every panel is framed alike, on every variant and the ``props`` (objects every panel
+    shows, copied per panel) over all ``frames``, so panels and frames line up. Everything
+    added is removed and the render settings are put back afterwards."""
     import bpy
+    from mathutils import Matrix
 
     from scripts.scenes import assign_action
 
@@ -267,10 +277,22 @@ def staged(
             for copy in copies:
                 points += _points(copy, focus)
             points += [c for prop in props for c in world_corners(prop)]
-        _setup_render(scene, panel_size, anti_aliasing)
-        camera = ortho_camera(scene, np.array(points), view, panel_size, margin, "IKDPanelCamera")
-        added.append(camera)
-        yield Stage(scene, copies, camera, camera.location.copy(), Path(temporary.name))
+        centre, rotation, right, per_pixel = _fit(np.array(points), view, panel_size, margin)
+        spacing = right * per_pixel * panel_size[0]  # one panel to the right, in metres
+        for k, copy in enumerate(copies):
+            copy.move(k * spacing - copy.offset)
+        for prop in props:
+            for k in range(1, len(copies)):
+                twin = prop.copy()
+                scene.collection.objects.link(twin)
+                twin.matrix_world = Matrix.Translation(tuple(k * spacing)) @ prop.matrix_world
+                added.append(twin)
+        size = (panel_size[0] * len(copies), panel_size[1])
+        _setup_render(scene, size, anti_aliasing)
+        middle = centre + spacing * (len(copies) - 1) / 2.0
+        scale = per_pixel * max(size)  # the orthographic scale spans the longer side
+        added.append(_add_camera(scene, "IKDPanelCamera", middle, rotation, view, scale))
+        yield Stage(scene, copies, panel_size[0], Path(temporary.name))
     finally:
         for obj in hidden:
             obj.hide_render = False

@@ -224,8 +224,14 @@ def test_braid_copies_follow_their_own_rigify_controls(ikd, tmp_path):
     (target,) = comparison.variants[-1].targets
     tip = f"DEF-{braid.BRAID[-1]}"
     with staged(comparison.variants, comparison.view, [braid.CONTACT], (32, 32)) as stage:
-        stage.render(braid.CONTACT, 0)
-        misses = [np.linalg.norm(world_tail(c.arm, tip) - target) for c in stage.copies]
+        stage.render(braid.CONTACT)
+        # Each copy stands in its own panel, its target marker with it.
+        (marker,) = stage.copies[-1].markers
+        assert np.linalg.norm(np.array(marker.location) - target) > 0.05
+        misses = [
+            np.linalg.norm(world_tail(c.arm, tip) - np.array(c.markers[0].location))
+            for c in stage.copies
+        ]
     keyed, kd, ikd_miss = misses
     assert keyed < 1e-4 and ikd_miss < 1e-3, misses
     assert kd > 0.01, misses
@@ -246,7 +252,7 @@ def test_face_panels_play_their_own_shape_keys(ikd, tmp_path):
     write_face_demo(tmp_path)
     comparison = face_comparison(tmp_path / "face.blend")
     with staged(comparison.variants, comparison.view, [SMILE_FRAME], (32, 32)) as stage:
-        stage.render(SMILE_FRAME, 0)
+        stage.render(SMILE_FRAME)
         keyed, kd, ikd_value = (stage.shape_value(k, "Smile") for k in range(3))
     assert keyed == pytest.approx(1.0, abs=1e-6)
     assert abs(kd - 1.0) > 0.05
