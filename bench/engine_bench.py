@@ -1,16 +1,21 @@
-"""KD engine tables for ``make bench``: accuracy against a fine integration, and speed over
-windows and rig sizes (DESIGN.md section 8, the engine issue's table)."""
+"""KD engine tables for ``make bench``: accuracy against a fine integration, the kernel's numpy
+calls per right-hand side, plan time, and speed over windows and rig sizes."""
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import tracemalloc
 
 import numpy as np
 
+from bench.numpy_calls import count_calls, wrap
 from bench.timing import best_time
+from ikd_addon import echo, integrator, simulation
 from ikd_addon.demo_rigs import chain_rig, punch_arm
-from ikd_addon.simulation import KDSettings, KDSimulator
+from ikd_addon.rig import Rig
+from ikd_addon.simulation import KDSettings, KDSimulator, make_plan
+from ikd_addon.trajectory import Trajectory
 
 FPS = 24.0
 
@@ -40,11 +45,111 @@ def accuracy_table() -> None:
             )
 
 
+def _integrator_arguments(sim: KDSimulator, trajectory: Trajectory, times: np.ndarray) -> tuple:
+    """The arguments the simulator hands the integrator for its first group."""
+    seen = []
+    inner = simulation.integrate
+
+    def grab(*args):
+        seen.append(args)
+        return inner(*args)
+
+    simulation.integrate = grab
+    try:
+        sim.evaluate(trajectory, times, workers=1)
+    finally:
+        simulation.integrate = inner
+    return seen[0]
+
+
+def rhs_calls(rig: Rig, trajectory: Trajectory, frames: int = 5) -> tuple[float, float]:
+    """Numpy calls per right-hand side (the RK4 step's own calls shared out over its four),
+    without and with index operations, for ``frames`` windows of half a second."""
+    sim = KDSimulator(rig, KDSettings(12 / FPS, frame_rate=FPS))
+    params, *rest = _integrator_arguments(sim, trajectory, np.arange(frames) / FPS)
+    counted = dataclasses.replace(
+        params,
+        **{
+            f.name: wrap(getattr(params, f.name))
+            for f in dataclasses.fields(params)
+            if isinstance(getattr(params, f.name), np.ndarray)
+        },
+    )
+    counter, _ = count_calls(integrator.integrate, counted, *rest)
+    per = 4 * params.steps
+    return counter.calls / per, counter.total / per
+
+
+def calls_table() -> None:
+    """The kernel's fixed cost: numpy calls per right-hand side by chain depth."""
+    print("\n## Numpy calls per right-hand side (2 chains per rig, RK4 step's calls included)")
+    print(f"{'rig':<18} {'calls':>7} {'with indexing':>14}")
+    for depth in (1, 2, 3, 4, 5, 6, 8, 10):
+        rig, trajectory = chain_rig(2, depth)
+        calls, total = rhs_calls(rig, trajectory)
+        print(f"{f'depth {depth}':<18} {calls:>7.1f} {total:>14.1f}")
+    scene = punch_arm()
+    calls, total = rhs_calls(scene.rig, scene.trajectory)
+    print(f"{'punch arm (3)':<18} {calls:>7.1f} {total:>14.1f}")
+
+
+def _clear_plan_caches() -> None:
+    clear = getattr(echo, "clear_cache", None)
+    if clear is not None:
+        clear()
+
+
+def plan_table() -> None:
+    """make_plan time (best of 5): cold (caches cleared) and warm (a rebuild of the same rig)."""
+    print("\n## Plan time (make_plan, best of 5)")
+    print(f"{'rig':<34} {'window':>8} {'cold ms':>9} {'warm ms':>9} {'windows s':>10}")
+    punch = punch_arm().rig
+    rigs = (
+        ("punch arm (3 bones)", punch),
+        ("10 chains x 10 bones", chain_rig(10, 10)[0]),
+        ("100 chains x 10 bones (hair)", chain_rig(100, 10)[0]),
+    )
+    for name, rig in rigs:
+        for label, settings in (
+            ("auto", KDSettings(0.0, auto_window=True, frame_rate=FPS)),
+            ("8 frames", KDSettings(8 / FPS, frame_rate=FPS)),
+        ):
+
+            def cold(r=rig, s=settings):
+                _clear_plan_caches()
+                return make_plan(r, s)
+
+            cold_s = best_time(5, cold)
+            warm_s = best_time(5, lambda r=rig, s=settings: make_plan(r, s))
+            windows = sorted({round(c.window, 4) for c in make_plan(rig, settings).chains})
+            shown = ",".join(f"{w:g}" for w in windows)
+            print(f"{name:<34} {label:>8} {cold_s * 1e3:>9.1f} {warm_s * 1e3:>9.1f} {shown:>10}")
+
+
+def auto_window_bake(frames: int = 250) -> None:
+    """What a bake of 100 dynamic bones computes at the automatic window: plan and every frame."""
+    rig, trajectory = chain_rig(10, 10)
+    times = np.arange(frames) / FPS
+    settings = KDSettings(0.0, auto_window=True, frame_rate=FPS)
+
+    def bake():
+        _clear_plan_caches()
+        return KDSimulator(rig, settings).evaluate(trajectory, times)
+
+    seconds = best_time(5, bake)
+    sim = KDSimulator(rig, settings)
+    print(
+        f"\n## Bake at the automatic window: 100 dynamic bones (10 x 10) x {frames} frames,"
+        f" window {sim.window * FPS:.0f} frames, rate {1.0 / sim.plan.chains[0].dt:.0f} Hz,"
+        f" best of 5: {seconds * 1e3:.0f} ms (plan included)"
+    )
+
+
 def speed_table(frames: int = 250) -> None:
     """KD evaluation of every frame (what a bake computes) over windows and rig sizes."""
     print(
         f"\n## KD evaluation speed: {frames} frames, chains of 10 bones, automatic rate,"
-        " best of 3"
+        " best of 5 (400 bones: one run)"
     )
     print(f"{'bones':>6} {'window':>7} {'rate':>6} {'ms':>9} {'ns/bone-frame-window':>21}")
     times = np.arange(frames) / FPS
@@ -55,7 +160,7 @@ def speed_table(frames: int = 250) -> None:
                 continue  # about a minute on two cores; the trend is linear
             sim = KDSimulator(rig, KDSettings(window / FPS, frame_rate=FPS))
             seconds = best_time(
-                3 if bones < 400 else 1, lambda s=sim, t=trajectory: s.evaluate(t, times)
+                5 if bones < 400 else 1, lambda s=sim, t=trajectory: s.evaluate(t, times)
             )
             rate = 1.0 / sim.plan.chains[0].dt
             per = seconds / (bones * frames * window) * 1e9
@@ -82,6 +187,9 @@ def hair_point(chains: int = 100, depth: int = 10, frames: int = 1000, window: i
 
 def main(hair: bool = True) -> None:
     accuracy_table()
+    calls_table()
+    plan_table()
+    auto_window_bake()
     speed_table()
     if hair:
         hair_point()

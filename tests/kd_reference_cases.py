@@ -1,0 +1,53 @@
+"""The batches kept in ``data/kd_reference.npz``: rigs, settings and query times."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from test_integrator import clavicle_rig, mixed_rig, two_chain_rig
+
+from ikd_addon.demo_rigs import chain_rig, punch_arm
+from ikd_addon.simulation import KDSettings, KDSimulator
+from ikd_addon.trajectory import Trajectory
+
+FPS = 24.0
+
+
+def _cases() -> dict[str, tuple[Callable[[], KDSimulator], Trajectory, np.ndarray]]:
+    mixed, mixed_motion = mixed_rig()
+    clavicle, clavicle_motion = clavicle_rig()
+    two, two_motion = two_chain_rig()
+    chains, chains_motion = chain_rig(3, 6)
+    punch = punch_arm()
+    frames = np.arange(0, 60, 3) / FPS
+    return {
+        "mixed": (
+            lambda: KDSimulator(mixed, KDSettings(0.3, substep_hz=120.0)),
+            mixed_motion,
+            np.array([0.4, 0.9, 1.37, 2.0]),
+        ),
+        "clavicle": (
+            lambda: KDSimulator(clavicle, KDSettings(0.5, substep_hz=240.0)),
+            clavicle_motion,
+            np.arange(1, 25) / FPS,
+        ),
+        "two_chains_auto": (
+            lambda: KDSimulator(two, KDSettings(0.0, auto_window=True, frame_rate=FPS)),
+            two_motion,
+            frames,
+        ),
+        "chains_6_deep": (
+            lambda: KDSimulator(chains, KDSettings(12 / FPS, frame_rate=FPS)),
+            chains_motion,
+            frames,
+        ),
+        "punch": (
+            lambda: KDSimulator(punch.rig, KDSettings(0.0, auto_window=True, frame_rate=FPS)),
+            punch.trajectory,
+            frames,
+        ),
+    }
+
+
+CASES = _cases()
