@@ -1,11 +1,12 @@
 """The window integrator: classical fourth-order Runge-Kutta over every window at once.
 
-State per dynamic bone: world rotation ``q`` (unit quaternion) and angular velocity ``w``. One
-right-hand-side evaluation handles every bone of every window in a few vectorised passes: the
-spring target, the deviation, the target angular velocity and the parts of the pivot
-acceleration that need only the state are computed for all bones together; only the pivot
-acceleration's dependence on the driver's angular acceleration runs down the chain one dynamic
-level at a time (a few small operations per level).
+State per dynamic bone: world rotation ``q`` (unit quaternion) and angular velocity ``w``, seven
+rows of a stage's work array. A right-hand side is a fixed number of numpy calls for every bone
+of every window, whatever the chains' depth: the products it needs (rotation matrices, spin,
+targets, the keyed frame turned by the driver, the deviation, the pivots' rigid-body terms) are
+product tables of a few calls each (bilinear.py); the drivers' values are gathered in one call
+through a last column that stands for the world (identity rotation, no motion); and the pivot
+accelerations of all levels are solved together (pivots.py).
 
 Stage quaternions are not renormalised: the right-hand side is smooth off the unit sphere
 (the deviation log is scale invariant), so RK4 keeps its order; the state is renormalised
@@ -15,18 +16,102 @@ the same window in any batch give bitwise identical results.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
-from .kinematics import FA, FQ, FV, FW, ROWS, ROWS_ANIMATED, SC, SG, SK
-from .rotations import qlog, qmul, qmul_conj
+from .bilinear import Bilinear, Term, cross, cross_terms
+from .kinematics import FA, FQ, FT, FV, FW, ROWS, ROWS_ANIMATED
+from .pivots import AffineMaps, Round, rounds
+from .rotations import QMUL, QMUL_CONJ
 
 # A bone never turns more than this (radians) in one step. Motion that fast cannot be
 # resolved at the step anyway; it only happens where a long, loose chain amplifies its
 # driver's motion without bound (docs/physics.md, "Deep chains"), and the limit keeps such a
 # chain finite instead of letting RK4 diverge.
 MAX_TURN_PER_STEP = 2.5
+
+_SMALL_ANGLE = 1e-8
+
+# Rows of a stage's work array: the bone axis times the pivot constant 3 / (2 l) (PU), the
+# state (Q, W), the angular acceleration without the pivot term (FREE), what the rotation table
+# makes of the state (the rotation matrix by columns, MAT, entry (i, j) at 3 j + i, and the spin
+# dq/dt, SPIN), the angular acceleration (ALPHA) and a row of ones. SPIN and ALPHA together are
+# the derivative of the state; the drivers' rows are gathered from PU to MAT.
+PU, Q, W, FREE = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
+MAT, SPIN, ALPHA, ONE = slice(13, 22), slice(22, 26), slice(26, 29), 29
+STAGE_ROWS = 30
+STATE, DERIVATIVE = slice(Q.start, W.stop), slice(SPIN.start, ALPHA.stop)
+# The packed kinematic rows as the integrator keeps them: kinematics' rows, a row of ones,
+# then with keyed settings twice the spring constant, the damper and the gravity factor.
+KIN_ONE = ROWS
+SETTINGS = slice(ROWS + 1, ROWS + 4)
+# Rows of what the driver table makes: the spring target, the offset from the driver's head
+# R_d F_t, the target angular velocity, R_d v_F and R_d a_F, then (filled afterwards) the
+# head's velocity relative to the driver's, with the keyed part doubled (V).
+TARGET, OFFSET, TARGET_W, VF, AF, V = (
+    slice(0, 4),
+    slice(4, 7),
+    slice(7, 10),
+    slice(10, 13),
+    slice(13, 16),
+    slice(16, 19),
+)
+KEYED_ROWS = 19
+
+
+def _rotation_table() -> list[list[Term]]:
+    """The rotation matrix of ``q`` and the spin ``(0, w) (x) q / 2``."""
+    w, x, y, z = range(Q.start, Q.stop)
+    entries = {
+        (0, 0): [(-2.0, y, y), (-2.0, z, z), (1.0, ONE, ONE)],
+        (1, 1): [(-2.0, x, x), (-2.0, z, z), (1.0, ONE, ONE)],
+        (2, 2): [(-2.0, x, x), (-2.0, y, y), (1.0, ONE, ONE)],
+        (0, 1): [(2.0, x, y), (-2.0, w, z)],
+        (1, 0): [(2.0, x, y), (2.0, w, z)],
+        (0, 2): [(2.0, x, z), (2.0, w, y)],
+        (2, 0): [(2.0, x, z), (-2.0, w, y)],
+        (1, 2): [(2.0, y, z), (-2.0, w, x)],
+        (2, 1): [(2.0, y, z), (2.0, w, x)],
+    }
+    table = [entries[(i, j)] for j in range(3) for i in range(3)]
+    o = W.start
+    table.append([(-0.5, o, x), (-0.5, o + 1, y), (-0.5, o + 2, z)])
+    table.append([(0.5, o + 1, z), (-0.5, o + 2, y), (0.5, o, w)])
+    table.append([(0.5, o + 2, x), (-0.5, o, z), (0.5, o + 1, w)])
+    table.append([(0.5, o, y), (-0.5, o + 1, x), (0.5, o + 2, w)])
+    return table
+
+
+def _driver_table(moving: bool) -> list[list[Term]]:
+    """From the drivers' stage rows and the keyed rows: the spring target ``q_d (x) F_q``, the
+    offset ``R_d F_t``, the target angular velocity ``R_d w_F + w_d`` and, when the keys move
+    heads, ``R_d v_F`` and ``R_d a_F``."""
+    table = [[(float(s), Q.start + i, FQ.start + j) for s, i, j in row] for row in QMUL]
+
+    def turned(rows: slice) -> list[list[Term]]:
+        return [[(1.0, MAT.start + 3 * j + i, rows.start + j) for j in range(3)] for i in range(3)]
+
+    table += turned(FT)
+    table += [[*row, (1.0, W.start + i, KIN_ONE)] for i, row in enumerate(turned(FW))]
+    if moving:
+        table += turned(FV) + turned(FA)
+    return table
+
+
+_ROTATION = Bilinear(_rotation_table())
+_DRIVER = {moving: Bilinear(_driver_table(moving)) for moving in (False, True)}
+_DEVIATION = Bilinear([[(float(s), Q.start + i, j) for s, i, j in row] for row in QMUL_CONJ])
+# The pivot's rigid-body terms: w_d x V + free_d x r, from the gathered rows [w_d; free_d].
+_RIGID = Bilinear(
+    [
+        a + b
+        for a, b in zip(
+            cross_terms(1.0, 0, V.start), cross_terms(1.0, 3, OFFSET.start), strict=False
+        )
+    ]
+)
 
 
 @dataclass(frozen=True)
@@ -35,7 +120,7 @@ class GroupParams:
 
     Columns are ordered by dynamic depth: ``levels[0]`` (the chain tops, driven by the world)
     first, then each deeper level, each a contiguous slice; ``driver[k]`` is the column of
-    bone k's driver (unused for level 0).
+    bone k's driver, ``count`` (the world column) for the tops.
     """
 
     stiffness: np.ndarray  # w0^2 [D, 1] (shaped to broadcast over windows)
@@ -56,144 +141,117 @@ class GroupParams:
         """Columns driven by the world (the first ``tops`` columns)."""
         return self.levels[0].stop if self.levels else 0
 
-
-# Component arrays up to this many elements use gathered products (fewer numpy calls); bigger
-# ones go row by row (fewer element operations). Both round identically.
-_GATHER_MAX = 2048
-_CROSS_A = np.array([1, 2, 0, 2, 0, 1])
-_CROSS_B = np.array([2, 0, 1, 1, 2, 0])
+    @functools.cached_property
+    def kernel(self) -> KernelConstants:
+        return KernelConstants.of(self)
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product of component-major vectors [3, ...] (same shapes)."""
-    if a[0].size <= _GATHER_MAX:
-        t = a.take(_CROSS_A, axis=0)
-        t *= b.take(_CROSS_B, axis=0)
-        return t[:3] - t[3:]
-    out = np.empty_like(a)
-    np.multiply(a[1], b[2], out=out[0])
-    out[0] -= a[2] * b[1]
-    np.multiply(a[2], b[0], out=out[1])
-    out[1] -= a[0] * b[2]
-    np.multiply(a[0], b[1], out=out[2])
-    out[2] -= a[1] * b[0]
-    return out
+@dataclass(frozen=True)
+class KernelConstants:
+    """The group's constants with the world column appended (zero spring, damper, pivot and
+    gravity: its state stays the identity at rest), and the pivot solve's doubling rounds. The
+    spring constant is doubled: the kernel's deviation is the half-angle rotation vector."""
 
+    spring: np.ndarray  # 2 w0^2 [D + 1, 1]
+    damping: np.ndarray
+    pivot: np.ndarray  # 3 / (2 l) [D + 1, 1]
+    gravity: np.ndarray  # [3, D + 1, 1]
+    driver: np.ndarray  # [D + 1], the world column its own driver
+    rounds: tuple[Round, ...]
 
-def _matrix(q: np.ndarray) -> np.ndarray:
-    """``v (1 - 2|u|^2) + 2 u (u.v) + 2 w u x v`` as a matrix [3, 3, ...] of quaternions
-    ``(w, u)``: the rotation for unit quaternions, and the same smooth formula on stage values
-    (rotations.qrot computes the same function)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    out = np.empty((3, 3, *w.shape))
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    np.add(yy, zz, out=out[0, 0])
-    np.add(xx, zz, out=out[1, 1])
-    np.add(xx, yy, out=out[2, 2])
-    np.subtract(xy, wz, out=out[0, 1])
-    np.add(xy, wz, out=out[1, 0])
-    np.add(xz, wy, out=out[0, 2])
-    np.subtract(xz, wy, out=out[2, 0])
-    np.subtract(yz, wx, out=out[1, 2])
-    np.add(yz, wx, out=out[2, 1])
-    out *= 2.0
-    for i in range(3):
-        np.subtract(1.0, out[i, i], out=out[i, i])
-    return out
+    @staticmethod
+    def of(p: GroupParams) -> KernelConstants:
+        def padded(a: np.ndarray, axis: int) -> np.ndarray:
+            shape = list(a.shape)
+            shape[axis] = 1
+            return np.concatenate([a, np.zeros(shape)], axis=axis)
 
-
-def _rotate(m: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``m [3, 3, ...] @ v [k, 3, ...]`` for k stacked vectors."""
-    out = m[:, 0] * v[:, 0:1]
-    out += m[:, 1] * v[:, 1:2]
-    out += m[:, 2] * v[:, 2:3]
-    return out
-
-
-def _spin(w: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """``dq/dt = (0, w) (x) q / 2`` for world angular velocity ``w``."""
-    out = np.empty_like(q)
-    v = q[1:]
-    out[0] = w[0] * v[0]
-    out[0] += w[1] * v[1]
-    out[0] += w[2] * v[2]
-    np.negative(out[0], out=out[0])
-    out[1:] = _cross(w, v)
-    out[1:] += w * q[0]
-    out *= 0.5
-    return out
+        driver = np.append(p.driver, p.count).astype(int)
+        return KernelConstants(
+            spring=2.0 * padded(p.stiffness, 0),
+            damping=padded(p.damping, 0),
+            pivot=padded(p.pivot, 0),
+            gravity=padded(p.gravity, 1),
+            driver=driver,
+            rounds=rounds(driver),
+        )
 
 
 def derivative(
-    p: GroupParams,
+    c: KernelConstants,
     kin: np.ndarray,
-    q: np.ndarray,
-    w: np.ndarray,
+    stage: np.ndarray,
+    keyed: np.ndarray,
+    maps: AffineMaps,
     moving: bool = True,
     animated: bool = False,
-) -> tuple[np.ndarray, np.ndarray]:
-    """``(dq/dt, dw/dt)`` for all windows, from the packed kinematic rows ``kin`` [ROWS, D, S]
-    at the stage time and the stage state (bone-major: each bone's windows are contiguous).
-    ``moving`` False skips the head velocity and acceleration of driven bones (all zero: no
-    location keys, no keyed bones in between); ``animated`` takes the spring, damper and
-    gravity factor from the keyed-settings rows instead of the constants."""
-    n0 = p.tops
-    rot = _matrix(q)
-    u = rot[:, 1]  # the bone axis (Y)
-    target = np.empty_like(q)
-    target[:, :n0] = kin[FQ, :n0]
-    target_w = np.empty_like(w)
-    target_w[:, :n0] = kin[FW, :n0]
-    acc = np.empty_like(w)
-    acc[:, :n0] = kin[FA, :n0]
-    driven = p.driver[n0:]
-    r = None
-    if driven.size:
-        qd = q.take(driven, axis=1)
-        wd = w.take(driven, axis=1)
-        target[:, n0:] = qmul(qd, kin[FQ, n0:])
-        # The keyed offset, angular velocity (and head motion) turned by the driver.
-        rows = kin[4:16, n0:] if moving else kin[4:10, n0:]
-        vec = _rotate(rot.take(driven, axis=2), rows.reshape(-1, 3, *rows.shape[1:]))
-        r = vec[0]
-        np.add(wd, vec[1], out=target_w[:, n0:])
-        spun = _cross(wd, _cross(wd, r))
-        if moving:
-            spun += 2.0 * _cross(wd, vec[2])
-            spun += vec[3]
-        acc[:, n0:] = spun
-    theta = qlog(qmul_conj(q, target))
+) -> np.ndarray:
+    """The state's derivative [7, D + 1, S] (a view of ``stage``) for all windows, from the
+    packed kinematic rows ``kin`` at the stage time and the stage state ``stage[STATE]``
+    (bone-major: each bone's windows are contiguous; the last column is the world); ``keyed``
+    and ``maps`` are work arrays. ``moving`` False skips the head velocity and acceleration of
+    driven bones (all zero: no location keys, no keyed bones in between); ``animated`` takes
+    the spring, damper and gravity factor from the keyed-settings rows."""
+    _ROTATION(stage, stage, out=stage[MAT.start : SPIN.stop])
+    np.multiply(stage[MAT.start + 3 : MAT.start + 6], c.pivot, out=stage[PU])
+    drivers = stage[: MAT.stop].take(c.driver, axis=1)
+    _DRIVER[moving](drivers, kin, out=keyed[: AF.stop if moving else TARGET_W.stop])
+    half_theta = _half_log(_DEVIATION(stage, keyed))
+    free = stage[FREE]
     if animated:
-        stiffness, damping = kin[SK], kin[SC]
-        free = _cross(u, p.gravity * kin[SG])
+        spring, damping = kin[SETTINGS.start], kin[SETTINGS.start + 1]
+        cross(stage[PU], c.gravity * kin[SETTINGS.start + 2], out=free)
     else:
-        stiffness, damping = p.stiffness, p.damping
-        free = _cross(u, p.gravity)
-    free *= p.pivot
-    free -= stiffness * theta
-    w_rel = w - target_w
+        spring, damping = c.spring, c.damping
+        cross(stage[PU], c.gravity, out=free)
+    free -= spring * half_theta
+    w_rel = stage[W] - keyed[TARGET_W]
     w_rel *= damping
     free -= w_rel
-    # Pivot accelerations and angular accelerations down the chains, one level at a time.
-    alpha = np.empty_like(w)
-    for k, cols in enumerate(p.levels):
-        a = acc[:, cols]
-        if k:
-            drv = p.driver[cols]
-            a += acc.take(drv, axis=1)
-            assert r is not None
-            a += _cross(alpha.take(drv, axis=1), r[:, cols.start - n0 : cols.stop - n0])
-        tilt = _cross(u[:, cols], a)
-        tilt *= p.pivot[cols]
-        np.subtract(free[:, cols], tilt, out=alpha[:, cols])
-    return _spin(w, q), alpha
+    head = keyed[AF] if moving else kin[FA]
+    if c.rounds:
+        cross(drivers[W], keyed[OFFSET], out=keyed[V])
+        if moving:
+            keyed[V] += 2.0 * keyed[VF]
+        rigid = _RIGID(stage[W.start : FREE.stop].take(c.driver, axis=1), keyed, maps.translation)
+        rigid += head
+        head = maps.solve(keyed[OFFSET], drivers[PU], c.rounds)
+    tilt = cross(stage[PU], head)
+    np.subtract(free, tilt, out=stage[ALPHA])
+    return stage[DERIVATIVE]
+
+
+def _half_log(q: np.ndarray) -> np.ndarray:
+    """Half the rotation vector of quaternions (shortest arc): rotations.qlog / 2."""
+    v = q[1:]
+    s = np.sqrt(np.add.reduce(v * v, axis=0))
+    half = np.arctan2(s, np.abs(q[0]))
+    small = s < _SMALL_ANGLE
+    half /= np.where(small, 1.0, s)
+    scale = np.where(small, 1.0, half)
+    np.copysign(scale, q[0], out=scale)
+    return v * scale
 
 
 # Windows are integrated in blocks of about this many bone-windows, so that the working arrays
 # of a stage stay in cache (the arithmetic is cheap; memory traffic is not).
 BLOCK_ELEMENTS = 32768
+
+
+def pack_rows(rows: np.ndarray) -> np.ndarray:
+    """Kinematic rows [..., ROWS (+ 3), N, D] (sample-major, as kinematics.py makes them) in the
+    integrator's layout [..., ROWS + 1 (+ 3), D + 1, N]: bone-major, a row of ones after the
+    frame rows, and the world column (identity frame, no motion, zero settings) last."""
+    lead = rows.shape[:-3]
+    count, samples, bones = rows.shape[-3:]
+    out = np.zeros((*lead, count + 1, bones + 1, samples))
+    out[..., :ROWS, :bones, :] = np.swapaxes(rows[..., :ROWS, :, :], -1, -2)
+    out[..., KIN_ONE, :, :] = 1.0
+    out[..., FQ.start, bones, :] = 1.0
+    if count == ROWS_ANIMATED:
+        out[..., SETTINGS, :bones, :] = np.swapaxes(rows[..., ROWS:, :, :], -1, -2)
+        out[..., SETTINGS.start, :, :] *= 2.0
+    return out
 
 
 def integrate(
@@ -204,25 +262,34 @@ def integrate(
     q0: np.ndarray,
     w0: np.ndarray,
 ) -> np.ndarray:
-    """World rotations [4, D, S] at each window's end.
+    """World rotations [4, S, D] at each window's end.
 
-    ``kin`` [ROWS, D, N] holds every sample with central rates, ``edges`` [4, ROWS, D, S] the
-    first two and last two samples of each window with one-sided rates, ``flat`` [S, 2n + 1]
-    the sample of each half step of each window; ``q0`` [4, D, S] and ``w0`` [3, D, S] the
-    starting state.
+    ``kin`` [ROWS, N, D] holds every sample with central rates, ``edges`` [4, ROWS, S, D] the
+    first two and last two samples of each window with one-sided rates (both as kinematics.py
+    makes them), ``flat`` [S, 2n + 1] the sample of each half step of each window; ``q0``
+    [4, S, D] and ``w0`` [3, S, D] the starting state.
     """
     assert kin.shape[0] in (ROWS, ROWS_ANIMATED)
     animated = kin.shape[0] == ROWS_ANIMATED
     n0 = p.tops
-    moving = bool(np.any(kin[FV.start : FA.stop, n0:]) or np.any(edges[:, FV.start : FA.stop, n0:]))
+    moving = bool(
+        np.any(kin[FV.start : FA.stop, :, n0:]) or np.any(edges[:, FV.start : FA.stop, :, n0:])
+    )
+    packed, packed_edges = pack_rows(kin), pack_rows(edges)
     s_count = flat.shape[0]
-    block = max(1, BLOCK_ELEMENTS // max(p.count, 1))
-    out = np.empty_like(q0)
+    d_count = p.count
+    state = np.zeros((7, d_count + 1, s_count))
+    state[0:4, :d_count] = np.swapaxes(q0, 1, 2)
+    state[4:7, :d_count] = np.swapaxes(w0, 1, 2)
+    state[0, d_count] = 1.0
+    block = max(1, BLOCK_ELEMENTS // (d_count + 1))
+    out = np.empty((4, s_count, d_count))
     for first in range(0, s_count, block):
         sims = slice(first, min(first + block, s_count))
-        out[:, :, sims] = _integrate_block(
-            p, kin, edges[..., sims], flat[sims], q0[..., sims], w0[..., sims], moving, animated
+        end = _integrate_block(
+            p, packed, packed_edges[..., sims], flat[sims], state[..., sims], moving, animated
         )
+        out[:, sims] = np.swapaxes(end[:, :d_count], 1, 2)
     return out
 
 
@@ -231,15 +298,22 @@ def _integrate_block(
     kin: np.ndarray,
     edges: np.ndarray,
     flat: np.ndarray,
-    q0: np.ndarray,
-    w0: np.ndarray,
+    y0: np.ndarray,
     moving: bool,
     animated: bool,
 ) -> np.ndarray:
     m = flat.shape[1]
     h = p.dt
-    q, w = q0.copy(), w0.copy()
+    c = p.kernel
     columns = flat.T.copy()
+    shape = y0.shape[1:]
+    stages = [np.empty((STAGE_ROWS, *shape)) for _ in range(4)]
+    for stage in stages:
+        stage[ONE] = 1.0
+    keyed = np.empty((KEYED_ROWS, *shape))
+    maps = AffineMaps.empty(*shape)
+    y = stages[0][STATE]
+    y[...] = y0
 
     def rows(k: int) -> np.ndarray:
         if k < 2:
@@ -248,35 +322,39 @@ def _integrate_block(
             return edges[k - m + 4]
         return kin.take(columns[k], axis=2)
 
+    def rate(kin_rows: np.ndarray, stage: np.ndarray) -> np.ndarray:
+        return derivative(c, kin_rows, stage, keyed, maps, moving, animated)
+
+    def advanced(d: np.ndarray, by: float, stage: np.ndarray) -> np.ndarray:
+        np.multiply(d, by, out=stage[STATE])
+        stage[STATE] += y
+        return stage
+
     start = rows(0)
     for step in range(p.steps):
         k = 2 * step
         mid, end = rows(k + 1), rows(k + 2)
-        dq1, dw1 = derivative(p, start, q, w, moving, animated)
-        dq2, dw2 = derivative(p, mid, q + (0.5 * h) * dq1, w + (0.5 * h) * dw1, moving, animated)
-        dq3, dw3 = derivative(p, mid, q + (0.5 * h) * dq2, w + (0.5 * h) * dw2, moving, animated)
-        dq4, dw4 = derivative(p, end, q + h * dq3, w + h * dw3, moving, animated)
+        d1 = rate(start, stages[0])
+        d2 = rate(mid, advanced(d1, 0.5 * h, stages[1]))
+        d3 = rate(mid, advanced(d2, 0.5 * h, stages[2]))
+        d4 = rate(end, advanced(d3, h, stages[3]))
         start = end
-        dq2 += dq3
-        dq2 *= 2.0
-        dq2 += dq1
-        dq2 += dq4
-        dq2 *= h / 6.0
-        q += dq2
-        dw2 += dw3
-        dw2 *= 2.0
-        dw2 += dw1
-        dw2 += dw4
-        dw2 *= h / 6.0
-        w += dw2
-        q /= np.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        _limit_spin(w, MAX_TURN_PER_STEP / h)
-    return q
+        d2 += d3
+        d2 *= 2.0
+        d2 += d1
+        d2 += d4
+        d2 *= h / 6.0
+        y += d2
+        q = y[0:4]
+        q /= np.sqrt(np.add.reduce(q * q, axis=0))
+        _limit_spin(y[4:7], MAX_TURN_PER_STEP / h)
+    return y[0:4]
 
 
 def _limit_spin(w: np.ndarray, limit: float) -> None:
     """Scale angular velocities above ``limit`` down to it, in place."""
-    speed = np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
-    over = speed > limit
+    squared = np.add.reduce(w * w, axis=0)
+    over = squared > limit * limit
     if over.any():
+        speed = np.sqrt(squared)
         w *= np.where(over, limit / np.where(over, speed, 1.0), 1.0)

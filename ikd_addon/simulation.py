@@ -419,16 +419,7 @@ def _simulate_group(
     bone_q = world_q.take(used, axis=1).take(bones, axis=2)
     q0 = bone_q.take(local[:, 0], axis=1)
     w0 = kinematics.start_velocity(bone_q, local, half)
-    # The integrator works bone-major ([.., D, S]): each bone's windows contiguous.
-    end = integrate(
-        group.params,
-        np.ascontiguousarray(kin.transpose(0, 2, 1)),
-        np.ascontiguousarray(edges.transpose(0, 1, 3, 2)),
-        local,
-        np.ascontiguousarray(q0.transpose(0, 2, 1)),
-        np.ascontiguousarray(w0.transpose(0, 2, 1)),
-    )
-    return end.transpose(0, 2, 1)
+    return integrate(group.params, kin, edges, local, q0, w0)
 
 
 def _final_pose(

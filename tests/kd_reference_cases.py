@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from test_integrator import clavicle_rig, mixed_rig, two_chain_rig
+from test_integrator import clavicle_rig, mixed_rig, step_chain, two_chain_rig
 
 from ikd_addon.demo_rigs import chain_rig, punch_arm
 from ikd_addon.simulation import KDSettings, KDSimulator
@@ -20,6 +20,7 @@ def _cases() -> dict[str, tuple[Callable[[], KDSimulator], Trajectory, np.ndarra
     two, two_motion = two_chain_rig()
     chains, chains_motion = chain_rig(3, 6)
     punch = punch_arm()
+    calm, calm_motion = step_chain(10)
     frames = np.arange(0, 60, 3) / FPS
     return {
         "mixed": (
@@ -41,6 +42,11 @@ def _cases() -> dict[str, tuple[Callable[[], KDSimulator], Trajectory, np.ndarra
             lambda: KDSimulator(chains, KDSettings(12 / FPS, frame_rate=FPS)),
             chains_motion,
             frames,
+        ),
+        "step_10_deep": (
+            lambda: KDSimulator(calm, KDSettings(1.0, frame_rate=FPS)),
+            calm_motion,
+            1.0 + np.arange(0, 48, 2) / FPS,
         ),
         "punch": (
             lambda: KDSimulator(punch.rig, KDSettings(0.0, auto_window=True, frame_rate=FPS)),
