@@ -12,9 +12,11 @@ import numpy as np
 from bench.numpy_calls import count_calls, wrap
 from bench.timing import best_time
 from ikd_addon import echo, integrator, simulation
+from ikd_addon.constraints import Constraint
 from ikd_addon.demo_rigs import chain_rig, punch_arm
 from ikd_addon.rig import Rig
 from ikd_addon.simulation import KDSettings, KDSimulator, make_plan
+from ikd_addon.solver import SolverSettings, solve
 from ikd_addon.trajectory import Trajectory
 
 FPS = 24.0
@@ -145,6 +147,34 @@ def auto_window_bake(frames: int = 250) -> None:
     )
 
 
+def fixed_cost_table() -> None:
+    """Small batches, where numpy's per-call cost dominates: what a solve and a preview frame
+    cost in the core at the automatic window (plan included, its caches cleared)."""
+    print("\n## Fixed costs at the automatic window (core, best of 5, plan included)")
+    print(f"{'what':<58} {'ms':>8}")
+    auto = KDSettings(0.0, auto_window=True, frame_rate=FPS)
+    scene = punch_arm(frequency=2.0, damping_ratio=0.3)
+    con = Constraint("Hand", "LOCATION", scene.contact_time, 8 / FPS, chain_length=2)
+
+    def punch_solve():
+        _clear_plan_caches()
+        return solve(KDSimulator(scene.rig, auto), scene.trajectory, [con], SolverSettings())
+
+    seconds = best_time(5, punch_solve)
+    print(f"{'punch solve, relaxed 2 Hz / 0.3 arm, width 8':<58} {seconds * 1e3:>8.1f}")
+    rig, trajectory = chain_rig(6, 10)
+
+    def frame():
+        _clear_plan_caches()
+        return KDSimulator(rig, auto).evaluate(trajectory, np.array([100 / FPS]))
+
+    seconds = best_time(5, frame)
+    print(f"{'one frame, 60 dynamic bones (6 chains of 10), uncached':<58} {seconds * 1e3:>8.1f}")
+    sim = KDSimulator(rig, auto)
+    seconds = best_time(5, lambda: sim.evaluate(trajectory, np.array([100 / FPS])))
+    print(f"{'one frame, 60 dynamic bones, plan made':<58} {seconds * 1e3:>8.1f}")
+
+
 def speed_table(frames: int = 250) -> None:
     """KD evaluation of every frame (what a bake computes) over windows and rig sizes."""
     print(
@@ -189,6 +219,7 @@ def main(hair: bool = True) -> None:
     accuracy_table()
     calls_table()
     plan_table()
+    fixed_cost_table()
     auto_window_bake()
     speed_table()
     if hair:

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .chains import ChainStructure
+from .kinematics import bone_levels
 from .rig import Rig
 from .rotations import quat_multiply, quat_rotate
 
@@ -40,7 +41,8 @@ ECHO_STEP_SECONDS = 0.08
 
 @dataclass(frozen=True)
 class ChainDynamics:
-    """What the linear model says about one chain."""
+    """What the linear model says about one chain (``settle_time`` NaN: not analysed, as for
+    a fixed window)."""
 
     settle_time: float  # seconds until the tip's step response stays within the tolerance
     fastest_mode: float  # largest |eigenvalue| of the linear model, rad/s
@@ -48,17 +50,17 @@ class ChainDynamics:
 
 
 def rest_geometry(rig: Rig) -> tuple[np.ndarray, np.ndarray]:
-    """Armature-space rest heads [B, 3] and unit bone axes [B, 3]."""
+    """Armature-space rest heads [B, 3] and unit bone axes [B, 3] (one tree level at a time)."""
     b_count = rig.bone_count
     rot = np.empty((b_count, 4))
     head = np.empty((b_count, 3))
-    for b in range(b_count):
-        p = int(rig.parents[b])
-        if p < 0:
-            rot[b], head[b] = rig.rest_rotation[b], rig.rest_offset[b]
-        else:
-            rot[b] = quat_multiply(rot[p], rig.rest_rotation[b])
-            head[b] = head[p] + quat_rotate(rot[p], rig.rest_offset[b])
+    for depth, bones in enumerate(bone_levels(rig)):
+        if depth == 0:
+            rot[bones], head[bones] = rig.rest_rotation[bones], rig.rest_offset[bones]
+            continue
+        parents = rig.parents[bones]
+        rot[bones] = quat_multiply(rot[parents], rig.rest_rotation[bones])
+        head[bones] = head[parents] + quat_rotate(rot[parents], rig.rest_offset[bones])
     axis = quat_rotate(rot, np.array([0.0, 1.0, 0.0]))
     return head, axis
 
@@ -88,12 +90,68 @@ def chain_dynamics(
     chain: int,
     tolerance: float,
     max_time: float = MAX_AUTO_WINDOW,
+    geometry: tuple[np.ndarray, np.ndarray] | None = None,
+    settle: bool = True,
 ) -> ChainDynamics:
-    """Settling time of the tip after a step of the chain's keyed driver, and fastest mode."""
+    """Settling time of the tip after a step of the chain's keyed driver, and fastest mode.
+
+    ``geometry`` is the rig's :func:`rest_geometry` (computed here when not given); with
+    ``settle`` False only the fastest mode is found (``settle_time`` is then NaN: a fixed
+    window needs only the rate). Results are kept per chain signature (the chain's constants
+    and rest geometry relative to its top's parent), so identical chains and rebuilt plans
+    analyse a chain once.
+    """
     members = structure.members(chain)
+    head, axis = rest_geometry(rig) if geometry is None else geometry
+    bones = structure.bones[members]
+    parent = int(rig.parents[bones[0]])
+    origin = head[parent] if parent >= 0 else np.zeros(3)
+    local = np.searchsorted(members, structure.driver[members])
+    key = b"".join(
+        np.ascontiguousarray(a, dtype=float).tobytes()
+        for a in (
+            rig.frequency[bones],
+            rig.damping_ratio[bones],
+            rig.rod_length[bones],
+            rig.length[bones],
+            head[bones] - origin,
+            head[bones[0]] - (head[parent] if parent >= 0 else head[bones[0]]),
+            axis[bones],
+            np.where(structure.driver[members] >= 0, local, -1),
+            np.array([tolerance if settle else np.nan, max_time]),
+        )
+    )
+    cached = _CACHE.get(key)
+    if cached is None:
+        cached = _chain_dynamics(rig, structure, members, tolerance, max_time, head, axis, settle)
+        if len(_CACHE) >= CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
+        _CACHE[key] = cached
+    return cached
+
+
+# Chain analyses kept (oldest dropped first); a few kilobytes each.
+CACHE_SIZE = 4096
+_CACHE: dict[bytes, ChainDynamics] = {}
+
+
+def clear_cache() -> None:
+    """Forget every chain analysis (the bench times cold plans with it)."""
+    _CACHE.clear()
+
+
+def _chain_dynamics(
+    rig: Rig,
+    structure: ChainStructure,
+    members: np.ndarray,
+    tolerance: float,
+    max_time: float,
+    head: np.ndarray,
+    axis: np.ndarray,
+    settle: bool,
+) -> ChainDynamics:
     k = members.size
     local = {int(m): i for i, m in enumerate(members)}
-    head, axis = rest_geometry(rig)
     bones = structure.bones[members]
     w0 = 2.0 * np.pi * rig.frequency[bones]
     zeta = rig.damping_ratio[bones]
@@ -125,6 +183,9 @@ def chain_dynamics(
     inv = np.linalg.solve(mass, np.eye(3 * k))
     system = np.block([[np.zeros((3 * k, 3 * k)), np.eye(3 * k)], [-inv @ stiff, -inv @ damp]])
     fastest = float(np.max(np.abs(np.linalg.eigvals(system))))
+    depth = int(max(len(p) for p in paths))
+    if not settle:
+        return ChainDynamics(math.nan, fastest, depth)
     # The driver's turn psi moves every bone's target (alpha_i gains psi'') and accelerates
     # the top bone's head by psi'' x lever, which kicks every rod below through its pivot.
     parent = int(rig.parents[bones[0]])
@@ -132,7 +193,7 @@ def chain_dynamics(
     pivot_map = np.vstack([pivot[i] * _skew(axis[bones[i]]) for i in range(k)])
     every = np.tile(np.eye(3), (k, 1))
     drive = -inv @ (coupling @ every - pivot_map @ _skew(lever))  # per unit psi'' (3 axes)
-    settle = _settle_time(
+    settle_time = _settle_time(
         system,
         drive,
         _tip_readout(structure, members, paths, head, axis * rig.length[:, None], bones),
@@ -141,7 +202,7 @@ def chain_dynamics(
         max_time,
         fastest,
     )
-    return ChainDynamics(settle, fastest, int(max(len(p) for p in paths)))
+    return ChainDynamics(settle_time, fastest, depth)
 
 
 def _tip_readout(
@@ -173,23 +234,25 @@ def _tip_readout(
     return out
 
 
-def _free_response(step: np.ndarray, y: np.ndarray, count: int) -> np.ndarray:
-    """States [<= count + 1, 2n] of the free response, stopped early once it has died out
-    (below 1e-9 of its start for a whole block of steps)."""
-    start = float(np.linalg.norm(y)) or 1.0
-    blocks = [y[None]]
-    done = 0
+# The free response is checked for dying out in blocks of this many steps, and computed this
+# many steps at a time from the powers of the step's matrix (one product per group of steps:
+# more powers would cost more than the steps they batch).
+BLOCK_STEPS = 256
+GROUP_STEPS = 16
+
+
+def _powers(step: np.ndarray, count: int) -> np.ndarray:
+    """``step^1 .. step^count`` [count, n, n], by doubling (a few batched products)."""
+    n = step.shape[0]
+    out = np.empty((count, n, n))
+    out[0] = step
+    done = 1
     while done < count:
-        n = min(256, count - done)
-        block = np.empty((n, y.size))
-        for i in range(n):
-            y = step @ y
-            block[i] = y
-        blocks.append(block)
-        done += n
-        if float(np.abs(block).max()) < 1e-9 * start:
-            break
-    return np.concatenate(blocks)
+        take = min(done, count - done)
+        flat = out[:take].reshape(take * n, n) @ out[done - 1]
+        out[done : done + take] = flat.reshape(take, n, n)
+        done += take
+    return out
 
 
 def _settle_time(
@@ -202,7 +265,11 @@ def _settle_time(
     fastest: float,
 ) -> float:
     """Time after a quick turn of the keyed driver (ECHO_STEP_SECONDS, smoothstep) from which
-    every tip stays within ``tolerance`` of its largest deviation, for both bend axes."""
+    every tip stays within ``tolerance`` of its largest deviation, for both bend axes.
+
+    Both bends run together; the free response after the turn is computed a group of steps at
+    a time through the powers of the step's matrix exponential, read for all tips and bends at
+    once, and stops once it has died out (below 1e-9 of its start for a whole block)."""
     n = system.shape[0] // 2
     dt = min(1.0 / 240.0, 0.25 / max(fastest, 1e-9))
     ramp = max(1, math.ceil(ECHO_STEP_SECONDS / dt))
@@ -212,34 +279,57 @@ def _settle_time(
     helper = np.array([1.0, 0.0, 0.0]) if abs(top_axis[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
     bend1 = np.cross(top_axis, helper)
     bend1 /= np.linalg.norm(bend1)
+    force = drive @ np.stack([bend1, np.cross(top_axis, bend1)], axis=1)  # [n, 2 bends]
+    tips = np.concatenate(readout)  # [3 tips, 2n]
+
+    def rate(y: np.ndarray, t: float) -> np.ndarray:
+        x = t / ECHO_STEP_SECONDS  # smoothstep'' = 60 x - 180 x^2 + 120 x^3 (per T^2)
+        accel = (60.0 * x - 180.0 * x * x + 120.0 * x**3) / ECHO_STEP_SECONDS**2
+        out = system @ y
+        out[n:] += force * accel
+        return out
+
+    def deviation(states: np.ndarray) -> np.ndarray:
+        """Tip deviations [tips, steps, bends] of states [steps, 2n, bends]."""
+        steps = states.shape[0]
+        seen = tips @ states.transpose(1, 0, 2).reshape(2 * n, steps * 2)
+        return np.linalg.norm(seen.reshape(-1, 3, steps, 2), axis=1)
+
+    y = np.zeros((2 * n, 2))
+    peak = np.zeros(2)
+    for i in range(ramp):
+        t = i * dt_ramp
+        k1 = rate(y, t)
+        k2 = rate(y + 0.5 * dt_ramp * k1, t + 0.5 * dt_ramp)
+        k3 = rate(y + 0.5 * dt_ramp * k2, t + 0.5 * dt_ramp)
+        k4 = rate(y + dt_ramp * k3, t + dt_ramp)
+        y = y + (dt_ramp / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        peak = np.maximum(peak, deviation(y[None]).max(axis=(0, 1)))
+    powers = _powers(free, min(GROUP_STEPS, count))
+    flat_powers = powers.reshape(-1, 2 * n)
+    start = np.linalg.norm(y, axis=0)
+    start[start == 0.0] = 1.0
+    blocks = [deviation(y[None])]
+    alive = np.ones(2, dtype=bool)
+    done = 0
+    while done < count and alive.any():
+        block = min(BLOCK_STEPS, count - done)
+        states = np.empty((block, 2 * n, 2))
+        for first in range(0, block, GROUP_STEPS):
+            group = min(GROUP_STEPS, block - first)
+            part = flat_powers[: group * 2 * n] @ y
+            states[first : first + group] = part.reshape(group, 2 * n, 2)
+            y = states[first + group - 1]
+        dev = deviation(states)
+        dev[:, :, ~alive] = 0.0
+        blocks.append(dev)
+        alive &= np.abs(states).max(axis=(0, 1)) >= 1e-9 * start
+        done += block
+    dev = np.concatenate(blocks, axis=1)  # [tips, 1 + steps, bends]
+    peak = np.maximum(peak, dev.max(axis=(0, 1)))
     last = 0.0
-    for bend in (bend1, np.cross(top_axis, bend1)):
-        force = drive @ bend
-
-        def rate(y: np.ndarray, t: float, force: np.ndarray = force) -> np.ndarray:
-            x = t / ECHO_STEP_SECONDS  # smoothstep'' = 60 x - 180 x^2 + 120 x^3 (per T^2)
-            accel = (60.0 * x - 180.0 * x * x + 120.0 * x**3) / ECHO_STEP_SECONDS**2
-            out = system @ y
-            out[n:] += force * accel
-            return out
-
-        y = np.zeros(2 * n)
-        peak = 0.0
-        for i in range(ramp):
-            t = i * dt_ramp
-            k1 = rate(y, t)
-            k2 = rate(y + 0.5 * dt_ramp * k1, t + 0.5 * dt_ramp)
-            k3 = rate(y + 0.5 * dt_ramp * k2, t + 0.5 * dt_ramp)
-            k4 = rate(y + dt_ramp * k3, t + dt_ramp)
-            y = y + (dt_ramp / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-            peak = max(peak, max(float(np.linalg.norm(r @ y)) for r in readout))
-        states = _free_response(free, y, count)
-        for r in readout:
-            dev = np.linalg.norm(states @ r.T, axis=1)
-            peak = max(peak, float(dev.max()))
-        for r in readout:
-            dev = np.linalg.norm(states @ r.T, axis=1)
-            above = np.flatnonzero(dev > tolerance * peak)
-            if above.size:
-                last = max(last, (int(above[-1]) + 1) * dt)
+    for b in range(2):
+        above = np.flatnonzero((dev[:, :, b] > tolerance * peak[b]).any(axis=0))
+        if above.size:
+            last = max(last, (int(above[-1]) + 1) * dt)
     return min(last, max_time)

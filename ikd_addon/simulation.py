@@ -23,7 +23,7 @@ import numpy as np
 
 from . import kinematics
 from .chains import ChainStructure, chain_structure
-from .echo import ChainDynamics, chain_dynamics
+from .echo import ChainDynamics, chain_dynamics, rest_geometry
 from .integrator import GroupParams, integrate
 from .rig import Rig, RigError, check_keyed_settings
 from .rotations import qaxis_y, qconj, qmul, qnormalize, qrot, quat_rotate, to_aos, to_cm
@@ -181,17 +181,34 @@ def window_steps(window: float, rate: float, frame_rate: float) -> tuple[int, fl
     return steps, window / steps
 
 
-def _chain_plan(rig: Rig, structure: ChainStructure, chain: int, settings: KDSettings) -> ChainPlan:
+def _chain_plan(
+    rig: Rig,
+    structure: ChainStructure,
+    chain: int,
+    settings: KDSettings,
+    geometry: tuple[np.ndarray, np.ndarray],
+) -> ChainPlan:
     members = structure.members(chain)
     needs_dynamics = settings.auto_window or settings.window > 0.0
     dynamics = None
     if needs_dynamics:
-        # Keyed settings: the window from the loosest values, the rate from the stiffest.
-        loose = chain_dynamics(rig.loosest(), structure, chain, settings.echo_tolerance)
+        # Keyed settings: the window from the loosest values, the rate from the stiffest. A
+        # fixed window needs only the rate (the fastest mode), not the settling analysis.
+        tolerance = settings.echo_tolerance
+        loose = chain_dynamics(
+            rig.loosest(),
+            structure,
+            chain,
+            tolerance,
+            geometry=geometry,
+            settle=settings.auto_window,
+        )
         stiff = (
             loose
             if rig.keyed_range is None
-            else chain_dynamics(rig.stiffest(), structure, chain, settings.echo_tolerance)
+            else chain_dynamics(
+                rig.stiffest(), structure, chain, tolerance, geometry=geometry, settle=False
+            )
         )
         dynamics = ChainDynamics(
             loose.settle_time, max(loose.fastest_mode, stiff.fastest_mode), loose.depth
@@ -251,7 +268,10 @@ def make_plan(rig: Rig, settings: KDSettings) -> KDPlan:
     """Chains, windows, rates and constants of a rig (checked: refuses what would not run)."""
     rig.validate()
     structure = chain_structure(rig)
-    chains = tuple(_chain_plan(rig, structure, c, settings) for c in range(structure.chain_count))
+    geometry = rest_geometry(rig)
+    chains = tuple(
+        _chain_plan(rig, structure, c, settings, geometry) for c in range(structure.chain_count)
+    )
     by_step: dict[tuple[int, float], list[np.ndarray]] = {}
     for c in chains:
         if c.steps:
