@@ -45,6 +45,11 @@ class Bilinear:
         self.coefficients = coefficients.reshape(*coefficients.shape, *([1] * trailing))
         self.count = len(outputs)
         self.rows = [_row_plan(output) for output in outputs]
+        uses: dict[tuple[int, int], int] = {}
+        for output in outputs:
+            for _, i, j in output:
+                uses[(i, j)] = uses.get((i, j), 0) + 1
+        self.shared = {pair for pair, n in uses.items() if n > 1}
 
     def __call__(
         self, left: np.ndarray, right: np.ndarray, out: np.ndarray | None = None
@@ -70,7 +75,11 @@ class Bilinear:
         for o, (head, scale, tail) in enumerate(self.rows):
             target = out[o]
             (sign, i, j), rest = head[0], head[1:]
-            if sign < 0.0:
+            if (i, j) not in self.shared:
+                np.multiply(right[j], left[i], out=target)
+                if sign < 0.0:
+                    np.negative(target, out=target)
+            elif sign < 0.0:
                 np.negative(product(i, j), out=target)
             else:
                 target[...] = product(i, j)
