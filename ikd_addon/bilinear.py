@@ -29,8 +29,8 @@ class Bilinear:
 
     Coefficients are powers of two (or zero), so that scaling a product, or a sum of products,
     by one is exact: the row-by-row path forms each distinct product once and scales sums.
-    Outputs with fewer terms than the longest are padded with zero terms (adding a zero product
-    changes no value).
+    Outputs with fewer terms than the longest are padded with zero terms of their own first
+    operands (adding a zero product of finite values changes no value).
     """
 
     def __init__(self, outputs: Sequence[Sequence[Term]], trailing: int = 2) -> None:
@@ -39,6 +39,8 @@ class Bilinear:
         self.right = np.zeros((terms, len(outputs)), dtype=int)
         coefficients = np.zeros((terms, len(outputs)))
         for o, output in enumerate(outputs):
+            # Padding terms read the output's first operands (rows the caller has filled).
+            self.left[:, o], self.right[:, o] = output[0][1], output[0][2]
             for t, (c, i, j) in enumerate(output):
                 assert c != 0.0 and float(np.frexp(abs(c))[0]) == 0.5, "a power of two"
                 coefficients[t, o], self.left[t, o], self.right[t, o] = c, i, j

@@ -307,10 +307,10 @@ def _integrate_block(
     c = p.kernel
     columns = flat.T.copy()
     shape = y0.shape[1:]
-    stages = [np.empty((STAGE_ROWS, *shape)) for _ in range(4)]
+    stages = [np.zeros((STAGE_ROWS, *shape)) for _ in range(4)]
     for stage in stages:
         stage[ONE] = 1.0
-    keyed = np.empty((KEYED_ROWS, *shape))
+    keyed = np.zeros((KEYED_ROWS, *shape))
     maps = AffineMaps.empty(*shape)
     y = stages[0][STATE]
     y[...] = y0

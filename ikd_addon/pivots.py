@@ -61,7 +61,7 @@ class AffineMaps:
 
     @staticmethod
     def empty(columns: int, windows: int) -> AffineMaps:
-        work = np.empty((4, 4, columns, windows))
+        work = np.zeros((4, 4, columns, windows))
         work[:, 3] = 0.0
         work[3, 3] = 1.0
         return AffineMaps(work, work.reshape(16, columns, windows)[0:11:5])
