@@ -11,6 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 from kd_reference_cases import CASES
+from test_integrator import mixed_rig
+
+from ikd_addon.bilinear import GATHER_MAX
+from ikd_addon.demo_rigs import chain_rig
+from ikd_addon.simulation import KDSettings, KDSimulator
 
 pytestmark = pytest.mark.core
 
@@ -42,12 +47,6 @@ def test_row_by_row_products_give_the_bits_of_gathered_ones():
     """A batch big enough for the kernel's row-by-row path (bilinear.GATHER_MAX elements per
     row) and the same frames one at a time (gathered products) agree bit for bit, with moving
     heads, deep chains and keyed bones in between."""
-    from test_integrator import mixed_rig
-
-    from ikd_addon.bilinear import GATHER_MAX
-    from ikd_addon.demo_rigs import chain_rig
-    from ikd_addon.simulation import KDSettings, KDSimulator
-
     for rig, trajectory, settings in (
         (*chain_rig(3, 6), KDSettings(6 / 24, frame_rate=24)),
         (*mixed_rig(), KDSettings(0.3, substep_hz=120.0)),
