@@ -26,7 +26,7 @@ from ..numerics.rotations import qaxis_y, qconj, qmul, qnormalize, qrot, quat_ro
 from ..numerics.stencils import MIN_SAMPLES
 from . import kinematics
 from .chains import ChainStructure, chain_structure
-from .echo import ChainDynamics, chain_dynamics
+from .echo import ChainDynamics, chain_dynamics, rest_geometry
 from .integrator import GroupParams, integrate
 from .rig import Rig, RigError, check_keyed_settings
 
@@ -181,17 +181,34 @@ def window_steps(window: float, rate: float, frame_rate: float) -> tuple[int, fl
     return steps, window / steps
 
 
-def _chain_plan(rig: Rig, structure: ChainStructure, chain: int, settings: KDSettings) -> ChainPlan:
+def _chain_plan(
+    rig: Rig,
+    structure: ChainStructure,
+    chain: int,
+    settings: KDSettings,
+    geometry: tuple[np.ndarray, np.ndarray],
+) -> ChainPlan:
     members = structure.members(chain)
     needs_dynamics = settings.auto_window or settings.window > 0.0
     dynamics = None
     if needs_dynamics:
-        # Keyed settings: the window from the loosest values, the rate from the stiffest.
-        loose = chain_dynamics(rig.loosest(), structure, chain, settings.echo_tolerance)
+        # Keyed settings: the window from the loosest values, the rate from the stiffest. A
+        # fixed window needs only the rate (the fastest mode), not the settling analysis.
+        tolerance = settings.echo_tolerance
+        loose = chain_dynamics(
+            rig.loosest(),
+            structure,
+            chain,
+            tolerance,
+            geometry=geometry,
+            settle=settings.auto_window,
+        )
         stiff = (
             loose
             if rig.keyed_range is None
-            else chain_dynamics(rig.stiffest(), structure, chain, settings.echo_tolerance)
+            else chain_dynamics(
+                rig.stiffest(), structure, chain, tolerance, geometry=geometry, settle=False
+            )
         )
         dynamics = ChainDynamics(
             loose.settle_time, max(loose.fastest_mode, stiff.fastest_mode), loose.depth
@@ -251,7 +268,10 @@ def make_plan(rig: Rig, settings: KDSettings) -> KDPlan:
     """Chains, windows, rates and constants of a rig (checked: refuses what would not run)."""
     rig.validate()
     structure = chain_structure(rig)
-    chains = tuple(_chain_plan(rig, structure, c, settings) for c in range(structure.chain_count))
+    geometry = rest_geometry(rig)
+    chains = tuple(
+        _chain_plan(rig, structure, c, settings, geometry) for c in range(structure.chain_count)
+    )
     by_step: dict[tuple[int, float], list[np.ndarray]] = {}
     for c in chains:
         if c.steps:
@@ -419,16 +439,7 @@ def _simulate_group(
     bone_q = world_q.take(used, axis=1).take(bones, axis=2)
     q0 = bone_q.take(local[:, 0], axis=1)
     w0 = kinematics.start_velocity(bone_q, local, half)
-    # The integrator works bone-major ([.., D, S]): each bone's windows contiguous.
-    end = integrate(
-        group.params,
-        np.ascontiguousarray(kin.transpose(0, 2, 1)),
-        np.ascontiguousarray(edges.transpose(0, 1, 3, 2)),
-        local,
-        np.ascontiguousarray(q0.transpose(0, 2, 1)),
-        np.ascontiguousarray(w0.transpose(0, 2, 1)),
-    )
-    return end.transpose(0, 2, 1)
+    return integrate(group.params, kin, edges, local, q0, w0)
 
 
 def _final_pose(

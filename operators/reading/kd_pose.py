@@ -32,7 +32,9 @@ class KDFrames:
 def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory:
     """The kinematic input of ``frames``' windows as Blender plays it (keys and the rest)."""
     check_not_editing(obj)
-    static_pose.settle(obj, keep=True)  # the animator's static pose, not what IKD left
+    # The animator's static pose, not what IKD left; a previewed object shows the preview's
+    # pose meanwhile (readers take the kept value, so only the pose shown is spared).
+    static_pose.settle(obj, keep=True, restore=not obj.ikd.live_preview)
     report = play_report(obj)
     check_dynamic_bones(obj, report)
     check_followers(obj, influencing_bones(obj, []))

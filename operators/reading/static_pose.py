@@ -40,6 +40,19 @@ def note_shown_rows(obj_name: str, bones: list[str], rows) -> None:
         _shown[(obj_name, bone)] = tuple(row)
 
 
+def notes(obj_name: str) -> dict[str, tuple[float, ...]]:
+    """What is noted for the bones of one object (kept by a transaction with its pose)."""
+    return {bone: value for (name, bone), value in _shown.items() if name == obj_name}
+
+
+def restore_notes(obj_name: str, kept: dict[str, tuple[float, ...]]) -> None:
+    """The notes of one object as :func:`notes` gave them (a rolled-back pose is what was
+    shown before, not the animator's edit)."""
+    for key in [k for k in _shown if k[0] == obj_name]:
+        del _shown[key]
+    _shown.update({(obj_name, bone): value for bone, value in kept.items()})
+
+
 def last_noted(obj_name: str, bone: str) -> tuple[float, ...] | None:
     """What was noted for the bone in this session (None: nothing yet)."""
     return _shown.get((obj_name, bone))

@@ -128,16 +128,26 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     """Solve every enabled constraint of ``obj`` and write the correction into its action.
 
     The preview is held back meanwhile: the solve reads what Blender plays frame by frame,
-    and those frame changes neither show nor rebuild it."""
+    and those frame changes neither show nor rebuild it. Everything the solve changes, the
+    hold's putting back of static poses included, is one transaction: a refusal or any
+    failure leaves the file as it was."""
+    txn = Transaction()
+    txn.keep_pose(obj)
     try:
         with engine.held():
-            return _solve(obj, context)
+            try:
+                outcome = _solve(obj, context, txn)
+            except BaseException:
+                txn.rollback()
+                raise
+        txn.release()
+        return outcome
     finally:
         preview.invalidate(obj.name)
         preview.refresh(context.scene)
 
 
-def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
+def _solve(obj: bpy.types.Object, context: bpy.types.Context, txn: Transaction) -> SolveOutcome:
     started = time.perf_counter()
     scene = context.scene
     check_not_editing(obj)
@@ -195,8 +205,6 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     correction, errors = refine(sim, report, lambda c: trajectory.with_keys(keys_for(c)), settings)
     initial = np.array([r.initial_error for r in report.results])
     _refuse_if_worse(cons, errors, initial, settings, "would miss")
-    txn = Transaction()  # every write of this solve is undone together if anything stops it
-    txn.keep_pose(obj)
 
     def realize(c: Correction):
         """Write the keys of ``c`` and read back what Blender plays."""
@@ -204,22 +212,15 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
         reread = read_trajectory(obj, action, use_blender=True, bones=bones)
         return played(obj, reread, *span, bones=bones, report=report_play).trajectory
 
-    try:
+    blender_played = realize(correction)
+    if blender_played.offsets is not None:
+        correction, _, _ = refine_played(sim, report, correction, realize, settings, blender_played)
+        # A played trajectory reads the live curves: read the kept correction again.
         blender_played = realize(correction)
-        if blender_played.offsets is not None:
-            correction, _, _ = refine_played(
-                sim, report, correction, realize, settings, blender_played
-            )
-            # A played trajectory reads the live curves: read the kept correction again.
-            blender_played = realize(correction)
-        new_keys = keys_for(correction)
-        log.debug("IKD wrote %d channel(s) of '%s'", len(new_keys), action.name)
-        reread_errors = constraint_errors(sim, blender_played, cons, report.targets, settings)
-        _refuse_if_worse(cons, reread_errors, initial, settings, "miss")
-    except BaseException:
-        txn.rollback()
-        raise
-    txn.release()
+    new_keys = keys_for(correction)
+    log.debug("IKD wrote %d channel(s) of '%s'", len(new_keys), action.name)
+    reread_errors = constraint_errors(sim, blender_played, cons, report.targets, settings)
+    _refuse_if_worse(cons, reread_errors, initial, settings, "miss")
     report.correction = correction
     _fill(items, report, reread_errors, settings)
     status = st.combined(item.status for item in items)

@@ -18,7 +18,7 @@ from ..checks.context import animated_action, require_editable
 from ..curves import channels
 from ..curves.fcurve_io import read_keys, write_keys
 from ..reading.kd_pose import kd_frames
-from .bake_record import baked_bone_names, keep_copy, put_back, record
+from .bake_record import BEFORE_BAKE_SUFFIX, baked_bone_names, keep_copy, put_back, record
 from .transaction import atomic
 
 TARGET_ITEMS = (
@@ -150,6 +150,7 @@ def bake_in_place(
         action.ikd.before_bake = kept
         if previous is not None:
             txn.discard(previous)
+            txn.rename_on_release(kept, action.name + BEFORE_BAKE_SUFFIX)
         for name in names:
             obj.pose.bones[name].ikd.dynamic = False
     return action

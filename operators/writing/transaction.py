@@ -19,6 +19,7 @@ import numpy as np
 
 from ...ikd_addon.fcurves import FCurveKeys
 from ..curves import channels, fcurve_io
+from ..reading import static_pose
 
 _CURVE_FLAGS = (
     "lock",
@@ -87,15 +88,22 @@ class Transaction:
         self._curves: dict[tuple, tuple[bpy.types.Action, bpy.types.ID, CurveState | None]] = {}
         self._owners: dict[tuple[int, int], set[tuple[str, int]] | None] = {}
         self._poses: dict[int, tuple[bpy.types.Object, dict]] = {}
+        self._notes: dict[int, dict] = {}  # what the static-pose rule had noted per object
         self._held: list[tuple[bpy.types.Action, bpy.types.ID, str, int]] = []
         self._whole: list[
             tuple[tuple[int, int], bpy.types.Action, bpy.types.ID]
         ] = []  # kept with every curve
         self._discarded: list[bpy.types.Action] = []
+        self._renamed: list[tuple[bpy.types.Action, str]] = []
 
     def discard(self, action: bpy.types.Action) -> None:
         """Remove ``action`` once the operator's writes are done (:meth:`release`)."""
         self._discarded.append(action)
+
+    def rename_on_release(self, action: bpy.types.Action, name: str) -> None:
+        """Give ``action`` its name once the discarded actions are gone (a new copy that
+        replaces a discarded one takes its name, not ``<name>.001``)."""
+        self._renamed.append((action, name))
 
     def hold(self, action: bpy.types.Action, owner: bpy.types.ID, path: str, index: int) -> None:
         """Take a kept curve out of play (what Blender and IKD read) without removing it:
@@ -122,6 +130,9 @@ class Transaction:
         for action in self._discarded:
             bpy.data.actions.remove(action)
         self._discarded.clear()
+        for action, name in self._renamed:
+            action.name = name
+        self._renamed.clear()
 
     def keep_action(self, action: bpy.types.Action | None) -> None:
         if action is None or action.as_pointer() in self._actions:
@@ -171,6 +182,7 @@ class Transaction:
             for pb in obj.pose.bones
         }
         self._poses[obj.as_pointer()] = (obj, bones)
+        self._notes[obj.as_pointer()] = static_pose.notes(obj.name)
 
     def rollback(self) -> None:
         """Everything kept put back; actions made since removed."""
@@ -198,6 +210,7 @@ class Transaction:
             fc.data_path = path
         self._held.clear()
         self._discarded.clear()
+        self._renamed.clear()
         for key, action, owner in self._whole:  # curves made since in a slot kept whole
             if key[0] not in self._existing:
                 continue
@@ -217,7 +230,8 @@ class Transaction:
             if fc is None:  # a writer removed it before its last write: made again
                 fc = _new_fcurve(curves, path, index, state.group or "")
             put_back(fc, state)
-        for obj, bones in self._poses.values():
+        for pointer, (obj, bones) in self._poses.items():
+            static_pose.restore_notes(obj.name, self._notes.get(pointer, {}))
             for pb in obj.pose.bones:
                 if pb.name not in bones:
                     continue
