@@ -239,3 +239,17 @@ def test_one_armature_bakes_into_the_kd_action_and_others_do_not_replace_it(ikd)
     assert second.animation_data.action.name == f"{source.name}.{second.name}.KD"
     assert first.animation_data.action == mine and slot_keys(mine, first) == played
     assert np.all([a.name != f"{source.name}.KD.001" for a in bpy.data.actions])
+
+
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_a_fault_in_a_re_solve_after_a_rename_leaves_the_file_as_it_was(ikd, fault):
+    """The re-solve moves the kept original's curves to the new bone name first: a fault
+    after that moves them back, in their place."""
+    error, persistent = FAULTS[fault]
+    tail_rig()
+    assert solve() == {"FINISHED"}
+    bpy.context.object.data.bones["UpperArm"].name = "UpperArm.renamed"
+    before = file_state()
+    assert _with_fault(solve, 1, error, persistent) == "CANCELLED"
+    assert not differences(before, file_state())
+    assert solve() == {"FINISHED"}

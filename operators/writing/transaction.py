@@ -89,6 +89,7 @@ class Transaction:
         self._owners: dict[tuple[int, int], set[tuple[str, int]] | None] = {}
         self._poses: dict[int, tuple[bpy.types.Object, dict]] = {}
         self._notes: dict[int, dict] = {}  # what the static-pose rule had noted per object
+        self._paths: dict[int, tuple[str, int]] = {}  # curve -> its channel, in whole slots
         self._held: list[tuple[bpy.types.Action, bpy.types.ID, str, int]] = []
         self._whole: list[
             tuple[tuple[int, int], bpy.types.Action, bpy.types.ID]
@@ -161,6 +162,11 @@ class Transaction:
             wanted = [(fc.data_path, fc.array_index) for fc in curves or []]
             self._owners[key] = None
             self._whole.append((key, action, owner))
+            # A curve moved to another path (a bone renamed) is moved back, not made anew:
+            # its place among the curves is part of what is put back.
+            self._paths.update(
+                {fc.as_pointer(): (fc.data_path, fc.array_index) for fc in curves or []}
+            )
         else:
             self._owners.setdefault(key, set()).update(wanted)
         for path, index in wanted:
@@ -215,6 +221,10 @@ class Transaction:
             if key[0] not in self._existing:
                 continue
             curves = channels.fcurve_collection(action, owner)
+            for fc in list(curves or []):
+                path, index = self._paths.get(fc.as_pointer(), (fc.data_path, fc.array_index))
+                if (fc.data_path, fc.array_index) != (path, index):
+                    fc.data_path, fc.array_index = path, index
             for fc in list(curves or []):
                 if (*key, fc.data_path, fc.array_index) not in self._curves:
                     curves.remove(fc)
