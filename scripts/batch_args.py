@@ -33,7 +33,8 @@ def parser(description: str) -> argparse.ArgumentParser:
         default=None,
         metavar="SECONDS",
         help="refuse settings whose solve or bake of one armature would take"
-        " longer (default 60; 0: no limit); the memory budget stays 2 GB",
+        " longer (default: each armature's own Time Budget, Object.ikd.time_budget, 60"
+        " unless set; 0: no limit); the memory budget stays 2 GB",
     )
     parser.add_argument(
         "--pictures",

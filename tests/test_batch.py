@@ -130,6 +130,22 @@ def test_batch_time_budget(ikd, tmp_path):
     assert "the budget is" in armature["error"] and "baked_action" not in armature
 
 
+def test_batch_reads_each_armatures_own_time_budget(ikd, tmp_path):
+    """Without --time-budget the Time Budget saved with the armature applies (the sidebar's)."""
+    obj = punch_scene()
+    obj.ikd.time_budget = 0.001
+    shot = tmp_path / "shot.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(shot))
+    code, report, _ = run_batch(str(shot), "--bake", report=tmp_path / "r.json")
+    assert code == 1
+    (armature,) = report["armatures"]
+    assert "the budget is 2.0 GB and 1 ms" in armature["error"]
+    code, report, _ = run_batch(
+        str(shot), "--bake", "--time-budget", "0", report=tmp_path / "r2.json"
+    )
+    assert code == 0, report
+
+
 def test_batch_missed_target_exits_4_unless_allowed(ikd, tmp_path):
     """A target beyond the chain's reach is UNREACHABLE: the solve did its best, the command
     says it missed (exit 4, ok false) unless --allow-missed-targets; the result is saved."""

@@ -110,7 +110,7 @@ def test_a_ten_thousand_frame_window_is_refused_with_its_cost(punch, operator):
     obj, _, _ = punch
     obj.ikd.window = 10_000
     message = refused(
-        ("a window of 10000 frames", "GB", "the budget is 2.0 GB and 60 s", "shorten the window"),
+        ("a window of 10000 frames", "GB", "the budget is 2.0 GB and 60 s", "shorten the Window"),
         getattr(bpy.ops.ikd, operator),
     )
     assert ("Solving 1 constraint" if operator == "solve" else "Computing 37 frames") in message
@@ -119,7 +119,7 @@ def test_a_ten_thousand_frame_window_is_refused_with_its_cost(punch, operator):
 def test_a_megahertz_substep_rate_is_refused(punch):
     obj, _, _ = punch
     obj.ikd.substep_hz = 1e6
-    refused(("substeps per second", "lower the substep rate"), bpy.ops.ikd.bake)
+    refused(("substeps per second", "lower the Substeps"), bpy.ops.ikd.bake)
 
 
 def test_the_preview_refuses_a_ten_thousand_frame_window_and_shows_the_keys(punch):

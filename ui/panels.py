@@ -130,7 +130,7 @@ class IKD_PT_solver(_IKDPanel, bpy.types.Panel):
             col.prop(settings, "echo_tolerance")
         else:
             col.prop(settings, "window")
-        for name in ("substep_hz", "tolerance", "max_iterations", "step_damping"):
+        for name in ("substep_hz", "tolerance", "max_iterations", "step_damping", "time_budget"):
             col.prop(settings, name)
         _draw_chains(col.box(), obj, context.scene)
 

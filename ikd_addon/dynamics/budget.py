@@ -210,10 +210,12 @@ def refusal(
     settings: str,
     bound: str = "about",
     frames: int = 0,
+    advice: str = "",
 ) -> str:
     """The message of a refused operation: what it would take, the budget, what to change
     (``bound``: "about", or "up to" for a solve that may stop early; ``frames``: a task over
-    that many frames, which the budget allows by the frame too)."""
+    that many frames, which the budget allows by the frame too; ``advice``: what to change,
+    in the words of the settings the caller has)."""
     if frames:
         cost = (
             f"{estimate.describe()}, {_seconds(estimate.seconds / frames)} a frame"
@@ -223,8 +225,8 @@ def refusal(
     else:
         cost = f"{estimate.describe()} ({estimate.windows} window simulations)"
         limit = budget.describe()
-    return (
-        f"{task} with {settings} would take {bound} {cost}; the budget is {limit}:"
-        " shorten the window (or use the automatic window) or lower the substep rate"
+    advice = advice or (
+        "shorten the window (or use the automatic window) or lower the substep rate"
         " (0 = automatic)"
     )
+    return f"{task} with {settings} would take {bound} {cost}; the budget is {limit}: {advice}"

@@ -28,22 +28,29 @@ MAX_KEY_VALUE = 1e6
 
 _SIMULATED_PROPS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle")
 
-_budget = Budget()
+_override: Budget | None = None
 
 
-def current_budget() -> Budget:
-    return _budget
+def current_budget(obj: bpy.types.Object | None = None) -> Budget:
+    """The budget of an operation on ``obj``: the one a block runs under (the batch
+    command's ``--time-budget``), else the object's own Time Budget (0: no limit)."""
+    if _override is not None:
+        return _override
+    if obj is None or not hasattr(obj, "ikd"):
+        return Budget()
+    seconds = float(obj.ikd.time_budget)
+    return Budget(seconds=seconds if seconds > 0.0 else float("inf"))
 
 
 @contextmanager
 def budget(limit: Budget) -> Iterator[Budget]:
     """Run the block under another budget (the batch command's ``--time-budget``)."""
-    global _budget
-    kept, _budget = _budget, limit
+    global _override
+    kept, _override = _override, limit
     try:
         yield limit
     finally:
-        _budget = kept
+        _override = kept
 
 
 def check_targets(items) -> None:
@@ -110,18 +117,40 @@ def settings_text(plan: KDPlan, fps: float) -> str:
     return f"a window of {window:.0f} frames at {rate:.0f} substeps per second"
 
 
+def advice(plan: KDPlan, estimate: costs.Estimate, limit: Budget) -> str:
+    """What to change, in the sidebar's words: the window settings the rig has, and the
+    Time Budget when it is the time that is over."""
+    if plan.settings.auto_window:
+        window = "raise the Echo Tolerance (shorter automatic windows)"
+    else:
+        window = "shorten the Window (or turn on Automatic Window)"
+    out = f"{window} or lower the Substeps (0 = automatic)"
+    if estimate.memory <= limit.memory:
+        out += ", or raise the Time Budget (Window and Solver panel; --time-budget in batch)"
+    return out
+
+
 def frame_batches(
     obj: bpy.types.Object, plan: KDPlan, frames: np.ndarray, fps: float
 ) -> list[np.ndarray]:
     """``frames`` split into batches that fit the memory budget; refused (with the figures)
     when even one frame does not fit or the whole would take longer than the budget."""
-    limit = current_budget()
+    limit = current_budget(obj)
     count = len(frames)
     estimate = costs.frames_estimate(plan, count, fps, limit)
     size = costs.chunk_size(plan, count, fps, limit)
     if size == 0 or not limit.allows_frames(estimate, count):
         task = f"Computing {count} frame{'s' if count != 1 else ''} of '{obj.name}'"
-        raise IKDError(costs.refusal(task, estimate, limit, settings_text(plan, fps), frames=count))
+        raise IKDError(
+            costs.refusal(
+                task,
+                estimate,
+                limit,
+                settings_text(plan, fps),
+                frames=count,
+                advice=advice(plan, estimate, limit),
+            )
+        )
     return [frames[i : i + size] for i in range(0, count, size)]
 
 
@@ -165,10 +194,19 @@ def check_solve(
     estimate = costs.solve_estimate(
         plan, len(times), unknowns, max_iterations, float(times.max() - times.min())
     )
-    limit = current_budget()
+    limit = current_budget(obj)
     if not limit.allows(estimate):
         task = (
             f"Solving {len(cons)} constraint{'s' if len(cons) != 1 else ''} of"
             f" '{obj.name}' (up to {max_iterations} iterations)"
         )
-        raise IKDError(costs.refusal(task, estimate, limit, settings_text(plan, fps), "up to"))
+        raise IKDError(
+            costs.refusal(
+                task,
+                estimate,
+                limit,
+                settings_text(plan, fps),
+                "up to",
+                advice=advice(plan, estimate, limit),
+            )
+        )

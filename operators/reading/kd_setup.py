@@ -9,7 +9,7 @@ import bpy
 
 from ...ikd_addon.dynamics.simulation import KDPlan, KDSettings, KDSimulator, make_plan
 from ...ikd_addon.solver.solve import SolverSettings
-from .scene_data import ActionTrajectory, build_rig, scene_fps
+from .scene_data import ActionTrajectory, build_rig, ordered_bones, scene_fps
 
 
 @dataclass
@@ -33,9 +33,32 @@ def kd_settings(obj: bpy.types.Object, fps: float) -> KDSettings:
     )
 
 
-def rig_plan(obj: bpy.types.Object, fps: float) -> KDPlan:
-    """The simulation plan of ``obj``'s rig (chains, windows, rates: not the keys)."""
-    return make_plan(build_rig(obj, None), kd_settings(obj, fps))
+def rig_plan(obj: bpy.types.Object, fps: float, dynamic: set[str] | None = None) -> KDPlan:
+    """The simulation plan of ``obj``'s rig (chains, windows, rates: not the keys);
+    ``dynamic``: only these bones swing (None: every dynamic bone)."""
+    return make_plan(build_rig(obj, None, dynamic=dynamic), kd_settings(obj, fps))
+
+
+def reached_dynamic(obj: bpy.types.Object, bones: list[str]) -> set[str]:
+    """The dynamic bones whose motion can reach ``bones``: every dynamic chain that holds one
+    of them or one of their ancestors, whole (a chain's bones swing together). A solve
+    simulates only these: the other chains cannot move what its constraints measure."""
+    pose = obj.pose.bones
+    top: dict[str, str] = {}  # dynamic bone -> its chain's top-most dynamic bone
+    for bone in ordered_bones(obj):
+        if pose[bone.name].ikd.dynamic:
+            parent = bone.parent
+            while parent is not None and parent.name not in top:
+                parent = parent.parent
+            top[bone.name] = top[parent.name] if parent is not None else bone.name
+    tops: set[str] = set()
+    for name in bones:
+        bone = obj.data.bones.get(name)
+        while bone is not None:
+            if bone.name in top:
+                tops.add(top[bone.name])
+            bone = bone.parent
+    return {name for name, chain in top.items() if chain in tops}
 
 
 def longest_window(obj: bpy.types.Object, fps: float) -> float:
@@ -68,8 +91,13 @@ def solver_settings(obj: bpy.types.Object) -> SolverSettings:
 
 
 def simulator(
-    obj: bpy.types.Object, trajectory: ActionTrajectory, uncorrectable: set[str] | None = None
+    obj: bpy.types.Object,
+    trajectory: ActionTrajectory,
+    uncorrectable: set[str] | None = None,
+    dynamic: set[str] | None = None,
 ) -> KDSimulator:
     """The simulator of ``obj``; ``uncorrectable`` bones count as unkeyed for the solver (no
-    key can move them, so it corrects the next keyed bone up the chain instead)."""
-    return KDSimulator(build_rig(obj, trajectory, uncorrectable), kd_settings(obj, trajectory.fps))
+    key can move them, so it corrects the next keyed bone up the chain instead); ``dynamic``:
+    only these bones swing (None: every dynamic bone)."""
+    rig = build_rig(obj, trajectory, uncorrectable, dynamic)
+    return KDSimulator(rig, kd_settings(obj, trajectory.fps))

@@ -185,12 +185,15 @@ def play_report(obj: bpy.types.Object) -> PlayReport:
     return report
 
 
-def check_dynamic_bones(obj: bpy.types.Object, report: PlayReport | None = None) -> None:
+def check_dynamic_bones(
+    obj: bpy.types.Object, report: PlayReport | None = None, bones: set[str] | None = None
+) -> None:
     """Refuse dynamic bones that something besides their keys (and the NLA) moves: the
-    preview and the bake set their rotation, which that would override or bend."""
+    preview and the bake set their rotation, which that would override or bend (``bones``:
+    only these of them; None: all)."""
     report = report or play_report(obj)
     for pb in obj.pose.bones:
-        if not pb.ikd.dynamic:
+        if not pb.ikd.dynamic or (bones is not None and pb.name not in bones):
             continue
         own = [r for r in report.moved.get(pb.name, []) if not r.startswith("the scale of")]
         if pb.name in report.scaled:

@@ -167,11 +167,15 @@ def read_trajectory(
     return ActionTrajectory(out, fps, span, cycle=cycle, dynamics=dynamics)
 
 
-def influencing_bones(obj: bpy.types.Object, bones: list[str]) -> set[str]:
-    """``bones``, every dynamic bone, and all their ancestors: the bones whose keys a solve
-    for constraints on ``bones`` can depend on."""
+def influencing_bones(
+    obj: bpy.types.Object, bones: list[str], dynamic: set[str] | None = None
+) -> set[str]:
+    """``bones``, the ``dynamic`` bones (None: every dynamic bone), and all their ancestors:
+    the bones whose keys a solve for constraints on ``bones`` can depend on."""
     out: set[str] = set()
-    wanted = [*bones, *(pb.name for pb in obj.pose.bones if pb.ikd.dynamic)]
+    if dynamic is None:
+        dynamic = {pb.name for pb in obj.pose.bones if pb.ikd.dynamic}
+    wanted = [*bones, *sorted(dynamic)]
     for name in wanted:
         bone = obj.data.bones.get(name)
         while bone is not None and bone.name not in out:
@@ -184,10 +188,12 @@ def build_rig(
     obj: bpy.types.Object,
     trajectory: ActionTrajectory | None,
     uncorrectable: set[str] | None = None,
+    dynamic: set[str] | None = None,
 ) -> Rig:
     """The core rig of an armature object: rest frames, dynamics settings, world placement
     (without a trajectory no bone counts as keyed, which only the solver asks; nor do the
-    ``uncorrectable`` bones, which no key can move)."""
+    ``uncorrectable`` bones, which no key can move). ``dynamic``: only these of the dynamic
+    bones swing (None: all of them)."""
     bones = ordered_bones(obj)
     index = {b.name: i for i, b in enumerate(bones)}
     loc, rot, scale = obj.matrix_world.decompose()
@@ -213,7 +219,10 @@ def build_rig(
         parents=[index[b.parent.name] if b.parent else -1 for b in bones],
         rest_matrices=np.array([np.array(b.matrix_local) for b in bones]),
         length=[b.length for b in bones],
-        dynamic=[s.dynamic for s in settings],
+        dynamic=[
+            s.dynamic and (dynamic is None or b.name in dynamic)
+            for s, b in zip(settings, bones, strict=True)
+        ],
         keyed=(
             [bc.keyed and bc.name not in (uncorrectable or ()) for bc in trajectory.bones]
             if trajectory is not None

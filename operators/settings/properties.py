@@ -248,6 +248,15 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
         precision=6,
     )
     max_iterations: IntProperty(name="Max Iterations", default=10, min=1, soft_max=50)
+    time_budget: FloatProperty(
+        name="Time Budget",
+        description="The longest a solve, a bake or the preview of this armature may take"
+        " before IKD refuses its settings as a slip (seconds; 0: no limit). Raise it for a"
+        " big rig whose solve is worth the wait",
+        default=60.0,
+        min=0.0,
+        soft_max=600.0,
+    )
     step_damping: FloatProperty(
         name="Step Damping",
         description="Fraction of each solver step taken (1 = full steps with line search;"

@@ -33,7 +33,7 @@ from ..checks.context import animated_action, check_constraint_timing, require_e
 from ..preview import bones as preview
 from ..preview import engine
 from ..preview.engine import visiting_frames
-from ..reading.kd_setup import rig_plan, simulator, solver_settings
+from ..reading.kd_setup import reached_dynamic, rig_plan, simulator, solver_settings
 from ..reading.played import (
     PlayReport,
     check_dynamic_bones,
@@ -62,6 +62,7 @@ class SolveOutcome:
     channels_written: int
     status: str = "NONE"
     message: str = ""
+    simulated: tuple[str, ...] = ()  # the dynamic bones the solve simulated
 
     def summary(self) -> str:
         worst = float(np.max(self.reread_errors)) if self.reread_errors.size else 0.0
@@ -168,7 +169,6 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     action = require_editable(animated_action(obj))
     keys.check_not_shared(action, obj)
     report_play = play_report(obj)
-    check_dynamic_bones(obj, report_play)
     book = keys.ledger(action, obj)
     for item in obj.ikd.constraints:  # constraints follow a renamed bone as the keys do
         if item.bone in book.renames:
@@ -176,11 +176,14 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     base_action = action.ikd.original or action
     fps = scene_fps(scene)
     items, cons = core_constraints(obj, scene, base_action, fps)
-    # Only the keys the solve can depend on are read and sampled: a long capture costs what
-    # its constraint windows touch.
-    bones = influencing_bones(obj, [item.bone for item in items])
+    # A solve pays for its own constraints: only the dynamic chains that can move the
+    # constrained bones are simulated, and only the keys the solve can depend on are read
+    # and sampled (a long capture costs what its constraint windows touch).
+    dynamic = reached_dynamic(obj, [item.bone for item in items])
+    check_dynamic_bones(obj, report_play, dynamic)
+    bones = influencing_bones(obj, [item.bone for item in items], dynamic)
     check_followers(obj, bones)
-    plan = rig_plan(obj, fps)
+    plan = rig_plan(obj, fps, dynamic)
     limits.check_solve(obj, action, items, cons, plan, obj.ikd.max_iterations, bones, fps)
     first, last = sample_span(cons, plan.max_window)
     span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
@@ -191,12 +194,12 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
         bones=bones,
         report=report_play,
     )
-    playing.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
+    playing.refuse_scaled(sorted(dynamic), "Dynamic bone")
     playing.refuse_scaled([i.bone for i in items if i.kind != "POSE"], "Constrained bone")
     trajectory = playing.trajectory
     _cap_chains(obj, items, cons, trajectory, report_play)
     _check_loop(items, cons, trajectory)
-    sim = simulator(obj, trajectory, set(report_play.unkeyable))
+    sim = simulator(obj, trajectory, set(report_play.unkeyable), dynamic)
     settings = solver_settings(obj)
     try:
         report = solve(sim, trajectory, cons, settings)
@@ -258,8 +261,16 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
         kept = ", ".join(book.edited_labels)
         message = f"{message}; " if message else ""
         message += f"your edits since the last solve were kept as the original of: {kept}"
+    simulated = tuple(sim.rig.names[int(b)] for b in np.flatnonzero(sim.rig.dynamic))
     return SolveOutcome(
-        report, errors, reread_errors, time.perf_counter() - started, len(new_keys), status, message
+        report,
+        errors,
+        reread_errors,
+        time.perf_counter() - started,
+        len(new_keys),
+        status,
+        message,
+        simulated,
     )
 
 

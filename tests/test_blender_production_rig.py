@@ -1,0 +1,122 @@
+"""Tier 2: the production rig of issue 18 (Rigify's human metarig with a ponytail, a braid and
+a tail, 754 bones; torso and head keyed, the FK arm punching, ``IK_FK`` keyed from IK to FK),
+generated once for the module. A solve pays for its own constraints only; refusals speak the
+rig's words."""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+import pytest
+
+from scripts import production_rig as pr
+from scripts.scenes import add_empty
+
+pytestmark = pytest.mark.blender
+
+CONTACT = 12
+ARM_DYNAMIC = ["forearm_fk.L", "hand_fk.L"]
+
+
+@pytest.fixture(scope="module")
+def production_file(ikd, tmp_path_factory):
+    return pr.production_file(str(tmp_path_factory.mktemp("production") / "production.blend"))
+
+
+def open_rig(path: str) -> bpy.types.Object:
+    bpy.ops.wm.open_mainfile(filepath=path)
+    rig = bpy.data.objects["rig"]
+    bpy.context.view_layer.objects.active = rig
+    return rig
+
+
+def hand_constraint(rig: bpy.types.Object, bone: str = "hand_fk.L", frame: float = CONTACT):
+    """A LOCATION constraint on ``bone`` at ``frame``, its target 2 cm from where Blender
+    plays the hand's tip, towards the elbow."""
+    scene = bpy.context.scene
+    scene.frame_set(int(frame))
+    played = pr.world_tail(rig, bone)
+    elbow = pr.world_head(rig, "forearm_fk.L")
+    target = add_empty("Target", played + 0.02 * (elbow - played) / np.linalg.norm(elbow - played))
+    bpy.context.view_layer.objects.active = rig
+    item = rig.ikd.constraints.add()
+    item.name, item.bone, item.kind, item.frame = "Hand", bone, "LOCATION", frame
+    item.width, item.chain_length, item.target = 8.0, 2, target
+    return item, target
+
+
+def solve(rig: bpy.types.Object):
+    return ikd_module("sides.armature").solve_armature(rig, bpy.context)
+
+
+def ikd_module(name: str):
+    import sys
+
+    package = bpy.types.IKD_OT_solve.__module__.split(".operators.")[0]
+    return sys.modules[f"{package}.operators.{name}"]
+
+
+def arm_keys(rig: bpy.types.Object) -> dict[tuple[str, int], np.ndarray]:
+    out = {}
+    for fc in ikd_module("curves.channels").fcurve_collection(rig.animation_data.action, rig):
+        if "_fk.L" in fc.data_path:
+            buf = np.empty(2 * len(fc.keyframe_points))
+            fc.keyframe_points.foreach_get("co", buf)
+            out[(fc.data_path, fc.array_index)] = buf
+    return out
+
+
+def test_a_dynamic_arm_solves_alone_beside_an_expensive_dynamic_braid(production_file):
+    """The braid at 40 Hz needs hundreds of substeps a second: with it in the plan the arm's
+    solve was refused by the time budget. Only the arm's chain is simulated now, and the
+    solve writes what it writes without the braid."""
+    results = []
+    for braid in (False, True):
+        rig = open_rig(production_file)
+        ikd_module("reading.kd_setup")  # the extension is loaded
+        pr.make_dynamic(rig, ARM_DYNAMIC, 4.0, 0.5)
+        if braid:
+            pr.make_dynamic(rig, pr.CONTROLS["braid"], 40.0, 0.05)
+        item, _ = hand_constraint(rig)
+        outcome = solve(rig)
+        assert item.status == "CONVERGED", item.message
+        assert outcome.simulated == tuple(ARM_DYNAMIC)
+        results.append((item.error, arm_keys(rig)))
+    (error_alone, keys_alone), (error_beside, keys_beside) = results
+    assert error_beside == pytest.approx(error_alone, abs=1e-9)
+    assert keys_alone.keys() == keys_beside.keys()
+    for path, values in keys_alone.items():
+        np.testing.assert_allclose(keys_beside[path], values, atol=1e-7)
+
+
+def test_the_plan_of_a_solve_holds_only_the_chains_its_constraints_reach(production_file):
+    rig = open_rig(production_file)
+    setup = ikd_module("reading.kd_setup")
+    pr.make_dynamic(rig, ARM_DYNAMIC, 4.0, 0.5)
+    pr.make_dynamic(rig, pr.CONTROLS["braid"], 40.0, 0.05)
+    assert setup.reached_dynamic(rig, ["hand_fk.L"]) == set(ARM_DYNAMIC)
+    assert setup.reached_dynamic(rig, ["DEF-braid.003"]) == set()  # not below the controls
+    assert setup.reached_dynamic(rig, ["braid.002"]) == set(pr.CONTROLS["braid"])
+    plan = setup.rig_plan(rig, 24.0, setup.reached_dynamic(rig, ["hand_fk.L"]))
+    simulated = {plan.rig.names[int(b)] for b in plan.structure.bones}
+    assert simulated == set(ARM_DYNAMIC) and len(plan.chains) == 1
+    assert len(setup.rig_plan(rig, 24.0).chains) == 2
+
+
+def test_the_time_budget_is_the_armatures_and_its_refusal_says_where_to_raise_it(
+    production_file,
+):
+    rig = open_rig(production_file)
+    pr.make_dynamic(rig, ARM_DYNAMIC, 4.0, 0.5)
+    item, _ = hand_constraint(rig)
+    rig.ikd.time_budget = 0.2
+    with pytest.raises(RuntimeError) as refused:
+        bpy.ops.ikd.solve()
+    message = str(refused.value)
+    assert "the budget is 2.0 GB and 200 ms" in message
+    assert "raise the Time Budget (Window and Solver panel" in message
+    assert "use the automatic window" not in message  # it is on already
+    assert "raise the Echo Tolerance" in message
+    rig.ikd.time_budget = 0.0  # no limit
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    assert item.status == "CONVERGED", item.message
