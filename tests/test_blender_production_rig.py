@@ -120,3 +120,39 @@ def test_the_time_budget_is_the_armatures_and_its_refusal_says_where_to_raise_it
     rig.ikd.time_budget = 0.0  # no limit
     assert bpy.ops.ikd.solve() == {"FINISHED"}
     assert item.status == "CONVERGED", item.message
+
+
+def refusal_of(operator) -> str:
+    with pytest.raises(RuntimeError) as refused:
+        operator()
+    return str(refused.value)
+
+
+def test_refusals_name_the_rigify_control_and_the_setting_an_animator_ticks(production_file):
+    rig = open_rig(production_file)
+    words = ikd_module("reading.rig_words")
+    assert words.is_rigify(rig)
+    assert words.control_of(rig, "DEF-tail.001") == "tail.001"
+    assert words.control_of(rig, "ORG-braid.002") == "braid.002"
+    assert words.control_of(rig, "DEF-hand.L") == "hand_fk.L"  # past the tweak
+    assert words.control_of(rig, "hand_ik.L") == "hand_ik.L"
+    assert words.chain_controls(rig, "ponytail") == pr.CONTROLS["ponytail"]
+    pr.make_dynamic(rig, ["DEF-braid.002"])
+    message = refusal_of(bpy.ops.ikd.bake)
+    assert "its control is 'braid.002': make the control dynamic instead" in message
+    rig.pose.bones["DEF-braid.002"].ikd.dynamic = False
+    rig.pose.bones["forearm_fk.L"].ikd.dynamic = True
+    item = rig.ikd.constraints.add()
+    item.name, item.bone, item.kind, item.frame = "Deform", "DEF-hand.L", "LOCATION", CONTACT
+    message = refusal_of(bpy.ops.ikd.solve)
+    assert "its control is 'hand_fk.L': put the constraint on the control" in message
+
+
+def test_a_dynamic_bone_with_local_location_off_is_refused_in_words_of_its_relations(
+    production_file,
+):
+    rig = open_rig(production_file)
+    pr.make_dynamic(rig, ["hand_ik.L"])
+    message = refusal_of(bpy.ops.ikd.bake)
+    assert "local location off" not in message
+    assert "Local Location being off (Bone Properties > Relations)" in message

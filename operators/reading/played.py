@@ -31,6 +31,7 @@ from ...ikd_addon.motion.played import (
 from ...ikd_addon.numerics.rotation_modes import data_path
 from ..curves import channels
 from ..preview.engine import visiting_frames
+from . import rig_words
 from .scene_data import ordered_bones, rig_rest
 
 _BONE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)')
@@ -166,9 +167,9 @@ def play_report(obj: bpy.types.Object) -> PlayReport:
                 if con.type not in _SCALE_ONLY:
                     report.unkeyable.setdefault(pb.name, _constraint_label(con))
         if not bone.use_inherit_rotation:
-            report.add(pb.name, "inherit rotation off")
+            report.add(pb.name, rig_words.INHERIT_ROTATION_OFF)
         if not bone.use_local_location:
-            report.add(pb.name, "local location off")
+            report.add(pb.name, rig_words.LOCAL_LOCATION_OFF)
         if np.max(np.abs(np.array(pb.scale) - 1.0)) > 1e-6:
             report.scaled.add(pb.name)
     _ik_chains(obj, report)
@@ -199,10 +200,11 @@ def check_dynamic_bones(
         if pb.name in report.scaled:
             own = ["its scale (a dynamic bone swings at its rest length)"]
         if own:
+            hint = rig_words.rigify_hint(obj, pb.name, "make the control dynamic instead")
             raise IKDError(
                 f"Dynamic bone '{pb.name}' is also moved by {own[0]}: the dynamics set its"
                 " rotation, which that would override. Make the bone non-dynamic, or give the"
-                " dynamics to a bone its keys alone move"
+                f" dynamics to a bone its keys alone move{hint}"
             )
 
 
@@ -219,10 +221,13 @@ def check_followers(obj: bpy.types.Object, bones: set[str]) -> None:
         for con in pb.constraints if pb is not None else []:
             target = getattr(con, "subtarget", "")
             if _active(con) and getattr(con, "target", None) == obj and target in dynamic_tree:
+                hint = rig_words.rigify_hint(
+                    obj, name, "a constraint on the control is solved through it"
+                )
                 raise IKDError(
                     f"Bone '{name}' follows '{target}', which the dynamics move, through"
                     f" {_constraint_label(con)[4:]}: Blender would carry the dynamics through"
-                    " the constraint and IKD cannot; follow a bone above the dynamic ones"
+                    f" the constraint and IKD cannot; follow a bone above the dynamic ones{hint}"
                 )
 
 

@@ -33,6 +33,7 @@ from ..checks.context import animated_action, check_constraint_timing, require_e
 from ..preview import bones as preview
 from ..preview import engine
 from ..preview.engine import visiting_frames
+from ..reading import rig_words
 from ..reading.kd_setup import reached_dynamic, rig_plan, simulator, solver_settings
 from ..reading.played import (
     PlayReport,
@@ -303,9 +304,10 @@ def _cap_chains(
             parent = parent.parent
         if not own and count == 0:
             why = f": '{blocker}' follows {blocked}" if blocked else ""
+            hint = rig_words.rigify_hint(obj, item.bone, "put the constraint on the control")
             raise IKDError(
                 f"Constraint '{item.name or item.bone}': no bone whose keys drive"
-                f" it directly is left to correct{why}"
+                f" it directly is left to correct{why}{hint}"
             )
         con.chain_length = min(con.chain_length, count) if own else count
 
