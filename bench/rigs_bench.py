@@ -102,6 +102,9 @@ def main() -> None:
             f"{label:<34} {status:<48} {error * 1e3:>11.4f} {shown * 1e3:>9.4f}"
             f" {seconds * 1e3:>9.0f}"
         )
+    from bench import production_bench
+
+    production_bench.main()
     from test_blender_key_safety import run_machine
 
     start = time.perf_counter()

@@ -9,7 +9,6 @@ keyed from IK to FK over the first frames.
 
 from __future__ import annotations
 
-import addon_utils
 import bpy
 import numpy as np
 from mathutils import Vector
@@ -46,6 +45,8 @@ def _add_chain(metarig: bpy.types.Object, name: str) -> None:
 
 def generate() -> bpy.types.Object:
     """The generated rig in an empty scene, active, the metarig removed; nothing keyed."""
+    import addon_utils  # Blender's, importable once bpy is
+
     empty_scene()
     addon_utils.enable("rigify", default_set=True)
     bpy.ops.object.armature_human_metarig_add()

@@ -31,7 +31,7 @@ class ShapeAdapter:
         return [
             o
             for o in scene.objects
-            if o.type == "MESH" and o.ikd.live_preview and o.data.shape_keys is not None
+            if o.type == "MESH" and o.data.shape_keys is not None and o.ikd.live_preview
         ]
 
     def owners(self) -> list[bpy.types.Object]:
