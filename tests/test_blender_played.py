@@ -4,6 +4,7 @@ or refuses clearly and leaves the file as it was (scale, a moving object, Edit M
 from __future__ import annotations
 
 import bpy
+import numpy as np
 import pytest
 from file_state import file_state
 
@@ -58,32 +59,50 @@ def test_a_constraint_with_no_directly_keyed_bone_left_is_refused(ikd):
     assert file_state() == before
 
 
-@pytest.mark.parametrize(
-    ("case", "message"),
-    [
-        ("object_scale", "changes its scale"),
-        ("bone_scale", "Dynamic bone 'Forearm' is shown scaled"),
-    ],
-)
-def test_what_ikd_cannot_simulate_is_refused_and_nothing_changes(ikd, case, message):
-    obj, _ = rig_cases.case_scene(case)
+def test_an_armature_whose_scale_changes_is_refused_and_nothing_changes(ikd):
+    obj, _ = rig_cases.case_scene("object_scale")
     before = file_state()
-    with pytest.raises(RuntimeError, match=message):
-        bpy.ops.ikd.solve()
-    with pytest.raises(RuntimeError, match=message):
-        bpy.ops.ikd.bake()
+    for operator in (bpy.ops.ikd.solve, bpy.ops.ikd.bake):
+        with pytest.raises(RuntimeError, match="changes its scale"):
+            operator()
     assert file_state() == before
 
 
-def test_a_dynamic_bone_moved_by_a_driver_is_refused(ikd):
+def test_a_dynamic_bone_under_a_scaled_parent_swings_scaled_and_its_solve_is_refused(ikd):
+    """The preview and the bake swing it at the length Blender shows; the solve, which
+    measures at the rest length, refuses and leaves the file as it was."""
+    obj, _ = rig_cases.case_scene("bone_scale")
+    before = file_state()
+    with pytest.raises(RuntimeError, match="Dynamic bone 'Forearm' is shown scaled"):
+        bpy.ops.ikd.solve()
+    assert file_state() == before
+    scene = bpy.context.scene
+    scene.frame_set(8)  # the upper arm at 1.2
+    keyed = rig_cases.world_tail(obj, "Hand")
+    obj.ikd.live_preview = True
+    scene.frame_set(8)
+    shown = obj.pose.bones["Forearm"]
+    assert abs(obj.data.bones["Forearm"].length * 1.2 - (shown.tail - shown.head).length) < 1e-4
+    assert np.linalg.norm(rig_cases.world_tail(obj, "Hand") - keyed) > 0.01
+    obj.ikd.live_preview = False
+
+
+def test_a_dynamic_bone_moved_by_a_driver_swings_on_top_of_it(ikd):
     obj, _ = rig_cases.case_scene("nla")
     fc = obj.pose.bones["Forearm"].driver_add("rotation_quaternion", 1)
     fc.driver.expression = "0.1"
-    bpy.context.scene.frame_set(3)  # the driver evaluated before the state is taken
-    before = file_state()
-    with pytest.raises(RuntimeError, match="Dynamic bone 'Forearm' is also moved by a driver"):
-        bpy.ops.ikd.solve()
-    assert file_state() == before
+    scene = bpy.context.scene
+    scene.frame_set(20)
+    driven = np.array(obj.pose.bones["Forearm"].matrix)
+    obj.ikd.live_preview = True
+    scene.frame_set(20)
+    swung = np.array(obj.pose.bones["Forearm"].matrix)
+    assert np.abs(swung - driven).max() > 1e-3, "the KD motion is added to the driven pose"
+    assert tuple(obj.pose.bones["Forearm"].rotation_quaternion)[1] == pytest.approx(0.1)
+    obj.ikd.live_preview = False
+    scene.frame_set(20)
+    np.testing.assert_allclose(np.array(obj.pose.bones["Forearm"].matrix), driven, atol=1e-6)
+    assert not [o for o in bpy.data.objects if o.get("ikd_layer_of")], "the layer is gone"
 
 
 @pytest.mark.parametrize("case", ["ik_half", "object_rotation"])

@@ -137,10 +137,6 @@ def test_refusals_name_the_rigify_control_and_the_setting_an_animator_ticks(prod
     assert words.control_of(rig, "DEF-hand.L") == "hand_fk.L"  # past the tweak
     assert words.control_of(rig, "hand_ik.L") == "hand_ik.L"
     assert words.chain_controls(rig, "ponytail") == pr.CONTROLS["ponytail"]
-    pr.make_dynamic(rig, ["DEF-braid.002"])
-    message = refusal_of(bpy.ops.ikd.bake)
-    assert "its control is 'braid.002': make the control dynamic instead" in message
-    rig.pose.bones["DEF-braid.002"].ikd.dynamic = False
     rig.pose.bones["forearm_fk.L"].ikd.dynamic = True
     item = rig.ikd.constraints.add()
     item.name, item.bone, item.kind, item.frame = "Deform", "DEF-hand.L", "LOCATION", CONTACT
@@ -148,11 +144,108 @@ def test_refusals_name_the_rigify_control_and_the_setting_an_animator_ticks(prod
     assert "its control is 'hand_fk.L': put the constraint on the control" in message
 
 
-def test_a_dynamic_bone_with_local_location_off_is_refused_in_words_of_its_relations(
+def test_an_ik_control_with_local_location_off_swings_and_an_ik_chain_bone_is_refused(
     production_file,
 ):
     rig = open_rig(production_file)
-    pr.make_dynamic(rig, ["hand_ik.L"])
+    scene = bpy.context.scene
+    pr.make_dynamic(rig, ["hand_ik.L"], 3.0, 0.3, 1.0)
+    scene.frame_set(3)  # IK_FK still half IK: the deform hand follows the IK control partly
+    still = pr.world_tail(rig, "hand_ik.L")
+    rig.ikd.live_preview = True
+    scene.frame_set(3)
+    assert np.linalg.norm(pr.world_tail(rig, "hand_ik.L") - still) > 0.005
+    rig.ikd.live_preview = False
+    rig.pose.bones["hand_ik.L"].ikd.dynamic = False
+    pr.make_dynamic(rig, ["MCH-forearm_ik.L"])
     message = refusal_of(bpy.ops.ikd.bake)
-    assert "local location off" not in message
-    assert "Local Location being off (Bone Properties > Relations)" in message
+    assert "is posed by the IK constraint" in message
+    assert "make the IK control" in message
+
+
+def layer_objects() -> list[str]:
+    return sorted(o.name for o in bpy.data.objects if o.get("ikd_layer_of"))
+
+
+def ikd_constraints(rig: bpy.types.Object) -> list[str]:
+    return [
+        f"{pb.name}/{c.name}" for pb in rig.pose.bones for c in pb.constraints if "IKD" in c.name
+    ]
+
+
+SHOWN_FRAME = 20
+
+
+@pytest.mark.parametrize("chain", ["ponytail", "braid", "tail"])
+def test_each_chain_is_dynamic_through_its_controls_and_the_bake_plays_the_preview(
+    production_file, chain
+):
+    rig = open_rig(production_file)
+    scene = bpy.context.scene
+    tip = pr.DEFORM_TIPS[chain]
+    pr.make_dynamic(rig, pr.CONTROLS[chain], 3.0, 0.3, 1.0)
+    scene.frame_set(SHOWN_FRAME)
+    kinematic = pr.world_tail(rig, tip)
+    rig.ikd.live_preview = True
+    scene.frame_set(SHOWN_FRAME)
+    previewed = pr.world_tail(rig, tip)
+    assert np.linalg.norm(previewed - kinematic) > 0.05, "the deform tip follows the swing"
+    rig.ikd.live_preview = False
+    scene.frame_set(SHOWN_FRAME)
+    np.testing.assert_allclose(pr.world_tail(rig, tip), kinematic, atol=1e-6)
+    assert layer_objects() == [] and ikd_constraints(rig) == []
+    source = rig.animation_data.action
+    assert bpy.ops.ikd.bake(assign=True) == {"FINISHED"}
+    scene.frame_set(SHOWN_FRAME)
+    np.testing.assert_allclose(pr.world_tail(rig, tip), previewed, atol=1e-4)
+    if chain != "braid":  # (the braid's unkeyed channels keep the bake's last value)
+        ikd_module("curves.channels").assign_action(rig, source)
+        scene.frame_set(SHOWN_FRAME)
+        np.testing.assert_allclose(pr.world_tail(rig, tip), kinematic, atol=1e-6)
+
+
+def test_nothing_of_the_preview_is_saved_and_clear_removes_the_bake(production_file, tmp_path):
+    rig = open_rig(production_file)
+    scene = bpy.context.scene
+    pr.make_dynamic(rig, pr.CONTROLS["tail"], 3.0, 0.3, 1.0)
+    rig.ikd.live_preview = True
+    scene.frame_set(SHOWN_FRAME)
+    shown = pr.world_tail(rig, "DEF-tail.003")
+    saved = str(tmp_path / "previewed.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=saved, copy=True)
+    scene.frame_set(SHOWN_FRAME)
+    np.testing.assert_allclose(pr.world_tail(rig, "DEF-tail.003"), shown, atol=1e-6)
+    rig = open_rig(saved)
+    assert layer_objects() == [] and ikd_constraints(rig) == []
+    rig.ikd.live_preview = False
+    assert bpy.ops.ikd.bake(target="IN_PLACE") == {"FINISHED"}
+    assert ikd_constraints(rig) == [f"{b}/IKD bake" for b in pr.CONTROLS["tail"]]
+    assert bpy.ops.ikd.clear() == {"FINISHED"}
+    assert layer_objects() == [] and ikd_constraints(rig) == []
+
+
+def test_squash_and_stretch_and_inherit_rotation_off_swing_through_the_layer(production_file):
+    rig = open_rig(production_file)
+    scene = bpy.context.scene
+    pose = rig.pose.bones
+    rig.data.bones["braid.001"].use_inherit_rotation = False
+    for frame, stretch in ((0, 1.0), (12, 1.4), (24, 0.8), (36, 1.0)):
+        pose["braid.002"].scale = (1.0 / stretch**0.5, stretch, 1.0 / stretch**0.5)
+        pose["braid.002"].keyframe_insert("scale", frame=frame, group="braid.002")
+    pr.make_dynamic(rig, pr.CONTROLS["braid"], 3.0, 0.3, 1.0)
+    scene.frame_set(12)
+    kinematic = pr.world_tail(rig, "DEF-braid.003")
+    rig.ikd.live_preview = True
+    scene.frame_set(12)
+    assert ikd_module("preview.bones").PREVIEW.errors == {}
+    assert np.linalg.norm(pr.world_tail(rig, "DEF-braid.003") - kinematic) > 0.02
+    stretched = pose["braid.002"]
+    rest = rig.data.bones["braid.002"].length
+    assert (stretched.tail - stretched.head).length == pytest.approx(1.4 * rest, rel=1e-3)
+    shown = pr.world_tail(rig, "DEF-braid.003")
+    rig.ikd.live_preview = False
+    assert bpy.ops.ikd.bake(assign=True) == {"FINISHED"}
+    scene.frame_set(12)
+    np.testing.assert_allclose(pr.world_tail(rig, "DEF-braid.003"), shown, atol=1e-4)
+    assert bpy.ops.ikd.clear() == {"FINISHED"}
+    assert layer_objects() == [] and ikd_constraints(rig) == []

@@ -160,13 +160,22 @@ def local_rotations(
     """KD local rotations ``[F, B, 4]`` at ``frames``, once the keys and the budget are checked.
 
     Batches give bitwise the same poses as one call (every window is independent)."""
+    return kd_rotations(obj, sim, trajectory, frames)[0]
+
+
+def kd_rotations(
+    obj: bpy.types.Object, sim: KDSimulator, trajectory: Trajectory, frames: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """KD local and armature-space rotations ``[F, B, 4]`` at ``frames``, once the keys and
+    the budget are checked (batched as ``local_rotations``)."""
     check_key_values(obj, animated_action(obj))
     fps = trajectory.fps
-    parts = [
-        sim.evaluate(trajectory, batch / fps).local_rotation
+    poses = [
+        sim.evaluate(trajectory, batch / fps)
         for batch in frame_batches(obj, sim.plan, np.asarray(frames, float), fps)
     ]
-    return np.concatenate(parts) if len(parts) > 1 else parts[0]
+    local = np.concatenate([p.local_rotation for p in poses])
+    return local, np.concatenate([p.rotation for p in poses])
 
 
 def check_solve(

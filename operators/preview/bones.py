@@ -20,6 +20,8 @@ import numpy as np
 
 from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics.rotation_modes import data_path
+from ..layer import carriers
+from ..layer.deltas import LayerFrames
 from ..reading.kd_pose import kd_frames, kd_trajectory
 from ..reading.kd_setup import simulator
 from ..reading.scene_data import read_trajectory
@@ -36,6 +38,7 @@ class BoneContext:
     sim: KDSimulator
     incremental: bool  # only keys move the bones: an edit refills the frames it reaches
     watched: list[str]  # the dynamic bones and their ancestors: their modes and parents count
+    layer: LayerFrames | None = None  # the bones shown through the IKD layer, their deltas
 
 
 class BoneAdapter:
@@ -87,7 +90,8 @@ class BoneAdapter:
             result.keyed,
             sim,
             incremental,
-            _with_ancestors(obj, result.bones),
+            _with_ancestors(obj, result.bones + result.layer_bones),
+            result.layer,
         )
         return Cache(
             0,
@@ -103,9 +107,9 @@ class BoneAdapter:
         context: BoneContext = cache.frames.context
         if context.incremental:  # only keys move the bones: read them, keep the simulator
             trajectory = read_trajectory(obj, obj.animation_data.action)
-            result = kd_frames(obj, frames, trajectory, context.sim)
+            result = kd_frames(obj, frames, trajectory, context.sim, with_layer=False)
         else:  # the placement of a moving object is read with the frames: all anew
-            result = kd_frames(obj, frames)
+            result = kd_frames(obj, frames, with_layer=False)
         return Frames(result.bones, result.values, context)
 
     def key_snapshot(self, obj: bpy.types.Object) -> object:
@@ -118,6 +122,9 @@ class BoneAdapter:
 
     def write(self, obj: bpy.types.Object, frames: Frames, row: list[np.ndarray]) -> bool:
         context: BoneContext = frames.context
+        if context.layer is not None:  # keyed once for every cached frame: nothing a frame
+            layer = context.layer
+            carriers.show(obj, layer.bones, layer.frames, layer.deltas)
         bones = obj.pose.bones
         edited = False
         for name, prop, keyed in zip(frames.channels, context.props, context.keyed, strict=True):
@@ -157,8 +164,10 @@ class BoneAdapter:
         return changed
 
     def restore_static(self, obj: bpy.types.Object) -> bool:
-        """Put back the static rotation of every bone the preview wrote. True if any."""
+        """Put back the static rotation of every bone the preview wrote, and Blender's own
+        pose where the IKD layer shows the dynamics. True if any."""
         restored = False
+        carriers.set_active(obj, False)
         for pb in obj.pose.bones:
             settings = getattr(pb, "ikd", None)
             if settings is None or not settings.static_kept:
@@ -218,3 +227,5 @@ def restore_static(obj: bpy.types.Object) -> bool:
 def on_toggle(obj: bpy.types.Object) -> None:
     """Called when ``live_preview`` changes: show the KD pose, or put the keyed pose back."""
     PREVIEW.toggled(obj, bpy.context.scene, obj.ikd.live_preview)
+    if not obj.ikd.live_preview:
+        carriers.remove(obj)

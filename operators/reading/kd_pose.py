@@ -3,7 +3,7 @@ so both show exactly the same numbers."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
@@ -12,8 +12,10 @@ from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics import rotation_modes
 from ..checks import limits
 from ..checks.context import animated_action
+from ..layer.deltas import LayerFrames, check_not_in_ik, layer_bones
+from ..layer.deltas import compute as compute_layer
 from .kd_setup import longest_window, simulator
-from .played import check_dynamic_bones, check_followers, check_not_editing, play_report, played
+from .played import check_followers, check_not_editing, play_report, played
 from .scene_data import ActionTrajectory, influencing_bones, read_trajectory
 
 
@@ -26,20 +28,24 @@ class KDFrames:
     modes: list[str]
     values: list[np.ndarray]  # per bone [F, n]
     keyed: list[np.ndarray]  # per bone [n]: which rotation channels a key sets
+    # The dynamic bones shown through the IKD layer instead of their channels, and their
+    # deltas (None: not computed, e.g. a subframe, which the layer's keys interpolate).
+    layer_bones: list[str] = field(default_factory=list)
+    layer: LayerFrames | None = None
 
 
 def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory:
     """The kinematic input of ``frames``' windows as Blender plays it (keys and the rest)."""
     check_not_editing(obj)
     report = play_report(obj)
-    check_dynamic_bones(obj, report)
-    check_followers(obj, influencing_bones(obj, []))
+    on_layer = layer_bones(obj, report)
+    check_not_in_ik(obj, on_layer)
+    check_followers(obj, influencing_bones(obj, []) - set(on_layer))
     trajectory = read_trajectory(obj, animated_action(obj))
     reach = longest_window(obj, trajectory.fps) * trajectory.fps
     result = played(
         obj, trajectory, float(np.min(frames)) - reach, float(np.max(frames)), report=report
     )
-    result.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
     return result.trajectory
 
 
@@ -48,17 +54,29 @@ def kd_frames(
     frames: np.ndarray,
     trajectory: ActionTrajectory | None = None,
     sim: KDSimulator | None = None,
+    with_layer: bool = True,
 ) -> KDFrames:
-    """KD local rotations of the dynamic bones at ``frames`` as channel values (``sim``: a
-    simulator of this rig and its settings made before, which the keys do not change)."""
+    """KD local rotations of the dynamic bones at ``frames`` as channel values, and the
+    layer's deltas of the bones shown through it (``sim``: a simulator of this rig and its
+    settings made before, which the keys do not change; ``with_layer`` False: the layer's
+    bones are named but their deltas not computed)."""
     frames = np.asarray(frames, float)
     trajectory = trajectory or kd_trajectory(obj, frames)
     sim = sim or simulator(obj, trajectory)
-    local = limits.local_rotations(obj, sim, trajectory, frames)
-    dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
+    local, world = limits.kd_rotations(obj, sim, trajectory, frames)
+    report = play_report(obj)
+    names = sim.rig.names
+    on_layer = layer_bones(obj, report, {names[int(b)] for b in np.flatnonzero(sim.rig.dynamic)})
+    layer = None
+    if on_layer and with_layer:
+        rows = [names.index(name) for name in on_layer]
+        layer = compute_layer(obj, frames, on_layer, world[:, rows], report)
+    dynamic = [
+        int(b) for b in np.flatnonzero(sim.rig.dynamic) if names[int(b)] not in set(on_layer)
+    ]
     modes = [trajectory.bones[b].mode for b in dynamic]
     references = trajectory.rotation_values(dynamic, frames)
     values = rotation_modes.quaternions_to_bone_channels(modes, local[:, dynamic], references)
     bones = [trajectory.bones[b].name for b in dynamic]
     keyed = [np.array([c.keyed for c in trajectory.bones[b].rotation]) for b in dynamic]
-    return KDFrames(frames, bones, modes, values, keyed)
+    return KDFrames(frames, bones, modes, values, keyed, on_layer, layer)

@@ -6,10 +6,11 @@ touches the bones a simulation reads, Blender's evaluated pose is read frame by 
 as offsets on the keyed pose (``ikd_addon.played``); a rig moved by its keys alone skips all
 of this and keeps the exact F-curve model.
 
-The checks here also say what IKD cannot do honestly: a dynamic bone that something besides
-its keys moves (the preview and the bake set its rotation, which that would override), and a
-bone whose keys do not drive it directly (a constraint or an IK chain stands between them and
-the pose, or a driver sets its rotation): corrections go to the bones below it in the chain.
+A dynamic bone that something besides its keys moves is shown through the IKD layer
+(``operators.layer``): its kinematic input is its evaluated pose, the KD motion is added after
+its constraint stack. The checks here say what IKD cannot do honestly: a bone whose keys do not
+drive it directly (a constraint or an IK chain stands between them and the pose, or a driver
+sets its rotation): corrections go to the bones below it in the chain.
 """
 
 from __future__ import annotations
@@ -184,28 +185,6 @@ def play_report(obj: bpy.types.Object) -> PlayReport:
     if any(_active(c) for c in obj.constraints):
         report.world = report.world or "its object constraints"
     return report
-
-
-def check_dynamic_bones(
-    obj: bpy.types.Object, report: PlayReport | None = None, bones: set[str] | None = None
-) -> None:
-    """Refuse dynamic bones that something besides their keys (and the NLA) moves: the
-    preview and the bake set their rotation, which that would override or bend (``bones``:
-    only these of them; None: all)."""
-    report = report or play_report(obj)
-    for pb in obj.pose.bones:
-        if not pb.ikd.dynamic or (bones is not None and pb.name not in bones):
-            continue
-        own = [r for r in report.moved.get(pb.name, []) if not r.startswith("the scale of")]
-        if pb.name in report.scaled:
-            own = ["its scale (a dynamic bone swings at its rest length)"]
-        if own:
-            hint = rig_words.rigify_hint(obj, pb.name, "make the control dynamic instead")
-            raise IKDError(
-                f"Dynamic bone '{pb.name}' is also moved by {own[0]}: the dynamics set its"
-                " rotation, which that would override. Make the bone non-dynamic, or give the"
-                f" dynamics to a bone its keys alone move{hint}"
-            )
 
 
 def check_followers(obj: bpy.types.Object, bones: set[str]) -> None:

@@ -30,6 +30,7 @@ from ...ikd_addon.solver.solve import (
 )
 from ..checks import limits
 from ..checks.context import animated_action, check_constraint_timing, require_editable
+from ..layer import carriers
 from ..preview import bones as preview
 from ..preview import engine
 from ..preview.engine import visiting_frames
@@ -37,7 +38,6 @@ from ..reading import rig_words
 from ..reading.kd_setup import reached_dynamic, rig_plan, simulator, solver_settings
 from ..reading.played import (
     PlayReport,
-    check_dynamic_bones,
     check_followers,
     check_not_editing,
     play_report,
@@ -181,7 +181,6 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
     # constrained bones are simulated, and only the keys the solve can depend on are read
     # and sampled (a long capture costs what its constraint windows touch).
     dynamic = reached_dynamic(obj, [item.bone for item in items])
-    check_dynamic_bones(obj, report_play, dynamic)
     bones = influencing_bones(obj, [item.bone for item in items], dynamic)
     check_followers(obj, bones)
     plan = rig_plan(obj, fps, dynamic)
@@ -386,7 +385,7 @@ def _fill(items: list, report: SolveReport, errors: np.ndarray, settings: Solver
 
 def clear_armature(obj: bpy.types.Object) -> int:
     action = require_editable(animated_action(obj))
-    count = unbake(obj, action) + keys.clear(action, obj)
+    count = unbake(obj, action) + keys.clear(action, obj) + carriers.remove(obj, None)
     for item in obj.ikd.constraints:
         item.status = st.NONE
         item.error = 0.0

@@ -22,6 +22,7 @@ from ..curves.fcurve_io import read_keys, write_keys
 from ..reading.kd_pose import kd_frames
 from . import keys
 from .bake_record import keep_copy, unbake
+from .layer_bake import bake_layer
 
 TARGET_ITEMS = (
     (
@@ -151,6 +152,7 @@ def bake_in_place(
         if kept is not None:
             bpy.data.actions.remove(kept)
         raise
+    bake_layer(obj, result, set(names), action, spliced=True)
     action.ikd.baked = json.dumps({"bones": names, "channels": written, "frames": [first, last]})
     action.ikd.before_bake = kept
     if previous is not None:

@@ -13,8 +13,10 @@ from ...ikd_addon.errors import IKDError
 from ..checks.context import animated_action
 from ..curves import channels
 from ..curves.fcurve_io import write_samples
+from ..layer import carriers
 from ..reading.kd_pose import kd_frames
 from .bake_targets import bake_in_place, baked_bones
+from .layer_bake import bake_layer
 
 
 def _copies_kept(action: bpy.types.Action) -> bool:
@@ -93,6 +95,8 @@ def bake_armature(
         existing.user_remap(baked)  # the armature, NLA strips... now play the new bake
         bpy.data.actions.remove(existing)
     baked.name = name
+    bake_layer(obj, result, names, baked)
     if assign:
         channels.assign_action(obj, baked)
+    carriers.sync_bakes()
     return baked
