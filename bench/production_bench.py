@@ -15,7 +15,7 @@ sys.path.insert(0, str(ROOT))
 FRAMES = range(0, 37)
 
 
-def frame_change_ms(scene, repeats: int = 3) -> float:
+def frame_change_ms(scene, repeats: int = 5) -> float:
     """The best, over ``repeats`` passes, of the mean time of one ``frame_set`` over the shot."""
     best = float("inf")
     for _ in range(repeats):

@@ -249,3 +249,22 @@ def test_squash_and_stretch_and_inherit_rotation_off_swing_through_the_layer(pro
     np.testing.assert_allclose(pr.world_tail(rig, "DEF-braid.003"), shown, atol=1e-4)
     assert bpy.ops.ikd.clear() == {"FINISHED"}
     assert layer_objects() == [] and ikd_constraints(rig) == []
+
+
+def test_on_a_rig_with_constraints_a_cached_frame_change_writes_nothing(production_file):
+    """The braid's controls have no constraint, but the rig has: the preview shows them
+    through the layer too, so a frame change runs no write (each would make Blender evaluate
+    the whole rig again) and their channels keep the animator's values."""
+    rig = open_rig(production_file)
+    scene = bpy.context.scene
+    pr.make_dynamic(rig, pr.CONTROLS["braid"], 3.0, 0.3, 1.0)
+    channels = {b: tuple(rig.pose.bones[b].rotation_quaternion) for b in pr.CONTROLS["braid"]}
+    scene.frame_set(SHOWN_FRAME)
+    kinematic = pr.world_tail(rig, "DEF-braid.003")
+    rig.ikd.live_preview = True
+    for frame in (SHOWN_FRAME - 1, SHOWN_FRAME):
+        scene.frame_set(frame)
+    assert np.linalg.norm(pr.world_tail(rig, "DEF-braid.003") - kinematic) > 0.05
+    assert {b: tuple(rig.pose.bones[b].rotation_quaternion) for b in channels} == channels
+    assert ikd_constraints(rig) == [f"{b}/IKD preview" for b in pr.CONTROLS["braid"]]
+    rig.ikd.live_preview = False

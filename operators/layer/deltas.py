@@ -58,14 +58,27 @@ def _own_reasons(report, name: str) -> list[str]:
     return [r for r in report.moved.get(name, []) if not r.startswith(_RIGID_REASONS)]
 
 
-def layer_bones(obj: bpy.types.Object, report, dynamic: set[str] | None = None) -> list[str]:
+def layer_bones(
+    obj: bpy.types.Object, report, dynamic: set[str] | None = None, every_chain: bool = False
+) -> list[str]:
     """The dynamic bones (of ``dynamic``; None: all) shown through the layer, parents first:
-    every chain holding a bone moved by more than its channels, or shown scaled."""
+    every chain holding a bone moved by more than its channels, or shown scaled (with
+    ``every_chain``: every chain)."""
     top = _chain_tops(obj)
     if dynamic is not None:
         top = {b: t for b, t in top.items() if b in dynamic}
-    needing = {t for b, t in top.items() if _own_reasons(report, b) or b in report.scaled}
+    needing = {
+        t for b, t in top.items() if every_chain or _own_reasons(report, b) or b in report.scaled
+    }
     return [b.name for b in ordered_bones(obj) if top.get(b.name) in needing]
+
+
+def preview_layers_every_chain(obj: bpy.types.Object) -> bool:
+    """The preview shows every chain of a rig with bone constraints through the layer: a
+    channel written from a frame handler makes Blender evaluate the whole rig again, every
+    constraint of it (15 ms a frame on the 754-bone Rigify rig), the layer's keys nothing."""
+    own = (carriers.constraint_name(carriers.PREVIEW), carriers.constraint_name(carriers.BAKE))
+    return any(c.name not in own for pb in obj.pose.bones for c in pb.constraints)
 
 
 def check_not_in_ik(obj: bpy.types.Object, members: list[str]) -> None:

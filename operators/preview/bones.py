@@ -21,7 +21,7 @@ import numpy as np
 from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics.rotation_modes import data_path
 from ..layer import carriers
-from ..layer.deltas import LayerFrames
+from ..layer.deltas import LayerFrames, preview_layers_every_chain
 from ..reading.kd_pose import kd_frames, kd_trajectory
 from ..reading.kd_setup import simulator
 from ..reading.scene_data import read_trajectory
@@ -81,10 +81,14 @@ class BoneAdapter:
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
         trajectory = kd_trajectory(obj, frames)
         sim = simulator(obj, trajectory)
-        result = kd_frames(obj, frames, trajectory, sim)
+        every_chain = preview_layers_every_chain(obj)
+        result = kd_frames(obj, frames, trajectory, sim, every_chain=every_chain)
         # Frames an edit reaches are known from the keys alone when only keys move the
-        # bones (what else Blender plays is read over the whole range: rebuilt whole).
-        incremental = trajectory.offsets is None and trajectory.cycle is None
+        # bones (what else Blender plays is read over the whole range, and the layer is keyed
+        # over it: rebuilt whole).
+        incremental = (
+            trajectory.offsets is None and trajectory.cycle is None and result.layer is None
+        )
         context = BoneContext(
             [data_path(mode) for mode in result.modes],
             result.keyed,
@@ -109,7 +113,8 @@ class BoneAdapter:
             trajectory = read_trajectory(obj, obj.animation_data.action)
             result = kd_frames(obj, frames, trajectory, context.sim, with_layer=False)
         else:  # the placement of a moving object is read with the frames: all anew
-            result = kd_frames(obj, frames, with_layer=False)
+            every_chain = context.layer is not None and preview_layers_every_chain(obj)
+            result = kd_frames(obj, frames, with_layer=False, every_chain=every_chain)
         return Frames(result.bones, result.values, context)
 
     def key_snapshot(self, obj: bpy.types.Object) -> object:

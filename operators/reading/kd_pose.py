@@ -55,18 +55,21 @@ def kd_frames(
     trajectory: ActionTrajectory | None = None,
     sim: KDSimulator | None = None,
     with_layer: bool = True,
+    every_chain: bool = False,
 ) -> KDFrames:
     """KD local rotations of the dynamic bones at ``frames`` as channel values, and the
     layer's deltas of the bones shown through it (``sim``: a simulator of this rig and its
     settings made before, which the keys do not change; ``with_layer`` False: the layer's
-    bones are named but their deltas not computed)."""
+    bones are named but their deltas not computed; ``every_chain``: every chain through the
+    layer, as the preview of a rig with constraints shows it)."""
     frames = np.asarray(frames, float)
     trajectory = trajectory or kd_trajectory(obj, frames)
     sim = sim or simulator(obj, trajectory)
     local, world = limits.kd_rotations(obj, sim, trajectory, frames)
     report = play_report(obj)
     names = sim.rig.names
-    on_layer = layer_bones(obj, report, {names[int(b)] for b in np.flatnonzero(sim.rig.dynamic)})
+    simulated = {names[int(b)] for b in np.flatnonzero(sim.rig.dynamic)}
+    on_layer = layer_bones(obj, report, simulated, every_chain)
     layer = None
     if on_layer and with_layer:
         rows = [names.index(name) for name in on_layer]
