@@ -139,7 +139,8 @@ def test_refusals_name_the_rigify_control_and_the_setting_an_animator_ticks(prod
     assert words.chain_controls(rig, "ponytail") == pr.CONTROLS["ponytail"]
     rig.pose.bones["forearm_fk.L"].ikd.dynamic = True
     item = rig.ikd.constraints.add()
-    item.name, item.bone, item.kind, item.frame = "Deform", "DEF-hand.L", "LOCATION", CONTACT
+    # A LOCATION constraint there is solved through the control; a VELOCITY one is not.
+    item.name, item.bone, item.kind, item.frame = "Deform", "DEF-hand.L", "VELOCITY", CONTACT
     message = refusal_of(bpy.ops.ikd.solve)
     assert "its control is 'hand_fk.L': put the constraint on the control" in message
 
@@ -268,3 +269,48 @@ def test_on_a_rig_with_constraints_a_cached_frame_change_writes_nothing(producti
     assert {b: tuple(rig.pose.bones[b].rotation_quaternion) for b in channels} == channels
     assert ikd_constraints(rig) == [f"{b}/IKD preview" for b in pr.CONTROLS["braid"]]
     rig.ikd.live_preview = False
+
+
+BLEND = 3  # IK_FK halfway from IK to FK
+
+
+def test_on_a_control_during_the_ik_fk_blend_the_deform_bone_that_misses_is_named(
+    production_file,
+):
+    rig = open_rig(production_file)
+    pr.make_dynamic(rig, ARM_DYNAMIC, 4.0, 0.5)
+    item, target = hand_constraint(rig, "hand_fk.L", BLEND)
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    assert item.status == "CONVERGED"
+    rig.ikd.live_preview = True
+    bpy.context.scene.frame_set(BLEND)
+    goal = np.array(target.location)
+    assert np.linalg.norm(pr.world_tail(rig, "hand_fk.L") - goal) <= 1e-4
+    off = np.linalg.norm(pr.world_tail(rig, "DEF-hand.L") - goal)
+    assert off > 0.01, "the blend puts the deform hand elsewhere"
+    assert "'DEF-hand.L', which the mesh follows, is" in item.message
+    assert f"{off * 1e3:.3g} mm away" in item.message
+    rig.ikd.live_preview = False
+
+
+@pytest.mark.parametrize("frame", [CONTACT, BLEND])
+def test_a_constraint_on_the_deform_hand_is_measured_as_the_viewport_shows_it(
+    production_file, frame
+):
+    """Solved through its FK control; where the arm is all FK it converges. In the IK/FK
+    blend the deform hand follows the FK control only in part and by turns: whatever the
+    solve reaches, its status and error are the viewport's."""
+    rig = open_rig(production_file)
+    pr.make_dynamic(rig, ARM_DYNAMIC, 4.0, 0.5)
+    item, target = hand_constraint(rig, "DEF-hand.L", frame)
+    goal = np.array(target.location)
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    rig.ikd.live_preview = True
+    bpy.context.scene.frame_set(frame)
+    shown = np.linalg.norm(pr.world_tail(rig, "DEF-hand.L") - goal)
+    rig.ikd.live_preview = False
+    assert abs(shown - item.error) < 2e-6, "the reported error is the one the viewport shows"
+    assert (item.status == "CONVERGED") == (shown <= rig.ikd.tolerance), item.message
+    if frame == CONTACT:
+        assert item.status == "CONVERGED", item.message
+        assert "solved through its control 'hand_fk.L'" in item.message

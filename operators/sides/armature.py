@@ -46,6 +46,7 @@ from ..reading.played import (
 from ..reading.scene_data import ActionTrajectory, influencing_bones, read_trajectory, scene_fps
 from ..writing import keys
 from ..writing.bake_record import unbake
+from . import shown
 
 log = logging.getLogger(__name__)
 
@@ -79,9 +80,15 @@ class SolveOutcome:
 
 
 def core_constraints(
-    obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.types.Action, fps: float
+    obj: bpy.types.Object,
+    scene: bpy.types.Scene,
+    action: bpy.types.Action,
+    fps: float,
+    aims: dict | None = None,
 ) -> tuple[list, list[Constraint]]:
-    """The enabled constraints as core constraints, with every input checked."""
+    """The enabled constraints as core constraints, with every input checked (``aims``: per
+    item position, a bone and a world target that stand in for its own, a constraint solved
+    through the control that moves its bone)."""
     items = [c for c in obj.ikd.constraints if c.enabled]
     if not items:
         raise IKDError(f"'{obj.name}' has no enabled IKD constraint")
@@ -111,9 +118,12 @@ def core_constraints(
                 target = np.array(item.target_location, float)
         elif item.kind == "VELOCITY":
             target = np.array(item.target_velocity, float)
+        bone = item.bone
+        if aims and k in aims:
+            bone, target = aims[k]
         out.append(
             Constraint(
-                bone=item.bone,
+                bone=bone,
                 kind=item.kind,
                 time=item.frame / fps,
                 width=item.width / fps,
@@ -154,16 +164,20 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     """Solve every enabled constraint of ``obj`` and write the correction into its action.
 
     The preview is held back meanwhile: the solve reads what Blender plays frame by frame,
-    and those frame changes neither show nor rebuild it."""
+    and those frame changes neither show nor rebuild it. A constraint on a bone its keys do
+    not move (a Rigify deform bone) is solved through the control that moves it, measured on
+    the bone it names as Blender shows it (``shown``)."""
     try:
         with engine.held():
-            return _solve(obj, context)
+            return shown.solve_as_shown(obj, context, _solve)
     finally:
         preview.invalidate(obj.name)
         preview.refresh(context.scene)
 
 
-def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
+def _solve(
+    obj: bpy.types.Object, context: bpy.types.Context, aims: dict | None = None
+) -> SolveOutcome:
     started = time.perf_counter()
     scene = context.scene
     check_not_editing(obj)
@@ -176,12 +190,12 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
             item.bone = book.renames[item.bone]
     base_action = action.ikd.original or action
     fps = scene_fps(scene)
-    items, cons = core_constraints(obj, scene, base_action, fps)
+    items, cons = core_constraints(obj, scene, base_action, fps, aims)
     # A solve pays for its own constraints: only the dynamic chains that can move the
     # constrained bones are simulated, and only the keys the solve can depend on are read
     # and sampled (a long capture costs what its constraint windows touch).
-    dynamic = reached_dynamic(obj, [item.bone for item in items])
-    bones = influencing_bones(obj, [item.bone for item in items], dynamic)
+    dynamic = reached_dynamic(obj, [con.bone for con in cons])
+    bones = influencing_bones(obj, [con.bone for con in cons], dynamic)
     check_followers(obj, bones)
     plan = rig_plan(obj, fps, dynamic)
     limits.check_solve(obj, action, items, cons, plan, obj.ikd.max_iterations, bones, fps)
@@ -195,7 +209,7 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOutcome:
         report=report_play,
     )
     playing.refuse_scaled(sorted(dynamic), "Dynamic bone")
-    playing.refuse_scaled([i.bone for i in items if i.kind != "POSE"], "Constrained bone")
+    playing.refuse_scaled([c.bone for c in cons if c.kind != "POSE"], "Constrained bone")
     trajectory = playing.trajectory
     _cap_chains(obj, items, cons, trajectory, report_play)
     _check_loop(items, cons, trajectory)
@@ -287,7 +301,7 @@ def _cap_chains(
     left with no bone to correct is refused, naming what drives the bones."""
     keyed = {bc.name for bc in trajectory.bones if bc.keyed}
     for item, con in zip(items, cons, strict=True):
-        bone = obj.data.bones[item.bone]
+        bone = obj.data.bones[con.bone]
         own = bone.name in keyed and bone.name not in report.unkeyable
         blocked = report.unkeyable.get(bone.name)
         blocker = bone.name if blocked else ""
@@ -303,7 +317,7 @@ def _cap_chains(
             parent = parent.parent
         if not own and count == 0:
             why = f": '{blocker}' follows {blocked}" if blocked else ""
-            hint = rig_words.rigify_hint(obj, item.bone, "put the constraint on the control")
+            hint = rig_words.rigify_hint(obj, con.bone, "put the constraint on the control")
             raise IKDError(
                 f"Constraint '{item.name or item.bone}': no bone whose keys drive"
                 f" it directly is left to correct{why}{hint}"
