@@ -68,14 +68,19 @@ def test_an_armature_whose_scale_changes_is_refused_and_nothing_changes(ikd):
     assert file_state() == before
 
 
-def test_a_dynamic_bone_under_a_scaled_parent_swings_scaled_and_its_solve_is_refused(ikd):
-    """The preview and the bake swing it at the length Blender shows; the solve, which
-    measures at the rest length, refuses and leaves the file as it was."""
-    obj, _ = rig_cases.case_scene("bone_scale")
+def test_a_dynamic_bone_under_a_scaled_parent_swings_and_solves_at_its_scale(ikd):
+    """The preview and the bake swing it at the length Blender shows; the solve, whose
+    model swings at the rest length, is aimed on the tip Blender shows until it meets it."""
+    obj, target = rig_cases.case_scene("bone_scale")
     before = file_state()
-    with pytest.raises(RuntimeError, match="Dynamic bone 'Forearm' is shown scaled"):
-        bpy.ops.ikd.solve()
-    assert file_state() == before
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    item = obj.ikd.constraints[0]
+    shown = rig_cases.viewport_miss(obj, target)
+    assert abs(shown - item.error) < 2e-6, "the reported error is the one Blender shows"
+    assert item.status == "CONVERGED" and shown <= obj.ikd.tolerance, item.message
+    assert "at its scale" in item.message
+    assert bpy.ops.ikd.clear() == {"FINISHED"}
+    assert file_state()["actions"] == before["actions"]
     scene = bpy.context.scene
     scene.frame_set(8)  # the upper arm at 1.2
     keyed = rig_cases.world_tail(obj, "Hand")
@@ -126,3 +131,53 @@ def test_edit_mode_is_refused_and_nothing_changes(ikd):
             op()
     assert file_state()["actions"] == before_keys
     bpy.ops.object.mode_set(mode="OBJECT")
+
+
+@pytest.mark.parametrize("setting", ["use_inherit_rotation", "use_local_location"])
+def test_a_dynamic_bone_with_an_inherit_option_off_solves_as_the_viewport_shows_it(ikd, setting):
+    """The forearm turns with the world, not its parent (or moves along the armature's
+    axes): shown through the IKD layer, solved, cleared."""
+    obj, target = rig_cases.case_scene("plain")
+    setattr(obj.data.bones["Forearm"], setting, False)
+    before = file_state()
+    assert rig_cases.viewport_miss(obj, target) > 0.01
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    item = obj.ikd.constraints[0]
+    shown = rig_cases.viewport_miss(obj, target)
+    assert abs(shown - item.error) < 2e-6, "the reported error is the one Blender shows"
+    assert (item.status == "CONVERGED") == (shown <= obj.ikd.tolerance)
+    # Inherit rotation off: a correction of the upper arm no longer turns the forearm, which
+    # the solve's model learns only from what Blender plays (its refine rounds).
+    assert shown <= (1e-3 if setting == "use_inherit_rotation" else 1e-4)
+    assert bpy.ops.ikd.clear() == {"FINISHED"}
+    assert file_state()["actions"] == before["actions"]
+    assert not [o for o in bpy.data.objects if o.get("ikd_layer_of")]
+
+
+def test_a_squashed_and_stretched_dynamic_bone_swings_and_solves_at_its_keyed_scale(ikd):
+    obj, target = rig_cases.case_scene("plain")
+    forearm = obj.pose.bones["Forearm"]
+    for frame, stretch in ((0, 1.0), (8, 1.25), (16, 0.85), (36, 1.0)):
+        forearm.scale = (1.0 / stretch**0.5, stretch, 1.0 / stretch**0.5)
+        forearm.keyframe_insert("scale", frame=frame, group="Forearm")
+    before = file_state()
+    scene = bpy.context.scene
+    scene.frame_set(8)
+    keyed = rig_cases.world_tail(obj, "Hand")
+    obj.ikd.live_preview = True
+    scene.frame_set(8)
+    swung = rig_cases.world_tail(obj, "Hand")
+    assert np.linalg.norm(swung - keyed) > 0.01
+    assert (forearm.tail - forearm.head).length == pytest.approx(
+        1.25 * obj.data.bones["Forearm"].length, rel=1e-4
+    )
+    assert [o for o in bpy.data.objects if o.get("ikd_layer_of")], "shown through the layer"
+    obj.ikd.live_preview = False
+    assert bpy.ops.ikd.solve() == {"FINISHED"}
+    item = obj.ikd.constraints[0]
+    shown = rig_cases.viewport_miss(obj, target)
+    assert abs(shown - item.error) < 2e-6
+    assert item.status == "CONVERGED" and shown <= obj.ikd.tolerance, item.message
+    assert bpy.ops.ikd.clear() == {"FINISHED"}
+    assert file_state()["actions"] == before["actions"]
+    assert not [o for o in bpy.data.objects if o.get("ikd_layer_of")]

@@ -176,8 +176,14 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
 
 
 def _solve(
-    obj: bpy.types.Object, context: bpy.types.Context, aims: dict | None = None
+    obj: bpy.types.Object,
+    context: bpy.types.Context,
+    aims: dict | None = None,
+    as_shown: bool = False,
 ) -> SolveOutcome:
+    """One solve (``aims``: stand-in bones and targets, see ``core_constraints``;
+    ``as_shown``: the caller measures the result as Blender shows it, so scaled bones, which
+    the simulation swings at their rest length, are not refused)."""
     started = time.perf_counter()
     scene = context.scene
     check_not_editing(obj)
@@ -208,8 +214,9 @@ def _solve(
         bones=bones,
         report=report_play,
     )
-    playing.refuse_scaled(sorted(dynamic), "Dynamic bone")
-    playing.refuse_scaled([c.bone for c in cons if c.kind != "POSE"], "Constrained bone")
+    if not as_shown:
+        playing.refuse_scaled(sorted(dynamic), "Dynamic bone")
+        playing.refuse_scaled([c.bone for c in cons if c.kind != "POSE"], "Constrained bone")
     trajectory = playing.trajectory
     _cap_chains(obj, items, cons, trajectory, report_play)
     _check_loop(items, cons, trajectory)

@@ -109,10 +109,32 @@ def _through_controls(obj: bpy.types.Object) -> dict[int, str]:
     return out
 
 
+def _scaled_chains(obj: bpy.types.Object) -> dict[int, str] | None:
+    """Enabled LOCATION constraints (positions) on a bone that is, or hangs from, a scaled
+    bone: the solve swings and measures at the rest length, so the aim is found on the tip
+    as Blender shows it (the bone is its own control). None if any other kind of
+    constraint is under scale (that one is refused as before)."""
+    scaled = play_report(obj).scaled
+    out = {}
+    for k, item in enumerate(c for c in obj.ikd.constraints if c.enabled):
+        bone = obj.data.bones.get(item.bone)
+        under = False
+        while bone is not None and not under:
+            under = bone.name in scaled
+            bone = bone.parent
+        if under and item.kind != "LOCATION":
+            return None
+        if under:
+            out[k] = item.bone
+    return out
+
+
 def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Callable):
-    """``solve(obj, context, aims)`` with the constraints on deform bones aimed through their
-    controls until the named bones, as Blender shows them, meet their targets."""
-    through = _through_controls(obj)
+    """``solve(obj, context, aims, as_shown)`` with the constraints on deform bones aimed
+    through their controls, and those under scale aimed on themselves, until the named bones,
+    as Blender shows them, meet their targets."""
+    scaled = _scaled_chains(obj)
+    through = {**(scaled or {}), **_through_controls(obj)}
     if not through:
         outcome = solve(obj, context)
         _name_deform_misses(obj, context.scene, outcome)
@@ -127,14 +149,14 @@ def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Cal
         if goal is None:
             goal = _keyed_tip(obj, item.bone, item.frame)
         named, moved = shown_tips(obj, [item.bone, control], item.frame)
-        goals[k], before[k], response[k] = goal, (named, moved), np.eye(3)
+        goals[k], before[k], response[k] = goal, (named, moved), np.eye(3)  # (named, aim)
         aims[k] = (control, goal + (moved - named))
     misses: dict[int, float] = {}
     rounds = 0
     outcome = None
     for rounds in range(1, MAX_ROUNDS + 1):
         try:
-            outcome = solve(obj, context, aims)
+            outcome = solve(obj, context, aims, scaled is not None)
         except IKDError:
             if outcome is None:
                 raise
@@ -145,24 +167,24 @@ def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Cal
         done = True
         for k, control in through.items():
             item = items[k]
-            named, moved = shown_tips(obj, [item.bone, control], item.frame)
+            named = shown_tips(obj, [item.bone], item.frame)[0]
             miss = goals[k] - named
             misses[k] = float(np.linalg.norm(miss))
             if misses[k] <= tolerance:
                 continue
-            # Broyden: the named tip's response to the control's, learnt from each round.
-            named_before, moved_before = before[k]
-            step, answer = moved - moved_before, named - named_before
+            # Broyden: the named tip's response to the aim, learnt from each round.
+            named_before, aim_before = before[k]
+            step, answer = aims[k][1] - aim_before, named - named_before
             if np.dot(step, step) > 1e-18:
                 jac = response[k]
                 response[k] = jac + np.outer(answer - jac @ step, step) / np.dot(step, step)
-            before[k] = (named, moved)
+            before[k] = (named, aims[k][1])
             move = np.linalg.lstsq(response[k], miss, rcond=1e-3)[0]
             reach = _STEP_LIMIT * max(misses[k], 1e-3)
             if np.linalg.norm(move) > reach:
                 move *= reach / np.linalg.norm(move)
             log.debug("round %d: '%s' misses by %.3g mm", rounds, item.bone, misses[k] * 1e3)
-            aims[k] = (control, moved + move)
+            aims[k] = (control, aims[k][1] + move)
             done = False
         if done:
             break
@@ -170,9 +192,10 @@ def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Cal
         item = items[k]
         item.error = misses[k]
         item.status = st.from_error(misses[k], tolerance)
+        via = f"through its control '{control}'" if control != item.bone else "at its scale"
         item.message = (
-            f"solved through its control '{control}', measured on '{item.bone}' as Blender"
-            f" shows it ({rounds} round{'s' if rounds != 1 else ''})"
+            f"solved {via}, measured on '{item.bone}' as Blender shows it ({rounds}"
+            f" round{'s' if rounds != 1 else ''})"
         )
         if item.status != st.CONVERGED:
             item.message = (
@@ -182,6 +205,11 @@ def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Cal
                 " IK/FK blend); constrain it where the limb follows one control, or key the"
                 " switch"
             )
+            if control == item.bone:
+                item.message = (
+                    f"'{item.bone}' stays {misses[k] * 1e3:.3g} mm from the target as Blender"
+                    f" shows it at its scale after {rounds} round{'s' if rounds != 1 else ''}"
+                )
     outcome.status = st.combined(item.status for item in items)
     outcome.message = next(
         (f"{i.name or i.bone}: {i.message}" for i in items if i.status != st.CONVERGED),
