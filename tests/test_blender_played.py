@@ -181,3 +181,36 @@ def test_a_squashed_and_stretched_dynamic_bone_swings_and_solves_at_its_keyed_sc
     assert bpy.ops.ikd.clear() == {"FINISHED"}
     assert file_state()["actions"] == before["actions"]
     assert not [o for o in bpy.data.objects if o.get("ikd_layer_of")]
+
+
+def _add_constraint(obj: bpy.types.Object, kind: str) -> None:
+    pb = obj.pose.bones["Forearm"]
+    con = pb.constraints.new(kind)
+    if kind == "ARMATURE":
+        target = con.targets.new()
+        target.target, target.subtarget = obj, "Ctrl"
+        return
+    con.target, con.subtarget = obj, "Ctrl"
+    if kind == "COPY_ROTATION":
+        con.influence = 0.5
+    if kind == "CHILD_OF":
+        con.set_inverse_pending = True
+
+
+@pytest.mark.parametrize(
+    "kind", ["COPY_ROTATION", "COPY_TRANSFORMS", "DAMPED_TRACK", "CHILD_OF", "ARMATURE"]
+)
+def test_a_dynamic_bone_a_constraint_poses_swings_on_top_and_the_bake_plays_it(ikd, kind):
+    obj, _ = rig_cases.case_scene("plain")
+    _add_constraint(obj, kind)
+    scene = bpy.context.scene
+    scene.frame_set(20)
+    constrained = rig_cases.world_tail(obj, "Hand")
+    obj.ikd.live_preview = True
+    scene.frame_set(20)
+    previewed = rig_cases.world_tail(obj, "Hand")
+    assert np.linalg.norm(previewed - constrained) > 0.005, "the KD motion shows"
+    obj.ikd.live_preview = False
+    assert bpy.ops.ikd.bake(assign=True) == {"FINISHED"}
+    scene.frame_set(20)
+    np.testing.assert_allclose(rig_cases.world_tail(obj, "Hand"), previewed, atol=1e-5)
