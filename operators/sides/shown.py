@@ -24,11 +24,13 @@ import numpy as np
 
 from ...ikd_addon.errors import IKDError
 from ...ikd_addon.solver import status as st
+from ..checks.context import animated_action
 from ..layer import carriers
 from ..preview.engine import visiting_frames
 from ..reading import rig_words
 from ..reading.kd_pose import kd_frames
 from ..reading.played import play_report
+from ..writing import keys
 
 log = logging.getLogger(__name__)
 
@@ -143,6 +145,7 @@ def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Cal
     items = [c for c in obj.ikd.constraints if c.enabled]
     tolerance = obj.ikd.tolerance
     goals, aims, before, response = {}, {}, {}, {}
+    uncorrected: dict[int, float] = {}
     for k, control in through.items():
         item = items[k]
         goal = _target_at(item, scene)
@@ -150,25 +153,33 @@ def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Cal
             goal = _keyed_tip(obj, item.bone, item.frame)
         named, moved = shown_tips(obj, [item.bone, control], item.frame)
         goals[k], before[k], response[k] = goal, (named, moved), np.eye(3)  # (named, aim)
+        uncorrected[k] = float(np.linalg.norm(goal - named))
         aims[k] = (control, goal + (moved - named))
+    action = animated_action(obj)
+    fresh = action.ikd.original is None  # no correction yet: each round starts from the keys
     misses: dict[int, float] = {}
+    best: tuple[float, dict, int] | None = None  # worst miss, aims, round
     rounds = 0
     outcome = None
     for rounds in range(1, MAX_ROUNDS + 1):
+        if fresh and rounds > 1:
+            keys.clear(action, obj)  # what Blender plays must not hold the last round's keys
         try:
             outcome = solve(obj, context, aims, scaled is not None)
         except IKDError:
             if outcome is None:
                 raise
-            # An aim its keys cannot carry: a refused solve leaves the keys of the round
-            # before, and their measured misses stand.
-            rounds -= 1
-            break
+            break  # an aim its keys cannot carry: the best round so far is kept below
         done = True
+        measured = {}
+        for k in through:
+            named = shown_tips(obj, [items[k].bone], items[k].frame)[0]
+            measured[k] = (named, goals[k] - named)
+        worst = max(float(np.linalg.norm(m)) for _, m in measured.values())
+        if best is None or worst < best[0]:
+            best = (worst, dict(aims), rounds)
         for k, control in through.items():
-            item = items[k]
-            named = shown_tips(obj, [item.bone], item.frame)[0]
-            miss = goals[k] - named
+            named, miss = measured[k]
             misses[k] = float(np.linalg.norm(miss))
             if misses[k] <= tolerance:
                 continue
@@ -183,11 +194,28 @@ def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Cal
             reach = _STEP_LIMIT * max(misses[k], 1e-3)
             if np.linalg.norm(move) > reach:
                 move *= reach / np.linalg.norm(move)
-            log.debug("round %d: '%s' misses by %.3g mm", rounds, item.bone, misses[k] * 1e3)
+            log.debug("round %d: '%s' misses by %.3g mm", rounds, items[k].bone, misses[k] * 1e3)
             aims[k] = (control, aims[k][1] + move)
             done = False
         if done:
             break
+    if best is not None and best[0] > max(uncorrected.values()) * (1.0 + 1e-6) + 1e-12:
+        if fresh:
+            keys.clear(action, obj)
+        raise IKDError(
+            f"Aimed through {', '.join(repr(c) for c in sorted(set(through.values())))}, the"
+            f" best of {rounds} rounds misses by {best[0] * 1e3:.3g} mm as Blender shows it,"
+            f" more than the uncorrected {max(uncorrected.values()) * 1e3:.3g} mm, so"
+            " nothing was written"
+        )
+    if (best is not None and best[2] != rounds) or outcome is None:
+        if fresh:
+            keys.clear(action, obj)
+        outcome = solve(obj, context, best[1], scaled is not None)  # the best round again
+        rounds = best[2]
+        for k in through:
+            named = shown_tips(obj, [items[k].bone], items[k].frame)[0]
+            misses[k] = float(np.linalg.norm(goals[k] - named))
     for k, control in through.items():
         item = items[k]
         item.error = misses[k]
