@@ -314,3 +314,25 @@ def test_a_constraint_on_the_deform_hand_is_measured_as_the_viewport_shows_it(
     if frame == CONTACT:
         assert item.status == "CONVERGED", item.message
         assert "solved through its control 'hand_fk.L'" in item.message
+
+
+def test_posing_an_unkeyed_bone_the_layer_shows_rebuilds_the_preview_from_that_pose(
+    production_file,
+):
+    rig = open_rig(production_file)
+    scene = bpy.context.scene
+    pr.make_dynamic(rig, pr.CONTROLS["braid"], 3.0, 0.3, 1.0)
+    rig.ikd.live_preview = True
+    scene.frame_set(SHOWN_FRAME)
+    before = pr.world_tail(rig, "DEF-braid.003")
+    pb = rig.pose.bones["braid.001"]
+    pb.rotation_mode = "QUATERNION"
+    scene.frame_set(SHOWN_FRAME)
+    posed = (0.955, 0.296, 0.0, 0.0)  # the animator's new static pose
+    pb.rotation_quaternion = posed
+    scene.frame_set(SHOWN_FRAME)
+    after = pr.world_tail(rig, "DEF-braid.003")
+    assert np.linalg.norm(after - before) > 0.01, "the new static pose is the input"
+    np.testing.assert_allclose(tuple(pb.rotation_quaternion), posed, atol=1e-6)
+    rig.ikd.live_preview = False
+    np.testing.assert_allclose(tuple(pb.rotation_quaternion), posed, atol=1e-6)

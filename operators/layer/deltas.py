@@ -34,11 +34,40 @@ _RIGID_REASONS = ("the scale of its parent",)
 
 @dataclass
 class LayerFrames:
-    """The layer's bones and their deltas ``[F, n, 7]`` (location, rotation quaternion)."""
+    """The layer's bones and their deltas ``[F, n, 7]`` (location, rotation quaternion), and
+    the values of their unkeyed rotation channels the deltas were computed from (their static
+    pose is an input: the preview rebuilds when the animator moves one)."""
 
     bones: list[str]
     frames: np.ndarray
     deltas: np.ndarray
+    static: tuple = ()
+
+    def static_moved(self, obj: bpy.types.Object) -> bool:
+        return static_pose(obj, self.bones, self.static) != self.static
+
+
+def static_pose(obj: bpy.types.Object, bones: list[str], like: tuple) -> tuple:
+    """Per bone of ``like`` (bone, property, unkeyed channel indices, values): the values of
+    those channels now."""
+    pose = obj.pose.bones
+    out = []
+    for bone, prop, unkeyed, _ in like:
+        pb = pose.get(bone)
+        value = tuple(getattr(pb, prop)) if pb is not None and hasattr(pb, prop) else ()
+        out.append((bone, prop, unkeyed, tuple(value[i] for i in unkeyed if i < len(value))))
+    return tuple(out)
+
+
+def static_of(obj: bpy.types.Object, bones: list[str], keyed: list[list[bool]], props) -> tuple:
+    """The snapshot ``LayerFrames.static`` of ``bones`` (``keyed``: per bone, which rotation
+    channels a key sets; ``props``: each bone's rotation property)."""
+    like = tuple(
+        (bone, prop, tuple(i for i, k in enumerate(mask) if not k), ())
+        for bone, prop, mask in zip(bones, props, keyed, strict=True)
+        if not all(mask)
+    )
+    return static_pose(obj, bones, like)
 
 
 def _chain_tops(obj: bpy.types.Object) -> dict[str, str]:

@@ -129,6 +129,8 @@ class BoneAdapter:
         context: BoneContext = frames.context
         if context.layer is not None:  # keyed once for every cached frame: nothing a frame
             layer = context.layer
+            if layer.static_moved(obj):  # the animator posed an unkeyed bone: an input
+                return True
             carriers.show(obj, layer.bones, layer.frames, layer.deltas)
         bones = obj.pose.bones
         edited = False

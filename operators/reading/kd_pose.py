@@ -12,7 +12,7 @@ from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics import rotation_modes
 from ..checks import limits
 from ..checks.context import animated_action
-from ..layer.deltas import LayerFrames, check_not_in_ik, layer_bones
+from ..layer.deltas import LayerFrames, check_not_in_ik, layer_bones, static_of
 from ..layer.deltas import compute as compute_layer
 from .kd_setup import longest_window, simulator
 from .played import check_followers, check_not_editing, play_report, played
@@ -74,6 +74,12 @@ def kd_frames(
     if on_layer and with_layer:
         rows = [names.index(name) for name in on_layer]
         layer = compute_layer(obj, frames, on_layer, world[:, rows], report)
+        layer.static = static_of(
+            obj,
+            on_layer,
+            [[c.keyed for c in trajectory.bones[b].rotation] for b in rows],
+            [rotation_modes.data_path(trajectory.bones[b].mode) for b in rows],
+        )
     dynamic = [
         int(b) for b in np.flatnonzero(sim.rig.dynamic) if names[int(b)] not in set(on_layer)
     ]
