@@ -21,6 +21,8 @@ import numpy as np
 
 from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics.rotation_modes import data_path
+from ..layer import carriers
+from ..layer.deltas import LayerFrames, preview_layers_every_chain
 from ..reading import static_pose
 from ..reading.kd_pose import kd_frames, kd_trajectory
 from ..reading.kd_setup import simulator
@@ -40,6 +42,7 @@ class BoneContext:
     watched: list[str]  # the dynamic bones and their ancestors: their modes and parents count
     parents: tuple = ()  # the parent of each watched bone when the cache was made
     groups: list[_Channels] | None = None  # the bones per rotation property, made on first show
+    layer: LayerFrames | None = None  # the bones shown through the IKD layer, their deltas
 
 
 @dataclass
@@ -179,11 +182,15 @@ class BoneAdapter:
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
         trajectory = kd_trajectory(obj, frames)
         sim = simulator(obj, trajectory)
-        result = kd_frames(obj, frames, trajectory, sim, continuous=False)
+        every_chain = preview_layers_every_chain(obj)
+        result = kd_frames(obj, frames, trajectory, sim, continuous=False, every_chain=every_chain)
         # Frames an edit reaches are known from the keys alone when only keys move the
-        # bones (what else Blender plays is read over the whole range: rebuilt whole).
-        incremental = trajectory.offsets is None and trajectory.cycle is None
-        watched = _with_ancestors(obj, result.bones)
+        # bones (what else Blender plays is read over the whole range, and the layer is keyed
+        # over it: rebuilt whole).
+        incremental = (
+            trajectory.offsets is None and trajectory.cycle is None and result.layer is None
+        )
+        watched = _with_ancestors(obj, result.bones + result.layer_bones)
         context = BoneContext(
             [data_path(mode) for mode in result.modes],
             result.keyed,
@@ -191,6 +198,7 @@ class BoneAdapter:
             incremental,
             watched,
             _parents(obj, watched),
+            layer=result.layer,
         )
         return Cache(
             0,
@@ -206,9 +214,14 @@ class BoneAdapter:
         context: BoneContext = cache.frames.context
         if context.incremental:  # only keys move the bones: read them, keep the simulator
             trajectory = read_trajectory(obj, obj.animation_data.action)
-            result = kd_frames(obj, frames, trajectory, context.sim, continuous=False)
+            result = kd_frames(
+                obj, frames, trajectory, context.sim, continuous=False, with_layer=False
+            )
         else:  # the placement of a moving object is read with the frames: all anew
-            result = kd_frames(obj, frames, continuous=False)
+            every_chain = context.layer is not None and preview_layers_every_chain(obj)
+            result = kd_frames(
+                obj, frames, continuous=False, with_layer=False, every_chain=every_chain
+            )
         return Frames(result.bones, result.values, context)
 
     def key_snapshot(self, obj: bpy.types.Object) -> object:
@@ -222,6 +235,11 @@ class BoneAdapter:
     def write(self, obj: bpy.types.Object, frames: Frames, row: list[np.ndarray]) -> bool:
         """One bulk read and one bulk write per rotation property, whatever the bone count."""
         context: BoneContext = frames.context
+        if context.layer is not None:  # keyed once for every cached frame: nothing a frame
+            layer = context.layer
+            if layer.static_moved(obj):  # the animator posed an unkeyed bone: an input
+                return True
+            carriers.show(obj, layer.bones, layer.frames, layer.deltas)
         if context.groups is None:
             context.groups = _channel_groups(obj, frames)
         pose = obj.pose.bones
@@ -276,6 +294,7 @@ class BoneAdapter:
         the last write is kept first)."""
         if obj.pose is None:
             return False
+        carriers.set_active(obj, False)
         static_pose.settle(obj, keep=False, restore=False)
         static_pose.put_back(obj)
         self.written.pop(obj.name, None)
@@ -325,7 +344,15 @@ def _with_ancestors(obj: bpy.types.Object, names: list[str]) -> list[str]:
 PREVIEW = engine.engine(BoneAdapter())
 # The bone preview's handles, for the operators, the tests and the bench.
 _caches = PREVIEW.caches
-apply, invalidate, on_toggle = PREVIEW.apply, PREVIEW.invalidate, PREVIEW.toggled
+apply, invalidate = PREVIEW.apply, PREVIEW.invalidate
 restore_static = PREVIEW.adapter.restore_static
 refresh, refill_step, on_frame_change = engine.refresh, engine.refill_step, engine.on_frame_change
 __all__ = ["REFILL_CHUNK", "apply", "invalidate", "refresh", "restore_static"]
+
+
+def on_toggle(obj: bpy.types.Object) -> None:
+    """Called when ``live_preview`` changes: show the KD pose, or put the keyed pose back
+    (and take the preview's IKD layer away)."""
+    PREVIEW.toggled(obj)
+    if not obj.ikd.live_preview:
+        carriers.remove(obj)

@@ -3,7 +3,7 @@ so both show exactly the same numbers."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import bpy
 import numpy as np
@@ -12,9 +12,11 @@ from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics import rotation_modes
 from ..checks import limits
 from ..checks.context import animated_action
+from ..layer.deltas import LayerFrames, check_not_in_ik, layer_bones, static_of
+from ..layer.deltas import compute as compute_layer
 from . import static_pose
 from .kd_setup import longest_window, simulator
-from .played import check_dynamic_bones, check_followers, check_not_editing, play_report, played
+from .played import check_followers, check_not_editing, play_report, played
 from .scene_data import ActionTrajectory, influencing_bones, read_trajectory
 
 
@@ -27,6 +29,10 @@ class KDFrames:
     modes: list[str]
     values: list[np.ndarray]  # per bone [F, n]
     keyed: list[np.ndarray]  # per bone [n]: which rotation channels a key sets
+    # The dynamic bones shown through the IKD layer instead of their channels, and their
+    # deltas (None: not computed, e.g. a subframe, which the layer's keys interpolate).
+    layer_bones: list[str] = field(default_factory=list)
+    layer: LayerFrames | None = None
 
 
 def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory:
@@ -36,14 +42,14 @@ def kd_trajectory(obj: bpy.types.Object, frames: np.ndarray) -> ActionTrajectory
     # pose meanwhile (readers take the kept value, so only the pose shown is spared).
     static_pose.settle(obj, keep=True, restore=not obj.ikd.live_preview)
     report = play_report(obj)
-    check_dynamic_bones(obj, report)
-    check_followers(obj, influencing_bones(obj, []))
+    on_layer = layer_bones(obj, report)
+    check_not_in_ik(obj, on_layer)
+    check_followers(obj, influencing_bones(obj, []) - set(on_layer))
     trajectory = read_trajectory(obj, animated_action(obj))
     reach = longest_window(obj, trajectory.fps) * trajectory.fps
     result = played(
         obj, trajectory, float(np.min(frames)) - reach, float(np.max(frames)), report=report
     )
-    result.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
     return result.trajectory
 
 
@@ -53,9 +59,14 @@ def kd_frames(
     trajectory: ActionTrajectory | None = None,
     sim: KDSimulator | None = None,
     continuous: bool = True,
+    with_layer: bool = True,
+    every_chain: bool = False,
 ) -> KDFrames:
-    """KD local rotations of the dynamic bones at ``frames`` as channel values (``sim``: a
-    simulator of this rig and its settings made before, which the keys do not change).
+    """KD local rotations of the dynamic bones at ``frames`` as channel values, and the
+    layer's deltas of the bones shown through it (``sim``: a simulator of this rig and its
+    settings made before, which the keys do not change; ``with_layer`` False: the layer's
+    bones are named but their deltas not computed; ``every_chain``: every chain through the
+    layer, as the preview of a rig with constraints shows it).
 
     ``continuous`` (what a bake writes): each frame's values are the equivalent nearest the
     frame before (an Euler filter, a continuous quaternion sign), so keys a frame apart
@@ -65,8 +76,24 @@ def kd_frames(
     frames = np.asarray(frames, float)
     trajectory = trajectory or kd_trajectory(obj, frames)
     sim = sim or simulator(obj, trajectory)
-    local = limits.local_rotations(obj, sim, trajectory, frames)
-    dynamic = [int(b) for b in np.flatnonzero(sim.rig.dynamic)]
+    local, world = limits.kd_rotations(obj, sim, trajectory, frames)
+    report = play_report(obj)
+    names = sim.rig.names
+    simulated = {names[int(b)] for b in np.flatnonzero(sim.rig.dynamic)}
+    on_layer = layer_bones(obj, report, simulated, every_chain)
+    layer = None
+    if on_layer and with_layer:
+        rows = [names.index(name) for name in on_layer]
+        layer = compute_layer(obj, frames, on_layer, world[:, rows], report)
+        layer.static = static_of(
+            obj,
+            on_layer,
+            [[c.keyed for c in trajectory.bones[b].rotation] for b in rows],
+            [rotation_modes.data_path(trajectory.bones[b].mode) for b in rows],
+        )
+    dynamic = [
+        int(b) for b in np.flatnonzero(sim.rig.dynamic) if names[int(b)] not in set(on_layer)
+    ]
     modes = [trajectory.bones[b].mode for b in dynamic]
     references = trajectory.rotation_values(dynamic, frames)
     convert = (
@@ -77,4 +104,4 @@ def kd_frames(
     values = convert(modes, local[:, dynamic], references)
     bones = [trajectory.bones[b].name for b in dynamic]
     keyed = [np.array([c.keyed for c in trajectory.bones[b].rotation]) for b in dynamic]
-    return KDFrames(frames, bones, modes, values, keyed)
+    return KDFrames(frames, bones, modes, values, keyed, on_layer, layer)

@@ -6,10 +6,11 @@ touches the bones a simulation reads, Blender's evaluated pose is read frame by 
 as offsets on the keyed pose (``ikd_addon.played``); a rig moved by its keys alone skips all
 of this and keeps the exact F-curve model.
 
-The checks here also say what IKD cannot do honestly: a dynamic bone that something besides
-its keys moves (the preview and the bake set its rotation, which that would override), and a
-bone whose keys do not drive it directly (a constraint or an IK chain stands between them and
-the pose, or a driver sets its rotation): corrections go to the bones below it in the chain.
+A dynamic bone that something besides its keys moves is shown through the IKD layer
+(``operators.layer``): its kinematic input is its evaluated pose, the KD motion is added after
+its constraint stack. The checks here say what IKD cannot do honestly: a bone whose keys do not
+drive it directly (a constraint or an IK chain stands between them and the pose, or a driver
+sets its rotation): corrections go to the bones below it in the chain.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from ...ikd_addon.motion.played import (
 from ...ikd_addon.numerics.rotation_modes import data_path
 from ..curves import channels
 from ..preview.engine import visiting_frames
+from . import rig_words
 from .scene_data import ordered_bones, rig_rest
 
 _BONE_PATH = re.compile(r'^pose\.bones\["((?:[^"\\]|\\.)*)"\]\.(\w+)')
@@ -166,9 +168,9 @@ def play_report(obj: bpy.types.Object) -> PlayReport:
                 if con.type not in _SCALE_ONLY:
                     report.unkeyable.setdefault(pb.name, _constraint_label(con))
         if not bone.use_inherit_rotation:
-            report.add(pb.name, "inherit rotation off")
+            report.add(pb.name, rig_words.INHERIT_ROTATION_OFF)
         if not bone.use_local_location:
-            report.add(pb.name, "local location off")
+            report.add(pb.name, rig_words.LOCAL_LOCATION_OFF)
         if np.max(np.abs(np.array(pb.scale) - 1.0)) > 1e-6:
             report.scaled.add(pb.name)
     _ik_chains(obj, report)
@@ -185,24 +187,6 @@ def play_report(obj: bpy.types.Object) -> PlayReport:
     return report
 
 
-def check_dynamic_bones(obj: bpy.types.Object, report: PlayReport | None = None) -> None:
-    """Refuse dynamic bones that something besides their keys (and the NLA) moves: the
-    preview and the bake set their rotation, which that would override or bend."""
-    report = report or play_report(obj)
-    for pb in obj.pose.bones:
-        if not pb.ikd.dynamic:
-            continue
-        own = [r for r in report.moved.get(pb.name, []) if not r.startswith("the scale of")]
-        if pb.name in report.scaled:
-            own = ["its scale (a dynamic bone swings at its rest length)"]
-        if own:
-            raise IKDError(
-                f"Dynamic bone '{pb.name}' is also moved by {own[0]}: the dynamics set its"
-                " rotation, which that would override. Make the bone non-dynamic, or give the"
-                " dynamics to a bone its keys alone move"
-            )
-
-
 def check_followers(obj: bpy.types.Object, bones: set[str]) -> None:
     """Refuse a bone the simulation composes (``bones``) whose constraint follows a dynamic
     bone or a bone below one: Blender would carry the dynamics through the constraint, the
@@ -216,10 +200,13 @@ def check_followers(obj: bpy.types.Object, bones: set[str]) -> None:
         for con in pb.constraints if pb is not None else []:
             target = getattr(con, "subtarget", "")
             if _active(con) and getattr(con, "target", None) == obj and target in dynamic_tree:
+                hint = rig_words.rigify_hint(
+                    obj, name, "a constraint on the control is solved through it"
+                )
                 raise IKDError(
                     f"Bone '{name}' follows '{target}', which the dynamics move, through"
                     f" {_constraint_label(con)[4:]}: Blender would carry the dynamics through"
-                    " the constraint and IKD cannot; follow a bone above the dynamic ones"
+                    f" the constraint and IKD cannot; follow a bone above the dynamic ones{hint}"
                 )
 
 

@@ -29,13 +29,14 @@ from ...ikd_addon.solver.solve import (
 )
 from ..checks import limits
 from ..checks.context import animated_action, check_constraint_timing, require_editable
+from ..layer import carriers
 from ..preview import bones as preview
 from ..preview import engine
 from ..preview.engine import visiting_frames
-from ..reading.kd_setup import rig_plan, simulator, solver_settings
+from ..reading import rig_words
+from ..reading.kd_setup import reached_dynamic, rig_plan, simulator, solver_settings
 from ..reading.played import (
     PlayReport,
-    check_dynamic_bones,
     check_followers,
     check_not_editing,
     play_report,
@@ -45,6 +46,7 @@ from ..reading.scene_data import ActionTrajectory, influencing_bones, read_traje
 from ..writing import keys
 from ..writing.bake_record import unbake
 from ..writing.transaction import Transaction, atomic
+from . import shown
 from .outcome import SolveOutcome
 
 log = logging.getLogger(__name__)
@@ -53,9 +55,15 @@ _SPAN_MARGIN = 2.0  # frames of keys read beyond what the windows and bells touc
 
 
 def core_constraints(
-    obj: bpy.types.Object, scene: bpy.types.Scene, action: bpy.types.Action, fps: float
+    obj: bpy.types.Object,
+    scene: bpy.types.Scene,
+    action: bpy.types.Action,
+    fps: float,
+    aims: dict | None = None,
 ) -> tuple[list, list[Constraint]]:
-    """The enabled constraints as core constraints, with every input checked."""
+    """The enabled constraints as core constraints, with every input checked (``aims``: per
+    item position, a bone and a world target that stand in for its own, a constraint solved
+    through the control that moves its bone)."""
     items = [c for c in obj.ikd.constraints if c.enabled]
     if not items:
         raise IKDError(f"'{obj.name}' has no enabled IKD constraint")
@@ -85,9 +93,12 @@ def core_constraints(
                 target = np.array(item.target_location, float)
         elif item.kind == "VELOCITY":
             target = np.array(item.target_velocity, float)
+        bone = item.bone
+        if aims and k in aims:
+            bone, target = aims[k]
         out.append(
             Constraint(
-                bone=item.bone,
+                bone=bone,
                 kind=item.kind,
                 time=item.frame / fps,
                 width=item.width / fps,
@@ -128,15 +139,21 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
     """Solve every enabled constraint of ``obj`` and write the correction into its action.
 
     The preview is held back meanwhile: the solve reads what Blender plays frame by frame,
-    and those frame changes neither show nor rebuild it. Everything the solve changes, the
+    and those frame changes neither show nor rebuild it. A constraint on a bone its keys do
+    not move (a Rigify deform bone) is solved through the control that moves it, measured on
+    the bone it names as Blender shows it (``shown``). Everything the solve changes, the
     hold's putting back of static poses included, is one transaction: a refusal or any
     failure leaves the file as it was."""
     txn = Transaction()
     txn.keep_pose(obj)
+
+    def one_solve(obj, context, aims=None, as_shown=False) -> SolveOutcome:
+        return _solve(obj, context, txn, aims, as_shown)
+
     try:
         with engine.held():
             try:
-                outcome = _solve(obj, context, txn)
+                outcome = shown.solve_as_shown(obj, context, one_solve)
             except BaseException:
                 txn.rollback()
                 raise
@@ -147,26 +164,36 @@ def solve_armature(obj: bpy.types.Object, context: bpy.types.Context) -> SolveOu
         preview.refresh(context.scene)
 
 
-def _solve(obj: bpy.types.Object, context: bpy.types.Context, txn: Transaction) -> SolveOutcome:
+def _solve(
+    obj: bpy.types.Object,
+    context: bpy.types.Context,
+    txn: Transaction,
+    aims: dict | None = None,
+    as_shown: bool = False,
+) -> SolveOutcome:
+    """One solve, its writes in ``txn`` (``aims``: stand-in bones and targets, see
+    ``core_constraints``; ``as_shown``: the caller measures the result as Blender shows it, so
+    scaled bones, which the simulation swings at their rest length, are not refused)."""
     started = time.perf_counter()
     scene = context.scene
     check_not_editing(obj)
     action = require_editable(animated_action(obj))
     keys.check_not_shared(action, obj)
     report_play = play_report(obj)
-    check_dynamic_bones(obj, report_play)
     book = keys.ledger(action, obj)
     for item in obj.ikd.constraints:  # constraints follow a renamed bone as the keys do
         if item.bone in book.renames:
             item.bone = book.renames[item.bone]
     base_action = action.ikd.original or action
     fps = scene_fps(scene)
-    items, cons = core_constraints(obj, scene, base_action, fps)
-    # Only the keys the solve can depend on are read and sampled: a long capture costs what
-    # its constraint windows touch.
-    bones = influencing_bones(obj, [item.bone for item in items])
+    items, cons = core_constraints(obj, scene, base_action, fps, aims)
+    # A solve pays for its own constraints: only the dynamic chains that can move the
+    # constrained bones are simulated, and only the keys the solve can depend on are read
+    # and sampled (a long capture costs what its constraint windows touch).
+    dynamic = reached_dynamic(obj, [con.bone for con in cons])
+    bones = influencing_bones(obj, [con.bone for con in cons], dynamic)
     check_followers(obj, bones)
-    plan = rig_plan(obj, fps)
+    plan = rig_plan(obj, fps, dynamic)
     limits.check_solve(obj, action, items, cons, plan, obj.ikd.max_iterations, bones, fps)
     first, last = sample_span(cons, plan.max_window)
     span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
@@ -177,12 +204,13 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context, txn: Transaction) 
         bones=bones,
         report=report_play,
     )
-    playing.refuse_scaled([pb.name for pb in obj.pose.bones if pb.ikd.dynamic], "Dynamic bone")
-    playing.refuse_scaled([i.bone for i in items if i.kind != "POSE"], "Constrained bone")
+    if not as_shown:
+        playing.refuse_scaled(sorted(dynamic), "Dynamic bone")
+        playing.refuse_scaled([c.bone for c in cons if c.kind != "POSE"], "Constrained bone")
     trajectory = playing.trajectory
     _cap_chains(obj, items, cons, trajectory, report_play)
     _check_loop(items, cons, trajectory)
-    sim = simulator(obj, trajectory, set(report_play.unkeyable))
+    sim = simulator(obj, trajectory, set(report_play.unkeyable), dynamic)
     settings = solver_settings(obj)
     try:
         report = solve(sim, trajectory, cons, settings)
@@ -231,8 +259,16 @@ def _solve(obj: bpy.types.Object, context: bpy.types.Context, txn: Transaction) 
         kept = ", ".join(book.edited_labels)
         message = f"{message}; " if message else ""
         message += f"your edits since the last solve were kept as the original of: {kept}"
+    simulated = tuple(sim.rig.names[int(b)] for b in np.flatnonzero(sim.rig.dynamic))
     return SolveOutcome(
-        report, errors, reread_errors, time.perf_counter() - started, len(new_keys), status, message
+        report,
+        errors,
+        reread_errors,
+        time.perf_counter() - started,
+        len(new_keys),
+        status,
+        message,
+        simulated=simulated,
     )
 
 
@@ -249,7 +285,7 @@ def _cap_chains(
     left with no bone to correct is refused, naming what drives the bones."""
     keyed = {bc.name for bc in trajectory.bones if bc.keyed}
     for item, con in zip(items, cons, strict=True):
-        bone = obj.data.bones[item.bone]
+        bone = obj.data.bones[con.bone]
         own = bone.name in keyed and bone.name not in report.unkeyable
         blocked = report.unkeyable.get(bone.name)
         blocker = bone.name if blocked else ""
@@ -265,9 +301,10 @@ def _cap_chains(
             parent = parent.parent
         if not own and count == 0:
             why = f": '{blocker}' follows {blocked}" if blocked else ""
+            hint = rig_words.rigify_hint(obj, con.bone, "put the constraint on the control")
             raise IKDError(
                 f"Constraint '{item.name or item.bone}': no bone whose keys drive"
-                f" it directly is left to correct{why}"
+                f" it directly is left to correct{why}{hint}"
             )
         con.chain_length = min(con.chain_length, count) if own else count
 
@@ -351,6 +388,7 @@ def clear_armature(obj: bpy.types.Object) -> int:
     with atomic() as txn:
         txn.keep_pose(obj)
         count = unbake(obj, action, txn) + keys.clear(action, obj, txn)
+        count += carriers.remove(obj, None)
     for item in obj.ikd.constraints:
         item.status = st.NONE
         item.error = 0.0

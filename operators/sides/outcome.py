@@ -23,6 +23,7 @@ class SolveOutcome:
     message: str = ""
     subject: str = "constraint"
     unitless: bool = False  # shape-key values; else metres
+    simulated: tuple[str, ...] = ()  # the dynamic bones the solve simulated
 
     def summary(self) -> str:
         worst = float(np.max(self.reread_errors)) if self.reread_errors.size else 0.0

@@ -19,6 +19,7 @@ from ..curves import channels
 from ..curves.fcurve_io import read_keys, write_keys
 from ..reading.kd_pose import kd_frames
 from .bake_record import BEFORE_BAKE_SUFFIX, baked_bone_names, keep_copy, put_back, record
+from .layer_bake import bake_layer
 from .transaction import atomic
 
 TARGET_ITEMS = (
@@ -147,6 +148,7 @@ def bake_in_place(
                 write_keys(fcurve, spliced_keys(old, frames, values[:, ch.index]))
                 written.append((ch.data_path, ch.index, created))
         record(obj, action, names, written, (first, last), static)
+        bake_layer(obj, result, set(names), action, spliced=True)
         action.ikd.before_bake = kept
         if previous is not None:
             txn.discard(previous)

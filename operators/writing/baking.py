@@ -16,8 +16,10 @@ from ...ikd_addon.errors import IKDError
 from ..checks.context import animated_action
 from ..curves import channels
 from ..curves.fcurve_io import write_samples
+from ..layer import carriers
 from ..reading.kd_pose import KDFrames, kd_frames
 from .bake_targets import bake_in_place, baked_bones
+from .layer_bake import bake_layer
 from .transaction import atomic
 
 
@@ -116,13 +118,16 @@ def bake_armature(
     times = np.arange(first, last + 1, dtype=float)
     with atomic() as txn:  # reading the KD pose keeps the static pose: undone on failure too
         txn.keep_pose(obj)
-        baked = _bake_copy(obj, source, kd_frames(obj, times), names, times)
+        result = kd_frames(obj, times)
+        baked = _bake_copy(obj, source, result, names, times)
     if existing is not None:
         existing.user_remap(baked)  # the armature, NLA strips... now play the new bake
         bpy.data.actions.remove(existing)
     baked.name = name
+    bake_layer(obj, result, names, baked)
     if assign:
         channels.assign_action(obj, baked)
+    carriers.sync_bakes()
     return baked
 
 
