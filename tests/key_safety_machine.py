@@ -309,7 +309,17 @@ class KeySafety(RuleBasedStateMachine):
         try:
             # The preview's one-frame evaluation (a bake's curves are also made continuous
             # across frames: the same rotations, possibly the other quaternion sign).
-            baked = kd_frames(obj, np.array([float(frame)]), continuous=False)
+            # On a rig with bone constraints the preview shows every chain through the IKD
+            # layer, its channels untouched: those bones are not compared here.
+            from ikd.operators.layer.deltas import preview_layers_every_chain
+
+            baked = kd_frames(
+                obj,
+                np.array([float(frame)]),
+                continuous=False,
+                with_layer=False,
+                every_chain=preview_layers_every_chain(obj),
+            )
         except Exception as exc:  # the preview shows nothing where a bake is refused
             if type(exc).__name__ != "IKDError":
                 raise

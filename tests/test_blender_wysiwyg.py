@@ -182,12 +182,19 @@ def test_constraint_driver_and_nla_edits_drop_the_preview(tail_rig, edit):
         strip.blend_type = "ADD"
         strip.influence = 0.5
     bpy.context.view_layer.update()
+    from ikd.operators.preview import bones
+
+    cache = bones.PREVIEW.caches.get(obj.name)
     scene.frame_set(15)
-    shown = {b: np.array(obj.pose.bones[b].rotation_quaternion) for b in rig_cases.TAIL}
-    fresh = kd(obj, [15])
-    for bone, values in zip(fresh.bones, fresh.values, strict=True):
-        if bone in shown:
-            assert np.max(np.abs(shown[bone] - values[0])) < 1e-6, bone
+    assert bones.PREVIEW.caches.get(obj.name) is not cache, "the edit dropped the cache"
+    shown = _tail_tips(obj)
+    bones.invalidate(obj.name)  # a preview built afresh from the edited rig
+    scene.frame_set(15)
+    np.testing.assert_allclose(shown, _tail_tips(obj), atol=1e-6)
+
+
+def _tail_tips(obj) -> np.ndarray:
+    return np.array([tuple(obj.pose.bones[b].tail) for b in rig_cases.TAIL])
 
 
 def test_a_refusal_and_a_stopped_preview_are_kept_for_the_sidebar(tail_rig):
@@ -206,8 +213,8 @@ def test_a_refusal_and_a_stopped_preview_are_kept_for_the_sidebar(tail_rig):
     assign_action(obj, bpy.data.actions["ArmRigAction"])
     assert bpy.ops.ikd.bake() == {"FINISHED"}
     assert obj.name not in last_refusal
-    fcurve = obj.pose.bones["Forearm"].driver_add("location", 2)
-    fcurve.driver.expression = "0.01"
+    obj.ikd.substep_hz = 24.0  # far too few substeps for a stiff bone: the preview cannot run
+    obj.pose.bones["Forearm"].ikd.frequency = 40.0
     obj.ikd.live_preview = True
     bpy.context.scene.frame_set(5)
-    assert "driver" in bones.PREVIEW.errors[obj.name]
+    assert "stiff" in bones.PREVIEW.errors[obj.name]
