@@ -24,13 +24,14 @@ import contextlib
 import os
 import tempfile
 from collections import Counter
+from collections.abc import Callable
 
 import bpy
 import numpy as np
 from faults import faults
 from file_state import _keys, differences, file_state, slot_keys
 from hypothesis import strategies as st
-from hypothesis.stateful import RuleBasedStateMachine, invariant, precondition, rule
+from hypothesis.stateful import RuleBasedStateMachine, invariant, rule
 
 from scripts import rig_cases
 from scripts.scenes import assign_action
@@ -53,6 +54,26 @@ def _path(bone: str) -> str:
     return channels.bone_path(bone, "rotation_quaternion")
 
 
+# Every kind of step, with the strategies of its arguments. One rule draws the kind uniformly:
+# Hypothesis' own choice among rules (swarm testing) leaves some kinds out of most examples,
+# and every kind must run many times.
+STEPS: list[tuple[str, Callable, dict, Callable | None]] = []
+
+
+def step(when: Callable | None = None, **strategies):
+    """A kind of step; ``when``: the states it may run in."""
+
+    def register(fn: Callable) -> Callable:
+        STEPS.append((fn.__name__, fn, strategies, when))
+        return fn
+
+    return register
+
+
+BAKED = st.sets(st.sampled_from(("Forearm", "Hand", *rig_cases.TAIL)))
+RANGES = st.one_of(st.none(), st.tuples(st.integers(-2, 30), st.integers(0, 40)))
+
+
 class KeySafety(RuleBasedStateMachine):
     """One armature, its animator's keys, and everything IKD may do to them."""
 
@@ -73,6 +94,7 @@ class KeySafety(RuleBasedStateMachine):
         self.animator = {a: armature_keys(obj, bpy.data.actions[a]) for a in self.actions}
         self.static = self._unkeyed_values(obj)
         self.folder = tempfile.mkdtemp(prefix="ikd-key-safety-")
+        self.turn = 0
         self.saves = 0
 
     @property
@@ -130,23 +152,25 @@ class KeySafety(RuleBasedStateMachine):
 
     # -- IKD -----------------------------------------------------------------------------
 
-    @rule(fault=FAULTS)
+    @step(fault=FAULTS)
     def solve(self, fault) -> None:
         self._run("solve", fault, bpy.ops.ikd.solve)
 
-    @rule(fault=FAULTS)
+    @step(fault=FAULTS)
     def clear(self, fault) -> None:
         self._run("clear", fault, bpy.ops.ikd.clear)
         if fault is None:
             assert armature_keys(self.obj) == self.animator[self.playing]
 
-    @rule(
-        fault=FAULTS,
-        in_place=st.booleans(),
-        selected=st.sets(st.sampled_from(("Forearm", "Hand", *rig_cases.TAIL))),
-        custom=st.one_of(st.none(), st.tuples(st.integers(-2, 30), st.integers(0, 40))),
-    )
-    def bake(self, fault, in_place: bool, selected: set, custom) -> None:
+    @step(fault=FAULTS, selected=BAKED, custom=RANGES)
+    def bake_new(self, fault, selected: set, custom) -> None:
+        self._bake(fault, False, selected, custom)
+
+    @step(fault=FAULTS, selected=BAKED, custom=RANGES)
+    def bake_in_place(self, fault, selected: set, custom) -> None:
+        self._bake(fault, True, selected, custom)
+
+    def _bake(self, fault, in_place: bool, selected: set, custom) -> None:
         obj = self.obj
         kwargs = {"target": "IN_PLACE" if in_place else "NEW"}
         if selected:
@@ -174,8 +198,8 @@ class KeySafety(RuleBasedStateMachine):
     def _edited(self, fc) -> None:
         self.animator[self.playing][(fc.data_path, fc.array_index)] = _keys(fc)
 
-    @precondition(lambda self: not self._in_place())
-    @rule(
+    @step(
+        when=lambda self: not self._in_place(),
         bone=st.sampled_from(KEYED),
         channel=st.integers(0, 3),
         key=st.integers(0, 5),
@@ -189,16 +213,24 @@ class KeySafety(RuleBasedStateMachine):
             getattr(point, attr)[1] += delta
         self._edited(fc)
 
-    @precondition(lambda self: not self._in_place())
-    @rule(bone=st.sampled_from(KEYED), channel=st.integers(0, 3), frame=st.integers(1, 35))
+    @step(
+        when=lambda self: not self._in_place(),
+        bone=st.sampled_from(KEYED),
+        channel=st.integers(0, 3),
+        frame=st.integers(1, 35),
+    )
     def insert_key(self, bone: str, channel: int, frame: int) -> None:
         KeySafety.runs["insert key"] += 1
         fc = self._curve(bone, channel)
         fc.keyframe_points.insert(frame + 0.5, fc.evaluate(frame + 0.5) + 0.01)
         self._edited(fc)
 
-    @precondition(lambda self: not self._in_place())
-    @rule(bone=st.sampled_from(KEYED), channel=st.integers(0, 3), key=st.integers(1, 4))
+    @step(
+        when=lambda self: not self._in_place(),
+        bone=st.sampled_from(KEYED),
+        channel=st.integers(0, 3),
+        key=st.integers(1, 4),
+    )
     def delete_key(self, bone: str, channel: int, key: int) -> None:
         KeySafety.runs["delete key"] += 1
         fc = self._curve(bone, channel)
@@ -206,8 +238,7 @@ class KeySafety(RuleBasedStateMachine):
             fc.keyframe_points.remove(fc.keyframe_points[min(key, len(fc.keyframe_points) - 2)])
         self._edited(fc)
 
-    @precondition(lambda self: self.playing == self.actions[0])
-    @rule(bone=st.sampled_from(KEYED))
+    @step(when=lambda self: self.playing == self.actions[0], bone=st.sampled_from(KEYED))
     def rename(self, bone: str) -> None:
         KeySafety.runs["rename"] += 1
         obj = self.obj
@@ -224,14 +255,13 @@ class KeySafety(RuleBasedStateMachine):
             for (p, i), v in self.animator[main].items()
         }
 
-    @precondition(lambda self: all(k == v for k, v in self.names.items()))
-    @rule()
+    @step(when=lambda self: all(k == v for k, v in self.names.items()))
     def switch_action(self) -> None:
         KeySafety.runs["switch action"] += 1
         other = self.actions[1] if self.playing == self.actions[0] else self.actions[0]
         assign_action(self.obj, bpy.data.actions[other])
 
-    @rule(
+    @step(
         what=st.sampled_from(("width", "frequency", "window")),
         value=st.floats(0.0, 1.0),
     )
@@ -245,17 +275,17 @@ class KeySafety(RuleBasedStateMachine):
         else:
             obj.ikd.window = 3 + int(5 * value)
 
-    @rule()
+    @step()
     def toggle_preview(self) -> None:
         KeySafety.runs["toggle preview"] += 1
         self.obj.ikd.live_preview = not self.obj.ikd.live_preview
 
-    @rule(frame=st.integers(-2, 40))
+    @step(frame=st.integers(-2, 40))
     def jump(self, frame: int) -> None:
         KeySafety.runs["jump"] += 1
         bpy.context.scene.frame_set(frame)
 
-    @rule()
+    @step()
     def save_and_reload(self) -> None:
         KeySafety.runs["save and reload"] += 1
         self.saves += 1
@@ -265,6 +295,16 @@ class KeySafety(RuleBasedStateMachine):
         bpy.context.scene.frame_set(bpy.context.scene.frame_current)
 
     # -- invariants ----------------------------------------------------------------------
+
+    @rule(data=st.data())
+    def one_step(self, data) -> None:
+        # Every kind in turn, the drawn offset skipping ahead: each kind runs about as often
+        # as any other, in orders that differ from example to example.
+        allowed = [s for s in STEPS if s[3] is None or s[3](self)]
+        offset = data.draw(st.integers(0, len(allowed) - 1), label="skip")
+        self.turn += 1
+        name, fn, strategies, _ = allowed[(self.turn + offset) % len(allowed)]
+        fn(self, **{key: data.draw(strategy, label=key) for key, strategy in strategies.items()})
 
     @invariant()
     def nothing_is_left_behind(self) -> None:
@@ -279,6 +319,13 @@ class KeySafety(RuleBasedStateMachine):
         if action.ikd.baked or action.ikd.bake_source is not None:
             return  # an in-place bake is checked by Clear itself; a bake has no animator
         items = [(i.status, i.error, i.iterations, i.message) for i in obj.ikd.constraints]
+        from ikd.operators.preview import engine
+
+        with engine.held():  # a trial on a copy: nothing to show meanwhile
+            self._clear_trial(obj, action, items)
+        bpy.context.scene.frame_set(bpy.context.scene.frame_current)
+
+    def _clear_trial(self, obj: bpy.types.Object, action: bpy.types.Action, items: list) -> None:
         trial = action.copy()
         if action.ikd.original is not None:
             trial.ikd.original = action.ikd.original.copy()
@@ -295,7 +342,6 @@ class KeySafety(RuleBasedStateMachine):
             bpy.data.actions.remove(trial)
             for item, fields in zip(obj.ikd.constraints, items, strict=True):
                 item.status, item.error, item.iterations, item.message = fields
-            bpy.context.scene.frame_set(bpy.context.scene.frame_current)
 
     @invariant()
     def the_preview_shows_the_kd_pose(self) -> None:

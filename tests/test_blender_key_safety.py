@@ -12,8 +12,8 @@ from key_safety_machine import KeySafety
 
 pytestmark = pytest.mark.blender
 
-STEPS = 220
-STEPS_PER_EXAMPLE = 20
+STEPS = 240
+STEPS_PER_EXAMPLE = 8
 SEED = 20261216
 OPERATORS = ("solve", "clear", "bake new", "bake in place")
 EDITS = ("move key", "insert key", "delete key", "rename", "switch action", "change setting")

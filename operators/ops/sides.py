@@ -35,6 +35,7 @@ class ArmatureSide:
         count = clear_armature(self.obj)
         clear_histories(self.obj)
         engine.invalidate_all()
+        engine.refresh(context.scene)  # the keys changed: show their KD pose at once
         return count
 
     def bake(self, context: bpy.types.Context, options: BakeOptions, name: str, assign: bool):
@@ -44,6 +45,7 @@ class ArmatureSide:
         first, last = settings["frames"]
         if settings["target"] == "IN_PLACE":  # the baked bones are no longer dynamic
             engine.invalidate_all()
+            engine.refresh(context.scene)
         where = " in place" if settings["target"] == "IN_PLACE" else ""
         return f"Baked '{baked.name}'{where} (frames {first}-{last})"
 
@@ -74,11 +76,13 @@ class MeshSide:
     def solve(self, context: bpy.types.Context):
         outcome = shape_ops.solve(context)
         engine.invalidate_all()
+        engine.refresh(context.scene)
         return outcome
 
     def clear(self, context: bpy.types.Context) -> int:
         count = shape_ops.clear(context)
         engine.invalidate_all()
+        engine.refresh(context.scene)
         return count
 
     def bake(self, context: bpy.types.Context, options: BakeOptions, name: str, assign: bool):
