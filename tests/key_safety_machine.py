@@ -39,7 +39,7 @@ from scripts.scenes import assign_action
 KEYED = ("UpperArm", "Forearm", "Hand")
 FAULT_KINDS = (RuntimeError, MemoryError, KeyboardInterrupt)
 FAULTS = st.one_of(
-    st.none(), st.tuples(st.integers(1, 40), st.sampled_from(range(len(FAULT_KINDS))))
+    st.none(), st.tuples(st.integers(1, 8), st.sampled_from(range(len(FAULT_KINDS))))
 )
 
 
