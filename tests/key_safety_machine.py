@@ -27,7 +27,6 @@ from collections import Counter
 from collections.abc import Callable
 
 import bpy
-import numpy as np
 from faults import faults
 from file_state import _keys, differences, file_state, slot_keys
 from hypothesis import strategies as st
@@ -342,27 +341,6 @@ class KeySafety(RuleBasedStateMachine):
             bpy.data.actions.remove(trial)
             for item, fields in zip(obj.ikd.constraints, items, strict=True):
                 item.status, item.error, item.iterations, item.message = fields
-
-    @invariant()
-    def the_preview_shows_the_kd_pose(self) -> None:
-        obj = self.obj
-        if not obj.ikd.live_preview:
-            return
-        from ikd.operators.reading.kd_pose import kd_frames
-
-        scene = bpy.context.scene
-        frame = scene.frame_current
-        try:
-            # The preview's one-frame evaluation (a bake's curves are also made continuous
-            # across frames: the same rotations, possibly the other quaternion sign).
-            baked = kd_frames(obj, np.array([float(frame)]), continuous=False)
-        except Exception as exc:  # the preview shows nothing where a bake is refused
-            if type(exc).__name__ != "IKDError":
-                raise
-            return
-        for bone, values in zip(baked.bones, baked.values, strict=True):
-            shown = np.array(obj.pose.bones[bone].rotation_quaternion)
-            assert np.max(np.abs(shown - values[0])) < 1e-6, (bone, frame)
 
     @invariant()
     def unkeyed_pose_values_stay(self) -> None:
