@@ -141,6 +141,9 @@ class Transaction:
         fields = {name: getattr(action.ikd, name) for name in _ACTION_FIELDS}
         fields["name"] = action.name
         fields["use_fake_user"] = action.use_fake_user
+        # Before slots (Blender 4.2, 4.3) a new curve's group stays when the curve goes.
+        legacy = getattr(action, "groups", None) if not hasattr(action, "slots") else None
+        fields["groups"] = {g.name for g in legacy} if legacy is not None else None
         self._actions[action.as_pointer()] = (action, fields)
 
     def keep_curves(
@@ -254,7 +257,11 @@ class Transaction:
                 for name, value in settings.items():
                     if _plain(getattr(pb.ikd, name)) != value:
                         setattr(pb.ikd, name, value)
-        for action, _ in kept.values():
+        for action, fields in kept.values():
+            if fields.get("groups") is not None:
+                for group in [g for g in action.groups if g.name not in fields["groups"]]:
+                    if not len(group.channels):
+                        action.groups.remove(group)
             action.update_tag()
 
 
