@@ -299,10 +299,12 @@ class KeySafety(RuleBasedStateMachine):
     def one_step(self, data) -> None:
         # Every kind in turn, the drawn offset skipping ahead: each kind runs about as often
         # as any other, in orders that differ from example to example.
-        allowed = [s for s in STEPS if s[3] is None or s[3](self)]
-        offset = data.draw(st.integers(0, len(allowed) - 1), label="skip")
+        offset = data.draw(st.integers(0, len(STEPS) - 1), label="skip")
         self.turn += 1
-        name, fn, strategies, _ = allowed[(self.turn + offset) % len(allowed)]
+        for k in range(len(STEPS)):  # the next kind this state allows
+            name, fn, strategies, when = STEPS[(self.turn + offset + k) % len(STEPS)]
+            if when is None or when(self):
+                break
         fn(self, **{key: data.draw(strategy, label=key) for key, strategy in strategies.items()})
 
     @invariant()

@@ -12,7 +12,7 @@ from key_safety_machine import KeySafety
 
 pytestmark = pytest.mark.blender
 
-STEPS = 240
+STEPS = 320
 STEPS_PER_EXAMPLE = 8
 SEED = 20261216
 OPERATORS = ("solve", "clear", "bake new", "bake in place")
