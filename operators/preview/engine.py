@@ -286,10 +286,6 @@ def invalidate_all() -> None:
         preview.invalidate()
 
 
-def is_held() -> bool:
-    return _hold > 0
-
-
 @contextmanager
 def held() -> Iterator[None]:
     """Blender's own values while inside: no preview shows or rebuilds, and every kept static

@@ -12,9 +12,15 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ..reading.shape_kd import shape_kd_frames
+from ..reading.shape_kd import ShapeFrames, shape_kd_frames
 from . import engine, refill
 from .engine import Cache, Frames
+
+
+def _as_frames(result: ShapeFrames) -> Frames:
+    """The engine's form of shape-key values: one ``[F, 1]`` column per shape key."""
+    values = [result.values[:, [c]] for c in range(len(result.names))]
+    return Frames(result.names, values, result.keyed)
 
 
 class ShapeAdapter:
@@ -55,19 +61,13 @@ class ShapeAdapter:
             len(frames) - 1,
             "",
             (),
-            Frames(
-                result.names,
-                [result.values[:, [c]] for c in range(len(result.names))],
-                result.keyed,
-            ),
-            keys=refill.key_snapshot(obj.data.shape_keys) if incremental else None,
+            _as_frames(result),
+            keys=self.key_snapshot(obj) if incremental else None,
             window_frames=result.window_frames,
         )
 
     def compute(self, obj: bpy.types.Object, cache: Cache, frames: np.ndarray) -> Frames:
-        result = shape_kd_frames(obj, frames)
-        values = [result.values[:, [c]] for c in range(len(result.names))]
-        return Frames(result.names, values, result.keyed)
+        return _as_frames(shape_kd_frames(obj, frames))
 
     def key_snapshot(self, obj: bpy.types.Object) -> object:
         return refill.key_snapshot(obj.data.shape_keys)

@@ -53,11 +53,6 @@ def restore_notes(obj_name: str, kept: dict[str, tuple[float, ...]]) -> None:
     _shown.update({(obj_name, bone): value for bone, value in kept.items()})
 
 
-def last_noted(obj_name: str, bone: str) -> tuple[float, ...] | None:
-    """What was noted for the bone in this session (None: nothing yet)."""
-    return _shown.get((obj_name, bone))
-
-
 def shown(obj: bpy.types.Object, pb: bpy.types.PoseBone) -> tuple[float, ...] | None:
     """The value IKD or an action last put into the bone (kept in the file by :func:`persist`)."""
     value = _shown.get((obj.name, pb.name))
