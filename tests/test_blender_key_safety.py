@@ -25,20 +25,19 @@ def run_machine(steps: int, seed: int) -> tuple[int, dict]:
     before = KeySafety.checked
     runs_before = dict(KeySafety.runs)
     examples = max(1, steps // STEPS_PER_EXAMPLE)
-    run = fixed_seed(seed)(
-        lambda: run_state_machine_as_test(
-            KeySafety,
-            settings=settings(
-                max_examples=examples,
-                stateful_step_count=STEPS_PER_EXAMPLE,
-                deadline=None,
-                derandomize=False,
-                database=None,
-                suppress_health_check=list(HealthCheck),
-            ),
-        )
+    # Hypothesis reads the seed from the machine's factory, not from a wrapping function.
+    factory = fixed_seed(seed)(lambda: KeySafety())
+    run_state_machine_as_test(
+        factory,
+        settings=settings(
+            max_examples=examples,
+            stateful_step_count=STEPS_PER_EXAMPLE,
+            deadline=None,
+            derandomize=False,
+            database=None,
+            suppress_health_check=list(HealthCheck),
+        ),
     )
-    run()
     runs = {k: v - runs_before.get(k, 0) for k, v in KeySafety.runs.items()}
     return KeySafety.checked - before - examples, runs
 
