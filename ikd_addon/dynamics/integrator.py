@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -114,6 +115,20 @@ _RIGID = Bilinear(
 )
 
 
+class StageTorque(Protocol):
+    """An extra angular acceleration at one stage time (contacts.py: the colliders')."""
+
+    def add(self, stage: np.ndarray, keyed: np.ndarray, kin: np.ndarray, alpha: np.ndarray) -> None:
+        """Add to ``alpha`` [3, D + 1, S] from the stage rows, the driver table's rows and the
+        packed kinematic rows."""
+
+
+class Touch(Protocol):
+    """Extra torques of a group: ``at`` gives the one of a stage time from its columns."""
+
+    def at(self, features: np.ndarray, velocity: np.ndarray) -> StageTorque: ...
+
+
 @dataclass(frozen=True)
 class GroupParams:
     """Constants of the dynamic bones integrated together (same step and step count).
@@ -185,13 +200,15 @@ def derivative(
     maps: AffineMaps,
     moving: bool = True,
     animated: bool = False,
+    touch: StageTorque | None = None,
 ) -> np.ndarray:
     """The state's derivative [7, D + 1, S] (a view of ``stage``) for all windows, from the
     packed kinematic rows ``kin`` at the stage time and the stage state ``stage[STATE]``
     (bone-major: each bone's windows are contiguous; the last column is the world); ``keyed``
     and ``maps`` are work arrays. ``moving`` False skips the head velocity and acceleration of
     driven bones (all zero: no location keys, no keyed bones in between); ``animated`` takes
-    the spring, damper and gravity factor from the keyed-settings rows."""
+    the spring, damper and gravity factor from the keyed-settings rows; ``touch`` adds the
+    colliders' torque."""
     _ROTATION(stage, stage, out=stage[MAT.start : SPIN.stop])
     np.multiply(stage[MAT.start + 3 : MAT.start + 6], c.pivot, out=stage[PU])
     drivers = stage[: MAT.stop].take(c.driver, axis=1)
@@ -218,6 +235,8 @@ def derivative(
         head = maps.solve(keyed[OFFSET], drivers[PU], c.rounds)
     tilt = cross(stage[PU], head)
     np.subtract(free, tilt, out=stage[ALPHA])
+    if touch is not None:
+        touch.add(stage, keyed, kin, stage[ALPHA])
     return stage[DERIVATIVE]
 
 
@@ -261,13 +280,15 @@ def integrate(
     flat: np.ndarray,
     q0: np.ndarray,
     w0: np.ndarray,
+    touch: tuple[Touch, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """World rotations [4, S, D] at each window's end.
 
     ``kin`` [ROWS, N, D] holds every sample with central rates, ``edges`` [4, ROWS, S, D] the
     first two and last two samples of each window with one-sided rates (both as kinematics.py
     makes them), ``flat`` [S, 2n + 1] the sample of each half step of each window; ``q0``
-    [4, S, D] and ``w0`` [3, S, D] the starting state.
+    [4, S, D] and ``w0`` [3, S, D] the starting state. ``touch``: the group's contacts and
+    the colliders at every sample, features [12, C, N] and velocities [6, C, N].
     """
     assert kin.shape[0] in (ROWS, ROWS_ANIMATED)
     animated = kin.shape[0] == ROWS_ANIMATED
@@ -287,7 +308,7 @@ def integrate(
     for first in range(0, s_count, block):
         sims = slice(first, min(first + block, s_count))
         end = _integrate_block(
-            p, packed, packed_edges[..., sims], flat[sims], state[..., sims], moving, animated
+            p, packed, packed_edges[..., sims], flat[sims], state[..., sims], moving, animated, touch
         )
         out[:, sims] = np.swapaxes(end[:, :d_count], 1, 2)
     return out
@@ -301,6 +322,7 @@ def _integrate_block(
     y0: np.ndarray,
     moving: bool,
     animated: bool,
+    touch: tuple[Touch, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     m = flat.shape[1]
     h = p.dt
@@ -322,23 +344,30 @@ def _integrate_block(
             return edges[k - m + 4]
         return kin.take(columns[k], axis=2)
 
-    def rate(kin_rows: np.ndarray, stage: np.ndarray) -> np.ndarray:
-        return derivative(c, kin_rows, stage, keyed, maps, moving, animated)
+    def torque(k: int) -> StageTorque | None:
+        if touch is None:
+            return None
+        model, features, velocity = touch
+        return model.at(features.take(columns[k], axis=2), velocity.take(columns[k], axis=2))
+
+    def rate(kin_rows: np.ndarray, stage: np.ndarray, at: StageTorque | None) -> np.ndarray:
+        return derivative(c, kin_rows, stage, keyed, maps, moving, animated, at)
 
     def advanced(d: np.ndarray, by: float, stage: np.ndarray) -> np.ndarray:
         np.multiply(d, by, out=stage[STATE])
         stage[STATE] += y
         return stage
 
-    start = rows(0)
+    start, touch_start = rows(0), torque(0)
     for step in range(p.steps):
         k = 2 * step
         mid, end = rows(k + 1), rows(k + 2)
-        d1 = rate(start, stages[0])
-        d2 = rate(mid, advanced(d1, 0.5 * h, stages[1]))
-        d3 = rate(mid, advanced(d2, 0.5 * h, stages[2]))
-        d4 = rate(end, advanced(d3, h, stages[3]))
-        start = end
+        touch_mid, touch_end = torque(k + 1), torque(k + 2)
+        d1 = rate(start, stages[0], touch_start)
+        d2 = rate(mid, advanced(d1, 0.5 * h, stages[1]), touch_mid)
+        d3 = rate(mid, advanced(d2, 0.5 * h, stages[2]), touch_mid)
+        d4 = rate(end, advanced(d3, h, stages[3]), touch_end)
+        start, touch_start = end, touch_end
         d2 += d3
         d2 *= 2.0
         d2 += d1

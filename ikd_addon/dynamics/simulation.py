@@ -26,6 +26,7 @@ from ..numerics.rotations import qaxis_y, qconj, qmul, qnormalize, qrot, quat_ro
 from ..numerics.stencils import MIN_SAMPLES
 from . import kinematics
 from .chains import ChainStructure, chain_structure
+from .contacts import ContactSetup, GroupContacts, contact_rate_hz
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
 from .integrator import GroupParams, integrate
 from .rig import Rig, RigError, check_keyed_settings
@@ -128,6 +129,7 @@ class GroupPlan:
 
     members: np.ndarray
     params: GroupParams
+    contacts: GroupContacts | None = None
 
     @property
     def window(self) -> float:
@@ -145,6 +147,7 @@ class KDPlan:
     groups: tuple[GroupPlan, ...]
     levels: tuple[np.ndarray, ...]
     needed: np.ndarray  # bones whose keyed world frames the simulation reads
+    contact: ContactSetup | None = None  # what collides (None: nothing)
 
     @property
     def max_window(self) -> float:
@@ -187,6 +190,7 @@ def _chain_plan(
     chain: int,
     settings: KDSettings,
     geometry: tuple[np.ndarray, np.ndarray],
+    contact: ContactSetup | None = None,
 ) -> ChainPlan:
     members = structure.members(chain)
     needs_dynamics = settings.auto_window or settings.window > 0.0
@@ -224,6 +228,7 @@ def _chain_plan(
         return ChainPlan(members, 0.0, 0, 0.0, dynamics)
     fastest = dynamics.fastest_mode
     rate = settings.substep_hz or max(MIN_RATE_HZ, RATE_PER_MODE_HZ * fastest / (2.0 * math.pi))
+    rate = max(rate, _contact_rate(rig, structure.bones[members], contact))
     steps, dt = window_steps(window, rate, settings.frame_rate)
     if fastest * dt > STABILITY_LIMIT:
         bones = structure.bones[members]
@@ -236,6 +241,35 @@ def _chain_plan(
             f"per second (raise the substep rate, or set it to 0 for automatic)"
         )
     return ChainPlan(members, steps * dt, steps, dt, dynamics)
+
+
+def _contact_rate(rig: Rig, bones: np.ndarray, contact: ContactSetup | None) -> float:
+    """The substeps a chain's colliding bones need, so that nothing tunnels (contacts.py)."""
+    if contact is None:
+        return 0.0
+    stiff = rig.stiffest()
+    gravity = rig.gravity * float(np.max(np.abs(stiff.gravity_factor[bones]), initial=1.0))
+    rod = rig.rod_length * rig.world_scale
+    return contact_rate_hz(contact, gravity, rod, 2.0 * np.pi * stiff.frequency, bones)
+
+
+def _group_contacts(
+    rig: Rig, contact: ContactSetup | None, bones: np.ndarray, params: GroupParams
+) -> GroupContacts | None:
+    if contact is None:
+        return None
+    gravity = rig.gravity * float(np.max(np.abs(rig.gravity_factor[bones]), initial=1.0))
+    return GroupContacts.of(
+        contact,
+        bones,
+        params.driver,
+        params.levels,
+        rig.length[bones] * rig.world_scale,
+        rig.rod_length[bones] * rig.world_scale,
+        2.0 * np.pi * rig.frequency[bones],
+        gravity,
+        params.dt,
+    )
 
 
 def _group_params(
@@ -264,13 +298,17 @@ def _group_params(
     )
 
 
-def make_plan(rig: Rig, settings: KDSettings) -> KDPlan:
-    """Chains, windows, rates and constants of a rig (checked: refuses what would not run)."""
+def make_plan(rig: Rig, settings: KDSettings, contact: ContactSetup | None = None) -> KDPlan:
+    """Chains, windows, rates and constants of a rig (checked: refuses what would not run);
+    ``contact``: what collides with its bones (it raises the substeps where it must)."""
     rig.validate()
+    if contact is not None and (not contact.colliders.count or not contact.colliding().any()):
+        contact = None
     structure = chain_structure(rig)
     geometry = rest_geometry(rig)
     chains = tuple(
-        _chain_plan(rig, structure, c, settings, geometry) for c in range(structure.chain_count)
+        _chain_plan(rig, structure, c, settings, geometry, contact)
+        for c in range(structure.chain_count)
     )
     by_step: dict[tuple[int, float], list[np.ndarray]] = {}
     for c in chains:
@@ -280,10 +318,12 @@ def make_plan(rig: Rig, settings: KDSettings) -> KDPlan:
     for (steps, dt), parts in sorted(by_step.items()):
         members = np.sort(np.concatenate(parts))
         members = members[np.argsort(structure.level[members], kind="stable")]
-        groups.append(GroupPlan(members, _group_params(rig, structure, members, dt, steps)))
+        params = _group_params(rig, structure, members, dt, steps)
+        touch = _group_contacts(rig, contact, structure.bones[members], params)
+        groups.append(GroupPlan(members, params, touch))
     levels = tuple(kinematics.bone_levels(rig))
     needed = kinematics.ancestors_mask(rig, structure.bones)
-    return KDPlan(rig, settings, structure, chains, tuple(groups), levels, needed)
+    return KDPlan(rig, settings, structure, chains, tuple(groups), levels, needed, contact)
 
 
 def window_times(times: np.ndarray, steps: int, dt: float) -> np.ndarray:
@@ -345,12 +385,15 @@ def evaluate_plan(
             plan.rig, list(plan.levels), local_q, local_t, plan.needed
         )
         world_q, world_p = placement.to_world(arm_q, arm_p)
+        colliders = None
+        if plan.contact is not None:
+            colliders = plan.contact.colliders.at(unique)
         column = 1
         for group, grid in zip(plan.groups, grids, strict=True):
             flat = flat_all[:, column : column + grid.shape[1]]
             column += grid.shape[1]
             state[:, :, group.members] = _simulate_group(
-                plan, group, world_q, world_p, flat, keyed_settings
+                plan, group, world_q, world_p, flat, keyed_settings, colliders, unique.size
             )
     return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times, placement)
 
@@ -421,8 +464,11 @@ def _simulate_group(
     world_p: np.ndarray,
     flat: np.ndarray,
     keyed_settings: np.ndarray | None,
+    colliders: tuple[np.ndarray, np.ndarray] | None = None,
+    times: int = 0,
 ) -> np.ndarray:
-    """World rotations [4, S, D] of the group's bones at the end of each window."""
+    """World rotations [4, S, D] of the group's bones at the end of each window
+    (``colliders``: their features and velocities at each of the ``times`` sample times)."""
     used, local = np.unique(flat, return_inverse=True)
     local = local.reshape(flat.shape)
     half = 0.5 * group.params.dt
@@ -439,7 +485,15 @@ def _simulate_group(
     bone_q = world_q.take(used, axis=1).take(bones, axis=2)
     q0 = bone_q.take(local[:, 0], axis=1)
     w0 = kinematics.start_velocity(bone_q, local, half)
-    return integrate(group.params, kin, edges, local, q0, w0)
+    touch = None
+    if group.contacts is not None and colliders is not None:
+        at_time = used % times
+        touch = (
+            group.contacts,
+            colliders[0].take(at_time, axis=2),
+            colliders[1].take(at_time, axis=2),
+        )
+    return integrate(group.params, kin, edges, local, q0, w0, touch)
 
 
 def _final_pose(
@@ -508,8 +562,10 @@ class KDSimulator:
     """Evaluates the KD state of a rig for a trajectory at any set of times (a plan made once,
     plus the count of window simulations run, which the solver reports)."""
 
-    def __init__(self, rig: Rig, settings: KDSettings) -> None:
-        self.plan = make_plan(rig, settings)
+    def __init__(
+        self, rig: Rig, settings: KDSettings, contact: ContactSetup | None = None
+    ) -> None:
+        self.plan = make_plan(rig, settings, contact)
         self.simulations_run = 0
         self._count_lock = threading.Lock()
         self._kinematic: KDSimulator | None = None

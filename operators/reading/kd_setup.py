@@ -9,6 +9,7 @@ import bpy
 
 from ...ikd_addon.dynamics.simulation import KDPlan, KDSettings, KDSimulator, make_plan
 from ...ikd_addon.solver.solve import SolverSettings
+from .colliders import contact_setup
 from .scene_data import ActionTrajectory, build_rig, ordered_bones, scene_fps
 
 
@@ -100,4 +101,21 @@ def simulator(
     key can move them, so it corrects the next keyed bone up the chain instead); ``dynamic``:
     only these bones swing (None: every dynamic bone)."""
     rig = build_rig(obj, trajectory, uncorrectable, dynamic)
-    return KDSimulator(rig, kd_settings(obj, trajectory.fps))
+    settings = kd_settings(obj, trajectory.fps)
+    contact = None
+    if obj.ikd.collision_collection is not None:
+        first, last = collision_span(obj, trajectory, make_plan(rig, settings).max_window)
+        contact = contact_setup(obj, first, last, trajectory.fps)
+    return KDSimulator(rig, settings, contact)
+
+
+def collision_span(
+    obj: bpy.types.Object, trajectory: ActionTrajectory, window: float
+) -> tuple[float, float]:
+    """The frames the colliders are read over: the scene's range (and the trajectory's span),
+    from one window before it; outside it a collider holds its first or last sample."""
+    scene = bpy.context.scene
+    first, last = float(scene.frame_start), float(scene.frame_end)
+    if trajectory.span is not None:
+        first, last = min(first, trajectory.span[0]), max(last, trajectory.span[1])
+    return first - window * trajectory.fps - 2.0, last + 2.0

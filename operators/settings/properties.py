@@ -108,6 +108,16 @@ class IKD_PG_bone(bpy.types.PropertyGroup):
     static_rotation: FloatVectorProperty(name="Static Rotation", size=4, options={"HIDDEN"})
     shown_kept: BoolProperty(name="Shown Pose Kept", default=False, options={"HIDDEN"})
     shown_rotation: FloatVectorProperty(name="Shown Rotation", size=4, options={"HIDDEN"})
+    collision_radius: FloatProperty(
+        name="Collision Radius",
+        description="Make this dynamic bone a capsule of this radius from its head to its tail"
+        " that the armature's colliders push away (metres; 0: it passes through them)",
+        default=0.0,
+        min=0.0,
+        soft_max=0.5,
+        unit="LENGTH",
+        update=_settings_changed,
+    )
 
 
 class IKD_PG_constraint(bpy.types.PropertyGroup):
@@ -309,6 +319,55 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
     active_constraint_index: IntProperty(name="Active Constraint", default=0)
     shape_keys: CollectionProperty(type=IKD_PG_shape_key)
     active_shape_key_index: IntProperty(name="Active Dynamic Shape Key", default=0)
+    collision_collection: PointerProperty(
+        type=bpy.types.Collection,
+        name="Colliders",
+        description="The objects in this collection push this armature's dynamic bones away"
+        " (bones with a Collision Radius): Empties shown as spheres, the bones of armatures"
+        " (their envelope radii), meshes and plain-axes Empties as planes (their Z side is free)",
+        update=_settings_changed,
+    )
+    collision_speed: FloatProperty(
+        name="Collision Speed",
+        description="The fastest the dynamic bones come at a collider on their own (metres per"
+        " second; the colliders' own motion is added): substeps are raised so that nothing"
+        " passes through between two of them",
+        default=2.0,
+        min=0.01,
+        soft_max=20.0,
+        unit="VELOCITY",
+        update=_settings_changed,
+    )
+    collision_kind: EnumProperty(
+        name="Collide",
+        description="Keep the dynamic bones out of this collider, or inside it",
+        items=(
+            ("OUTSIDE", "Outside", "The bones stay outside this collider"),
+            ("INSIDE", "Inside", "The bones stay inside this sphere or capsule"),
+        ),
+        default="OUTSIDE",
+        update=_settings_changed,
+    )
+    collision_thickness: FloatProperty(
+        name="Collision Thickness",
+        description="How far from this collider's surface its push starts (metres): it grows"
+        " smoothly from nothing there to firm at the surface. Thicker is softer and needs"
+        " fewer substeps",
+        default=0.02,
+        min=0.001,
+        soft_max=0.2,
+        unit="LENGTH",
+        update=_settings_changed,
+    )
+    collision_friction: FloatProperty(
+        name="Collision Friction",
+        description="How much this collider holds back bones sliding along it (0: slippery,"
+        " 1: as much as it pushes)",
+        default=0.0,
+        min=0.0,
+        soft_max=1.0,
+        update=_settings_changed,
+    )
 
 
 class IKD_PG_action(bpy.types.PropertyGroup):

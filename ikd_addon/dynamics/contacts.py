@@ -1,0 +1,206 @@
+"""The torque colliders put on a dynamic bone's rod, inside the window integrator.
+
+A bone with a collision radius is a capsule from its head to its tail. At every stage of every
+step the integrator hands over its state; the heads are summed down each chain, every
+collider's contacts with the whole segment are found (colliders.py), and each contact pushes
+with a smooth barrier (``stiffness * barrier(gap / thickness)``) along its free direction, with
+regularised Coulomb friction against the collider's own motion. The push is a force per unit
+mass at the contact point, so it turns the rod by ``3 r x F / l^2`` (a uniform rod about its
+head), as gravity does. Physics and its numbers: docs/physics.md, "Contacts".
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import colliders as shapes
+from .colliders import Colliders
+from .integrator import MAT, OFFSET, VF, W
+from .kinematics import FV
+
+# The barrier's stiffness stops a rod whose tip comes at the contact speed within the
+# thickness (a rod's kinetic energy m v^2 / 6 against 3 m K d / 4 at its tip) with this margin,
+CONTACT_SAFETY = 1.0
+# and holds this many times what gravity and the spring can push into the collider.
+HOLD_MARGIN = 3.0
+# The contact's fastest linear mode, sqrt(9 K / thickness) at a tip, times the step stays below
+# this (RK4 is stable to 2.8).
+CONTACT_STEP_LIMIT = 2.0
+# Friction is Coulomb's, regularised below this sliding speed (metres per second) and as much
+# more as keeps its viscous limit stable at the step.
+SLIP_SPEED = 0.02
+
+
+@dataclass(frozen=True)
+class ContactSetup:
+    """What collides: the colliders as Blender plays them, each rig bone's capsule radius
+    (world metres, 0: it does not collide) and the fastest the bones come at a collider
+    besides the colliders' own motion (metres per second), from which the barrier's
+    stiffness and the substeps follow."""
+
+    colliders: Colliders
+    radius: np.ndarray  # [B]
+    speed: float = 2.0
+
+    @property
+    def contact_speed(self) -> float:
+        return float(self.speed) + self.colliders.fastest_speed()
+
+    def colliding(self) -> np.ndarray:
+        return np.asarray(self.radius, float) > 0.0
+
+    def stiffness(self, gravity: np.ndarray, rod: np.ndarray, w0: np.ndarray) -> np.ndarray:
+        """Barrier stiffness [C, K] (metres per second squared at the surface) for bones of
+        rod length ``rod`` [K] (world metres) and angular frequency ``w0`` [K]."""
+        thickness = np.asarray(self.colliders.thickness, float)[:, None]
+        v = self.contact_speed
+        hold = HOLD_MARGIN * (float(np.linalg.norm(gravity)) + rod * w0 * w0)
+        return CONTACT_SAFETY * v * v / thickness + hold[None, :]
+
+    def rate(self, gravity: np.ndarray, rod: np.ndarray, w0: np.ndarray) -> np.ndarray:
+        """Steps per second each bone [K] needs so that its contacts are resolved."""
+        if not self.colliders.count:
+            return np.zeros(len(rod))
+        k = self.stiffness(gravity, rod, w0)
+        thickness = np.asarray(self.colliders.thickness, float)[:, None]
+        fastest = np.sqrt(9.0 * np.max(k / thickness, axis=0))
+        return fastest / CONTACT_STEP_LIMIT
+
+
+@dataclass(frozen=True)
+class GroupContacts:
+    """The contact constants of one integrator group: its colliding columns and their
+    capsules, the pairs' stiffness, and the chain structure the heads are summed along."""
+
+    colliders: Colliders
+    columns: np.ndarray  # [K] group columns that collide
+    radius: np.ndarray  # [K, 1]
+    length: np.ndarray  # [K, 1] world segment length
+    inertia: np.ndarray  # [K, 1] 3 / rod^2
+    stiffness: np.ndarray  # [C, K, 1]
+    thickness: np.ndarray  # [C, 1, 1]
+    friction: np.ndarray  # [C, 1, 1]
+    driver: np.ndarray  # [D] group column of each column's driver (D: the world)
+    levels: tuple[slice, ...]
+    dt: float
+
+    @staticmethod
+    def of(
+        setup: ContactSetup,
+        bones: np.ndarray,
+        driver: np.ndarray,
+        levels: tuple[slice, ...],
+        length: np.ndarray,
+        rod: np.ndarray,
+        w0: np.ndarray,
+        gravity: np.ndarray,
+        dt: float,
+    ) -> GroupContacts | None:
+        """For the group's rig ``bones`` [D] (world ``length``, ``rod`` and ``w0`` per
+        column); None when none of them collides."""
+        radius = np.asarray(setup.radius, float)[bones]
+        columns = np.flatnonzero(radius > 0.0)
+        if not columns.size or not setup.colliders.count:
+            return None
+        c = setup.colliders
+        return GroupContacts(
+            c,
+            columns,
+            radius[columns][:, None],
+            length[columns][:, None],
+            (3.0 / (rod[columns] ** 2))[:, None],
+            setup.stiffness(gravity, rod[columns], w0[columns])[:, :, None],
+            np.asarray(c.thickness, float)[:, None, None],
+            np.asarray(c.friction, float)[:, None, None],
+            np.asarray(driver, int),
+            levels,
+            dt,
+        )
+
+    def at(self, features: np.ndarray, velocity: np.ndarray) -> StageContacts:
+        """The colliders at one stage time: ``features [12, C, S]``, ``velocity [6, C, S]``."""
+        return StageContacts(self, features[:, :, None, :], velocity[:, :, None, :])
+
+
+@dataclass(frozen=True)
+class StageContacts:
+    model: GroupContacts
+    features: np.ndarray  # [12, C, 1, S]
+    velocity: np.ndarray  # [6, C, 1, S]
+
+    def add(self, stage: np.ndarray, keyed: np.ndarray, kin: np.ndarray, alpha: np.ndarray) -> None:
+        """Add the contacts' angular acceleration of the colliding bones to ``alpha``
+        [3, D + 1, S], from the stage state, the driver table's rows (``keyed``) and the
+        packed kinematic rows of the stage time."""
+        m = self.model
+        head, velocity = _heads(m, stage, keyed, kin)
+        cols = m.columns
+        h = head[:, cols][:, None]
+        axis = stage[MAT.start + 3 : MAT.start + 6][:, cols]
+        segment = (axis * m.length)[:, None]
+        spin = stage[W][:, cols][:, None]
+        v_head = velocity[:, cols][:, None]
+        total = np.zeros((3, *h.shape[2:]))
+        found = shapes.contacts_of(
+            m.colliders,
+            np.arange(m.colliders.count),
+            self.features,
+            self.velocity,
+            h,
+            segment,
+            m.radius,
+        )
+        for contact in found:
+            pick = contact.collider
+            push = m.stiffness[pick] * shapes.barrier(contact.gap, m.thickness[pick])
+            lever = contact.along * segment
+            relative = v_head + shapes.cross(spin, lever) - contact.velocity
+            normal = contact.normal
+            slide = relative - shapes.dot(relative, normal) * normal
+            mu = m.friction[pick]
+            slip = SLIP_SPEED + 1.5 * mu * push * m.dt
+            drag = mu * push / np.sqrt(shapes.dot(slide, slide) + slip * slip)
+            force = push * normal - drag * slide
+            torque = shapes.cross(lever, force)
+            for k in range(torque.shape[1]):
+                total += torque[:, k]
+        total *= m.inertia
+        alpha[:, cols] += total
+
+
+def _heads(
+    m: GroupContacts, stage: np.ndarray, keyed: np.ndarray, kin: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """World heads and head velocities [3, D, S] of the group's bones, summed down the chains
+    from the keyed heads of their tops: each head is its driver's plus ``R_d F_t``, its velocity
+    the driver's plus ``w_d x R_d F_t + R_d v_F``."""
+    offset = keyed[OFFSET]
+    count = m.driver.size
+    head = np.empty((3, count, offset.shape[-1]))
+    velocity = np.empty_like(head)
+    for depth, level in enumerate(m.levels):
+        if depth == 0:
+            head[:, level] = offset[:, level]
+            velocity[:, level] = kin[FV][:, level]
+            continue
+        d = m.driver[level]
+        head[:, level] = head[:, d] + offset[:, level]
+        turn = shapes.cross(stage[W][:, d], offset[:, level])
+        velocity[:, level] = velocity[:, d] + turn + keyed[VF][:, level]
+    return head, velocity
+
+
+def contact_rate_hz(setup: ContactSetup | None, rig_gravity: np.ndarray, rod: np.ndarray,
+                    w0: np.ndarray, bones: np.ndarray) -> float:
+    """The substep rate the colliding ``bones`` (rig indices) of a chain need (0: none)."""
+    if setup is None:
+        return 0.0
+    radius = np.asarray(setup.radius, float)[bones]
+    hit = radius > 0.0
+    if not hit.any() or not setup.colliders.count:
+        return 0.0
+    rates = setup.rate(rig_gravity, rod[bones][hit], w0[bones][hit])
+    return float(math.ceil(float(np.max(rates))))

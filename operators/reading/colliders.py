@@ -1,0 +1,152 @@
+"""An armature's colliders as Blender plays them: the objects of its collision collection,
+sampled frame by frame (their keys, parents and constraints) into the core's ``Colliders``.
+
+Empties displayed as ``SPHERE`` are spheres (ellipsoids when scaled unevenly); the bones of an
+armature are capsules with their envelope radii; meshes and Empties displayed as plain axes,
+arrows, a single arrow or a circle are planes through their origin, free on their local +Z
+side. Each collider's ``Object.ikd`` gives its ``collision_kind`` (outside or inside),
+``collision_thickness`` and ``collision_friction`` (docs/blender_api.md, "Colliders").
+"""
+
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from ...ikd_addon.dynamics.colliders import CAPSULE, FEATURES, PLANE, SPHERE, Colliders
+from ...ikd_addon.dynamics.contacts import ContactSetup
+from ..preview.engine import visiting_frames
+from .scene_data import ordered_bones
+
+_PLANE_EMPTIES = {"PLAIN_AXES", "ARROWS", "SINGLE_ARROW", "CIRCLE"}
+
+
+def _shape(obj: bpy.types.Object) -> str | None:
+    if obj.type == "EMPTY":
+        if obj.empty_display_type == "SPHERE":
+            return SPHERE
+        return PLANE if obj.empty_display_type in _PLANE_EMPTIES else None
+    if obj.type == "MESH":
+        return PLANE
+    if obj.type == "ARMATURE":
+        return CAPSULE
+    return None
+
+
+def _capsule_bones(collider: bpy.types.Object, armature: bpy.types.Object) -> list[str]:
+    """The bones of ``collider`` that collide: all of them, except on the simulated armature
+    itself its dynamic bones and the bones a dynamic bone hangs from (its head is in them)."""
+    names = [b.name for b in ordered_bones(collider)]
+    if collider != armature:
+        return names
+    pose = collider.pose.bones
+    skip = {n for n in names if pose[n].ikd.dynamic}
+    skip |= {pose[n].parent.name for n in list(skip) if pose[n].parent is not None}
+    return [n for n in names if n not in skip]
+
+
+def _features(obj: bpy.types.Object, shape: str, bones: list[str]) -> np.ndarray:
+    """This frame's features [n, 12] of one object (one row per capsule bone)."""
+    world = np.array(obj.matrix_world)
+    if shape == SPHERE:
+        m = world[:3, :3] * obj.empty_display_size
+        row = np.zeros(FEATURES)
+        row[0:3] = world[:3, 3]
+        row[3:12] = np.linalg.inv(m).ravel()
+        return row[None]
+    if shape == PLANE:
+        row = np.zeros(FEATURES)
+        row[0:3] = world[:3, 3]
+        normal = world[:3, 2]
+        row[3:6] = normal / max(float(np.linalg.norm(normal)), 1e-12)
+        return row[None]
+    rows = np.zeros((len(bones), FEATURES))
+    for k, name in enumerate(bones):
+        pb = obj.pose.bones[name]
+        rows[k, 0:3] = (obj.matrix_world @ pb.head)[:]
+        rows[k, 3:6] = (obj.matrix_world @ pb.tail)[:]
+    return rows
+
+
+def _moves(obj: bpy.types.Object) -> bool:
+    """Whether anything can move the object between frames (then it is read every frame)."""
+    while obj is not None:
+        if obj.animation_data is not None or len(obj.constraints) or obj.type == "ARMATURE":
+            return True
+        obj = obj.parent
+    return False
+
+
+def read_colliders(
+    armature: bpy.types.Object, first: float, last: float, fps: float
+) -> Colliders | None:
+    """The colliders of ``armature`` sampled on the whole frames from ``first`` to ``last``
+    (None: no collection, or nothing in it collides)."""
+    collection = armature.ikd.collision_collection
+    if collection is None:
+        return None
+    found: list[tuple[bpy.types.Object, str, list[str]]] = []
+    for obj in collection.all_objects:
+        shape = _shape(obj)
+        if shape is None:
+            continue
+        bones = _capsule_bones(obj, armature) if shape == CAPSULE else []
+        if shape != CAPSULE or bones:
+            found.append((obj, shape, bones))
+    if not found:
+        return None
+    names, kinds, inside, thickness, friction, r_head, r_tail = [], [], [], [], [], [], []
+    for obj, shape, bones in found:
+        scale = float(np.mean(obj.matrix_world.to_scale()))
+        for name in bones or [""]:
+            names.append(f"{obj.name}:{name}" if name else obj.name)
+            kinds.append(shape)
+            inside.append(obj.ikd.collision_kind == "INSIDE")
+            thickness.append(obj.ikd.collision_thickness)
+            friction.append(obj.ikd.collision_friction)
+            bone = obj.data.bones[name] if name else None
+            r_head.append(bone.head_radius * scale if bone else 0.0)
+            r_tail.append(bone.tail_radius * scale if bone else 0.0)
+    moving = any(_moves(obj) for obj, _, _ in found)
+    frames = np.arange(np.floor(first), np.ceil(last) + 1.0) if moving else np.array([first])
+    values = np.empty((len(frames), len(names), FEATURES))
+    scene = bpy.context.scene
+
+    def read(k: int) -> None:
+        values[k] = np.concatenate([_features(obj, s, b) for obj, s, b in found])
+
+    if moving:
+        with visiting_frames(scene):
+            for k, frame in enumerate(frames):
+                scene.frame_set(int(frame))
+                read(k)
+    else:
+        read(0)
+    return Colliders(
+        tuple(names),
+        tuple(kinds),
+        np.array(inside, bool),
+        np.array(thickness, float),
+        np.array(friction, float),
+        np.array(r_head, float),
+        np.array(r_tail, float),
+        float(frames[0]),
+        fps,
+        values,
+    )
+
+
+def contact_setup(
+    armature: bpy.types.Object, first: float, last: float, fps: float
+) -> ContactSetup | None:
+    """What collides with ``armature``'s dynamic bones over frames ``first`` to ``last``
+    (None: nothing)."""
+    radius = np.array(
+        [armature.pose.bones[b.name].ikd.collision_radius for b in ordered_bones(armature)]
+    )
+    if not np.any(radius > 0.0):
+        return None
+    colliders = read_colliders(armature, first, last, fps)
+    if colliders is None:
+        return None
+    return ContactSetup(colliders, radius, armature.ikd.collision_speed)
