@@ -107,13 +107,17 @@ def catmull_rom(values: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.
     return np.moveaxis(value, 0, -1), np.moveaxis(rate, 0, -1)
 
 
+_NEXT, _LAST = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+    """Dot products of component-major vectors (summed in component order)."""
+    return np.add.reduce(a * b, axis=0)
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    return np.stack(
-        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    return a.take(_NEXT, axis=0) * b.take(_LAST, axis=0) - a.take(_LAST, axis=0) * b.take(
+        _NEXT, axis=0
     )
 
 
@@ -137,11 +141,11 @@ class Contact:
 
 def _matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Row-major 3x3 matrices ``[9, ...]`` times vectors ``[3, ...]``."""
-    return np.stack([m[3 * r] * v[0] + m[3 * r + 1] * v[1] + m[3 * r + 2] * v[2] for r in range(3)])
+    return np.add.reduce(m.reshape(3, 3, *m.shape[1:]) * v[None], axis=1)
 
 
 def _matvec_t(m: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return np.stack([m[c] * v[0] + m[3 + c] * v[1] + m[6 + c] * v[2] for c in range(3)])
+    return np.add.reduce(m.reshape(3, 3, *m.shape[1:]) * v[:, None], axis=0)
 
 
 def _ellipsoid(
@@ -174,13 +178,13 @@ def sphere_contacts(
         for along in (0.0, 1.0):
             gap, normal = _ellipsoid(head + along * segment, centre, to_unit)
             s = np.full(gap.shape, along)
-            out.append(Contact(-gap - radius, -normal, s, velocity[0:3] + 0.0 * normal))
+            out.append(Contact(-gap - radius, -normal, s, velocity[0:3]))
         return out
     h = _matvec(to_unit, head - centre)
     d = _matvec(to_unit, segment)
     s = np.clip(-dot(h, d) / np.maximum(dot(d, d), _TINY), 0.0, 1.0)
     gap, normal = _ellipsoid(head + s * segment, centre, to_unit)
-    return [Contact(gap - radius, normal, s, velocity[0:3] + 0.0 * normal)]
+    return [Contact(gap - radius, normal, s, velocity[0:3])]
 
 
 def _closest_on_axis(point: np.ndarray, a: np.ndarray, axis: np.ndarray) -> np.ndarray:
@@ -281,49 +285,65 @@ def distances(
     f = np.asarray(features, float).T.reshape(FEATURES, colliders.count, *extra)
     velocity = np.zeros((6, colliders.count, *extra))
     best = np.full(h.shape[2:], np.inf)
-    found = contacts_of(
-        colliders, np.arange(colliders.count), f, velocity, h, seg, np.asarray(radius, float)
-    )
+    found = contacts_of(colliders, kinds_of(colliders), f, velocity, h, seg, np.asarray(radius, float))
     for contact in found:
         best = np.minimum(best, np.min(contact.gap, axis=0))
     return best
 
 
+@dataclass(frozen=True)
+class ColliderKind:
+    """The colliders of one shape and side, found together."""
+
+    shape: str
+    inside: bool
+    pick: np.ndarray  # positions in the set
+
+
+def kinds_of(colliders: Colliders) -> tuple[ColliderKind, ...]:
+    out = []
+    for shape in SHAPES:
+        for inside in (False, True):
+            pick = [
+                c
+                for c in range(colliders.count)
+                if colliders.shape[c] == shape and bool(colliders.inside[c]) == inside
+            ]
+            if pick:
+                out.append(ColliderKind(shape, inside, np.array(pick, dtype=int)))
+    return tuple(out)
+
+
 def contacts_of(
     colliders: Colliders,
-    which: np.ndarray,
+    kinds: tuple[ColliderKind, ...],
     features: np.ndarray,
     velocity: np.ndarray,
     head: np.ndarray,
     segment: np.ndarray,
     radius: np.ndarray,
 ) -> list[Contact]:
-    """Every contact of the bone segments with the colliders ``which``: ``features`` ``[12, C,
-    ...]`` and ``velocity`` ``[6, C, ...]`` broadcast against ``head`` and ``segment`` ``[3, 1,
-    ...]`` (collider axis second)."""
+    """Every contact of the bone segments with the colliders (``kinds_of``): ``features``
+    ``[12, C, ...]`` and ``velocity`` ``[6, C, ...]`` broadcast against ``head`` and
+    ``segment`` ``[3, 1, ...]`` (collider axis second)."""
     out: list[Contact] = []
     extra = (1,) * (head.ndim - 2)
-    for shape in SHAPES:
-        for inside in (False, True):
-            pick = np.array(
-                [c for c in which if colliders.shape[c] == shape and bool(colliders.inside[c]) == inside],
-                dtype=int,
+    for kind in kinds:
+        shape, inside, pick = kind.shape, kind.inside, kind.pick
+        everything = pick.size == colliders.count
+        f = features if everything else features[:, pick]
+        v = velocity if everything else velocity[:, pick]
+        if shape == SPHERE:
+            found = sphere_contacts(head, segment, radius, f, v, inside)
+        elif shape == CAPSULE:
+            radii = (
+                colliders.radius_head[pick].reshape(-1, *extra),
+                colliders.radius_tail[pick].reshape(-1, *extra),
             )
-            if not pick.size:
-                continue
-            f = features[:, pick]
-            v = velocity[:, pick]
-            if shape == SPHERE:
-                found = sphere_contacts(head, segment, radius, f, v, inside)
-            elif shape == CAPSULE:
-                radii = (
-                    colliders.radius_head[pick].reshape(-1, *extra),
-                    colliders.radius_tail[pick].reshape(-1, *extra),
-                )
-                found = capsule_contacts(head, segment, radius, f, v, radii, inside)
-            else:
-                found = plane_contacts(head, segment, radius, f, v, inside)
-            for contact in found:
-                contact.collider = pick
-            out.extend(found)
+            found = capsule_contacts(head, segment, radius, f, v, radii, inside)
+        else:
+            found = plane_contacts(head, segment, radius, f, v, inside)
+        for contact in found:
+            contact.collider = pick
+        out.extend(found)
     return out

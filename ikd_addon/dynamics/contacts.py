@@ -25,10 +25,10 @@ from .kinematics import FV
 # thickness (a rod's kinetic energy m v^2 / 6 against 3 m K d / 4 at its tip) with this margin,
 CONTACT_SAFETY = 1.0
 # and holds this many times what gravity and the spring can push into the collider.
-HOLD_MARGIN = 3.0
+HOLD_MARGIN = 1.5
 # The contact's fastest linear mode, sqrt(9 K / thickness) at a tip, times the step stays below
-# this (RK4 is stable to 2.8).
-CONTACT_STEP_LIMIT = 2.0
+# this (the plan's stability margin; RK4 is stable to 2.8).
+CONTACT_STEP_LIMIT = 2.5
 # Friction is Coulomb's, regularised below this sliding speed (metres per second) and as much
 # more as keeps its viscous limit stable at the step.
 SLIP_SPEED = 0.02
@@ -86,6 +86,8 @@ class GroupContacts:
     driver: np.ndarray  # [D] group column of each column's driver (D: the world)
     levels: tuple[slice, ...]
     dt: float
+    kinds: tuple[shapes.ColliderKind, ...] = ()
+    sliding: bool = False  # any friction: the contact points' velocities are needed
 
     @staticmethod
     def of(
@@ -118,6 +120,8 @@ class GroupContacts:
             np.asarray(driver, int),
             levels,
             dt,
+            shapes.kinds_of(c),
+            bool(np.any(np.asarray(c.friction) > 0.0)),
         )
 
     def at(self, features: np.ndarray, velocity: np.ndarray) -> StageContacts:
@@ -138,58 +142,57 @@ class StageContacts:
         m = self.model
         head, velocity = _heads(m, stage, keyed, kin)
         cols = m.columns
-        h = head[:, cols][:, None]
-        axis = stage[MAT.start + 3 : MAT.start + 6][:, cols]
+        h = head.take(cols, axis=1)[:, None]
+        axis = stage[MAT.start + 3 : MAT.start + 6].take(cols, axis=1)
         segment = (axis * m.length)[:, None]
-        spin = stage[W][:, cols][:, None]
-        v_head = velocity[:, cols][:, None]
-        total = np.zeros((3, *h.shape[2:]))
+        total = None
         found = shapes.contacts_of(
-            m.colliders,
-            np.arange(m.colliders.count),
-            self.features,
-            self.velocity,
-            h,
-            segment,
-            m.radius,
+            m.colliders, m.kinds, self.features, self.velocity, h, segment, m.radius
         )
         for contact in found:
             pick = contact.collider
-            push = m.stiffness[pick] * shapes.barrier(contact.gap, m.thickness[pick])
+            whole = pick.size == m.colliders.count
+            stiffness = m.stiffness if whole else m.stiffness[pick]
+            thickness = m.thickness if whole else m.thickness[pick]
+            push = stiffness * shapes.barrier(contact.gap, thickness)
             lever = contact.along * segment
-            relative = v_head + shapes.cross(spin, lever) - contact.velocity
-            normal = contact.normal
-            slide = relative - shapes.dot(relative, normal) * normal
-            mu = m.friction[pick]
-            slip = SLIP_SPEED + 1.5 * mu * push * m.dt
-            drag = mu * push / np.sqrt(shapes.dot(slide, slide) + slip * slip)
-            force = push * normal - drag * slide
-            torque = shapes.cross(lever, force)
-            for k in range(torque.shape[1]):
-                total += torque[:, k]
-        total *= m.inertia
-        alpha[:, cols] += total
+            force = push * contact.normal
+            if m.sliding:
+                mu = m.friction if whole else m.friction[pick]
+                spin = stage[W].take(cols, axis=1)[:, None]
+                v_head = velocity.take(cols, axis=1)[:, None]
+                relative = v_head + shapes.cross(spin, lever) - contact.velocity
+                slide = relative - shapes.dot(relative, contact.normal) * contact.normal
+                slip = SLIP_SPEED + 1.5 * mu * push * m.dt
+                drag = mu * push / np.sqrt(shapes.dot(slide, slide) + slip * slip)
+                force -= drag * slide
+            torque = np.add.reduce(shapes.cross(lever, force), axis=1)
+            total = torque if total is None else total + torque
+        if total is not None:
+            total *= m.inertia
+            alpha[:, cols] += total
 
 
 def _heads(
     m: GroupContacts, stage: np.ndarray, keyed: np.ndarray, kin: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """World heads and head velocities [3, D, S] of the group's bones, summed down the chains
-    from the keyed heads of their tops: each head is its driver's plus ``R_d F_t``, its velocity
-    the driver's plus ``w_d x R_d F_t + R_d v_F``."""
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """World heads [3, D, S] of the group's bones, summed down the chains from the keyed
+    heads of their tops (each head is its driver's plus ``R_d F_t``), and with friction their
+    velocities (the driver's plus ``w_d x R_d F_t + R_d v_F``)."""
     offset = keyed[OFFSET]
-    count = m.driver.size
-    head = np.empty((3, count, offset.shape[-1]))
-    velocity = np.empty_like(head)
+    head = np.empty((3, m.driver.size, offset.shape[-1]))
+    velocity = np.empty_like(head) if m.sliding else None
     for depth, level in enumerate(m.levels):
         if depth == 0:
             head[:, level] = offset[:, level]
-            velocity[:, level] = kin[FV][:, level]
+            if velocity is not None:
+                velocity[:, level] = kin[FV][:, level]
             continue
         d = m.driver[level]
-        head[:, level] = head[:, d] + offset[:, level]
-        turn = shapes.cross(stage[W][:, d], offset[:, level])
-        velocity[:, level] = velocity[:, d] + turn + keyed[VF][:, level]
+        head[:, level] = head.take(d, axis=1) + offset[:, level]
+        if velocity is not None:
+            turn = shapes.cross(stage[W].take(d, axis=1), offset[:, level])
+            velocity[:, level] = velocity.take(d, axis=1) + turn + keyed[VF][:, level]
     return head, velocity
 
 
