@@ -16,7 +16,10 @@ FRAMES = (1, 48)
 
 def swing_scene(collide: bool = True, turn: float = 1.0) -> bpy.types.Object:
     scene = empty_scene()
-    spec = [("Root", None, (0.0, 0.0, 1.0), (0.0, 0.1, 1.0)), ("Arm", None, (0.0, 0.0, 1.0), (0.3, 0.0, 1.0))]
+    spec = [
+        ("Root", None, (0.0, 0.0, 1.0), (0.0, 0.1, 1.0)),
+        ("Arm", None, (0.0, 0.0, 1.0), (0.3, 0.0, 1.0)),
+    ]
     parent, y = "Root", 0.1
     for bone in CHAIN:
         spec.append((bone, parent, (0.0, y, 1.0), (0.0, y + 0.1, 1.0)))
@@ -74,7 +77,9 @@ def deepest(obj: bpy.types.Object, frames, heads=None, tails=None) -> float:
     collection = bpy.data.collections["Colliders"]
     saved = obj.ikd.collision_collection
     obj.ikd.collision_collection = collection
-    colliders = read_colliders(obj, float(np.floor(frames.min())), float(np.ceil(frames.max())), 24.0)
+    colliders = read_colliders(
+        obj, float(np.floor(frames.min())), float(np.ceil(frames.max())), 24.0
+    )
     obj.ikd.collision_collection = saved
     features, _ = colliders.at(frames / 24.0)
     gaps = [

@@ -1,15 +1,17 @@
 """Tier 2: colliders inside the window simulation (IKD issue 21). A 5-bone chain swung past a
-0.12 m ball, a ball moving 0.3 m a frame through a chain, the other shapes, friction, a
-collider on a keyed bone of the same rig: no capsule more than 1 mm inside any collider at
-any frame or subframe, where without the collider the same scene goes deep inside; history-
-free and the bake plays what the preview shows."""
+0.12 m ball, a ball moving 0.3 m a frame through a chain, the other shapes, a collider on a
+keyed bone of the same rig: no capsule more than 1 mm inside any collider at any frame or
+subframe, where without the collider the same scene goes deep inside; history-free, and the
+bake plays what the preview shows."""
 
 from __future__ import annotations
 
 import bpy
 import numpy as np
 import pytest
-from collider_rig import CHAIN, FRAMES, deepest, kd_pose, swing_scene
+from collider_rig import CHAIN, FRAMES, deepest, swing_scene
+
+from scripts.scenes import add_armature
 
 pytestmark = pytest.mark.blender
 
@@ -17,8 +19,177 @@ EVERY = np.arange(FRAMES[0], FRAMES[1] + 0.01, 0.25)  # frames and quarter frame
 MM = 1e-3
 
 
+def both(make) -> tuple[float, float]:
+    """How deep the chain goes into the colliders without and with them."""
+    obj = make()
+    collection = obj.ikd.collision_collection
+    obj.ikd.collision_collection = None
+    without = deepest(obj, EVERY)
+    obj.ikd.collision_collection = collection
+    return without, deepest(obj, EVERY)
+
+
 def test_a_swung_chain_stays_out_of_the_ball(ikd):
-    obj = swing_scene(collide=False)
-    assert deepest(obj, EVERY) < -30 * MM  # teeth: without the collider it goes deep inside
-    obj = swing_scene(collide=True)
-    assert deepest(obj, EVERY) > -1 * MM
+    without, with_ball = both(swing_scene)
+    assert without < -30 * MM  # teeth: without the collider it goes deep inside
+    assert with_ball > -1 * MM
+
+
+def _ball() -> bpy.types.Object:
+    return bpy.data.objects["Ball"]
+
+
+def _replace_ball(obj: bpy.types.Object, other: bpy.types.Object) -> None:
+    collection = bpy.data.collections["Colliders"]
+    collection.objects.unlink(_ball())
+    for c in other.users_collection:
+        c.objects.unlink(other)
+    collection.objects.link(other)
+
+
+def test_a_ball_moving_a_third_of_a_metre_a_frame_does_not_tunnel(ikd):
+    def make():
+        obj = swing_scene(turn=0.0)
+        ball = _ball()
+        ball.empty_display_size = 0.1
+        for frame, x in ((1, -6.9), (47, 6.9)):
+            ball.location = (x, 0.45, 1.0)
+            ball.keyframe_insert("location", frame=frame)
+        for fc in _fcurves(ball):
+            for key in fc.keyframe_points:
+                key.interpolation = "LINEAR"
+        return obj
+
+    without, with_ball = both(make)
+    assert without < -50 * MM
+    assert with_ball > -1 * MM
+
+
+def _fcurves(obj):
+    from ikd.operators.curves.channels import fcurve_collection
+
+    return list(fcurve_collection(obj.animation_data.action, obj))
+
+
+def test_an_ellipsoid(ikd):
+    def make():
+        obj = swing_scene()
+        _ball().scale = (1.6, 0.7, 1.0)
+        return obj
+
+    without, with_ball = both(make)
+    assert without < -30 * MM
+    assert with_ball > -1 * MM
+
+
+def test_a_capsule_of_another_armatures_bone(ikd):
+    def make():
+        obj = swing_scene()
+        body = add_armature("Body", [("Spine", None, (0.0, 0.45, 0.8), (0.0, 0.45, 1.3))])
+        body.data.bones["Spine"].head_radius = 0.06
+        body.data.bones["Spine"].tail_radius = 0.04
+        body.location.x = 0.0
+        body.location.z = 0.0
+        body.location.y = 0.0
+        body.data.bones["Spine"].envelope_distance = 0.0
+        _replace_ball(obj, body)
+        bpy.context.view_layer.objects.active = obj
+        return obj
+
+    without, with_body = both(make)
+    assert without < -30 * MM
+    assert with_body > -1 * MM
+
+
+def test_a_plane_holds_a_falling_chain(ikd):
+    def make():
+        obj = swing_scene(turn=0.3)
+        for bone in CHAIN:
+            obj.pose.bones[bone].ikd.gravity_factor = 1.0
+        bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0.0, 0.3, 0.85))
+        _replace_ball(obj, bpy.context.active_object)
+        bpy.context.view_layer.objects.active = obj
+        return obj
+
+    without, with_floor = both(make)
+    assert without < -30 * MM
+    assert with_floor > -1 * MM
+
+
+def test_inside_a_sphere(ikd):
+    def make():
+        obj = swing_scene(turn=1.2)
+        ball = _ball()
+        ball.location = (0.0, 0.0, 1.0)
+        ball.empty_display_size = 0.5
+        ball.ikd.collision_kind = "INSIDE"
+        return obj
+
+    without, with_ball = both(make)
+    assert without < -30 * MM
+    assert with_ball > -1 * MM
+
+
+def test_a_collider_on_a_keyed_bone_of_the_same_rig(ikd):
+    def make():
+        obj = swing_scene(turn=0.0)
+        arm = obj.pose.bones["Arm"]
+        arm.rotation_mode = "XYZ"
+        for frame, angle in ((1, 0.0), (12, 0.0), (36, 2.4), (48, 2.4)):
+            arm.rotation_euler = (0.0, 0.0, angle)
+            arm.keyframe_insert("rotation_euler", frame=frame)
+        ball = _ball()
+        ball.parent = obj
+        ball.parent_type = "BONE"
+        ball.parent_bone = "Arm"
+        ball.matrix_parent_inverse.identity()
+        ball.location = (0.0, 0.15, 0.0)  # from the arm's tail, in the bone's frame
+        ball.empty_display_size = 0.1
+        bpy.context.view_layer.update()
+        return obj
+
+    without, with_ball = both(make)
+    assert without < -30 * MM
+    assert with_ball > -1 * MM
+
+
+def test_frames_in_any_order_equal_frames_in_order(ikd):
+    from ikd.operators.reading.kd_pose import kd_frames
+
+    obj = swing_scene()
+    frames = np.arange(FRAMES[0], FRAMES[1] + 1, dtype=float)
+    in_order = kd_frames(obj, frames)
+    order = np.random.default_rng(5).permutation(len(frames))
+    shuffled = kd_frames(obj, frames[order])
+    for a, b in zip(in_order.values, shuffled.values, strict=True):
+        np.testing.assert_array_equal(a[order], b)
+    for k in order[:4]:
+        alone = kd_frames(obj, frames[k : k + 1])
+        for a, b in zip(in_order.values, alone.values, strict=True):
+            np.testing.assert_array_equal(a[k : k + 1], b)
+
+
+def _tails(obj) -> np.ndarray:
+    bpy.context.view_layer.update()
+    return np.array([np.array(obj.matrix_world @ obj.pose.bones[b].tail) for b in CHAIN])
+
+
+def test_the_bake_plays_what_the_preview_shows(ikd):
+    obj = swing_scene()
+    scene = bpy.context.scene
+    frames = (14, 22, 27, 33, 40)
+    obj.ikd.live_preview = True
+    shown = []
+    for frame in frames:
+        scene.frame_set(frame)
+        shown.append(_tails(obj))
+    obj.ikd.live_preview = False
+    assert bpy.ops.ikd.bake(assign=True) == {"FINISHED"}
+    played = []
+    for frame in frames:
+        scene.frame_set(frame)
+        played.append(_tails(obj))
+    np.testing.assert_allclose(played, shown, atol=1e-5)
+    # and what is played stays out of the ball
+    heads = np.array([[np.array(obj.matrix_world @ obj.pose.bones[b].head) for b in CHAIN]])
+    assert deepest(obj, [40.0], heads, np.array(played[-1:])) > -1 * MM

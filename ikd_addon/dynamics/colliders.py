@@ -98,7 +98,10 @@ def catmull_rom(values: np.ndarray, frames: np.ndarray) -> tuple[np.ndarray, np.
     m2 = np.where((i + 2 > count - 1).reshape(u.shape), p2 - p1, 0.5 * (p3 - p1))
     u2, u3 = u * u, u * u * u
     value = (
-        (2 * u3 - 3 * u2 + 1) * p1 + (u3 - 2 * u2 + u) * m1 + (-2 * u3 + 3 * u2) * p2 + (u3 - u2) * m2
+        (2 * u3 - 3 * u2 + 1) * p1
+        + (u3 - 2 * u2 + u) * m1
+        + (-2 * u3 + 3 * u2) * p2
+        + (u3 - u2) * m2
     )
     rate = (6 * u2 - 6 * u) * p1 + (3 * u2 - 4 * u + 1) * m1 + (-6 * u2 + 6 * u) * p2
     rate = rate + (3 * u2 - 2 * u) * m2
@@ -285,7 +288,9 @@ def distances(
     f = np.asarray(features, float).T.reshape(FEATURES, colliders.count, *extra)
     velocity = np.zeros((6, colliders.count, *extra))
     best = np.full(h.shape[2:], np.inf)
-    found = contacts_of(colliders, kinds_of(colliders), f, velocity, h, seg, np.asarray(radius, float))
+    found = contacts_of(
+        colliders, kinds_of(colliders), f, velocity, h, seg, np.asarray(radius, float)
+    )
     for contact in found:
         best = np.minimum(best, np.min(contact.gap, axis=0))
     return best

@@ -29,6 +29,9 @@ HOLD_MARGIN = 1.5
 # The contact's fastest linear mode, sqrt(9 K / thickness) at a tip, times the step stays below
 # this (the plan's stability margin; RK4 is stable to 2.8).
 CONTACT_STEP_LIMIT = 2.5
+# The barrier damps the approach (and slows the parting) at this fraction of the damping that
+# would make a contact at unit lever critical: hair and tails land on a body, they do not bounce.
+CONTACT_DAMPING = 0.5
 # Friction is Coulomb's, regularised below this sliding speed (metres per second) and as much
 # more as keeps its viscous limit stable at the step.
 SLIP_SPEED = 0.02
@@ -87,7 +90,8 @@ class GroupContacts:
     levels: tuple[slice, ...]
     dt: float
     kinds: tuple[shapes.ColliderKind, ...] = ()
-    sliding: bool = False  # any friction: the contact points' velocities are needed
+    sliding: bool = False  # any friction
+    damping: np.ndarray | None = None  # [C, K, 1] per unit barrier push, per metre per second
 
     @staticmethod
     def of(
@@ -122,11 +126,21 @@ class GroupContacts:
             dt,
             shapes.kinds_of(c),
             bool(np.any(np.asarray(c.friction) > 0.0)),
+            _damping(setup, rod[columns], w0[columns], gravity),
         )
 
     def at(self, features: np.ndarray, velocity: np.ndarray) -> StageContacts:
         """The colliders at one stage time: ``features [12, C, S]``, ``velocity [6, C, S]``."""
         return StageContacts(self, features[:, :, None, :], velocity[:, :, None, :])
+
+
+def _damping(
+    setup: ContactSetup, rod: np.ndarray, w0: np.ndarray, gravity: np.ndarray
+) -> np.ndarray:
+    """The barrier's damper [C, K, 1] relative to its push: ``2 zeta sqrt(3 K / d) / K``."""
+    k = setup.stiffness(gravity, rod, w0)
+    thickness = np.asarray(setup.colliders.thickness, float)[:, None]
+    return (2.0 * CONTACT_DAMPING * np.sqrt(3.0 * k / thickness) / k)[:, :, None]
 
 
 @dataclass(frozen=True)
@@ -145,6 +159,8 @@ class StageContacts:
         h = head.take(cols, axis=1)[:, None]
         axis = stage[MAT.start + 3 : MAT.start + 6].take(cols, axis=1)
         segment = (axis * m.length)[:, None]
+        spin = stage[W].take(cols, axis=1)[:, None]
+        v_head = velocity.take(cols, axis=1)[:, None]
         total = None
         found = shapes.contacts_of(
             m.colliders, m.kinds, self.features, self.velocity, h, segment, m.radius
@@ -156,13 +172,14 @@ class StageContacts:
             thickness = m.thickness if whole else m.thickness[pick]
             push = stiffness * shapes.barrier(contact.gap, thickness)
             lever = contact.along * segment
-            force = push * contact.normal
+            relative = v_head + shapes.cross(spin, lever) - contact.velocity
+            approach = shapes.dot(relative, contact.normal)
+            damper = m.damping if whole else m.damping[pick]
+            held = np.maximum(push * (1.0 - damper * approach), 0.0)
+            force = held * contact.normal
             if m.sliding:
                 mu = m.friction if whole else m.friction[pick]
-                spin = stage[W].take(cols, axis=1)[:, None]
-                v_head = velocity.take(cols, axis=1)[:, None]
-                relative = v_head + shapes.cross(spin, lever) - contact.velocity
-                slide = relative - shapes.dot(relative, contact.normal) * contact.normal
+                slide = relative - approach * contact.normal
                 slip = SLIP_SPEED + 1.5 * mu * push * m.dt
                 drag = mu * push / np.sqrt(shapes.dot(slide, slide) + slip * slip)
                 force -= drag * slide
@@ -175,29 +192,32 @@ class StageContacts:
 
 def _heads(
     m: GroupContacts, stage: np.ndarray, keyed: np.ndarray, kin: np.ndarray
-) -> tuple[np.ndarray, np.ndarray | None]:
+) -> tuple[np.ndarray, np.ndarray]:
     """World heads [3, D, S] of the group's bones, summed down the chains from the keyed
-    heads of their tops (each head is its driver's plus ``R_d F_t``), and with friction their
-    velocities (the driver's plus ``w_d x R_d F_t + R_d v_F``)."""
+    heads of their tops (each head is its driver's plus ``R_d F_t``), and their velocities (the
+    driver's plus ``w_d x R_d F_t + R_d v_F``)."""
     offset = keyed[OFFSET]
     head = np.empty((3, m.driver.size, offset.shape[-1]))
-    velocity = np.empty_like(head) if m.sliding else None
+    velocity = np.empty_like(head)
     for depth, level in enumerate(m.levels):
         if depth == 0:
             head[:, level] = offset[:, level]
-            if velocity is not None:
-                velocity[:, level] = kin[FV][:, level]
+            velocity[:, level] = kin[FV][:, level]
             continue
         d = m.driver[level]
         head[:, level] = head.take(d, axis=1) + offset[:, level]
-        if velocity is not None:
-            turn = shapes.cross(stage[W].take(d, axis=1), offset[:, level])
-            velocity[:, level] = velocity.take(d, axis=1) + turn + keyed[VF][:, level]
+        turn = shapes.cross(stage[W].take(d, axis=1), offset[:, level])
+        velocity[:, level] = velocity.take(d, axis=1) + turn + keyed[VF][:, level]
     return head, velocity
 
 
-def contact_rate_hz(setup: ContactSetup | None, rig_gravity: np.ndarray, rod: np.ndarray,
-                    w0: np.ndarray, bones: np.ndarray) -> float:
+def contact_rate_hz(
+    setup: ContactSetup | None,
+    rig_gravity: np.ndarray,
+    rod: np.ndarray,
+    w0: np.ndarray,
+    bones: np.ndarray,
+) -> float:
     """The substep rate the colliding ``bones`` (rig indices) of a chain need (0: none)."""
     if setup is None:
         return 0.0

@@ -308,7 +308,14 @@ def integrate(
     for first in range(0, s_count, block):
         sims = slice(first, min(first + block, s_count))
         end = _integrate_block(
-            p, packed, packed_edges[..., sims], flat[sims], state[..., sims], moving, animated, touch
+            p,
+            packed,
+            packed_edges[..., sims],
+            flat[sims],
+            state[..., sims],
+            moving,
+            animated,
+            touch,
         )
         out[:, sims] = np.swapaxes(end[:, :d_count], 1, 2)
     return out

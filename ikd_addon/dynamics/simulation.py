@@ -562,9 +562,7 @@ class KDSimulator:
     """Evaluates the KD state of a rig for a trajectory at any set of times (a plan made once,
     plus the count of window simulations run, which the solver reports)."""
 
-    def __init__(
-        self, rig: Rig, settings: KDSettings, contact: ContactSetup | None = None
-    ) -> None:
+    def __init__(self, rig: Rig, settings: KDSettings, contact: ContactSetup | None = None) -> None:
         self.plan = make_plan(rig, settings, contact)
         self.simulations_run = 0
         self._count_lock = threading.Lock()
