@@ -70,8 +70,7 @@ def deepest(obj: bpy.types.Object, frames, heads=None, tails=None) -> float:
     frames = np.asarray(frames, float)
     if heads is None:
         _, pose = kd_pose(obj, frames)
-        rows = [obj.data.bones.find(b) for b in CHAIN]
-        names = [b.name for b in _ordered(obj)]
+        names = [b.name for b in ordered(obj)]
         rows = [names.index(b) for b in CHAIN]
         heads, tails = pose.world_head[:, rows], pose.world_tail[:, rows]
     collection = bpy.data.collections["Colliders"]
@@ -89,7 +88,7 @@ def deepest(obj: bpy.types.Object, frames, heads=None, tails=None) -> float:
     return float(np.min(gaps))
 
 
-def _ordered(obj):
+def ordered(obj):
     from ikd.operators.reading.scene_data import ordered_bones
 
     return ordered_bones(obj)

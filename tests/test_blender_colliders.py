@@ -9,7 +9,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 import pytest
-from collider_rig import CHAIN, FRAMES, deepest, swing_scene
+from collider_rig import CHAIN, FRAMES, deepest, kd_pose, ordered, swing_scene
 
 from scripts.scenes import add_armature
 
@@ -193,3 +193,44 @@ def test_the_bake_plays_what_the_preview_shows(ikd):
     # and what is played stays out of the ball
     heads = np.array([[np.array(obj.matrix_world @ obj.pose.bones[b].head) for b in CHAIN]])
     assert deepest(obj, [40.0], heads, np.array(played[-1:])) > -1 * MM
+
+
+def _constrain(obj, target):
+    item = obj.ikd.constraints.add()
+    item.name = "reach"
+    item.kind = "LOCATION"
+    item.bone, item.frame, item.chain_length = CHAIN[-1], 30.0, 0
+    item.width = 8.0
+    item.target = target
+    return item
+
+
+def test_a_target_inside_the_ball_is_unreachable_and_says_so(ikd):
+    from ikd.operators.sides.armature import solve_armature
+
+    from scripts.scenes import add_empty
+
+    obj = swing_scene()
+    target = add_empty("Inside", tuple(_ball().location))
+    item = _constrain(obj, target)
+    bpy.context.view_layer.objects.active = obj
+    solve_armature(obj, bpy.context)
+    assert item.status == "UNREACHABLE"
+    assert "inside the collider 'Ball'" in item.message
+
+
+def test_constraints_solve_with_the_colliders_on(ikd):
+    from ikd.operators.sides.armature import solve_armature
+
+    from scripts.scenes import add_empty
+
+    obj = swing_scene()
+    _, pose = kd_pose(obj, [30.0])
+    names = [b.name for b in ordered(obj)]
+    tip = pose.world_tail[0, names.index(CHAIN[-1])]
+    target = add_empty("Near", tuple(tip + np.array([0.0, 0.0, -0.03])))
+    item = _constrain(obj, target)
+    bpy.context.view_layer.objects.active = obj
+    solve_armature(obj, bpy.context)
+    assert item.status == "CONVERGED", item.message
+    assert deepest(obj, EVERY) > -1 * MM

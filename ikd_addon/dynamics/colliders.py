@@ -352,3 +352,31 @@ def contacts_of(
             contact.collider = pick
         out.extend(found)
     return out
+
+
+def deepest_collider(
+    colliders: Colliders, point: np.ndarray, time: float, radius: float
+) -> tuple[str, float] | None:
+    """The collider a ball of ``radius`` at world ``point`` sits deepest inside at ``time``
+    (seconds) and how deep (metres); None when it is clear of all of them."""
+    features, _ = colliders.at(np.array([float(time)]))
+    p = np.asarray(point, float)[None]
+    depth = []
+    for c in range(colliders.count):
+        one = Colliders(
+            colliders.names[c : c + 1],
+            colliders.shape[c : c + 1],
+            colliders.inside[c : c + 1],
+            colliders.thickness[c : c + 1],
+            colliders.friction[c : c + 1],
+            colliders.radius_head[c : c + 1],
+            colliders.radius_tail[c : c + 1],
+            0.0,
+            colliders.fps,
+            features[:, c, 0][None, None],
+        )
+        depth.append(-float(distances(one, one.values[0], p, p, np.array([radius]))[0]))
+    if not depth or max(depth) <= 0.0:
+        return None
+    k = int(np.argmax(depth))
+    return colliders.names[k], depth[k]

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..dynamics.colliders import deepest_collider
 from ..wording import plural
 from . import status as st
 from .step_planner import plan_step
@@ -45,6 +46,10 @@ def explain(group: Group, outcome: Outcome, settings: SolverSettings) -> list[st
             continue
         chain = group.unknowns.bones[k]
         if con.kind == "LOCATION":
+            inside = _inside_collider(group, k)
+            if inside:
+                out.append(inside)
+                continue
             distance, span = model.chain_reach(k, chain[-1])
             if distance > span:
                 top = group.rig.names[chain[-1]]
@@ -81,6 +86,26 @@ def explain(group: Group, outcome: Outcome, settings: SolverSettings) -> list[st
             continue
         out.append(outcome.message or "not met")
     return out
+
+
+def _inside_collider(group: Group, k: int) -> str:
+    """'' unless constraint ``k``'s target lies inside a collider of the bone's capsule: then
+    the collider keeps the tip from it, and the message says which and how deep."""
+    contact = group.sim.plan.contact
+    if contact is None:
+        return ""
+    con = group.constraints[k]
+    bone = group.rig.index(con.bone)
+    found = deepest_collider(
+        contact.colliders, group.targets[k], con.time, float(contact.radius[bone])
+    )
+    if found is None or contact.radius[bone] <= 0.0:
+        return ""
+    name, depth = found
+    return (
+        f"the target is {depth * 100:.1f} cm inside the collider '{name}', which keeps the"
+        f" bone out of it (move the target out, or lower the bone's Collision Radius)"
+    )
 
 
 def _blocks_of(group: Group, constraint: int) -> np.ndarray:
