@@ -66,6 +66,23 @@ class Colliders:
         value, rate = catmull_rom(self.values, frames)
         return value.swapaxes(0, 1), rate[:, :6].swapaxes(0, 1) * self.fps
 
+    @property
+    def reach(self) -> np.ndarray:
+        """How far [C] (metres) each collider reaches from its centre over the shot: an
+        ellipsoid's longest semi-axis, a capsule's half axis plus its larger radius (a plane
+        reaches everywhere), so that pairs farther apart than this and the thickness are
+        skipped."""
+        out = np.full(self.count, np.inf)
+        for k, shape in enumerate(self.shape):
+            v = self.values[:, k]
+            if shape == SPHERE:
+                smallest = np.linalg.svd(v[:, 3:12].reshape(-1, 3, 3), compute_uv=False)[:, -1]
+                out[k] = float(np.max(1.0 / np.maximum(smallest, _TINY)))
+            elif shape == CAPSULE:
+                half = 0.5 * np.linalg.norm(v[:, 3:6] - v[:, 0:3], axis=-1)
+                out[k] = float(np.max(half)) + max(self.radius_head[k], self.radius_tail[k])
+        return out
+
     def fastest_speed(self) -> float:
         """The fastest a collider's defining points move between frames (metres per second)."""
         if len(self.values) < 2 or not self.count:
@@ -317,6 +334,46 @@ def kinds_of(colliders: Colliders) -> tuple[ColliderKind, ...]:
             if pick:
                 out.append(ColliderKind(shape, inside, np.array(pick, dtype=int)))
     return tuple(out)
+
+
+def shape_contacts(
+    colliders: Colliders,
+    kind: ColliderKind,
+    which: np.ndarray,
+    head: np.ndarray,
+    segment: np.ndarray,
+    radius: np.ndarray,
+    features: np.ndarray,
+    velocity: np.ndarray,
+) -> list[Contact]:
+    """Contacts of gathered pairs (flat arrays, ``which``: each pair's collider) of one
+    kind."""
+    if kind.shape == SPHERE:
+        return sphere_contacts(head, segment, radius, features, velocity, kind.inside)
+    if kind.shape == CAPSULE:
+        radii = (colliders.radius_head[which], colliders.radius_tail[which])
+        return capsule_contacts(head, segment, radius, features, velocity, radii, kind.inside)
+    return plane_contacts(head, segment, radius, features, velocity, kind.inside)
+
+
+def near(
+    kind: ColliderKind,
+    features: np.ndarray,
+    middle: np.ndarray,
+    reach: np.ndarray,
+) -> np.ndarray:
+    """Which pairs can touch: bone segments of centre ``middle`` [3, 1, K, S] reaching
+    ``reach`` [1, K, 1] plus the colliders' reach and thickness ``reach`` [c, 1, 1] against
+    colliders ``features`` [12, c, 1, S] of one kind."""
+    if kind.shape == PLANE:
+        normal, _ = _unit(features[3:6])
+        side = dot(middle - features[0:3], normal)
+        return (-side if kind.inside else side) < reach
+    centre = features[0:3] if kind.shape == SPHERE else 0.5 * (features[0:3] + features[3:6])
+    offset = middle - centre
+    if kind.inside:
+        return np.ones(np.broadcast_shapes(offset.shape[1:], reach.shape), bool)
+    return dot(offset, offset) < reach * reach
 
 
 def contacts_of(

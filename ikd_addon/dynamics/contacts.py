@@ -92,6 +92,8 @@ class GroupContacts:
     kinds: tuple[shapes.ColliderKind, ...] = ()
     sliding: bool = False  # any friction
     damping: np.ndarray | None = None  # [C, K, 1] per unit barrier push, per metre per second
+    reach: tuple[np.ndarray, ...] = ()  # per kind [c, 1, 1]: the colliders' reach and thickness
+    half_reach: np.ndarray | None = None  # [1, K, 1]: half a segment plus its radius
 
     @staticmethod
     def of(
@@ -127,6 +129,11 @@ class GroupContacts:
             shapes.kinds_of(c),
             bool(np.any(np.asarray(c.friction) > 0.0)),
             _damping(setup, rod[columns], w0[columns], gravity),
+            tuple(
+                (c.reach[k.pick] + np.asarray(c.thickness)[k.pick])[:, None, None]
+                for k in shapes.kinds_of(c)
+            ),
+            (0.5 * length[columns] + radius[columns])[None, :, None],
         )
 
     def at(self, features: np.ndarray, velocity: np.ndarray) -> StageContacts:
@@ -156,38 +163,67 @@ class StageContacts:
         m = self.model
         head, velocity = _heads(m, stage, keyed, kin)
         cols = m.columns
-        h = head.take(cols, axis=1)[:, None]
-        axis = stage[MAT.start + 3 : MAT.start + 6].take(cols, axis=1)
-        segment = (axis * m.length)[:, None]
-        spin = stage[W].take(cols, axis=1)[:, None]
-        v_head = velocity.take(cols, axis=1)[:, None]
-        total = None
-        found = shapes.contacts_of(
-            m.colliders, m.kinds, self.features, self.velocity, h, segment, m.radius
-        )
-        for contact in found:
-            pick = contact.collider
-            whole = pick.size == m.colliders.count
-            stiffness = m.stiffness if whole else m.stiffness[pick]
-            thickness = m.thickness if whole else m.thickness[pick]
-            push = stiffness * shapes.barrier(contact.gap, thickness)
-            lever = contact.along * segment
-            relative = v_head + shapes.cross(spin, lever) - contact.velocity
-            approach = shapes.dot(relative, contact.normal)
-            damper = m.damping if whole else m.damping[pick]
-            held = np.maximum(push * (1.0 - damper * approach), 0.0)
-            force = held * contact.normal
-            if m.sliding:
-                mu = m.friction if whole else m.friction[pick]
-                slide = relative - approach * contact.normal
-                slip = SLIP_SPEED + 1.5 * mu * push * m.dt
-                drag = mu * push / np.sqrt(shapes.dot(slide, slide) + slip * slip)
-                force -= drag * slide
-            torque = np.add.reduce(shapes.cross(lever, force), axis=1)
-            total = torque if total is None else total + torque
-        if total is not None:
-            total *= m.inertia
-            alpha[:, cols] += total
+        h = head.take(cols, axis=1)
+        segment = stage[MAT.start + 3 : MAT.start + 6].take(cols, axis=1) * m.length
+        spin = stage[W].take(cols, axis=1)
+        v_head = velocity.take(cols, axis=1)
+        middle = (h + 0.5 * segment)[:, None]
+        windows = h.shape[-1]
+        total = np.zeros((3, cols.size * windows))
+        for kind, reach in zip(m.kinds, m.reach, strict=True):
+            features = self.features[:, kind.pick]
+            pairs = np.nonzero(shapes.near(kind, features, middle, reach + m.half_reach))
+            if not pairs[0].size:
+                continue
+            c, k, s = pairs
+            which = kind.pick[c]
+            found = shapes.shape_contacts(
+                m.colliders,
+                kind,
+                which,
+                h[:, k, s],
+                segment[:, k, s],
+                m.radius[k, 0],
+                features[:, c, 0, s],
+                self.velocity[:, which, 0, s],
+            )
+            flat = k * windows + s
+            for contact in found:
+                torque = _torque(
+                    m, contact, which, k, segment[:, k, s], spin[:, k, s], v_head[:, k, s]
+                )
+                for row in range(3):
+                    total[row] += np.bincount(flat, torque[row], total.shape[1])
+        total = total.reshape(3, cols.size, windows)
+        total *= m.inertia
+        alpha[:, cols] += total
+
+
+def _torque(
+    m: GroupContacts,
+    contact: shapes.Contact,
+    which: np.ndarray,
+    bone: np.ndarray,
+    segment: np.ndarray,
+    spin: np.ndarray,
+    v_head: np.ndarray,
+) -> np.ndarray:
+    """The torque per unit mass [3, n] of gathered contacts: the barrier's push, damped while
+    it closes, and the friction against sliding."""
+    stiffness = m.stiffness[which, bone, 0]
+    push = stiffness * shapes.barrier(contact.gap, m.thickness[which, 0, 0])
+    lever = contact.along * segment
+    relative = v_head + shapes.cross(spin, lever) - contact.velocity
+    approach = shapes.dot(relative, contact.normal)
+    held = np.maximum(push * (1.0 - m.damping[which, bone, 0] * approach), 0.0)
+    force = held * contact.normal
+    if m.sliding:
+        mu = m.friction[which, 0, 0]
+        slide = relative - approach * contact.normal
+        slip = SLIP_SPEED + 1.5 * mu * push * m.dt
+        drag = mu * push / np.sqrt(shapes.dot(slide, slide) + slip * slip)
+        force -= drag * slide
+    return shapes.cross(lever, force)
 
 
 def _heads(

@@ -1,0 +1,78 @@
+"""The live preview with colliders against without (``make bench``, needs the bpy module).
+
+The bench's preview rig (6 chains of 10 dynamic bones on a swinging, travelling root) with a
+capsule radius on every dynamic bone, and 4 Empty spheres around the root that the chains swing
+into; the preview's first fill of the scene range, and a whole frame_set with the preview on.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from bench.timing import best_time  # noqa: E402
+
+
+def _colliders(obj, thickness: float) -> None:
+    import bpy
+
+    from scripts.scenes import add_empty
+
+    collection = bpy.data.collections.new("Colliders")
+    bpy.context.scene.collection.children.link(collection)
+    for k in range(4):
+        angle = 2.0 * np.pi * (k + 0.5) / 4
+        ball = add_empty(f"Ball{k}", (0.6 * np.cos(angle), 0.6 * np.sin(angle), 0.95))
+        ball.empty_display_type = "SPHERE"
+        ball.empty_display_size = 0.15
+        ball.ikd.collision_thickness = thickness
+        bpy.context.scene.collection.objects.unlink(ball)
+        collection.objects.link(ball)
+    for pb in obj.pose.bones[1:]:
+        pb.ikd.collision_radius = 0.02
+    obj.ikd.collision_collection = collection
+
+
+def _preview(obj) -> tuple[float, float, float]:
+    """Seconds: switching the preview on (the scene range computed), a frame_set with it."""
+    import bpy
+
+    scene = bpy.context.scene
+    bpy.context.view_layer.objects.active = obj
+    start = time.perf_counter()
+    obj.ikd.live_preview = True
+    first = time.perf_counter() - start
+    frame = best_time(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
+    obj.ikd.live_preview = False
+    return first, frame, 0.0
+
+
+def main() -> None:
+    from scripts.batch import ensure_extension
+    from scripts.scenes import chain_scene
+
+    ensure_extension()
+    rows = []
+    obj = chain_scene(6, 10)
+    plain = _preview(obj)
+    rows.append(("no colliders", plain))
+    for thickness in (0.05, 0.02):
+        obj = chain_scene(6, 10)
+        _colliders(obj, thickness)
+        rows.append(
+            (f"4 spheres, thickness {thickness * 100:.0f} cm, capsules 2 cm", _preview(obj))
+        )
+    print("\n## Live preview with colliders (60 dynamic bones x 250 frames, bpy)")
+    print(f"{'colliders':<44} {'switch on ms':>13} {'x':>5} {'frame_set ms':>13}")
+    for what, (first, frame, _) in rows:
+        print(f"{what:<44} {first * 1e3:>13.1f} {first / plain[0]:>5.2f} {frame * 1e3:>13.2f}")
+
+
+if __name__ == "__main__":
+    main()
