@@ -234,3 +234,20 @@ def test_constraints_solve_with_the_colliders_on(ikd):
     solve_armature(obj, bpy.context)
     assert item.status == "CONVERGED", item.message
     assert deepest(obj, EVERY) > -1 * MM
+
+
+def test_the_collisions_panel_draws_the_colliders(ikd):
+    from types import SimpleNamespace
+
+    from ui_recorder import draw_panel
+
+    obj = swing_scene()
+    _ball().ikd.collision_kind = "INSIDE"
+    for bone in (None, CHAIN[2]):
+        context = SimpleNamespace(
+            active_object=obj,
+            scene=bpy.context.scene,
+            active_pose_bone=obj.pose.bones[bone] if bone else None,
+        )
+        calls = draw_panel(bpy.types.IKD_PT_collisions, context)
+        assert any("collision_thickness" in str(c) for c in calls)

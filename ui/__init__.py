@@ -3,9 +3,9 @@
 
 from __future__ import annotations
 
-from . import overlay, panels, shape_panel, timeline
+from . import collision_panel, overlay, panels, shape_panel, timeline
 
-_modules = (panels, shape_panel, overlay, timeline)
+_modules = (panels, collision_panel, shape_panel, overlay, timeline)
 
 
 def register() -> None:
