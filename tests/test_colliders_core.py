@@ -314,3 +314,26 @@ def deepest_still(sim, c, times, trajectory) -> float:
         for k in range(len(times))
     ]
     return float(np.min(gaps))
+
+
+def test_a_start_inside_the_ball_is_pushed_out_smoothly():
+    """The resting chain starts 3 cm deep in a ball: the window's simulation pushes it out
+    within a few frames, the tip moving no faster than a brisk swing on the way."""
+    ball = colliders([SPHERE], sphere_row((0.0, 0.45, 0.11), np.eye(3) * 0.12))
+    still = FunctionTrajectory(BONES, lambda t: swing(np.zeros_like(t) + 1.0))
+    start = KDSimulator(swing_rig(), KDSettings(0.0)).evaluate(still, np.array([1.0]))
+    gap = distances(ball, ball.values[0], start.head[0, 1:], start.tail[0, 1:], RADIUS[1:])
+    assert gap.min() < -0.025
+    tips, depth = [], []
+    for frames in range(1, 13):
+        settings = KDSettings(frames / FPS, frame_rate=FPS)
+        pose = KDSimulator(swing_rig(), settings, ContactSetup(ball, RADIUS)).evaluate(
+            still, np.array([1.0])
+        )
+        gap = distances(ball, ball.values[0], pose.head[0, 1:], pose.tail[0, 1:], RADIUS[1:])
+        tips.append(pose.tail[0, -1])
+        depth.append(gap.min())
+        assert np.all(np.isfinite(pose.rotation))
+    assert min(depth[6:]) > -1 * MM  # out after a quarter of a second
+    speed = np.linalg.norm(np.diff(tips, axis=0), axis=1) * FPS
+    assert speed.max() < 3.0, speed  # metres per second: pushed, not shot out

@@ -22,6 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 SPHERE, CAPSULE, PLANE = "SPHERE", "CAPSULE", "PLANE"
+# Deeper than one thickness inside, the barrier's push levels off (C1) towards
+# 7 + 9 DEEP_SCALE times its push at the surface.
+DEEP_SCALE = 0.5
 SHAPES = (SPHERE, CAPSULE, PLANE)
 FEATURES = 12
 # Distances below this (metres) count as zero where a direction is taken from them.
@@ -279,13 +282,13 @@ def plane_contacts(
 def barrier(gap: np.ndarray, thickness: np.ndarray) -> np.ndarray:
     """The push of a contact, 0 from ``thickness`` out and 1 at the surface: ``(1 - x)^3`` for
     ``x = gap / thickness`` in [0, 1] (C2 where it starts), continued C2 by ``1 - 3x + 3x^2``
-    down to one thickness inside and C1 by a straight line beyond (a pose started deep inside
-    is pushed out firmly, not explosively)."""
+    down to one thickness inside, and beyond it C1 by a push that levels off (a pose started
+    deep inside is pushed out firmly, not explosively)."""
     x = gap / thickness
     y = np.maximum(1.0 - x, 0.0)
     outer = y * y * y
     inner = 1.0 - 3.0 * x + 3.0 * x * x
-    deep = -2.0 - 9.0 * x
+    deep = 7.0 + 9.0 * DEEP_SCALE * -np.expm1(np.minimum(x + 1.0, 0.0) / DEEP_SCALE)
     return np.where(x >= 0.0, outer, np.where(x >= -1.0, inner, deep))
 
 

@@ -31,7 +31,10 @@ HOLD_MARGIN = 1.5
 CONTACT_STEP_LIMIT = 2.5
 # The barrier damps the approach (and slows the parting) at this fraction of the damping that
 # would make a contact at unit lever critical: hair and tails land on a body, they do not bounce.
-CONTACT_DAMPING = 0.5
+CONTACT_DAMPING = 1.0
+# The barrier ramps in (C2) over this share of every window: a window that starts with a bone
+# inside a collider pushes it out gently, in the part of the window its end forgets.
+RAMP_SHARE = 0.25
 # Friction is Coulomb's, regularised below this sliding speed (metres per second) and as much
 # more as keeps its viscous limit stable at the step.
 SLIP_SPEED = 0.02
@@ -136,9 +139,12 @@ class GroupContacts:
             (0.5 * length[columns] + radius[columns])[None, :, None],
         )
 
-    def at(self, features: np.ndarray, velocity: np.ndarray) -> StageContacts:
-        """The colliders at one stage time: ``features [12, C, S]``, ``velocity [6, C, S]``."""
-        return StageContacts(self, features[:, :, None, :], velocity[:, :, None, :])
+    def at(self, features: np.ndarray, velocity: np.ndarray, share: float) -> StageContacts:
+        """The colliders at one stage time (``share`` of the way through the window):
+        ``features [12, C, S]``, ``velocity [6, C, S]``."""
+        u = min(max(share / RAMP_SHARE, 0.0), 1.0)
+        ramp = u * u * u * (10.0 - 15.0 * u + 6.0 * u * u)
+        return StageContacts(self, features, velocity, ramp)
 
 
 def _damping(
@@ -153,8 +159,9 @@ def _damping(
 @dataclass(frozen=True)
 class StageContacts:
     model: GroupContacts
-    features: np.ndarray  # [12, C, 1, S]
-    velocity: np.ndarray  # [6, C, 1, S]
+    features: np.ndarray  # [12, C, S]
+    velocity: np.ndarray  # [6, C, S]
+    ramp: float = 1.0  # the barrier's share of its push at this stage
 
     def add(self, stage: np.ndarray, keyed: np.ndarray, kin: np.ndarray, alpha: np.ndarray) -> None:
         """Add the contacts' angular acceleration of the colliding bones to ``alpha``
@@ -171,7 +178,7 @@ class StageContacts:
         windows = h.shape[-1]
         total = np.zeros((3, cols.size * windows))
         for kind, reach in zip(m.kinds, m.reach, strict=True):
-            features = self.features[:, kind.pick]
+            features = self.features[:, kind.pick, None]
             pairs = np.nonzero(shapes.near(kind, features, middle, reach + m.half_reach))
             if not pairs[0].size:
                 continue
@@ -185,7 +192,7 @@ class StageContacts:
                 segment[:, k, s],
                 m.radius[k, 0],
                 features[:, c, 0, s],
-                self.velocity[:, which, 0, s],
+                self.velocity[:, which, s],
             )
             flat = k * windows + s
             for contact in found:
@@ -195,7 +202,7 @@ class StageContacts:
                 for row in range(3):
                     total[row] += np.bincount(flat, torque[row], total.shape[1])
         total = total.reshape(3, cols.size, windows)
-        total *= m.inertia
+        total *= m.inertia * self.ramp
         alpha[:, cols] += total
 
 

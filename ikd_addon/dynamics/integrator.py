@@ -126,7 +126,8 @@ class StageTorque(Protocol):
 class Touch(Protocol):
     """Extra torques of a group: ``at`` gives the one of a stage time from its columns."""
 
-    def at(self, features: np.ndarray, velocity: np.ndarray) -> StageTorque: ...
+    def at(self, features: np.ndarray, velocity: np.ndarray, share: float) -> StageTorque:
+        """The torque at a stage ``share`` (0 to 1) of the way through the window."""
 
 
 @dataclass(frozen=True)
@@ -355,7 +356,8 @@ def _integrate_block(
         if touch is None:
             return None
         model, features, velocity = touch
-        return model.at(features.take(columns[k], axis=2), velocity.take(columns[k], axis=2))
+        at = (features.take(columns[k], axis=2), velocity.take(columns[k], axis=2))
+        return model.at(*at, k / (m - 1))
 
     def rate(kin_rows: np.ndarray, stage: np.ndarray, at: StageTorque | None) -> np.ndarray:
         return derivative(c, kin_rows, stage, keyed, maps, moving, animated, at)
