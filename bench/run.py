@@ -191,12 +191,13 @@ def main() -> None:
         except ImportError:
             print("\n(bpy not importable: Blender timings skipped)")
             return
-        from bench import blender_bench, overlay_bench, rigs_bench
+        from bench import blender_bench, collider_bench, overlay_bench, rigs_bench
 
         blender_bench.main()
         rigs_bench.main()
         limits_bench.refusal_table()
         overlay_bench.main()
+        collider_bench.main()
 
 
 if __name__ == "__main__":
