@@ -1,8 +1,8 @@
 """An armature's colliders as Blender plays them: the objects of its collision collection,
 sampled frame by frame (their keys, parents and constraints) into the core's ``Colliders``.
 
-Empties displayed as ``SPHERE`` are spheres (ellipsoids when scaled unevenly); the bones of an
-armature are capsules with their envelope radii; meshes and Empties displayed as plain axes,
+Empties displayed as ``SPHERE`` are spheres (ellipsoids when scaled unevenly); the deform bones
+of an armature are capsules with their envelope radii; meshes and Empties displayed as plain axes,
 arrows, a single arrow or a circle are planes through their origin, free on their local +Z
 side. Each collider's ``Object.ikd`` gives its ``collision_kind`` (outside or inside),
 ``collision_thickness`` and ``collision_friction`` (docs/blender_api.md, "Colliders").
@@ -34,9 +34,10 @@ def _shape(obj: bpy.types.Object) -> str | None:
 
 
 def _capsule_bones(collider: bpy.types.Object, armature: bpy.types.Object) -> list[str]:
-    """The bones of ``collider`` that collide: all of them, except on the simulated armature
-    itself its dynamic bones and the bones a dynamic bone hangs from (its head is in them)."""
-    names = [b.name for b in ordered_bones(collider)]
+    """The bones of ``collider`` that collide: its deform bones (a rig's controls and
+    mechanism bones do not), except on the simulated armature itself its dynamic bones and the
+    bones a dynamic bone hangs from (its head is in them)."""
+    names = [b.name for b in ordered_bones(collider) if b.use_deform]
     if collider != armature:
         return names
     pose = collider.pose.bones
