@@ -4,11 +4,20 @@ preview and the thin operators (one folder each)."""
 from __future__ import annotations
 
 from .layer import carriers
-from .ops import ikd_ops, shape_ops, timeline_ops
+from .ops import collider_ops, ikd_ops, shape_ops, timeline_ops
 from .preview import bones, engine, shapes  # noqa: F401 (the adapters join the engine)
 from .settings import markers, properties
 
-_modules = (properties, ikd_ops, shape_ops, timeline_ops, engine, carriers, markers)
+_modules = (
+    properties,
+    ikd_ops,
+    shape_ops,
+    timeline_ops,
+    collider_ops,
+    engine,
+    carriers,
+    markers,
+)
 
 
 def register() -> None:

@@ -251,3 +251,72 @@ def test_the_collisions_panel_draws_the_colliders(ikd):
         )
         calls = draw_panel(bpy.types.IKD_PT_collisions, context)
         assert any("collision_thickness" in str(c) for c in calls)
+
+
+def test_body_colliders_fit_the_skin_and_hold_the_hair_off_the_back(ikd):
+    """A back (two deform bones skinned by a cylinder of radius 0.1 m) and a chain hanging
+    from the neck that gravity swings into it: the button fits capsules of about the
+    cylinder's radius, and the chain stays out of them."""
+    scene = bpy.context.scene
+    obj = add_armature(
+        "Body",
+        [
+            ("Spine", None, (0.0, -0.2, 0.6), (0.0, -0.2, 1.0)),
+            ("Chest", "Spine", (0.0, -0.2, 1.0), (0.0, -0.2, 1.4)),
+            ("Neck", None, (0.0, 0.0, 1.4), (0.0, 0.0, 1.5)),
+            ("Tail.0", "Neck", (0.0, 0.0, 1.5), (0.0, -0.2, 1.5)),
+            ("Tail.1", "Tail.0", (0.0, -0.2, 1.5), (0.0, -0.4, 1.5)),
+        ],
+    )
+    bpy.ops.mesh.primitive_cylinder_add(radius=0.1, depth=0.8, location=(0.0, -0.2, 1.0))
+    skin = bpy.context.active_object
+    for name in ("Spine", "Chest"):
+        skin.vertex_groups.new(name=name)
+    for v in skin.data.vertices:
+        skin.vertex_groups["Spine" if v.co.z < 0.0 else "Chest"].add([v.index], 1.0, "REPLACE")
+    skin.modifiers.new("Armature", "ARMATURE").object = obj
+    for name in ("Neck", "Tail.0", "Tail.1"):
+        obj.data.bones[name].use_deform = False
+    for name in ("Tail.0", "Tail.1"):
+        s = obj.pose.bones[name].ikd
+        s.dynamic, s.frequency, s.damping_ratio = True, 1.0, 0.5
+    obj.ikd.auto_window = True
+    obj.pose.bones["Neck"].keyframe_insert("rotation_quaternion", frame=1)
+    scene.frame_start, scene.frame_end = 1, 24
+    bpy.context.view_layer.objects.active = obj
+    assert bpy.ops.ikd.body_colliders() == {"FINISHED"}
+    for name in ("Spine", "Chest"):
+        bone = obj.data.bones[name]
+        assert bone.head_radius == pytest.approx(0.1, abs=0.01)
+        assert bone.tail_radius == pytest.approx(0.1, abs=0.01)
+    assert obj.ikd.collision_collection is not None
+    assert obj.pose.bones["Tail.1"].ikd.collision_radius == pytest.approx(0.02)
+    assert obj.name in obj.ikd.collision_collection.objects
+    collection = obj.ikd.collision_collection
+    obj.ikd.collision_collection = None
+    without = _tail_depth(obj, collection)
+    obj.ikd.collision_collection = collection
+    assert without < -30 * MM
+    assert _tail_depth(obj, collection) > -1 * MM
+
+
+def _tail_depth(obj, collection) -> float:
+    from ikd.ikd_addon.dynamics.colliders import distances
+    from ikd.operators.reading.colliders import read_colliders
+
+    frames = np.arange(1.0, 24.01, 0.5)
+    _, pose = kd_pose(obj, frames)
+    names = [b.name for b in ordered(obj)]
+    rows = [names.index(n) for n in ("Tail.0", "Tail.1")]
+    saved = obj.ikd.collision_collection
+    obj.ikd.collision_collection = collection
+    colliders = read_colliders(obj, 1.0, 24.0, 24.0)
+    obj.ikd.collision_collection = saved
+    features, _ = colliders.at(frames / 24.0)
+    heads, tails = pose.world_head[:, rows], pose.world_tail[:, rows]
+    return float(
+        min(
+            distances(colliders, features[:, :, k].T, heads[k], tails[k], np.full(2, 0.02)).min()
+            for k in range(len(frames))
+        )
+    )

@@ -440,3 +440,17 @@ def deepest_collider(
         return None
     k = int(np.argmax(depth))
     return colliders.names[k], depth[k]
+
+
+def fit_radii(points: np.ndarray, head: np.ndarray, tail: np.ndarray) -> tuple[float, float]:
+    """Head and tail radii of a capsule from ``head`` to ``tail`` that holds most of
+    ``points [n, 3]`` (a limb's skin): the median distance from the axis of the points on
+    each half (the other half's where one is empty)."""
+    points = np.asarray(points, float)
+    axis = np.asarray(tail, float) - np.asarray(head, float)
+    s = np.clip((points - head) @ axis / max(float(axis @ axis), _TINY), 0.0, 1.0)
+    distance = np.linalg.norm(points - (head + s[:, None] * axis), axis=1)
+    near_head, near_tail = distance[s < 0.5], distance[s >= 0.5]
+    r_head = float(np.median(near_head if near_head.size else near_tail))
+    r_tail = float(np.median(near_tail if near_tail.size else near_head))
+    return r_head, r_tail

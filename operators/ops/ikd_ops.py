@@ -114,7 +114,13 @@ class IKD_OT_apply_dynamics(_IKDOperator, bpy.types.Operator):
         count = 0
         for pb in context.selected_pose_bones or []:
             if pb != source:
-                for name in ("dynamic", "frequency", "damping_ratio", "gravity_factor"):
+                for name in (
+                    "dynamic",
+                    "frequency",
+                    "damping_ratio",
+                    "gravity_factor",
+                    "collision_radius",
+                ):
                     setattr(pb.ikd, name, getattr(source.ikd, name))
                 count += 1
         self.report({"INFO"}, f"Dynamics copied to {plural(count, 'bone')}")

@@ -13,7 +13,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from ...ikd_addon.dynamics.colliders import CAPSULE, FEATURES, PLANE, SPHERE, Colliders
+from ...ikd_addon.dynamics.colliders import CAPSULE, FEATURES, PLANE, SPHERE, Colliders, fit_radii
 from ...ikd_addon.dynamics.contacts import ContactSetup
 from ..preview.engine import visiting_frames
 from .scene_data import ordered_bones
@@ -151,3 +151,34 @@ def contact_setup(
     if colliders is None:
         return None
     return ContactSetup(colliders, radius, armature.ikd.collision_speed)
+
+
+def body_radii(armature: bpy.types.Object) -> dict[str, tuple[float, float]]:
+    """Envelope radii (armature units) for the deform bones of ``armature`` that a body can
+    collide with, from the rest positions of the skin the bones move most (weight at least
+    0.5) in every mesh an Armature modifier binds to it; bones without such skin are left
+    out."""
+    keep = set(_capsule_bones(armature, armature))
+    to_armature = np.array(armature.matrix_world.inverted())
+    points: dict[str, list[np.ndarray]] = {}
+    for mesh in bpy.data.objects:
+        if mesh.type != "MESH" or not any(
+            m.type == "ARMATURE" and m.object == armature for m in mesh.modifiers
+        ):
+            continue
+        matrix = to_armature @ np.array(mesh.matrix_world)
+        groups = {g.index: g.name for g in mesh.vertex_groups if g.name in keep}
+        if not groups:
+            continue
+        co = np.empty(len(mesh.data.vertices) * 3)
+        mesh.data.vertices.foreach_get("co", co)
+        co = co.reshape(-1, 3) @ matrix[:3, :3].T + matrix[:3, 3]
+        for v in mesh.data.vertices:
+            for g in v.groups:
+                if g.weight >= 0.5 and g.group in groups:
+                    points.setdefault(groups[g.group], []).append(co[v.index])
+    out = {}
+    for name, found in points.items():
+        bone = armature.data.bones[name]
+        out[name] = fit_radii(np.array(found), np.array(bone.head_local), np.array(bone.tail_local))
+    return out
