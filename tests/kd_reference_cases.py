@@ -7,11 +7,14 @@ from collections.abc import Callable
 import numpy as np
 from test_integrator import clavicle_rig, mixed_rig, step_chain, two_chain_rig
 
-from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
+from ikd_addon.dynamics.simulation import RK4, KDSettings, KDSimulator
 from ikd_addon.motion.trajectory import Trajectory
 from scripts.demo_rigs import chain_rig, punch_arm
 
 FPS = 24.0
+# The kept batches are RK4's: the automatic rate would take the exponential integrator for
+# some of these chains (tests/test_exponential.py checks it against a fine integration).
+AUTO = KDSettings(0.0, auto_window=True, frame_rate=FPS, integrator=RK4)
 
 
 def _cases() -> dict[str, tuple[Callable[[], KDSimulator], Trajectory, np.ndarray]]:
@@ -34,7 +37,7 @@ def _cases() -> dict[str, tuple[Callable[[], KDSimulator], Trajectory, np.ndarra
             np.arange(1, 25) / FPS,
         ),
         "two_chains_auto": (
-            lambda: KDSimulator(two, KDSettings(0.0, auto_window=True, frame_rate=FPS)),
+            lambda: KDSimulator(two, AUTO),
             two_motion,
             frames,
         ),
@@ -49,7 +52,7 @@ def _cases() -> dict[str, tuple[Callable[[], KDSimulator], Trajectory, np.ndarra
             1.0 + np.arange(0, 48, 2) / FPS,
         ),
         "punch": (
-            lambda: KDSimulator(punch.rig, KDSettings(0.0, auto_window=True, frame_rate=FPS)),
+            lambda: KDSimulator(punch.rig, AUTO),
             punch.trajectory,
             frames,
         ),

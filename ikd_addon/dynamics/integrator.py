@@ -17,6 +17,7 @@ the same window in any batch give bitwise identical results.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -131,6 +132,7 @@ class GroupParams:
     levels: tuple[slice, ...]
     dt: float
     steps: int
+    scheme: str = "rk4"  # or "etdrk4" (exponential.py), chosen by the plan
 
     @property
     def count(self) -> int:
@@ -233,6 +235,11 @@ def _half_log(q: np.ndarray) -> np.ndarray:
     return v * scale
 
 
+BlockIntegrator = Callable[
+    [GroupParams, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, bool], np.ndarray
+]
+"""(params, kin, edges, flat, y0 [7, D + 1, S], moving, animated) -> rotations [4, D + 1, S]."""
+
 # Windows are integrated in blocks of about this many bone-windows, so that the working arrays
 # of a stage stay in cache (the arithmetic is cheap; memory traffic is not).
 BLOCK_ELEMENTS = 32768
@@ -261,14 +268,17 @@ def integrate(
     flat: np.ndarray,
     q0: np.ndarray,
     w0: np.ndarray,
+    block_integrator: BlockIntegrator | None = None,
 ) -> np.ndarray:
     """World rotations [4, S, D] at each window's end.
 
     ``kin`` [ROWS, N, D] holds every sample with central rates, ``edges`` [4, ROWS, S, D] the
     first two and last two samples of each window with one-sided rates (both as kinematics.py
     makes them), ``flat`` [S, 2n + 1] the sample of each half step of each window; ``q0``
-    [4, S, D] and ``w0`` [3, S, D] the starting state.
+    [4, S, D] and ``w0`` [3, S, D] the starting state. ``block_integrator`` steps a block of
+    windows (RK4 here, ``_integrate_block``, unless another scheme is given).
     """
+    block_integrator = block_integrator or _integrate_block
     assert kin.shape[0] in (ROWS, ROWS_ANIMATED)
     animated = kin.shape[0] == ROWS_ANIMATED
     n0 = p.tops
@@ -286,7 +296,7 @@ def integrate(
     out = np.empty((4, s_count, d_count))
     for first in range(0, s_count, block):
         sims = slice(first, min(first + block, s_count))
-        end = _integrate_block(
+        end = block_integrator(
             p, packed, packed_edges[..., sims], flat[sims], state[..., sims], moving, animated
         )
         out[:, sims] = np.swapaxes(end[:, :d_count], 1, 2)

@@ -24,7 +24,7 @@ import numpy as np
 from ..motion.trajectory import PoseSamples, Trajectory
 from ..numerics.rotations import qaxis_y, qconj, qmul, qnormalize, qrot, quat_rotate, to_aos, to_cm
 from ..numerics.stencils import MIN_SAMPLES
-from . import kinematics
+from . import exponential, kinematics
 from .chains import ChainStructure, chain_structure
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
 from .integrator import GroupParams, integrate
@@ -39,6 +39,12 @@ STABILITY_LIMIT = 2.5
 # relaxed punch arm, and 0.5% of the dynamic deviation on a 5 Hz arm with damping 0.2).
 MIN_RATE_HZ = 48.0
 RATE_PER_MODE_HZ = 15.0
+# The exponential integrator (exponential.py) integrates each spring-damper exactly and meets
+# the same accuracy at half RK4's rate per Hz of the fastest mode (docs/physics.md,
+# "Integrators"), never below MIN_RATE_HZ (at 24 Hz it misses the 1 mm bound).
+EXPONENTIAL_RATE_PER_MODE_HZ = 7.5
+RK4, ETDRK4 = "rk4", "etdrk4"
+BLOCK_INTEGRATORS = {RK4: None, ETDRK4: exponential.integrate_block}
 
 # Batches at least this long are split over threads.
 PARALLEL_MIN_TIMES = 64
@@ -55,7 +61,9 @@ class KDSettings:
     shortest one that leaves at most ``echo_tolerance`` of its tip's step response.
     ``substep_hz`` 0 picks each chain's rate from its dynamics; a positive value fixes it.
     With ``frame_rate`` (frames per second) automatic windows are whole frames and substeps
-    divide frames, so the windows of a bake share their samples of the keys.
+    divide frames, so the windows of a bake share their samples of the keys. ``integrator``
+    "" lets the plan pick each chain's integrator (RK4 at a fixed rate); "rk4" or "etdrk4"
+    forces one.
     """
 
     window: float
@@ -63,6 +71,7 @@ class KDSettings:
     auto_window: bool = False
     echo_tolerance: float = 0.02
     frame_rate: float = 0.0
+    integrator: str = ""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.window) and self.window >= 0.0):
@@ -73,6 +82,8 @@ class KDSettings:
             raise RigError("The echo tolerance must be between 0 and 1")
         if not (np.isfinite(self.frame_rate) and self.frame_rate >= 0.0):
             raise RigError("The frame rate must be 0 (unknown) or above 0")
+        if self.integrator not in ("", RK4, ETDRK4):
+            raise RigError(f"Unknown integrator '{self.integrator}'")
 
 
 @dataclass
@@ -120,6 +131,7 @@ class ChainPlan:
     steps: int
     dt: float
     dynamics: ChainDynamics | None
+    scheme: str = RK4
 
 
 @dataclass(frozen=True)
@@ -223,8 +235,9 @@ def _chain_plan(
     if window == 0.0 or dynamics is None:
         return ChainPlan(members, 0.0, 0, 0.0, dynamics)
     fastest = dynamics.fastest_mode
-    rate = settings.substep_hz or max(MIN_RATE_HZ, RATE_PER_MODE_HZ * fastest / (2.0 * math.pi))
-    steps, dt = window_steps(window, rate, settings.frame_rate)
+    scheme, steps, dt = _rate_and_scheme(
+        window, fastest, settings, keyed_settings=rig.keyed_range is not None
+    )
     if fastest * dt > STABILITY_LIMIT:
         bones = structure.bones[members]
         stiff = int(bones[int(np.argmax(rig.stiffest().frequency[bones]))])
@@ -235,11 +248,38 @@ def _chain_plan(
             "substeps "
             f"per second (raise the substep rate, or set it to 0 for automatic)"
         )
-    return ChainPlan(members, steps * dt, steps, dt, dynamics)
+    return ChainPlan(members, steps * dt, steps, dt, dynamics, scheme)
+
+
+def _rate_and_scheme(
+    window: float, fastest: float, settings: KDSettings, keyed_settings: bool
+) -> tuple[str, int, float]:
+    """The integrator, step count and step of a chain whose fastest linear mode is ``fastest``
+    (rad/s): a fixed substep rate is RK4's unless the settings force the integrator; the
+    automatic rate takes the exponential integrator where it needs fewer steps (not with keyed
+    settings: its linear part is the rig's constant spring-damper, which keys would change)."""
+    mode_hz = fastest / (2.0 * math.pi)
+    forced = settings.integrator
+    if settings.substep_hz:
+        steps = window_steps(window, settings.substep_hz, settings.frame_rate)
+        return (forced or RK4, *steps)
+    rk4 = window_steps(window, max(MIN_RATE_HZ, RATE_PER_MODE_HZ * mode_hz), settings.frame_rate)
+    rate = max(MIN_RATE_HZ, EXPONENTIAL_RATE_PER_MODE_HZ * mode_hz)
+    etd = window_steps(window, rate, settings.frame_rate)
+    if forced:
+        return (forced, *(rk4 if forced == RK4 else etd))
+    if keyed_settings or etd[0] >= rk4[0]:
+        return (RK4, *rk4)
+    return (ETDRK4, *etd)
 
 
 def _group_params(
-    rig: Rig, structure: ChainStructure, members: np.ndarray, dt: float, steps: int
+    rig: Rig,
+    structure: ChainStructure,
+    members: np.ndarray,
+    dt: float,
+    steps: int,
+    scheme: str = RK4,
 ) -> GroupParams:
     bones = structure.bones[members]
     column = {int(m): k for k, m in enumerate(members)}
@@ -261,6 +301,7 @@ def _group_params(
         levels=tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(edges)),
         dt=dt,
         steps=steps,
+        scheme=scheme,
     )
 
 
@@ -272,15 +313,16 @@ def make_plan(rig: Rig, settings: KDSettings) -> KDPlan:
     chains = tuple(
         _chain_plan(rig, structure, c, settings, geometry) for c in range(structure.chain_count)
     )
-    by_step: dict[tuple[int, float], list[np.ndarray]] = {}
+    by_step: dict[tuple[int, float, str], list[np.ndarray]] = {}
     for c in chains:
         if c.steps:
-            by_step.setdefault((c.steps, c.dt), []).append(c.members)
+            by_step.setdefault((c.steps, c.dt, c.scheme), []).append(c.members)
     groups = []
-    for (steps, dt), parts in sorted(by_step.items()):
+    for (steps, dt, scheme), parts in sorted(by_step.items()):
         members = np.sort(np.concatenate(parts))
         members = members[np.argsort(structure.level[members], kind="stable")]
-        groups.append(GroupPlan(members, _group_params(rig, structure, members, dt, steps)))
+        params = _group_params(rig, structure, members, dt, steps, scheme)
+        groups.append(GroupPlan(members, params))
     levels = tuple(kinematics.bone_levels(rig))
     needed = kinematics.ancestors_mask(rig, structure.bones)
     return KDPlan(rig, settings, structure, chains, tuple(groups), levels, needed)
@@ -439,7 +481,8 @@ def _simulate_group(
     bone_q = world_q.take(used, axis=1).take(bones, axis=2)
     q0 = bone_q.take(local[:, 0], axis=1)
     w0 = kinematics.start_velocity(bone_q, local, half)
-    return integrate(group.params, kin, edges, local, q0, w0)
+    block = BLOCK_INTEGRATORS[group.params.scheme]
+    return integrate(group.params, kin, edges, local, q0, w0, block)
 
 
 def _final_pose(
