@@ -44,10 +44,9 @@ D_ROWS, X, U_W = slice(0, 4), slice(1, 4), slice(4, 7)
 # u with X and W swapped: a 2x2 block per axis is then two products and a sum.
 _SWAPPED = np.array([0, 4, 5, 6, 1, 2, 3])
 
-# What a frozen target makes of the stage's quaternion, and back: D = q (x) conj(T0) and
-# q = D (x) T0 (the target rows follow the state's in one stacked array).
-_TO_DEVIATION = Bilinear([[(float(s), i, 4 + j) for s, i, j in row] for row in QMUL_CONJ])
-_FROM_DEVIATION = Bilinear([[(float(s), i, 4 + j) for s, i, j in row] for row in QMUL])
+# What a frozen target T0 makes of a quaternion, and back: D = q (x) conj(T0), q = D (x) T0.
+_TO_DEVIATION = Bilinear([[(float(s), i, j) for s, i, j in row] for row in QMUL_CONJ])
+_FROM_DEVIATION = Bilinear([[(float(s), i, j) for s, i, j in row] for row in QMUL])
 
 
 def phi_functions(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -152,19 +151,25 @@ def apply(factors: np.ndarray, u: np.ndarray, swapped: np.ndarray, out: np.ndarr
     return out
 
 
+def swapped(u: np.ndarray) -> np.ndarray:
+    """``u`` with its vector rows X and W swapped (what the second row factors act on)."""
+    return u.take(_SWAPPED, axis=0)
+
+
 def step_state(
     k: EtdCoefficients,
     u: np.ndarray,
     nonlinear: list[np.ndarray],
     out: np.ndarray,
+    u_swapped: np.ndarray | None = None,
 ) -> np.ndarray:
     """The end of a step, ``exp(hL) u + f1 N_u + f2 (N_a + N_b) + f3 N_c``, into ``out``."""
     n_u, n_a, n_b, n_c = nonlinear
-    apply(k.full, u, u.take(_SWAPPED, axis=0), out)
-    out += apply(k.f1, n_u, n_u.take(_SWAPPED, axis=0), np.empty_like(u))
+    apply(k.full, u, swapped(u) if u_swapped is None else u_swapped, out)
+    out += apply(k.f1, n_u, swapped(n_u), np.empty_like(u))
     n_a += n_b
-    out += apply(k.f2, n_a, n_a.take(_SWAPPED, axis=0), n_b)
-    out += apply(k.f3, n_c, n_c.take(_SWAPPED, axis=0), n_a)
+    out += apply(k.f2, n_a, swapped(n_a), n_b)
+    out += apply(k.f3, n_c, swapped(n_c), n_a)
     return out
 
 
@@ -174,10 +179,11 @@ def stage_state(
     q: np.ndarray,
     n: np.ndarray,
     out: np.ndarray,
+    base_swapped: np.ndarray | None = None,
 ) -> np.ndarray:
     """``exp(hL/2) base + (h/2) phi1(hL/2) n`` (the factors ``e`` and ``q``) into ``out``."""
-    apply(e, base, base.take(_SWAPPED, axis=0), out)
-    out += apply(q, n, n.take(_SWAPPED, axis=0), np.empty_like(out))
+    apply(e, base, swapped(base) if base_swapped is None else base_swapped, out)
+    out += apply(q, n, swapped(n), np.empty_like(out))
     return out
 
 
@@ -203,9 +209,7 @@ def integrate_block(
     keyed = np.zeros((KEYED_ROWS, *shape))
     maps = AffineMaps.empty(*shape)
     y = y0.copy()
-    # Operands of the frame changes: rows 0-3 a quaternion, rows 4-7 the frozen target.
-    frame = np.empty((8, *shape))
-    target = frame[4:8]
+    target = np.empty((4, *shape))
     u = np.empty((7, *shape))
     a, b, end_stage = (np.empty((7, *shape)) for _ in range(3))
     nonlinear = [np.empty((7, *shape)) for _ in range(4)]
@@ -222,8 +226,7 @@ def integrate_block(
         """N = f - L u at the stage state ``stage[STATE]``, which is ``state`` (deviation
         coordinates) in the world frame."""
         d = derivative(c, kin_rows, stage, keyed, maps, moving, animated)
-        frame[0:4] = d[0:4]
-        _TO_DEVIATION(frame, frame, out=out[D_ROWS])
+        _TO_DEVIATION(d, target, out=out[D_ROWS])
         out[X] -= 0.5 * state[U_W]
         out[U_W] = d[4:7]
         out[U_W] += k.spring * state[X]
@@ -231,8 +234,7 @@ def integrate_block(
 
     def at(state: np.ndarray) -> None:
         """The stage state in the world frame from deviation coordinates."""
-        frame[0:4] = state[D_ROWS]
-        _FROM_DEVIATION(frame, frame, out=stage[Q])
+        _FROM_DEVIATION(state, target, out=stage[Q])
         stage[W] = state[U_W]
 
     start = rows(0)
@@ -244,23 +246,22 @@ def integrate_block(
         # which reads only the state), signed so that the deviation's scalar part is positive.
         d = derivative(c, start, stage, keyed, maps, moving, animated)
         target[...] = keyed[TARGET]
-        frame[0:4] = y[0:4]
-        _TO_DEVIATION(frame, frame, out=u[D_ROWS])
+        _TO_DEVIATION(y, target, out=u[D_ROWS])
         sign = np.copysign(1.0, u[0])
         u[D_ROWS] *= sign
         target *= sign
         u[U_W] = y[4:7]
         n_u = nonlinear[0]
-        frame[0:4] = d[0:4]
-        _TO_DEVIATION(frame, frame, out=n_u[D_ROWS])
+        _TO_DEVIATION(d, target, out=n_u[D_ROWS])
         n_u[X] -= 0.5 * u[U_W]
         n_u[U_W] = d[4:7]
         n_u[U_W] += k.spring * u[X]
         n_u[U_W] += k.damping * u[U_W]
-        stage_state(k.half, u, k.half_phi, n_u, a)
+        u_swapped = swapped(u)
+        stage_state(k.half, u, k.half_phi, n_u, a, u_swapped)
         at(a)
         nonlinear_part(mid, a, nonlinear[1])
-        stage_state(k.half, u, k.half_phi, nonlinear[1], b)
+        stage_state(k.half, u, k.half_phi, nonlinear[1], b, u_swapped)
         at(b)
         nonlinear_part(mid, b, nonlinear[2])
         np.multiply(nonlinear[2], 2.0, out=twice)
@@ -269,9 +270,8 @@ def integrate_block(
         at(end_stage)
         nonlinear_part(end, end_stage, nonlinear[3])
         start = end
-        new = step_state(k, u, nonlinear, a)
-        frame[0:4] = new[D_ROWS]
-        _FROM_DEVIATION(frame, frame, out=y[0:4])
+        new = step_state(k, u, nonlinear, a, u_swapped)
+        _FROM_DEVIATION(new, target, out=y[0:4])
         y[4:7] = new[U_W]
         q = y[0:4]
         q /= np.sqrt(np.add.reduce(q * q, axis=0))
