@@ -195,9 +195,11 @@ def integrate_block(
     y0: np.ndarray,
     moving: bool,
     animated: bool,
+    first: int = 0,
+    last: int | None = None,
 ) -> np.ndarray:
-    """integrator._integrate_block's contract, stepped by ETDRK4: the rotations [4, D + 1, S]
-    at the windows' end from the state ``y0`` [7, D + 1, S]."""
+    """integrator._integrate_block's contract, stepped by ETDRK4: the state [7, D + 1, S]
+    after steps ``first`` to ``last`` (all by default) from the state ``y0``."""
     m = flat.shape[1]
     h = p.dt
     c = p.kernel
@@ -237,8 +239,8 @@ def integrate_block(
         _FROM_DEVIATION(state, target, out=stage[Q])
         stage[W] = state[U_W]
 
-    start = rows(0)
-    for step in range(p.steps):
+    start = rows(2 * first)
+    for step in range(first, p.steps if last is None else last):
         j = 2 * step
         mid, end = rows(j + 1), rows(j + 2)
         stage[STATE] = y
@@ -276,4 +278,4 @@ def integrate_block(
         q = y[0:4]
         q /= np.sqrt(np.add.reduce(q * q, axis=0))
         _limit_spin(y[4:7], MAX_TURN_PER_STEP / h)
-    return y[0:4]
+    return y

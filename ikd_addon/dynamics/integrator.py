@@ -236,9 +236,11 @@ def _half_log(q: np.ndarray) -> np.ndarray:
 
 
 BlockIntegrator = Callable[
-    [GroupParams, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, bool], np.ndarray
+    [GroupParams, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, bool, int, int],
+    np.ndarray,
 ]
-"""(params, kin, edges, flat, y0 [7, D + 1, S], moving, animated) -> rotations [4, D + 1, S]."""
+"""(params, kin, edges, flat, y0 [7, D + 1, S], moving, animated, first, last) -> the state
+[7, D + 1, S] after steps first..last."""
 
 # Windows are integrated in blocks of about this many bone-windows, so that the working arrays
 # of a stage stay in cache (the arithmetic is cheap; memory traffic is not).
@@ -269,6 +271,8 @@ def integrate(
     q0: np.ndarray,
     w0: np.ndarray,
     block_integrator: BlockIntegrator | None = None,
+    steps: tuple[int, int] | None = None,
+    moving: bool | None = None,
 ) -> np.ndarray:
     """World rotations [4, S, D] at each window's end.
 
@@ -277,14 +281,18 @@ def integrate(
     makes them), ``flat`` [S, 2n + 1] the sample of each half step of each window; ``q0``
     [4, S, D] and ``w0`` [3, S, D] the starting state. ``block_integrator`` steps a block of
     windows (RK4 here, ``_integrate_block``, unless another scheme is given).
+
+    ``steps`` (first, last) runs only those steps of the windows, from the state [7, S, D]
+    (``q0`` and ``w0``) at the first, and returns that state after the last: a window run in
+    two spans gives the bits of one run (the solver shares the span its variants have in
+    common). ``moving`` is what the windows' keys say unless given (both spans alike).
     """
     block_integrator = block_integrator or _integrate_block
     assert kin.shape[0] in (ROWS, ROWS_ANIMATED)
     animated = kin.shape[0] == ROWS_ANIMATED
-    n0 = p.tops
-    moving = bool(
-        np.any(kin[FV.start : FA.stop, :, n0:]) or np.any(edges[:, FV.start : FA.stop, :, n0:])
-    )
+    if moving is None:
+        moving = moving_heads(p, kin, edges)
+    first_step, last_step = (0, p.steps) if steps is None else steps
     packed, packed_edges = pack_rows(kin), pack_rows(edges)
     s_count = flat.shape[0]
     d_count = p.count
@@ -293,14 +301,30 @@ def integrate(
     state[4:7, :d_count] = np.swapaxes(w0, 1, 2)
     state[0, d_count] = 1.0
     block = max(1, BLOCK_ELEMENTS // (d_count + 1))
-    out = np.empty((4, s_count, d_count))
+    out = np.empty((4 if steps is None else 7, s_count, d_count))
     for first in range(0, s_count, block):
         sims = slice(first, min(first + block, s_count))
         end = block_integrator(
-            p, packed, packed_edges[..., sims], flat[sims], state[..., sims], moving, animated
+            p,
+            packed,
+            packed_edges[..., sims],
+            flat[sims],
+            state[..., sims],
+            moving,
+            animated,
+            first_step,
+            last_step,
         )
-        out[:, sims] = np.swapaxes(end[:, :d_count], 1, 2)
+        out[:, sims] = np.swapaxes(end[: out.shape[0], :d_count], 1, 2)
     return out
+
+
+def moving_heads(p: GroupParams, kin: np.ndarray, edges: np.ndarray) -> bool:
+    """Whether the keys move any driven bone's head (velocity or acceleration not zero)."""
+    n0 = p.tops
+    return bool(
+        np.any(kin[FV.start : FA.stop, :, n0:]) or np.any(edges[:, FV.start : FA.stop, :, n0:])
+    )
 
 
 def _integrate_block(
@@ -311,7 +335,11 @@ def _integrate_block(
     y0: np.ndarray,
     moving: bool,
     animated: bool,
+    first: int = 0,
+    last: int | None = None,
 ) -> np.ndarray:
+    """Steps ``first`` to ``last`` (all by default) of RK4 from the state ``y0``; the state
+    [7, D + 1, S] after them."""
     m = flat.shape[1]
     h = p.dt
     c = p.kernel
@@ -340,8 +368,8 @@ def _integrate_block(
         stage[STATE] += y
         return stage
 
-    start = rows(0)
-    for step in range(p.steps):
+    start = rows(2 * first)
+    for step in range(first, p.steps if last is None else last):
         k = 2 * step
         mid, end = rows(k + 1), rows(k + 2)
         d1 = rate(start, stages[0])
@@ -358,7 +386,7 @@ def _integrate_block(
         q = y[0:4]
         q /= np.sqrt(np.add.reduce(q * q, axis=0))
         _limit_spin(y[4:7], MAX_TURN_PER_STEP / h)
-    return y[0:4]
+    return y
 
 
 def _limit_spin(w: np.ndarray, limit: float) -> None:

@@ -17,7 +17,7 @@ import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from ..numerics.stencils import MIN_SAMPLES
 from . import exponential, kinematics
 from .chains import ChainStructure, chain_structure
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
-from .integrator import GroupParams, integrate
+from .integrator import GroupParams, integrate, moving_heads
 from .rig import Rig, RigError, check_keyed_settings
 
 # RK4 is stable for |lambda| h below about 2.8 on the oscillatory modes of a spring-damper;
@@ -358,10 +358,36 @@ def _neighbours(flat: np.ndarray, count: int) -> np.ndarray:
     return out
 
 
+@dataclass
+class SharedPrefix:
+    """What every variant of a trajectory has in common: its keys before ``until`` (seconds).
+
+    The solver's variants differ only inside the bells, so the steps of a window whose samples
+    (and their neighbours, which the keyed rates read) lie before the bells are the same for
+    all of them, and for every batch of the same base trajectory. They are integrated once, for
+    the first variant of the first batch, and kept here per query times; each batch integrates
+    only the rest. The result is bitwise that of whole windows (integrator.integrate).
+    """
+
+    until: float
+    states: dict[tuple[int, int, bytes], np.ndarray] = field(default_factory=dict)
+
+    def steps(self, grid: np.ndarray, steps: int) -> int:
+        """Steps every window of ``grid`` [S, 2 steps + 1] (sample times) can share: rows
+        ``2 k`` to ``2 k + 4`` of step k's end (its rates read two samples on) before ``until``."""
+        before = int(np.min(np.sum(grid < self.until, axis=1)))
+        return int(np.clip((before - 5) // 2, 0, steps))
+
+
 def evaluate_plan(
-    plan: KDPlan, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray
+    plan: KDPlan,
+    sampler: VariantSampler,
+    variant: np.ndarray,
+    times: np.ndarray,
+    prefix: SharedPrefix | None = None,
 ) -> KDPose:
-    """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``."""
+    """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``; with a
+    ``prefix``, the variants are the same before its time (see SharedPrefix)."""
     times = np.asarray(times, dtype=float)
     variant = np.asarray(variant, dtype=int)
     if not np.all(np.isfinite(times)):
@@ -388,11 +414,16 @@ def evaluate_plan(
         )
         world_q, world_p = placement.to_world(arm_q, arm_p)
         column = 1
-        for group, grid in zip(plan.groups, grids, strict=True):
+        for index, (group, grid) in enumerate(zip(plan.groups, grids, strict=True)):
             flat = flat_all[:, column : column + grid.shape[1]]
             column += grid.shape[1]
+            shared = None
+            if prefix is not None:
+                count = prefix.steps(grid, group.params.steps)
+                if count > 0:
+                    shared = (prefix, index, count, times)
             state[:, :, group.members] = _simulate_group(
-                plan, group, world_q, world_p, flat, keyed_settings
+                plan, group, world_q, world_p, flat, keyed_settings, shared
             )
     return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times, placement)
 
@@ -463,8 +494,12 @@ def _simulate_group(
     world_p: np.ndarray,
     flat: np.ndarray,
     keyed_settings: np.ndarray | None,
+    shared: tuple[SharedPrefix, int, int, np.ndarray] | None = None,
 ) -> np.ndarray:
-    """World rotations [4, S, D] of the group's bones at the end of each window."""
+    """World rotations [4, S, D] of the group's bones at the end of each window; with
+    ``shared`` (the prefix, the group's index, the steps shared, the query times) the first
+    steps come from the prefix's states, integrated on a miss for the first window of each
+    query time."""
     used, local = np.unique(flat, return_inverse=True)
     local = local.reshape(flat.shape)
     half = 0.5 * group.params.dt
@@ -482,7 +517,38 @@ def _simulate_group(
     q0 = bone_q.take(local[:, 0], axis=1)
     w0 = kinematics.start_velocity(bone_q, local, half)
     block = BLOCK_INTEGRATORS[group.params.scheme]
-    return integrate(group.params, kin, edges, local, q0, w0, block)
+    if shared is None:
+        return integrate(group.params, kin, edges, local, q0, w0, block)
+    prefix, index, count, times = shared
+    unique, first, query = np.unique(times, return_index=True, return_inverse=True)
+    key = (index, count, unique.tobytes())
+    moving = moving_heads(group.params, kin, edges)
+    start = prefix.states.get(key)
+    if start is None:
+        start = integrate(
+            group.params,
+            kin,
+            edges[..., first, :],
+            local[first],
+            q0[:, first],
+            w0[:, first],
+            block,
+            (0, count),
+            moving,
+        )
+        prefix.states[key] = start
+    start = start[:, query.ravel()]
+    return integrate(
+        group.params,
+        kin,
+        edges,
+        local,
+        start[0:4],
+        start[4:7],
+        block,
+        (count, group.params.steps),
+        moving,
+    )[0:4]
 
 
 def _final_pose(
@@ -636,12 +702,17 @@ class KDSimulator:
         )
 
     def evaluate_variants(
-        self, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray
+        self,
+        sampler: VariantSampler,
+        variant: np.ndarray,
+        times: np.ndarray,
+        prefix: SharedPrefix | None = None,
     ) -> KDPose:
-        """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``."""
+        """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``
+        (``prefix``: what the variants share, see SharedPrefix)."""
         with self._count_lock:
             self.simulations_run += len(np.atleast_1d(times))
-        return evaluate_plan(self.plan, sampler, variant, times)
+        return evaluate_plan(self.plan, sampler, variant, times, prefix)
 
 
 def _single(trajectory: Trajectory) -> VariantSampler:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..dynamics.simulation import KDSimulator
+from ..dynamics.simulation import KDSimulator, SharedPrefix
 from ..motion.trajectory import PoseSamples, Trajectory
 from ..numerics.rotations import quat_conjugate, quat_multiply, quat_to_rotvec
 from . import status as st
@@ -118,6 +118,9 @@ class Group:
         self.scales = 1.0 / tolerances
         self.model = JointModel(self.rig, constraints, targets, self.scales)
         self._cache: tuple[bytes, PoseSamples, np.ndarray] | None = None
+        # Every variant is the base trajectory before the first bell: the windows' steps there
+        # are integrated once for the whole solve.
+        self.prefix = SharedPrefix(min(b.support[0] for b in bells))
 
     def _sampler(self, params: np.ndarray) -> Callable[[np.ndarray], PoseSamples]:
         amps = self.unknowns.amplitude_tensor(params, self.rig.bone_count)
@@ -138,7 +141,7 @@ class Group:
         q = len(self.query_times)
         variant = np.repeat(np.arange(count), q)
         times = np.tile(self.query_times, count)
-        pose = self.sim.evaluate_variants(self._sampler(params), variant, times)
+        pose = self.sim.evaluate_variants(self._sampler(params), variant, times, self.prefix)
         shape = (count, q, self.rig.bone_count)
         tail = pose.world_tail.reshape(*shape, 3)
         local = pose.local_rotation.reshape(*shape, 4)
