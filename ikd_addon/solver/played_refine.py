@@ -17,7 +17,7 @@ import numpy as np
 from ..dynamics.simulation import KDSimulator
 from ..motion.trajectory import Trajectory
 from .correction import BellTerm, Correction
-from .solve import SolveReport, SolverSettings, _damped_step, _raw_residual, constraint_errors
+from .solve import SolveReport, SolverSettings, _damped_step, constraint_residuals
 
 
 def _copy(correction: Correction) -> Correction:
@@ -67,15 +67,10 @@ def refine_played(
     ]
 
     def measure(trajectory: Trajectory) -> tuple[np.ndarray, list[np.ndarray]]:
-        errors = constraint_errors(sim, trajectory, constraints, targets, settings)
-        res = [
-            np.concatenate(
-                [_raw_residual(sim, trajectory, constraints[i], targets[i], settings) for i in m]
-            )
-            * s
-            for m, s in zip(members, scales, strict=True)
-        ]
-        return errors, res
+        """Errors and each group's scaled residuals, from one evaluation."""
+        raw = constraint_residuals(sim, trajectory, constraints, targets, settings)
+        res = [raw[list(m)].ravel() * s for m, s in zip(members, scales, strict=True)]
+        return np.linalg.norm(raw, axis=-1), res
 
     best = correction
     best_played = played if played is not None else realize(best)

@@ -293,6 +293,19 @@ def constraint_errors(
     settings: SolverSettings | None = None,
 ) -> np.ndarray:
     """Each constraint's error (its own units) on a trajectory, in one batched evaluation."""
+    return np.linalg.norm(
+        constraint_residuals(sim, trajectory, constraints, targets, settings), axis=-1
+    )
+
+
+def constraint_residuals(
+    sim: KDSimulator,
+    trajectory: Trajectory,
+    constraints: list[Constraint],
+    targets: list[np.ndarray],
+    settings: SolverSettings | None = None,
+) -> np.ndarray:
+    """Each constraint's raw residual vector [C, 3] on a trajectory, one batched evaluation."""
     settings = settings or SolverSettings()
     chains = [(sim.rig.index(c.bone),) for c in constraints]
     group = Group(
@@ -303,7 +316,7 @@ def constraint_errors(
         chains,
         _step_settings(settings, constraints).tolerances,
     )
-    return group.errors(group.residuals(np.zeros((1, group.unknowns.size))))[0]
+    return group.residuals(np.zeros((1, group.unknowns.size)))[0]
 
 
 def refine(
@@ -318,13 +331,15 @@ def refine(
     ``realize`` turns a correction into the trajectory that will actually play (for example,
     keys written and read back). Gauss-Newton steps with the solve's Jacobians close the gap;
     a step is kept only if it lowers the worst error. Returns the correction and its errors.
+    Each correction is evaluated once: its residuals give both its errors and the next step.
     """
     settings = settings or SolverSettings()
     constraints = [r.constraint for r in report.results]
     correction = Correction(
         [BellTerm(t.bell, t.bones, t.amplitude.copy()) for t in report.correction.terms]
     )
-    errors = constraint_errors(sim, realize(correction), constraints, report.targets, settings)
+    raw = constraint_residuals(sim, realize(correction), constraints, report.targets, settings)
+    errors = np.linalg.norm(raw, axis=-1)
     tol = np.array([settings.tolerance(c.kind) for c in constraints])
     for _ in range(steps):
         if np.all(errors <= tol):
@@ -332,7 +347,6 @@ def refine(
         trial = Correction(
             [BellTerm(t.bell, t.bones, t.amplitude.copy()) for t in correction.terms]
         )
-        realized = realize(correction)
         term_index = 0
         for members, jac in report.jacobians:
             terms = trial.terms[term_index : term_index + len(members)]
@@ -340,14 +354,8 @@ def refine(
             if jac.size == 0:
                 continue
             group_cons = [constraints[i] for i in members]
-            raw = np.array(
-                [
-                    _raw_residual(sim, realized, constraints[i], report.targets[i], settings)
-                    for i in members
-                ]
-            )
             scales = np.array([1.0 / settings.tolerance(c.kind) for c in group_cons])
-            res = (raw * scales[:, None]).ravel()
+            res = (raw[list(members)] * scales[:, None]).ravel()
             step = _damped_step(jac, res, 0.0)
             off = 0
             for term in terms:
@@ -356,29 +364,12 @@ def refine(
                     term.amplitude.shape
                 )
                 off += size
-        trial_errors = constraint_errors(sim, realize(trial), constraints, report.targets, settings)
+        trial_raw = constraint_residuals(sim, realize(trial), constraints, report.targets, settings)
+        trial_errors = np.linalg.norm(trial_raw, axis=-1)
         if np.max(trial_errors / tol) >= np.max(errors / tol):
             break
-        correction, errors = trial, trial_errors
+        correction, errors, raw = trial, trial_errors, trial_raw
     return correction, errors
-
-
-def _raw_residual(
-    sim: KDSimulator,
-    trajectory: Trajectory,
-    con: Constraint,
-    target: np.ndarray,
-    settings: SolverSettings,
-) -> np.ndarray:
-    group = Group(
-        sim,
-        trajectory,
-        [con],
-        [target],
-        [(sim.rig.index(con.bone),)],
-        np.array([settings.tolerance(con.kind)]),
-    )
-    return group.residuals(np.zeros((1, group.unknowns.size)))[0, 0]
 
 
 def _damped_step(jac: np.ndarray, res: np.ndarray, lam: float) -> np.ndarray:
