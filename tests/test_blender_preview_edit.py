@@ -1,6 +1,7 @@
 """Tier 2: a preview that keeps up with editing. A key edit marks only the frames it can
 reach (from the key before the edit to the key after it, plus the window); the visible frame
-is computed first, the rest by timer chunks, and no frame ever shows stale."""
+is computed first, the rest by timer batches sized from their measured cost, and no frame ever
+shows stale."""
 
 from __future__ import annotations
 
@@ -69,17 +70,40 @@ def test_no_frame_is_ever_stale(edited):
         np.testing.assert_allclose(shown(edited), after[frame - scene.frame_start], atol=1e-6)
 
 
-def test_the_timer_refill_gives_the_full_rebuild_bit_for_bit(edited):
+def refilled(obj, cost) -> int:
+    """Timer steps until no frame is dirty, from the batch costs ``cost`` (seconds per size)."""
+    from ikd.ikd_addon.motion.refill_batches import RefillCost
     from ikd.operators.preview import bones as preview
 
+    preview._caches[obj.name].refill_cost = RefillCost(dict(cost))
     steps = 0
     while preview.refill_step() is not None:
         steps += 1
-    cache = preview._caches[edited.name]
-    assert not cache.dirty.any()
-    assert steps == int(np.ceil(28 / preview.REFILL_CHUNK))
-    preview.invalidate(edited.name)
+    assert not preview._caches[obj.name].dirty.any()
+    return steps
+
+
+def same_as_a_rebuild(obj) -> None:
+    from ikd.operators.preview import bones as preview
+
+    cache = preview._caches[obj.name]
+    preview.invalidate(obj.name)
     bpy.context.scene.frame_set(54)
-    fresh = preview._caches[edited.name]
+    fresh = preview._caches[obj.name]
     for a, b in zip(cache.frames.values, fresh.frames.values, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_refill_is_one_batch_when_it_fits_and_gives_the_full_rebuild_bit_for_bit(edited):
+    # 45 ms a batch plus 5 ms a frame: the 28 dirty frames fit the budget at once.
+    assert refilled(edited, {1: 0.05, 120: 0.045 + 120 * 0.005}) == 1
+    same_as_a_rebuild(edited)
+
+
+def test_a_refill_too_dear_for_the_budget_runs_in_batches_that_fit(edited):
+    from ikd.operators.preview import engine
+
+    # 60 ms a batch plus 40 ms a frame: 11 frames fit half a second, so 28 take three batches.
+    assert engine.REFILL_BUDGET_S == 0.5
+    assert refilled(edited, {1: 0.1, 120: 0.06 + 120 * 0.04}) == 3
+    same_as_a_rebuild(edited)

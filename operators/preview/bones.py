@@ -28,7 +28,7 @@ from ..reading.kd_pose import kd_frames, kd_trajectory
 from ..reading.kd_setup import simulator
 from ..reading.scene_data import read_trajectory
 from . import engine, refill
-from .engine import REFILL_CHUNK, Cache, Frames
+from .engine import Cache, Frames
 
 
 @dataclass
@@ -347,7 +347,7 @@ _caches = PREVIEW.caches
 apply, invalidate = PREVIEW.apply, PREVIEW.invalidate
 restore_static = PREVIEW.adapter.restore_static
 refresh, refill_step, on_frame_change = engine.refresh, engine.refill_step, engine.on_frame_change
-__all__ = ["REFILL_CHUNK", "apply", "invalidate", "refresh", "restore_static"]
+__all__ = ["apply", "invalidate", "refresh", "restore_static"]
 
 
 def on_toggle(obj: bpy.types.Object) -> None:

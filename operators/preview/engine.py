@@ -22,6 +22,7 @@ handlers, so the kinds cannot drift apart.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -31,11 +32,14 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
+from ...ikd_addon.motion.refill_batches import RefillCost
 from .. import app_handlers
 
 log = logging.getLogger(__name__)
 
-REFILL_CHUNK = 16  # frames per timer call: a window simulation costs its steps, batched or not
+# Seconds a refill batch may hold the interface while not playing (an edit's refill in one
+# batch at 60 bones takes about 0.4 s); while playing, a frame's time (1 / fps).
+REFILL_BUDGET_S = 0.5
 
 
 @dataclass
@@ -59,6 +63,7 @@ class Cache:
     window_frames: float = 0.0
     edit_inputs: tuple = ()  # what Blender reports edits of (constraints, drivers, NLA)
     dirty: np.ndarray = field(default=None)  # per frame: an edit reached it
+    refill_cost: RefillCost = field(default_factory=RefillCost)  # what batches have cost
 
     def __post_init__(self) -> None:
         if self.dirty is None:
@@ -148,7 +153,9 @@ class Preview:
             or cache.inputs != self.adapter.inputs(obj, scene, cache)
         ):
             frames = np.arange(scene.frame_start, scene.frame_end + 1, dtype=float)
+            started = time.perf_counter()
             cache = self.adapter.build(obj, frames)
+            cache.refill_cost.record(len(frames), time.perf_counter() - started)
             cache.frame_start, cache.frame_end = scene.frame_start, scene.frame_end
             cache.action = action
             cache.inputs = self.adapter.inputs(obj, scene, cache)
@@ -165,7 +172,9 @@ class Preview:
 
     def fill(self, obj: bpy.types.Object, cache: Cache, rows: np.ndarray) -> bool:
         """Compute the cached ``rows`` again; False if the channels changed (cache dropped)."""
+        started = time.perf_counter()
         result = self.adapter.compute(obj, cache, cache.frame_start + rows.astype(float))
+        cache.refill_cost.record(rows.size, time.perf_counter() - started)
         if result.channels != cache.frames.channels:
             self.invalidate(obj.name)
             return False
@@ -236,10 +245,13 @@ class Preview:
         return touched
 
     def refill_chunk(self) -> bool:
-        """Compute one chunk of dirty frames of one object; False if none was dirty."""
+        """Compute one batch of dirty frames of one object, as many as its measured cost fits
+        in the budget (all of them, usually); False if none was dirty."""
+        budget = refill_budget(bpy.context)
         for name, cache in list(self.caches.items()):
             obj = bpy.data.objects.get(name)
-            rows = np.flatnonzero(cache.dirty)[:REFILL_CHUNK]
+            dirty = np.flatnonzero(cache.dirty)
+            rows = dirty[: cache.refill_cost.batch(dirty.size, budget)]
             if obj is None or not rows.size:
                 continue
             try:
@@ -264,6 +276,15 @@ class Preview:
         else:
             self.adapter.restore_static(obj)
             scene.frame_set(scene.frame_current, subframe=scene.frame_subframe)
+
+
+def refill_budget(context: bpy.types.Context) -> float:
+    """Seconds one refill batch may take: a frame's time while playing, else the budget."""
+    screen = getattr(context, "screen", None)
+    scene = getattr(context, "scene", None)
+    if screen is not None and scene is not None and screen.is_animation_playing:
+        return scene.render.fps_base / max(scene.render.fps, 1)
+    return REFILL_BUDGET_S
 
 
 _previews: list[Preview] = []
@@ -320,7 +341,7 @@ def refresh(scene: bpy.types.Scene | None = None) -> None:
 
 
 def refill_step() -> float | None:
-    """One chunk of dirty frames (a ``bpy.app.timers`` callback: 0.0 = call again soon)."""
+    """One batch of dirty frames (a ``bpy.app.timers`` callback: 0.0 = call again soon)."""
     for preview in _previews:
         if preview.refill_chunk():
             return 0.0
