@@ -49,7 +49,6 @@ def main() -> None:
     first = time.perf_counter() - start
     with_preview = best_time(3, lambda: [scene.frame_set(f) for f in range(50, 150)]) / 100
     handler = best_time(3, lambda: [preview.on_frame_change(scene) for _ in range(100)]) / 100
-    visible, batched, chunked, dirty = key_edit_refill(obj, preview)
     obj.ikd.live_preview = False
     rows.append(("live preview, 60 dynamic bones x 250 frames: switching on (cache)", first, ""))
     rows.append(("live preview: IKD handler per frame change", handler, "target < 2 ms"))
@@ -58,14 +57,6 @@ def main() -> None:
             "live preview: whole frame_set with preview",
             with_preview,
             f"{plain * 1e3:.2f} ms without",
-        )
-    )
-    rows.append(("live preview: key edit at 60 bones, the visible frame", visible, ""))
-    rows.append(
-        (
-            f"live preview: key edit, all {dirty} dirty frames fresh (batches sized by cost)",
-            batched,
-            f"{chunked * 1e3:.0f} ms in 16-frame chunks; target < 150 ms",
         )
     )
 
@@ -90,49 +81,6 @@ def main() -> None:
     print(f"{'what':<72} {'ms':>9}  note")
     for what, seconds, note in rows:
         print(f"{what:<72} {seconds * 1e3:>9.2f}  {note}")
-
-
-def key_edit_refill(obj, preview) -> tuple[float, float, float, int]:
-    """A key edit under the preview (best of 3 each): the visible frame (the depsgraph update),
-    then every dirty frame fresh through the timer's batches, and the same refill in 16-frame
-    chunks (the former fixed size) for comparison; and how many frames the edit reached."""
-    import bpy
-    from ikd.operators.curves import channels
-
-    scene = bpy.context.scene
-    scene.frame_set(100)
-    fc = channels.find_fcurve(
-        obj.animation_data.action, obj, channels.bone_path("Chain0.1", "rotation_euler"), 0
-    )
-    point = min(fc.keyframe_points, key=lambda p: abs(p.co[0] - 100))
-    engine = preview.PREVIEW
-    sign = [1.0]
-
-    def edit() -> tuple[float, int]:
-        sign[0] = -sign[0]
-        for attr in ("co", "handle_left", "handle_right"):
-            getattr(point, attr)[1] += 0.2 * sign[0]
-        start = time.perf_counter()
-        bpy.context.view_layer.update()
-        seconds = time.perf_counter() - start
-        return seconds, int(preview._caches[obj.name].dirty.sum())
-
-    results = {"visible": [], "batched": [], "chunked": []}
-    dirty = 0
-    for _ in range(3):
-        seconds, dirty = edit()
-        results["visible"].append(seconds)
-        start = time.perf_counter()
-        while preview.refill_step() is not None:
-            pass
-        results["batched"].append(time.perf_counter() - start)
-        edit()
-        cache = preview._caches[obj.name]
-        start = time.perf_counter()
-        while cache.dirty.any():
-            engine.fill(obj, cache, np.flatnonzero(cache.dirty)[:16])
-        results["chunked"].append(time.perf_counter() - start)
-    return (*(min(results[k]) for k in ("visible", "batched", "chunked")), dirty)
 
 
 def long_capture_solve(path: str, copies: int) -> tuple[float, int]:

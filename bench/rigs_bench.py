@@ -9,6 +9,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
@@ -42,7 +44,9 @@ def case_rows() -> list[tuple[str, str, float, float, float]]:
 
 def edit_rows() -> list[tuple[str, float]]:
     """After a key edit under the preview (60 dynamic bones, 250 frames, a 24-frame window):
-    the visible frame, and the whole refill (best of 3)."""
+    the visible frame, the whole refill in the timer's batches (sized from their measured
+    cost), the same refill in 16-frame chunks (the former fixed size), and the whole cache
+    rebuilt (best of 3)."""
     import bpy
 
     from scripts.batch import ensure_extension
@@ -61,18 +65,28 @@ def edit_rows() -> list[tuple[str, float]]:
     fc = channels.find_fcurve(
         obj.animation_data.action, obj, channels.bone_path("Chain0.3", "rotation_euler"), 0
     )
-    first, refill, whole = [], [], []
-    for k in range(3):
+    first, refill, chunked, whole = [], [], [], []
+
+    def edit(sign: float) -> float:
         point = fc.keyframe_points[12]
         for attr in ("co", "handle_left", "handle_right"):
-            getattr(point, attr)[1] += 0.05 * (1 - 2 * (k % 2))
+            getattr(point, attr)[1] += 0.05 * sign
         start = time.perf_counter()
         bpy.context.view_layer.update()  # the edit: marks frames, shows the visible one
-        first.append(time.perf_counter() - start)
+        return time.perf_counter() - start
+
+    for _ in range(3):
+        first.append(edit(1.0))
         start = time.perf_counter()
         while preview.refill_step() is not None:
             pass
         refill.append(time.perf_counter() - start)
+        edit(-1.0)
+        cache = preview._caches[obj.name]
+        start = time.perf_counter()
+        while cache.dirty.any():
+            preview.PREVIEW.fill(obj, cache, np.flatnonzero(cache.dirty)[:16])
+        chunked.append(time.perf_counter() - start)
         preview.invalidate(obj.name)
         start = time.perf_counter()
         scene.frame_set(120)
@@ -81,7 +95,8 @@ def edit_rows() -> list[tuple[str, float]]:
     dirty = 10 + 10 + 24 + 1
     return [
         ("live preview after a key edit: the visible frame (60 bones, window 24)", min(first)),
-        (f"  the rest of the {dirty} frames it reaches, in timer chunks", min(refill)),
+        (f"  the rest of the {dirty} frames it reaches, timer batches sized by cost", min(refill)),
+        ("  the same in 16-frame chunks (the former fixed size)", min(chunked)),
         ("  the whole 250-frame cache, rebuilt (before: every edit)", min(whole)),
     ]
 

@@ -125,3 +125,23 @@ def test_exponential_windows_are_history_free_bit_for_bit():
 def test_an_unknown_integrator_is_refused():
     with pytest.raises(RigError, match="integrator"):
         KDSettings(0.5, integrator="euler")
+
+
+def test_keyed_settings_stay_on_rk4_and_a_forced_exponential_step_still_follows_them():
+    from dataclasses import replace
+
+    from test_keyed_dynamics import RELAXED, TENSE, keyed_range, tensing
+
+    scene = punch_arm(frequency=RELAXED, damping_ratio=0.3, gravity_factor=0.0)
+    rig = replace(scene.rig, keyed_range=keyed_range(scene.rig, RELAXED, TENSE, 0.3))
+    trajectory = tensing(scene)
+    auto = KDSimulator(rig, KDSettings(0.5, frame_rate=FPS))
+    assert auto.plan.chains[0].scheme == RK4  # RK4 would take 96 Hz for the tense 6 Hz
+    times = scene.contact_time + np.array([-0.2, 0.0, 0.2])
+    ref = KDSimulator(rig, KDSettings(0.5, substep_hz=1920.0)).evaluate(trajectory, times)
+    # Forced, its linear part is the rig's static 1.5 Hz while the keys say 1.5 to 6 Hz: the
+    # rest goes through N, still right (but at 48 Hz 1.4 mm off, which is why RK4 is taken).
+    forced = KDSimulator(rig, KDSettings(0.5, substep_hz=96.0, frame_rate=FPS, integrator=ETDRK4))
+    assert forced.plan.chains[0].scheme == ETDRK4
+    got = forced.evaluate(trajectory, times)
+    assert float(np.max(np.linalg.norm(got.tail[:, 2] - ref.tail[:, 2], axis=-1))) < 1e-3
