@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from ikd_addon.motion.refill_batches import PRIOR_FRAME_SHARE, UNMEASURED_BATCH, RefillCost
+from ikd_addon.motion.refill_batches import (
+    MAX_FIXED_SHARE,
+    PRIOR_FRAME_SHARE,
+    UNMEASURED_BATCH,
+    RefillCost,
+)
 
 pytestmark = pytest.mark.core
 
@@ -24,8 +29,18 @@ def test_two_batch_sizes_give_the_cost_line():
     assert per_frame == pytest.approx(0.282 / 58)
     assert fixed == pytest.approx(0.128 - 16 * 0.282 / 58)
     assert cost.batch(74, 0.5) == 74  # the whole refill in one batch
-    assert cost.batch(74, 0.2) == int((0.2 - fixed) / per_frame)
-    assert cost.batch(74, 0.01) == 1  # never nothing
+    assert cost.batch(74, 0.3) == int((0.3 - fixed) / per_frame)
+    # A tight budget still leaves the fixed part at most a quarter of a batch.
+    assert cost.batch(74, 0.01) == int((fixed / MAX_FIXED_SHARE - fixed) / per_frame)
+
+
+def test_a_batch_is_never_empty():
+    cost = RefillCost()
+    cost.record(1, 0.0)
+    cost.record(2, 0.0)
+    assert cost.batch(74, 0.0) == 74
+    cost = RefillCost({1: 0.4, 10: 4.0})  # no fixed part, 0.4 s a frame
+    assert cost.batch(74, 0.1) == 1
 
 
 def test_one_measured_size_counts_each_further_frame_at_the_prior_share():

@@ -3,7 +3,10 @@
 A batch of KD frames costs a fixed part (a window simulation costs its steps, batched or not)
 plus a part per frame, so a few big batches refill faster than many small ones: measured at
 60 bones, 74 frames took 0.41 s in one batch and 0.61 s in 16-frame chunks. But a batch holds
-the interface while it runs, so it is only as big as fits the budget. The costs are learnt from
+the interface while it runs, so it is only as big as fits the budget, and never so small that
+its fixed part is more than a quarter of it (where one frame alone nearly fills the budget,
+small batches would only repeat the fixed part and hold the interface as long). The costs are
+learnt from
 the batches the preview runs (the visible frame alone, the range at build, each refill): with
 two batch sizes seen, a line through the latest of each; with one, that batch's cost with a
 cautious share per frame.
@@ -19,6 +22,8 @@ from dataclasses import dataclass, field
 PRIOR_FRAME_SHARE = 0.25
 # Frames per batch when nothing has been measured yet.
 UNMEASURED_BATCH = 16
+# The largest share of a batch's time its fixed part may take.
+MAX_FIXED_SHARE = 0.25
 
 
 @dataclass
@@ -51,13 +56,14 @@ class RefillCost:
 
     def batch(self, dirty: int, budget: float) -> int:
         """Frames to compute next of ``dirty``: all of them if the estimate fits ``budget``
-        (seconds), else as many as fit, at least one."""
+        (seconds, raised to four times the fixed part), else as many as fit, at least one."""
         if dirty <= 0:
             return 0
         line = self.fixed_and_per_frame()
         if line is None:
             return min(dirty, UNMEASURED_BATCH)
         fixed, per_frame = line
+        budget = max(budget, fixed / MAX_FIXED_SHARE)
         if fixed + per_frame * dirty <= budget:
             return dirty
         if per_frame <= 0.0:
