@@ -26,7 +26,7 @@ FPS = 24.0
 def accuracy_table() -> None:
     """Hand-tail error of the relaxed punch arms against the same model at 1920 Hz."""
     print("\n## KD accuracy: punch hand against 1920 Hz (window 0.5 s, no gravity, frames 0-36)")
-    print(f"{'arm':<12} {'deviation':>10} {'rate':>8} {'error mm':>10} {'of dev.':>8}")
+    print(f"{'arm':<12} {'deviation':>10} {'rate':>14} {'error mm':>10} {'of dev.':>8}")
     times = np.arange(0, 37) / FPS
     for frequency, damping in ((2.0, 0.3), (5.0, 0.2)):
         scene = punch_arm(frequency=frequency, damping_ratio=damping, gravity_factor=0.0)
@@ -41,9 +41,10 @@ def accuracy_table() -> None:
             sim = KDSimulator(scene.rig, KDSettings(0.5, substep_hz=rate, frame_rate=FPS))
             got = sim.evaluate(scene.trajectory, times).tail[:, 2]
             error = float(np.max(np.linalg.norm(got - ref, axis=-1)))
-            label = f"auto {1.0 / sim.plan.chains[0].dt:.0f}" if rate == 0.0 else f"{rate:.0f}"
+            chain = sim.plan.chains[0]
+            label = f"auto {1.0 / chain.dt:.0f} {chain.scheme}" if rate == 0.0 else f"{rate:.0f}"
             print(
-                f"{frequency:.0f} Hz / {damping:<4} {deviation * 1e3:>8.0f}mm {label:>8} "
+                f"{frequency:.0f} Hz / {damping:<4} {deviation * 1e3:>8.0f}mm {label:>14} "
                 f"{error * 1e3:>10.4f} {100 * error / deviation:>7.3f}%"
             )
 
@@ -163,6 +164,17 @@ def fixed_cost_table() -> None:
 
     seconds = best_time(5, punch_solve)
     print(f"{'punch solve, relaxed 2 Hz / 0.3 arm, width 8':<58} {seconds * 1e3:>8.1f}")
+    stiff = punch_arm(frequency=5.0, damping_ratio=0.2)
+    stiff_con = Constraint("Hand", "LOCATION", stiff.contact_time, 8 / FPS, chain_length=2)
+
+    def stiff_solve():
+        _clear_plan_caches()
+        sim = KDSimulator(stiff.rig, auto)
+        return solve(sim, stiff.trajectory, [stiff_con], SolverSettings())
+
+    seconds = best_time(5, stiff_solve)
+    what = "punch solve, stiff 5 Hz / 0.2 arm (ETDRK4), width 8"
+    print(f"{what:<58} {seconds * 1e3:>8.1f}")
     rig, trajectory = chain_rig(6, 10)
 
     def frame():
