@@ -100,12 +100,15 @@ class EtdCoefficients:
 
     @staticmethod
     def of(spring: np.ndarray, damping: np.ndarray, h: float) -> EtdCoefficients:
-        """For ``x' = w / 2, w' = -spring x - damping w`` (spring, damping [D + 1, 1])."""
-        count = spring.shape[0]
-        lin = np.zeros((count, 2, 2))
+        """For ``x' = w / 2, w' = -spring x - damping w`` (spring, damping [D + 1, 1]); the
+        matrix functions are made once per distinct pair of constants (a rig has few)."""
+        pairs, inverse = np.unique(
+            np.concatenate([spring, damping], axis=1), axis=0, return_inverse=True
+        )
+        lin = np.zeros((len(pairs), 2, 2))
         lin[:, 0, 1] = 0.5
-        lin[:, 1, 0] = -spring[:, 0]
-        lin[:, 1, 1] = -damping[:, 0]
+        lin[:, 1, 0] = -pairs[:, 0]
+        lin[:, 1, 1] = -pairs[:, 1]
         e_half, p1_half, _, _ = phi_functions(0.5 * h * lin)
         e_full, p1, p2, p3 = phi_functions(h * lin)
         # On the deviation's scalar part L is zero: phi_k(0) = 1 / k!.
@@ -117,7 +120,8 @@ class EtdCoefficients:
             (h * (2.0 * p2 - 4.0 * p3), h / 3.0),
             (h * (4.0 * p3 - p2), h / 6.0),
         )
-        return EtdCoefficients(*(_row_factors(m, s) for m, s in blocks), spring, damping)
+        per_bone = np.ravel(inverse)
+        return EtdCoefficients(*(_row_factors(m[per_bone], s) for m, s in blocks), spring, damping)
 
 
 def _row_factors(m: np.ndarray, scalar: float) -> np.ndarray:
@@ -129,19 +133,6 @@ def _row_factors(m: np.ndarray, scalar: float) -> np.ndarray:
     out[0, U_W] = m[None, :, 1, 1, None]
     out[1, U_W] = m[None, :, 1, 0, None]
     return out
-
-
-def coefficients(p: GroupParams) -> EtdCoefficients:
-    """The group's coefficients (made once per group: GroupParams is frozen)."""
-    cached = _COEFFICIENTS.get(id(p))
-    if cached is None or cached[0] is not p:
-        c = p.kernel
-        cached = (p, EtdCoefficients.of(c.spring, c.damping, p.dt))
-        _COEFFICIENTS[id(p)] = cached
-    return cached[1]
-
-
-_COEFFICIENTS: dict[int, tuple[GroupParams, EtdCoefficients]] = {}
 
 
 def apply(factors: np.ndarray, u: np.ndarray, swapped: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -197,13 +188,15 @@ def integrate_block(
     animated: bool,
     first: int = 0,
     last: int | None = None,
+    coefficients: EtdCoefficients | None = None,
 ) -> np.ndarray:
     """integrator._integrate_block's contract, stepped by ETDRK4: the state [7, D + 1, S]
-    after steps ``first`` to ``last`` (all by default) from the state ``y0``."""
+    after steps ``first`` to ``last`` (all by default) from the state ``y0``; the group's
+    ``coefficients`` are made here unless given (the plan keeps them per group)."""
     m = flat.shape[1]
     h = p.dt
     c = p.kernel
-    k = coefficients(p)
+    k = coefficients if coefficients is not None else EtdCoefficients.of(c.spring, c.damping, h)
     columns = flat.T.copy()
     shape = y0.shape[1:]
     stage = np.zeros((STAGE_ROWS, *shape))

@@ -11,6 +11,7 @@ share a step, all windows of a call in one batch. Physics: docs/physics.md.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
@@ -27,7 +28,7 @@ from ..numerics.stencils import MIN_SAMPLES
 from . import exponential, kinematics
 from .chains import ChainStructure, chain_structure
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
-from .integrator import GroupParams, integrate, moving_heads
+from .integrator import BlockIntegrator, GroupParams, integrate, moving_heads
 from .rig import Rig, RigError, check_keyed_settings
 
 # RK4 is stable for |lambda| h below about 2.8 on the oscillatory modes of a spring-damper;
@@ -44,7 +45,6 @@ RATE_PER_MODE_HZ = 15.0
 # "Integrators"), never below MIN_RATE_HZ (at 24 Hz it misses the 1 mm bound).
 EXPONENTIAL_RATE_PER_MODE_HZ = 7.5
 RK4, ETDRK4 = "rk4", "etdrk4"
-BLOCK_INTEGRATORS = {RK4: None, ETDRK4: exponential.integrate_block}
 
 # Batches at least this long are split over threads.
 PARALLEL_MIN_TIMES = 64
@@ -144,6 +144,15 @@ class GroupPlan:
     @property
     def window(self) -> float:
         return self.params.dt * self.params.steps
+
+    @functools.cached_property
+    def block_integrator(self) -> BlockIntegrator | None:
+        """The group's scheme (None: RK4), with its constants made once."""
+        if self.params.scheme != ETDRK4:
+            return None
+        c = self.params.kernel
+        coefficients = exponential.EtdCoefficients.of(c.spring, c.damping, self.params.dt)
+        return functools.partial(exponential.integrate_block, coefficients=coefficients)
 
 
 @dataclass(frozen=True)
@@ -516,7 +525,7 @@ def _simulate_group(
     bone_q = world_q.take(used, axis=1).take(bones, axis=2)
     q0 = bone_q.take(local[:, 0], axis=1)
     w0 = kinematics.start_velocity(bone_q, local, half)
-    block = BLOCK_INTEGRATORS[group.params.scheme]
+    block = group.block_integrator
     if shared is None:
         return integrate(group.params, kin, edges, local, q0, w0, block)
     prefix, index, count, times = shared
