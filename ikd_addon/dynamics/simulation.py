@@ -265,8 +265,9 @@ def _rate_and_scheme(
 ) -> tuple[str, int, float]:
     """The integrator, step count and step of a chain whose fastest linear mode is ``fastest``
     (rad/s): a fixed substep rate is RK4's unless the settings force the integrator; the
-    automatic rate takes the exponential integrator where it needs fewer steps (not with keyed
-    settings: its linear part is the rig's constant spring-damper, which keys would change)."""
+    automatic rate takes the exponential integrator where it needs at most half RK4's steps
+    (one of its steps costs about 1.4 of RK4's), not with keyed settings (its linear part is
+    the rig's constant spring-damper, which keys would change)."""
     mode_hz = fastest / (2.0 * math.pi)
     forced = settings.integrator
     if settings.substep_hz:
@@ -277,7 +278,7 @@ def _rate_and_scheme(
     etd = window_steps(window, rate, settings.frame_rate)
     if forced:
         return (forced, *(rk4 if forced == RK4 else etd))
-    if keyed_settings or etd[0] >= rk4[0]:
+    if keyed_settings or 2 * etd[0] > rk4[0]:
         return (RK4, *rk4)
     return (ETDRK4, *etd)
 
