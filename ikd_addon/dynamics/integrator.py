@@ -17,6 +17,7 @@ the same window in any batch give bitwise identical results.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -147,6 +148,7 @@ class GroupParams:
     levels: tuple[slice, ...]
     dt: float
     steps: int
+    scheme: str = "rk4"  # or "etdrk4" (exponential.py), chosen by the plan
 
     @property
     def count(self) -> int:
@@ -253,6 +255,13 @@ def _half_log(q: np.ndarray) -> np.ndarray:
     return v * scale
 
 
+BlockIntegrator = Callable[
+    [GroupParams, np.ndarray, np.ndarray, np.ndarray, np.ndarray, bool, bool, int, int],
+    np.ndarray,
+]
+"""(params, kin, edges, flat, y0 [7, D + 1, S], moving, animated, first, last, touch) -> the
+state [7, D + 1, S] after steps first..last."""
+
 # Windows are integrated in blocks of about this many bone-windows, so that the working arrays
 # of a stage stay in cache (the arithmetic is cheap; memory traffic is not).
 BLOCK_ELEMENTS = 32768
@@ -282,21 +291,31 @@ def integrate(
     q0: np.ndarray,
     w0: np.ndarray,
     touch: tuple[Touch, np.ndarray, np.ndarray] | None = None,
+    block_integrator: BlockIntegrator | None = None,
+    steps: tuple[int, int] | None = None,
+    moving: bool | None = None,
 ) -> np.ndarray:
     """World rotations [4, S, D] at each window's end.
 
     ``kin`` [ROWS, N, D] holds every sample with central rates, ``edges`` [4, ROWS, S, D] the
     first two and last two samples of each window with one-sided rates (both as kinematics.py
     makes them), ``flat`` [S, 2n + 1] the sample of each half step of each window; ``q0``
-    [4, S, D] and ``w0`` [3, S, D] the starting state. ``touch``: the group's contacts and
-    the colliders at every sample, features [12, C, N] and velocities [6, C, N].
+    [4, S, D] and ``w0`` [3, S, D] the starting state. ``block_integrator`` steps a block of
+    windows (RK4 here, ``_integrate_block``, unless another scheme is given).
+
+    ``steps`` (first, last) runs only those steps of the windows, from the state [7, S, D]
+    (``q0`` and ``w0``) at the first, and returns that state after the last: a window run in
+    two spans gives the bits of one run (the solver shares the span its variants have in
+    common). ``moving`` is what the windows' keys say unless given (both spans alike).
+    ``touch``: the group's contacts and the colliders at every sample, features [12, C, N]
+    and velocities [6, C, N].
     """
+    block_integrator = block_integrator or _integrate_block
     assert kin.shape[0] in (ROWS, ROWS_ANIMATED)
     animated = kin.shape[0] == ROWS_ANIMATED
-    n0 = p.tops
-    moving = bool(
-        np.any(kin[FV.start : FA.stop, :, n0:]) or np.any(edges[:, FV.start : FA.stop, :, n0:])
-    )
+    if moving is None:
+        moving = moving_heads(p, kin, edges)
+    first_step, last_step = (0, p.steps) if steps is None else steps
     packed, packed_edges = pack_rows(kin), pack_rows(edges)
     s_count = flat.shape[0]
     d_count = p.count
@@ -305,10 +324,10 @@ def integrate(
     state[4:7, :d_count] = np.swapaxes(w0, 1, 2)
     state[0, d_count] = 1.0
     block = max(1, BLOCK_ELEMENTS // (d_count + 1))
-    out = np.empty((4, s_count, d_count))
+    out = np.empty((4 if steps is None else 7, s_count, d_count))
     for first in range(0, s_count, block):
         sims = slice(first, min(first + block, s_count))
-        end = _integrate_block(
+        end = block_integrator(
             p,
             packed,
             packed_edges[..., sims],
@@ -316,10 +335,32 @@ def integrate(
             state[..., sims],
             moving,
             animated,
+            first_step,
+            last_step,
             touch,
         )
-        out[:, sims] = np.swapaxes(end[:, :d_count], 1, 2)
+        out[:, sims] = np.swapaxes(end[: out.shape[0], :d_count], 1, 2)
     return out
+
+
+def moving_heads(p: GroupParams, kin: np.ndarray, edges: np.ndarray) -> bool:
+    """Whether the keys move any driven bone's head (velocity or acceleration not zero)."""
+    n0 = p.tops
+    return bool(
+        np.any(kin[FV.start : FA.stop, :, n0:]) or np.any(edges[:, FV.start : FA.stop, :, n0:])
+    )
+
+
+def stage_torque(
+    touch: tuple[Touch, np.ndarray, np.ndarray] | None, columns: np.ndarray, k: int
+) -> StageTorque | None:
+    """The extra torque at half step ``k`` of the windows whose samples are ``columns``
+    [2n + 1, S] (None without ``touch``)."""
+    if touch is None:
+        return None
+    model, features, velocity = touch
+    at = (features.take(columns[k], axis=2), velocity.take(columns[k], axis=2))
+    return model.at(*at, k / (columns.shape[0] - 1))
 
 
 def _integrate_block(
@@ -330,8 +371,12 @@ def _integrate_block(
     y0: np.ndarray,
     moving: bool,
     animated: bool,
+    first: int = 0,
+    last: int | None = None,
     touch: tuple[Touch, np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
+    """Steps ``first`` to ``last`` (all by default) of RK4 from the state ``y0``; the state
+    [7, D + 1, S] after them."""
     m = flat.shape[1]
     h = p.dt
     c = p.kernel
@@ -353,11 +398,7 @@ def _integrate_block(
         return kin.take(columns[k], axis=2)
 
     def torque(k: int) -> StageTorque | None:
-        if touch is None:
-            return None
-        model, features, velocity = touch
-        at = (features.take(columns[k], axis=2), velocity.take(columns[k], axis=2))
-        return model.at(*at, k / (m - 1))
+        return stage_torque(touch, columns, k)
 
     def rate(kin_rows: np.ndarray, stage: np.ndarray, at: StageTorque | None) -> np.ndarray:
         return derivative(c, kin_rows, stage, keyed, maps, moving, animated, at)
@@ -367,8 +408,8 @@ def _integrate_block(
         stage[STATE] += y
         return stage
 
-    start, touch_start = rows(0), torque(0)
-    for step in range(p.steps):
+    start, touch_start = rows(2 * first), torque(2 * first)
+    for step in range(first, p.steps if last is None else last):
         k = 2 * step
         mid, end = rows(k + 1), rows(k + 2)
         touch_mid, touch_end = torque(k + 1), torque(k + 2)
@@ -386,7 +427,7 @@ def _integrate_block(
         q = y[0:4]
         q /= np.sqrt(np.add.reduce(q * q, axis=0))
         _limit_spin(y[4:7], MAX_TURN_PER_STEP / h)
-    return y[0:4]
+    return y
 
 
 def _limit_spin(w: np.ndarray, limit: float) -> None:

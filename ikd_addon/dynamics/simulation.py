@@ -11,24 +11,25 @@ share a step, all windows of a call in one batch. Physics: docs/physics.md.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import math
 import os
 import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..motion.trajectory import PoseSamples, Trajectory
 from ..numerics.rotations import qaxis_y, qconj, qmul, qnormalize, qrot, quat_rotate, to_aos, to_cm
 from ..numerics.stencils import MIN_SAMPLES
-from . import kinematics
+from . import exponential, kinematics
 from .chains import ChainStructure, chain_structure
 from .contacts import ContactSetup, GroupContacts, contact_rate_hz
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
-from .integrator import GroupParams, integrate
+from .integrator import BlockIntegrator, GroupParams, integrate, moving_heads
 from .rig import Rig, RigError, check_keyed_settings
 
 # RK4 is stable for |lambda| h below about 2.8 on the oscillatory modes of a spring-damper;
@@ -40,6 +41,11 @@ STABILITY_LIMIT = 2.5
 # relaxed punch arm, and 0.5% of the dynamic deviation on a 5 Hz arm with damping 0.2).
 MIN_RATE_HZ = 48.0
 RATE_PER_MODE_HZ = 15.0
+# The exponential integrator (exponential.py) integrates each spring-damper exactly and meets
+# the same accuracy at half RK4's rate per Hz of the fastest mode (docs/physics.md,
+# "Integrators"), never below MIN_RATE_HZ (at 24 Hz it misses the 1 mm bound).
+EXPONENTIAL_RATE_PER_MODE_HZ = 7.5
+RK4, ETDRK4 = "rk4", "etdrk4"
 
 # Batches at least this long are split over threads.
 PARALLEL_MIN_TIMES = 64
@@ -56,7 +62,9 @@ class KDSettings:
     shortest one that leaves at most ``echo_tolerance`` of its tip's step response.
     ``substep_hz`` 0 picks each chain's rate from its dynamics; a positive value fixes it.
     With ``frame_rate`` (frames per second) automatic windows are whole frames and substeps
-    divide frames, so the windows of a bake share their samples of the keys.
+    divide frames, so the windows of a bake share their samples of the keys. ``integrator``
+    "" lets the plan pick each chain's integrator (RK4 at a fixed rate); "rk4" or "etdrk4"
+    forces one.
     """
 
     window: float
@@ -64,6 +72,7 @@ class KDSettings:
     auto_window: bool = False
     echo_tolerance: float = 0.02
     frame_rate: float = 0.0
+    integrator: str = ""
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.window) and self.window >= 0.0):
@@ -74,6 +83,8 @@ class KDSettings:
             raise RigError("The echo tolerance must be between 0 and 1")
         if not (np.isfinite(self.frame_rate) and self.frame_rate >= 0.0):
             raise RigError("The frame rate must be 0 (unknown) or above 0")
+        if self.integrator not in ("", RK4, ETDRK4):
+            raise RigError(f"Unknown integrator '{self.integrator}'")
 
 
 @dataclass
@@ -121,6 +132,7 @@ class ChainPlan:
     steps: int
     dt: float
     dynamics: ChainDynamics | None
+    scheme: str = RK4
 
 
 @dataclass(frozen=True)
@@ -134,6 +146,15 @@ class GroupPlan:
     @property
     def window(self) -> float:
         return self.params.dt * self.params.steps
+
+    @functools.cached_property
+    def block_integrator(self) -> BlockIntegrator | None:
+        """The group's scheme (None: RK4), with its constants made once."""
+        if self.params.scheme != ETDRK4:
+            return None
+        c = self.params.kernel
+        coefficients = exponential.EtdCoefficients.of(c.spring, c.damping, self.params.dt)
+        return functools.partial(exponential.integrate_block, coefficients=coefficients)
 
 
 @dataclass(frozen=True)
@@ -227,9 +248,13 @@ def _chain_plan(
     if window == 0.0 or dynamics is None:
         return ChainPlan(members, 0.0, 0, 0.0, dynamics)
     fastest = dynamics.fastest_mode
-    rate = settings.substep_hz or max(MIN_RATE_HZ, RATE_PER_MODE_HZ * fastest / (2.0 * math.pi))
-    rate = max(rate, _contact_rate(rig, structure.bones[members], contact))
-    steps, dt = window_steps(window, rate, settings.frame_rate)
+    scheme, steps, dt = _rate_and_scheme(
+        window,
+        fastest,
+        settings,
+        keyed_settings=rig.keyed_range is not None,
+        floor_hz=_contact_rate(rig, structure.bones[members], contact),
+    )
     if fastest * dt > STABILITY_LIMIT:
         bones = structure.bones[members]
         stiff = int(bones[int(np.argmax(rig.stiffest().frequency[bones]))])
@@ -240,7 +265,36 @@ def _chain_plan(
             "substeps "
             f"per second (raise the substep rate, or set it to 0 for automatic)"
         )
-    return ChainPlan(members, steps * dt, steps, dt, dynamics)
+    return ChainPlan(members, steps * dt, steps, dt, dynamics, scheme)
+
+
+def _rate_and_scheme(
+    window: float,
+    fastest: float,
+    settings: KDSettings,
+    keyed_settings: bool,
+    floor_hz: float = 0.0,
+) -> tuple[str, int, float]:
+    """The integrator, step count and step of a chain whose fastest linear mode is ``fastest``
+    (rad/s), at ``floor_hz`` at least (what its contacts need): a fixed substep rate is RK4's
+    unless the settings force the integrator; the automatic rate takes the exponential
+    integrator where it needs at most half RK4's steps (one of its steps costs about 1.4 of
+    RK4's), not with keyed settings (its linear part is the rig's constant spring-damper,
+    which keys would change)."""
+    mode_hz = fastest / (2.0 * math.pi)
+    forced = settings.integrator
+    if settings.substep_hz:
+        rate = max(settings.substep_hz, floor_hz)
+        return (forced or RK4, *window_steps(window, rate, settings.frame_rate))
+    rk4_rate = max(MIN_RATE_HZ, RATE_PER_MODE_HZ * mode_hz, floor_hz)
+    rk4 = window_steps(window, rk4_rate, settings.frame_rate)
+    rate = max(MIN_RATE_HZ, EXPONENTIAL_RATE_PER_MODE_HZ * mode_hz, floor_hz)
+    etd = window_steps(window, rate, settings.frame_rate)
+    if forced:
+        return (forced, *(rk4 if forced == RK4 else etd))
+    if keyed_settings or 2 * etd[0] > rk4[0]:
+        return (RK4, *rk4)
+    return (ETDRK4, *etd)
 
 
 def _contact_rate(rig: Rig, bones: np.ndarray, contact: ContactSetup | None) -> float:
@@ -273,7 +327,12 @@ def _group_contacts(
 
 
 def _group_params(
-    rig: Rig, structure: ChainStructure, members: np.ndarray, dt: float, steps: int
+    rig: Rig,
+    structure: ChainStructure,
+    members: np.ndarray,
+    dt: float,
+    steps: int,
+    scheme: str = RK4,
 ) -> GroupParams:
     bones = structure.bones[members]
     column = {int(m): k for k, m in enumerate(members)}
@@ -295,6 +354,7 @@ def _group_params(
         levels=tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(edges)),
         dt=dt,
         steps=steps,
+        scheme=scheme,
     )
 
 
@@ -310,15 +370,15 @@ def make_plan(rig: Rig, settings: KDSettings, contact: ContactSetup | None = Non
         _chain_plan(rig, structure, c, settings, geometry, contact)
         for c in range(structure.chain_count)
     )
-    by_step: dict[tuple[int, float], list[np.ndarray]] = {}
+    by_step: dict[tuple[int, float, str], list[np.ndarray]] = {}
     for c in chains:
         if c.steps:
-            by_step.setdefault((c.steps, c.dt), []).append(c.members)
+            by_step.setdefault((c.steps, c.dt, c.scheme), []).append(c.members)
     groups = []
-    for (steps, dt), parts in sorted(by_step.items()):
+    for (steps, dt, scheme), parts in sorted(by_step.items()):
         members = np.sort(np.concatenate(parts))
         members = members[np.argsort(structure.level[members], kind="stable")]
-        params = _group_params(rig, structure, members, dt, steps)
+        params = _group_params(rig, structure, members, dt, steps, scheme)
         touch = _group_contacts(rig, contact, structure.bones[members], params)
         groups.append(GroupPlan(members, params, touch))
     levels = tuple(kinematics.bone_levels(rig))
@@ -356,10 +416,36 @@ def _neighbours(flat: np.ndarray, count: int) -> np.ndarray:
     return out
 
 
+@dataclass
+class SharedPrefix:
+    """What every variant of a trajectory has in common: its keys before ``until`` (seconds).
+
+    The solver's variants differ only inside the bells, so the steps of a window whose samples
+    (and their neighbours, which the keyed rates read) lie before the bells are the same for
+    all of them, and for every batch of the same base trajectory. They are integrated once, for
+    the first variant of the first batch, and kept here per query times; each batch integrates
+    only the rest. The result is bitwise that of whole windows (integrator.integrate).
+    """
+
+    until: float
+    states: dict[tuple[int, int, bytes], np.ndarray] = field(default_factory=dict)
+
+    def steps(self, grid: np.ndarray, steps: int) -> int:
+        """Steps every window of ``grid`` [S, 2 steps + 1] (sample times) can share: rows
+        ``2 k`` to ``2 k + 4`` of step k's end (its rates read two samples on) before ``until``."""
+        before = int(np.min(np.sum(grid < self.until, axis=1)))
+        return int(np.clip((before - 5) // 2, 0, steps))
+
+
 def evaluate_plan(
-    plan: KDPlan, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray
+    plan: KDPlan,
+    sampler: VariantSampler,
+    variant: np.ndarray,
+    times: np.ndarray,
+    prefix: SharedPrefix | None = None,
 ) -> KDPose:
-    """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``."""
+    """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``; with a
+    ``prefix``, the variants are the same before its time (see SharedPrefix)."""
     times = np.asarray(times, dtype=float)
     variant = np.asarray(variant, dtype=int)
     if not np.all(np.isfinite(times)):
@@ -389,11 +475,16 @@ def evaluate_plan(
         if plan.contact is not None:
             colliders = plan.contact.colliders.at(unique)
         column = 1
-        for group, grid in zip(plan.groups, grids, strict=True):
+        for index, (group, grid) in enumerate(zip(plan.groups, grids, strict=True)):
             flat = flat_all[:, column : column + grid.shape[1]]
             column += grid.shape[1]
+            shared = None
+            if prefix is not None:
+                count = prefix.steps(grid, group.params.steps)
+                if count > 0:
+                    shared = (prefix, index, count, times)
             state[:, :, group.members] = _simulate_group(
-                plan, group, world_q, world_p, flat, keyed_settings, colliders, unique.size
+                plan, group, world_q, world_p, flat, keyed_settings, colliders, unique.size, shared
             )
     return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times, placement)
 
@@ -466,9 +557,13 @@ def _simulate_group(
     keyed_settings: np.ndarray | None,
     colliders: tuple[np.ndarray, np.ndarray] | None = None,
     times: int = 0,
+    shared: tuple[SharedPrefix, int, int, np.ndarray] | None = None,
 ) -> np.ndarray:
     """World rotations [4, S, D] of the group's bones at the end of each window
-    (``colliders``: their features and velocities at each of the ``times`` sample times)."""
+    (``colliders``: their features and velocities at each of the ``times`` sample times); with
+    ``shared`` (the prefix, the group's index, the steps shared, the query times) the first
+    steps come from the prefix's states, integrated on a miss for the first window of each
+    query time."""
     used, local = np.unique(flat, return_inverse=True)
     local = local.reshape(flat.shape)
     half = 0.5 * group.params.dt
@@ -493,7 +588,41 @@ def _simulate_group(
             colliders[0].take(at_time, axis=2),
             colliders[1].take(at_time, axis=2),
         )
-    return integrate(group.params, kin, edges, local, q0, w0, touch)
+    block = group.block_integrator
+    if shared is None:
+        return integrate(group.params, kin, edges, local, q0, w0, touch, block)
+    prefix, index, count, query_times = shared
+    unique, first, query = np.unique(query_times, return_index=True, return_inverse=True)
+    key = (index, count, unique.tobytes())
+    moving = moving_heads(group.params, kin, edges)
+    start = prefix.states.get(key)
+    if start is None:
+        start = integrate(
+            group.params,
+            kin,
+            edges[..., first, :],
+            local[first],
+            q0[:, first],
+            w0[:, first],
+            touch,
+            block,
+            (0, count),
+            moving,
+        )
+        prefix.states[key] = start
+    start = start[:, query.ravel()]
+    return integrate(
+        group.params,
+        kin,
+        edges,
+        local,
+        start[0:4],
+        start[4:7],
+        touch,
+        block,
+        (count, group.params.steps),
+        moving,
+    )[0:4]
 
 
 def _final_pose(
@@ -647,12 +776,17 @@ class KDSimulator:
         )
 
     def evaluate_variants(
-        self, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray
+        self,
+        sampler: VariantSampler,
+        variant: np.ndarray,
+        times: np.ndarray,
+        prefix: SharedPrefix | None = None,
     ) -> KDPose:
-        """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``."""
+        """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``
+        (``prefix``: what the variants share, see SharedPrefix)."""
         with self._count_lock:
             self.simulations_run += len(np.atleast_1d(times))
-        return evaluate_plan(self.plan, sampler, variant, times)
+        return evaluate_plan(self.plan, sampler, variant, times, prefix)
 
 
 def _single(trajectory: Trajectory) -> VariantSampler:
