@@ -82,5 +82,14 @@ class IKD_PG_shape_key(bpy.types.PropertyGroup):
     )
     # The live preview's bookkeeping: the value of an unkeyed shape key before the preview
     # wrote it, put back before saving and when the preview stops.
-    static_value: FloatProperty(name="Static Value", options={"HIDDEN"})
-    static_kept: BoolProperty(name="Static Value Kept", default=False, options={"HIDDEN"})
+    static_value: FloatProperty(
+        name="Static Value",
+        description="The animator's value of this unkeyed shape key",
+        options={"HIDDEN"},
+    )
+    static_kept: BoolProperty(
+        name="Static Value Kept",
+        description="The live preview keeps the animator's value aside",
+        default=False,
+        options={"HIDDEN"},
+    )

@@ -50,9 +50,24 @@ RANGE_ITEMS = (
 class BakeOptions:
     """The bake operator's choices (a mixin: Blender collects the annotations)."""
 
-    target: EnumProperty(name="Bake Into", items=TARGET_ITEMS, default="NEW")
-    bones: EnumProperty(name="Bones", items=BONE_ITEMS, default="ALL")
-    frame_range: EnumProperty(name="Frames", items=RANGE_ITEMS, default="SCENE")
+    target: EnumProperty(
+        name="Bake Into",
+        description="Where the baked keys go: a new action or the source action's own channels",
+        items=TARGET_ITEMS,
+        default="NEW",
+    )
+    bones: EnumProperty(
+        name="Bones",
+        description="Which dynamic bones get baked",
+        items=BONE_ITEMS,
+        default="ALL",
+    )
+    frame_range: EnumProperty(
+        name="Frames",
+        description="Which frames get a key (one key a frame)",
+        items=RANGE_ITEMS,
+        default="SCENE",
+    )
     frame_start: IntProperty(name="Start", description="First baked frame (Custom range)")
     frame_end: IntProperty(name="End", description="Last baked frame (Custom range)", default=250)
 
