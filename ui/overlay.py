@@ -1,6 +1,7 @@
 """The viewport overlay of the active armature: each constrained bone's keyed path (grey), its
 KD path before the solve (orange) and after it (blue), the part under each bell (thick),
-the targets and the solved tail at each constraint frame.
+the targets and the solved tail at each constraint frame; and a line of text while the
+live preview of the active armature is stopped by an error (``outcomes.stopped_preview``).
 
 The geometry is computed once (``operators.overlay_data``) and kept as GPU batches until keys,
 settings or constraints change; a redraw only binds a shader and draws a few batches. No
@@ -11,6 +12,7 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import blf
 import bpy
 import gpu
 import numpy as np
@@ -21,6 +23,7 @@ from ..ikd_addon.overlay_geometry import OverlayGeometry
 from ..operators import app_handlers
 from ..operators.checks.context import armature_or_none
 from ..operators.preview.overlay_data import overlay_geometry
+from .outcomes import stopped_preview
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +49,8 @@ class Batches:
 
 _cache: dict[str, Batches] = {}
 _handle = None
+_text_handle = None
+NOTICE_COLOUR = (1.0, 0.45, 0.3, 1.0)
 
 
 def invalidate() -> None:
@@ -146,6 +151,20 @@ def draw_viewport() -> None:
     draw_batches(batches, (float(region.width), float(region.height)))
 
 
+def draw_notice() -> None:
+    """The text draw handler of the 3D view (POST_PIXEL): a stopped preview says so, or the
+    viewport would show the keyed motion silently."""
+    context = bpy.context
+    line = stopped_preview(armature_or_none(context))
+    if line is None:
+        return
+    font = 0
+    blf.size(font, 13.0)
+    blf.color(font, *NOTICE_COLOUR)
+    blf.position(font, 20.0, 40.0, 0.0)
+    blf.draw(font, line)
+
+
 @persistent
 def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
     """Keys, settings, constraints or targets changed: rebuild the overlay at the next draw."""
@@ -180,18 +199,22 @@ def _handlers() -> tuple:
 
 def add_handlers() -> None:
     """The draw handler and the handlers that keep its batches fresh."""
-    global _handle
+    global _handle, _text_handle
     if _handle is not None:
         return
     _handle = bpy.types.SpaceView3D.draw_handler_add(draw_viewport, (), "WINDOW", "POST_VIEW")
+    _text_handle = bpy.types.SpaceView3D.draw_handler_add(draw_notice, (), "WINDOW", "POST_PIXEL")
     app_handlers.add(_handlers())
 
 
 def remove_handlers() -> None:
-    global _handle
+    global _handle, _text_handle
     if _handle is not None:
         bpy.types.SpaceView3D.draw_handler_remove(_handle, "WINDOW")
         _handle = None
+    if _text_handle is not None:
+        bpy.types.SpaceView3D.draw_handler_remove(_text_handle, "WINDOW")
+        _text_handle = None
     app_handlers.remove(_handlers())
     invalidate()
 

@@ -7,11 +7,13 @@ import math
 import bpy
 
 from ..ikd_addon.errors import IKDError
+from ..ikd_addon.wording import plural
 from ..operators.checks.context import armature_or_none as _armature
 from ..operators.checks.context import last_refusal
 from ..operators.ops.history import history
 from ..operators.preview import bones as bone_preview
 from ..operators.reading.kd_setup import chain_windows
+from .outcomes import constraint_outcome
 
 
 def _wrapped(text: str, width: int) -> list[str]:
@@ -69,8 +71,8 @@ class IKD_UL_constraints(bpy.types.UIList):
         row.prop(item, "name", text="", emboss=False)
         row.label(text=item.kind.title())
         row.label(text=f"{item.frame:g}")
-        status_icon = {"CONVERGED": "CHECKMARK", "UNREACHABLE": "ERROR", "FAILED": "CANCEL"}
-        row.label(text="", icon=status_icon.get(item.status, "DOT"))
+        result = constraint_outcome(data.id_data, item)
+        row.label(text=result.status, icon=result.icon)
 
 
 class _IKDPanel:
@@ -222,17 +224,18 @@ class IKD_PT_constraints(_IKDPanel, bpy.types.Panel):
         col.prop(item, "shape")
         col.prop(item, "chain_length")
         box = layout.box()
-        status = bpy.types.UILayout.enum_item_name(item, "status", item.status)
-        box.label(text=f"Last result: {status}")
+        result = constraint_outcome(_armature(context), item)
+        box.label(text=f"Last result: {result.status}", icon=result.icon)
         if item.status != "NONE":
             unit = {"LOCATION": "mm", "POSE": "mrad", "VELOCITY": "mm/s"}.get(item.kind, "")
-            box.label(text=f"Error {item.error * 1e3:.4f} {unit}, {item.iterations} iterations")
+            steps = plural(item.iterations, "iteration")
+            box.label(text=f"Error {item.error * 1e3:.4f} {unit}, {steps}")
             errors = history(item)
             if errors:
                 box.label(text=history_text(errors, 1e3, unit), icon="GRAPH")
-        if item.message:
+        if result.message:
             col = box.column(align=True)
-            for line in _wrapped(item.message, 40):
+            for line in _wrapped(result.message, 40):
                 col.label(text=line)
 
 

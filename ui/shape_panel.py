@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import bpy
 
+from ..ikd_addon.wording import plural
 from ..operators.ops.shape_ops import mesh_or_none
 from .panels import _wrapped, list_editor
 
@@ -124,7 +125,7 @@ class IKD_PT_shape_constraints(_ShapePanel, bpy.types.Panel):
         box = layout.box()
         box.label(text=f"Last result: {item.status.title()}")
         if item.status != "NONE":
-            box.label(text=f"Error {item.error:.2e}, {item.iterations} iteration(s)")
+            box.label(text=f"Error {item.error:.2e}, {plural(item.iterations, 'iteration')}")
         if item.message:
             lines = box.column(align=True)
             for line in _wrapped(item.message, 40):
