@@ -165,8 +165,12 @@ def test_bakes_are_continuous_and_equal_the_preview_between_frames(ikd, mode):
 def test_constraint_driver_and_nla_edits_drop_the_preview(tail_rig, edit):
     obj = tail_rig
     scene = bpy.context.scene
+    from ikd.operators.preview import bones
+
     obj.ikd.live_preview = True
     scene.frame_set(14)
+    cache = bones.PREVIEW.caches.get(obj.name)
+    assert cache is not None
     if edit == "constraint":
         con = obj.pose.bones["UpperArm"].constraints.new("COPY_ROTATION")
         con.target, con.subtarget = obj, "Ctrl"
@@ -182,9 +186,6 @@ def test_constraint_driver_and_nla_edits_drop_the_preview(tail_rig, edit):
         strip.blend_type = "ADD"
         strip.influence = 0.5
     bpy.context.view_layer.update()
-    from ikd.operators.preview import bones
-
-    cache = bones.PREVIEW.caches.get(obj.name)
     scene.frame_set(15)
     assert bones.PREVIEW.caches.get(obj.name) is not cache, "the edit dropped the cache"
     shown = _tail_tips(obj)
@@ -218,3 +219,79 @@ def test_a_refusal_and_a_stopped_preview_are_kept_for_the_sidebar(tail_rig):
     obj.ikd.live_preview = True
     bpy.context.scene.frame_set(5)
     assert "stiff" in bones.PREVIEW.errors[obj.name]
+
+
+def _shown_is_kd(obj) -> float:
+    """The largest angle between a shown dynamic bone and a fresh one-frame evaluation."""
+    from ikd.ikd_addon.numerics import rotation_modes as rm
+    from ikd.operators.reading.kd_pose import kd_frames
+
+    frame = bpy.context.scene.frame_current_final
+    fresh = kd_frames(obj, np.array([frame]), continuous=False)
+    worst = 0.0
+    for bone, values in zip(fresh.bones, fresh.values, strict=True):
+        pb = obj.pose.bones[bone]
+        want = rm.channels_to_quaternion(pb.rotation_mode, values[0])
+        shown = rm.channels_to_quaternion(
+            pb.rotation_mode, np.array(tuple(getattr(pb, rm.data_path(pb.rotation_mode))))
+        )
+        worst = max(worst, 2.0 * np.arccos(min(1.0, abs(float(np.dot(want, shown))))))
+    return worst
+
+
+def test_a_key_edit_after_a_bake_shows_the_kd_pose_at_once(tail_rig):
+    # Found by the WYSIWYG machine: with boxes parented to the tail, an update dropped the
+    # preview's cache and nothing built it again before a frame change; after a bake and a
+    # key edit the viewport showed the keyed pose (Forearm 0.048 rad off at frame 0).
+    from ikd.operators.curves import channels
+
+    obj = tail_rig
+    add_camera(bpy.context.scene)
+    bpy.context.view_layer.objects.active = obj
+    obj.ikd.live_preview = True
+    assert _shown_is_kd(obj) < 1e-5
+    assert bpy.ops.ikd.bake() == {"FINISHED"}
+    fc = channels.find_fcurve(
+        obj.animation_data.action, obj, channels.bone_path("Hand", "rotation_quaternion"), 3
+    )
+    fc.keyframe_points[1].co[1] += 0.3
+    fc.update()
+    bpy.context.view_layer.update()
+    assert _shown_is_kd(obj) < 1e-5
+
+
+@pytest.mark.parametrize("mode", ["XYZ", "ZXY"])
+def test_a_rotation_mode_change_keeps_the_static_pose(tail_rig, mode):
+    # Found by the WYSIWYG machine: the kept static rotation was read in the new mode's
+    # channels (a quaternion's first three numbers as Euler angles).
+    from ikd.ikd_addon.numerics import rotation_modes as rm
+
+    obj = tail_rig
+    pb = obj.pose.bones["Tail.0"]
+    static = np.array(tuple(pb.rotation_quaternion))
+    obj.ikd.live_preview = True
+    bpy.context.scene.frame_set(9)
+    pb.rotation_mode = mode  # Blender converts what the bone shows: the preview's pose
+    bpy.context.view_layer.update()
+    assert pb.ikd.static_mode == mode
+    kept = rm.channels_to_quaternion(mode, np.array(tuple(pb.ikd.static_rotation)[:3]))
+    assert abs(abs(float(np.dot(kept, static / np.linalg.norm(static)))) - 1.0) < 1e-6
+    assert _shown_is_kd(obj) < 1e-5
+    obj.ikd.live_preview = False
+    shown = rm.channels_to_quaternion(mode, np.array(tuple(pb.rotation_euler)))
+    assert abs(abs(float(np.dot(shown, static / np.linalg.norm(static)))) - 1.0) < 1e-6
+
+
+def test_a_static_value_typed_in_shows_the_kd_pose(tail_rig):
+    # Found by the WYSIWYG machine: a value set by hand in a previewed bone stayed shown
+    # (no frame change, no cache change) when it was the animator's static value again.
+    obj = tail_rig
+    pb = obj.pose.bones["Tail.1"]
+    static = tuple(pb.rotation_quaternion)
+    obj.ikd.live_preview = True
+    bpy.context.scene.frame_set(9)
+    assert tuple(pb.rotation_quaternion) != static
+    pb.rotation_quaternion = static
+    bpy.context.view_layer.update()
+    assert _shown_is_kd(obj) < 1e-5
+    assert tuple(pb.ikd.static_rotation) == pytest.approx(static)

@@ -140,6 +140,8 @@ class BoneAdapter:
         # Objects whose armature data changed since their parents were read: bones can only be
         # parented anew through the armature, so the parents are read again only then.
         self.restructured: set[str] = set()
+        # object -> every pose bone's rotation mode when the preview last wrote it
+        self.modes: dict[str, bytes] = {}
 
     def previewed(self, scene: bpy.types.Scene) -> list[bpy.types.Object]:
         return [o for o in scene.objects if o.type == "ARMATURE" and o.ikd.live_preview]
@@ -157,8 +159,6 @@ class BoneAdapter:
         bones = obj.data.bones
         rest = np.empty(len(bones) * 16, np.float32)
         bones.foreach_get("matrix_local", rest)
-        modes = np.empty(len(obj.pose.bones), np.int32)
-        obj.pose.bones.foreach_get("rotation_mode", modes)
         context: BoneContext = cache.frames.context
         parents = context.parents
         if obj.name in self.restructured:
@@ -170,7 +170,7 @@ class BoneAdapter:
             scene.render.fps,
             scene.render.fps_base,
             rest.tobytes(),
-            modes.tobytes(),
+            _modes(obj),
             parents,
         )
 
@@ -271,9 +271,26 @@ class BoneAdapter:
             static_pose.note_shown_rows(
                 obj.name, [frames.channels[k] for k in group.bones], values[group.rows]
             )
+        self.modes[obj.name] = _modes(obj)
         # A bulk write runs no property update: tag the pose, as a channel assignment would,
         # so that Blender evaluates it again after the frame-change handlers.
         obj.update_tag(refresh={"DATA"})
+        return False
+
+    def moved(self, obj: bpy.types.Object) -> bool:
+        last = self.written.get(obj.name)
+        pose = obj.pose.bones if obj.pose is not None else None
+        if not last or pose is None:
+            return False
+        if self.modes.get(obj.name) != _modes(obj):
+            return True
+        for prop, before in last.items():
+            if before.size != len(pose) * before.shape[-1]:
+                return True
+            values = np.empty(before.size, np.float32)
+            pose.foreach_get(prop, values)
+            if (values != before.ravel()).any():
+                return True
         return False
 
     def settle(
@@ -306,6 +323,7 @@ class BoneAdapter:
     def forget_written(self) -> None:
         static_pose.forget()
         self.written.clear()
+        self.modes.clear()
 
     def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
         if isinstance(update.id, bpy.types.Armature):
@@ -313,6 +331,12 @@ class BoneAdapter:
             self.restructured.update(
                 o.name for o in bpy.data.objects if o.type == "ARMATURE" and o.data == data
             )
+
+
+def _modes(obj: bpy.types.Object) -> bytes:
+    modes = np.empty(len(obj.pose.bones), np.int32)
+    obj.pose.bones.foreach_get("rotation_mode", modes)
+    return modes.tobytes()
 
 
 def _parents(obj: bpy.types.Object, names: list[str]) -> tuple[str, ...]:

@@ -109,6 +109,9 @@ class Adapter(Protocol):
 
     def restore_static(self, obj: bpy.types.Object) -> bool: ...
 
+    def moved(self, obj: bpy.types.Object) -> bool:
+        """What ``obj`` shows is no longer what the preview last wrote (a value set by hand)."""
+
     def settle(
         self, scene: bpy.types.Scene, objects: list[bpy.types.Object], frame_change: bool
     ) -> None:
@@ -365,9 +368,25 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
                 )
         finally:
             _applying = False
-    if not any(p.caches for p in _previews):
+    # A previewed object without a cache (an operator dropped it) is shown again at once:
+    # what Blender evaluates meanwhile is the keyed pose (one stopped by an error: when edited).
+    names = {o.name for o in updated if o is not None}
+    unshown = [
+        o
+        for p in _previews
+        for o in p.adapter.previewed(scene)
+        if o.name not in p.caches and (o.name not in p.errors or o.name in names)
+    ]
+    if not unshown and not any(p.caches for p in _previews):
         return
-    edited = False
+    # A value set by hand in a previewed channel: the frame is shown again (an animator's
+    # static pose is an input, and a value put back as it was still shows the KD pose).
+    edited = any(
+        p.adapter.moved(o)
+        for p in _previews
+        for o in updated
+        if o is not None and o.name in p.caches
+    )
     for update in depsgraph.updates:
         if isinstance(update.id, bpy.types.Action):
             name = getattr(update.id, "original", update.id).name
@@ -385,7 +404,7 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
                     if obj is not None and obj.name in preview.caches:
                         preview.edited(obj)
                         edited |= obj.name not in preview.caches
-    if edited:
+    if edited or unshown:
         _schedule_refill()
         on_frame_change(scene)
 

@@ -122,6 +122,17 @@ class ShapeAdapter:
             restored = True
         return restored
 
+    def moved(self, obj: bpy.types.Object) -> bool:
+        key = obj.data.shape_keys if obj.type == "MESH" else None
+        if key is None:
+            return False
+        blocks = key.key_blocks
+        return any(
+            name in blocks and blocks[name].value != value
+            for (owner, name), value in self.written.items()
+            if owner == obj.name
+        )
+
     def edit_inputs(self, obj: bpy.types.Object) -> tuple:
         """Everything a shape key's KD depends on is in ``inputs``."""
         return ()

@@ -12,6 +12,9 @@ next simulation. So the rule is:
 - What IKD shows and what an action plays are noted per channel (:func:`note_shown`). An
   unkeyed channel that holds the last noted value is a leftover: the kept value is put back.
 - Any other value of an unkeyed channel was set by the animator: it becomes the kept value.
+- The kept value is in the rotation mode it was kept in (``static_mode``). A change of the
+  bone's rotation mode is no pose edit: the kept rotation is converted to the new mode, and
+  what Blender converted into the channels (the pose shown then) is a leftover.
 
 Readers of static values (``channels.current_value``) take the kept value.
 """
@@ -19,8 +22,14 @@ Readers of static values (``channels.current_value``) take the kept value.
 from __future__ import annotations
 
 import bpy
+import numpy as np
 
-from ...ikd_addon.numerics.rotation_modes import data_path
+from ...ikd_addon.numerics.rotation_modes import (
+    channel_count,
+    channels_to_quaternion,
+    data_path,
+    quaternion_to_channels,
+)
 from ..curves import channels
 
 # (object, bone) -> the rotation IKD last wrote or an action last played into the bone.
@@ -76,6 +85,28 @@ def persist() -> None:
             continue
         pb.ikd.shown_rotation = (*value, 0.0)[:4] if len(value) == 3 else value
         pb.ikd.shown_kept = True
+
+
+def _four(values) -> tuple[float, ...]:
+    values = tuple(float(v) for v in values)
+    return (*values, 0.0)[:4] if len(values) == 3 else values
+
+
+def _follow_mode(obj: bpy.types.Object, pb: bpy.types.PoseBone) -> bool:
+    """The kept rotation of ``pb`` in the bone's rotation mode; True if the mode changed."""
+    settings = pb.ikd
+    mode = pb.rotation_mode
+    if not settings.static_kept or settings.static_mode == mode:
+        return False
+    old, settings.static_mode = settings.static_mode, mode
+    if not old:  # kept before the mode was recorded: taken as in the bone's mode
+        return False
+    kept = np.array(settings.static_rotation[: channel_count(old)], float)
+    current = tuple(getattr(pb, data_path(mode)))
+    converted = quaternion_to_channels(mode, channels_to_quaternion(old, kept), current)
+    settings.static_rotation = _four(converted)
+    _shown[(obj.name, pb.name)] = current  # the old mode's note: what Blender converted now
+    return True
 
 
 def _playing_actions(obj: bpy.types.Object) -> list[bpy.types.Action]:
@@ -145,9 +176,11 @@ def settle(obj: bpy.types.Object, keep: bool, restore: bool = True) -> bool:
             continue
         if not settings.static_kept:
             if keep:
-                settings.static_rotation = (*current, 0.0)[:4] if len(current) == 3 else current
+                settings.static_rotation = _four(current)
+                settings.static_mode = pb.rotation_mode
                 settings.static_kept = True
             continue
+        changed |= _follow_mode(obj, pb)
         kept = list(settings.static_rotation)[: len(current)]
         last = shown(obj, pb)
         value = list(current)
@@ -161,7 +194,7 @@ def settle(obj: bpy.types.Object, keep: bool, restore: bool = True) -> bool:
                 kept[i] = current[i]  # the animator's edit
                 edit = True
         if edit:
-            settings.static_rotation = (*kept, 0.0)[:4] if len(kept) == 3 else kept
+            settings.static_rotation = _four(kept)
             changed = True
         if restore and tuple(value) != current:
             # A whole-tuple assignment keeps the rotation mode on every version (see bones).
@@ -189,6 +222,7 @@ def put_back(obj: bpy.types.Object) -> None:
             settings.static_kept = settings.shown_kept = False
             _shown.pop((obj.name, pb.name), None)
             continue
+        _follow_mode(obj, pb)
         kept = tuple(settings.static_rotation)[: len(current)]
         value = tuple(
             current[i] if (pb.name, prop, i) in animated else kept[i] for i in range(len(current))

@@ -104,16 +104,41 @@ class IKD_PG_bone(bpy.types.PropertyGroup):
     # The animator's static rotation of a dynamic bone, kept from the first time IKD or a bake
     # it made could write the bone; and what IKD or an action last put there, to tell a
     # leftover from the animator's edit (reading.static_pose).
-    static_kept: BoolProperty(name="Static Pose Kept", default=False, options={"HIDDEN"})
-    static_rotation: FloatVectorProperty(name="Static Rotation", size=4, options={"HIDDEN"})
-    shown_kept: BoolProperty(name="Shown Pose Kept", default=False, options={"HIDDEN"})
-    shown_rotation: FloatVectorProperty(name="Shown Rotation", size=4, options={"HIDDEN"})
+    static_kept: BoolProperty(
+        name="Static Pose Kept",
+        description="IKD keeps the animator's static rotation of this bone",
+        default=False,
+        options={"HIDDEN"},
+    )
+    static_rotation: FloatVectorProperty(
+        name="Static Rotation",
+        description="The animator's rotation of the unkeyed channels (local, in its mode)",
+        size=4,
+        options={"HIDDEN"},
+    )
+    static_mode: StringProperty(
+        name="Static Rotation Mode",
+        description="The rotation mode the static rotation is kept in",
+        options={"HIDDEN"},
+    )
+    shown_kept: BoolProperty(
+        name="Shown Pose Kept",
+        description="The rotation IKD last showed in this bone is saved",
+        default=False,
+        options={"HIDDEN"},
+    )
+    shown_rotation: FloatVectorProperty(
+        name="Shown Rotation",
+        description="The rotation IKD or a bake last put into the bone (local)",
+        size=4,
+        options={"HIDDEN"},
+    )
 
 
 class IKD_PG_constraint(bpy.types.PropertyGroup):
     """One IKD constraint and its last result."""
 
-    name: StringProperty(name="Name", default="Constraint")
+    name: StringProperty(name="Name", description="The constraint's name", default="Constraint")
     enabled: BoolProperty(name="Enabled", description="Solve this constraint", default=True)
     bone: StringProperty(name="Bone", description="The bone that must hit the target")
     kind: EnumProperty(
@@ -140,7 +165,12 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
         min=0.0,
         soft_max=48.0,
     )
-    shape: EnumProperty(name="Shape", items=SHAPE_ITEMS, default="POLY")
+    shape: EnumProperty(
+        name="Shape",
+        description="How the correction eases in and out around the frame",
+        items=SHAPE_ITEMS,
+        default="POLY",
+    )
     chain_length: IntProperty(
         name="Chain",
         description="How many keyed parent bones may be adjusted too (0 = only this bone)",
@@ -156,7 +186,11 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
         update=_target_changed,
     )
     # The target's name when it was set: a deleted target reads None, and the solve names it.
-    target_name: StringProperty(name="Target Name", options={"HIDDEN"})
+    target_name: StringProperty(
+        name="Target Name",
+        description="The name of the target object (kept while the object is renamed)",
+        options={"HIDDEN"},
+    )
     use_target_location: BoolProperty(
         name="Use Stored Location",
         description="Use the stored location below instead of where the keys put the tip",
@@ -196,13 +230,20 @@ class IKD_PG_constraint(bpy.types.PropertyGroup):
         description="The shape key value to reach at this frame (SHAPE)",
         default=1.0,
     )
-    status: EnumProperty(name="Status", items=STATUS_ITEMS, default="NONE")
+    status: EnumProperty(
+        name="Status",
+        description="The outcome of the last solve or refusal",
+        items=STATUS_ITEMS,
+        default="NONE",
+    )
     error: FloatProperty(
         name="Error",
         description="Distance to the target after the last solve (m, rad or m/s)",
         default=0.0,
     )
-    iterations: IntProperty(name="Iterations", default=0)
+    iterations: IntProperty(
+        name="Iterations", description="Solver steps the last solve took", default=0
+    )
     message: StringProperty(
         name="Message",
         description="What the last solve says about an unmet target, and what to try",
@@ -305,17 +346,37 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
         " before the solve (orange) and after it (blue), the targets and each bell's span",
         default=False,
     )
-    constraints: CollectionProperty(type=IKD_PG_constraint)
-    active_constraint_index: IntProperty(name="Active Constraint", default=0)
-    shape_keys: CollectionProperty(type=IKD_PG_shape_key)
-    active_shape_key_index: IntProperty(name="Active Dynamic Shape Key", default=0)
+    constraints: CollectionProperty(
+        type=IKD_PG_constraint, name="Constraints", description="The IKD targets of this armature"
+    )
+    active_constraint_index: IntProperty(
+        name="Active Constraint", description="The constraint shown below the list", default=0
+    )
+    shape_keys: CollectionProperty(
+        type=IKD_PG_shape_key,
+        name="Dynamic Shape Keys",
+        description="The shape keys of this mesh with dynamics",
+    )
+    active_shape_key_index: IntProperty(
+        name="Active Dynamic Shape Key",
+        description="The dynamic shape key shown below the list",
+        default=0,
+    )
 
 
 class IKD_PG_action(bpy.types.PropertyGroup):
     """Bookkeeping on a corrected action: the animator's untouched keys and what IKD wrote."""
 
-    original: PointerProperty(type=bpy.types.Action, name="Original Keys")
-    written: StringProperty(name="Written Channels", default="[]")
+    original: PointerProperty(
+        type=bpy.types.Action,
+        name="Original Keys",
+        description="The animator's keys before IKD corrected them (Clear puts them back)",
+    )
+    written: StringProperty(
+        name="Written Channels",
+        description="The channels a solve wrote (JSON)",
+        default="[]",
+    )
     bake_source: PointerProperty(
         type=bpy.types.Action,
         name="Baked From",

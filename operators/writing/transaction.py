@@ -35,7 +35,7 @@ _HELD = "ikd_held."
 _KEY_FLAGS = ("select_control_point", "select_left_handle", "select_right_handle")
 _ACTION_FIELDS = ("written", "baked", "original", "before_bake", "bake_source")
 _POSE_FIELDS = ("location", "rotation_quaternion", "rotation_euler", "rotation_axis_angle", "scale")
-_BONE_FIELDS = ("dynamic", "static_kept", "static_rotation")
+_BONE_FIELDS = ("dynamic", "static_kept", "static_rotation", "static_mode")
 # The rollback's own writers, bound once: what stopped the operator's writes must not stop
 # the rollback's.
 _write_keys = fcurve_io.write_keys
