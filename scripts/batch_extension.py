@@ -3,7 +3,6 @@ checkout's; and its modules by name, whichever copy that is."""
 
 from __future__ import annotations
 
-import atexit
 import importlib
 import importlib.util
 import sys
@@ -26,19 +25,7 @@ def ensure_extension() -> None:
         module = importlib.util.module_from_spec(spec)
         sys.modules["ikd"] = module
         spec.loader.exec_module(module)
-    module.register()
-    if not bpy.app.binary_path:
-        # The bpy module shuts Blender down from an exit hook it installs on import; Python
-        # handlers still registered then crash it on some versions (signal 11 on 4.2). Exit
-        # hooks run last-in first-out, so this one unregisters IKD before that shutdown.
-        atexit.register(_unregister_at_exit, module)
-
-
-def _unregister_at_exit(module) -> None:
-    import bpy
-
-    if hasattr(bpy.types.Object, "ikd"):
-        module.unregister()
+    module.register()  # under the bpy module it unregisters itself before Blender's exit
 
 
 def _operators_package() -> str:
