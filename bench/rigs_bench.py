@@ -1,6 +1,6 @@
 """Real rigs for ``make bench`` (needs bpy): for every case of issue 9, the status and error a
 solve reports, the miss Blender shows with the live preview at the contact frame, and the
-solve time; then a longer run of the stateful key-safety test than CI's."""
+solve time; then longer runs of the stateful key-safety and WYSIWYG tests than CI's."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 KEY_SAFETY_STEPS = int(os.environ.get("IKD_KEY_SAFETY_STEPS", "2000"))
+WYSIWYG_STEPS = int(os.environ.get("IKD_WYSIWYG_STEPS", "1000"))
 
 
 def case_rows() -> list[tuple[str, str, float, float, float]]:
@@ -116,6 +117,22 @@ def main() -> None:
     print(f"{'rule':<28} {'runs':>6}")
     for rule, count in sorted(runs.items()):
         print(f"{rule:<28} {count:>6}")
+    wysiwyg_rows()
+
+
+def wysiwyg_rows() -> None:
+    """The WYSIWYG machine at ``WYSIWYG_STEPS`` steps: what ran and how many poses held."""
+    from test_blender_wysiwyg_machine import run_machine as run_wysiwyg
+
+    start = time.perf_counter()
+    steps, poses, runs = run_wysiwyg(WYSIWYG_STEPS, 20261223)
+    print(
+        f"\nWYSIWYG: {steps} random steps, {poses} shown poses equal to a fresh one-frame"
+        f" evaluation, {time.perf_counter() - start:.0f} s"
+    )
+    print(f"{'kind of step':<28} {'runs':>6}")
+    for kind, count in sorted(runs.items()):
+        print(f"{kind:<28} {count:>6}")
 
 
 if __name__ == "__main__":

@@ -283,8 +283,8 @@ class Wysiwyg(RuleBasedStateMachine):
         from ikd.operators.reading.kd_pose import kd_frames
 
         obj = self.obj
-        if not obj.ikd.live_preview or not self._plays_source() or self._in_place():
-            return
+        if not obj.ikd.live_preview or not self._plays_source():
+            return  # (an in-place bake: the bones it baked play their keys, the rest shows)
         scene = bpy.context.scene
         assert obj.name not in bones.PREVIEW.errors, bones.PREVIEW.errors[obj.name]
         frame = scene.frame_current_final
