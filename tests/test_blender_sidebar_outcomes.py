@@ -73,3 +73,21 @@ def test_the_viewport_says_the_preview_is_stopped(solved_rig):
     assert line is not None and "stopped, showing the keys" in line and "stiff" in line
     obj.ikd.live_preview = False
     assert stopped_preview(obj) is None
+
+
+def test_a_new_file_does_not_show_another_files_refusal(solved_rig):
+    # Found by the suite: the refusal of a test's "ArmRig" showed on the next test's
+    # "ArmRig" (the sidebar's words are kept by object name, for the session).
+    from ikd.operators.checks.context import last_refusal
+    from ikd.operators.preview import bones
+    from ikd.ui.outcomes import constraint_outcome
+
+    obj = solved_rig
+    obj.ikd.constraints[0].bone = "Missing"
+    with pytest.raises(RuntimeError):
+        bpy.ops.ikd.solve()
+    assert obj.name in last_refusal
+    bones.PREVIEW.errors[obj.name] = "a stopped preview"
+    obj, _ = rig_cases.case_scene("plain", tail=True)  # a new file, the same names
+    assert obj.name not in last_refusal and obj.name not in bones.PREVIEW.errors
+    assert constraint_outcome(obj, obj.ikd.constraints[0]).status == "Not Solved"

@@ -32,6 +32,7 @@ import numpy as np
 from bpy.app.handlers import persistent
 
 from .. import app_handlers
+from ..checks.context import last_refusal
 
 log = logging.getLogger(__name__)
 
@@ -411,10 +412,13 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
 
 @persistent
 def on_data_reloaded(*_args: object) -> None:
-    """Undo, redo and file loads replace the data wholesale: forget every cached value."""
+    """Undo, redo and file loads replace the data wholesale: forget every cached value, and
+    what the sidebar says by object name (another file's object may have the same name)."""
     for preview in _previews:
         preview.invalidate()
+        preview.errors.clear()
         preview.adapter.forget_written()
+    last_refusal.clear()
 
 
 @persistent
