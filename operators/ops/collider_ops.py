@@ -12,9 +12,13 @@ from ..reading.colliders import body_radii
 
 
 class IKD_OT_body_colliders(RefusingOperator, bpy.types.Operator):
-    """Fit each deform bone's envelope radii to the skin it moves and let the armature's
-    dynamic bones collide with its body: the armature joins its collision collection (made
-    if there is none), and its dynamic bones without a Collision Radius get 2 cm"""
+    """Fit the deform bones' envelopes to the skin and let the dynamic bones collide with them"""
+
+    bl_description = (
+        "Fit each deform bone's envelope radii to the skin it moves and let the armature's"
+        " dynamic bones collide with its body: the armature joins its collision collection"
+        " (made if there is none), and its dynamic bones without a Collision Radius get 2 cm"
+    )
 
     bl_idname = "ikd.body_colliders"
     bl_label = "Body Colliders"
