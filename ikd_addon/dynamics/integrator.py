@@ -24,6 +24,7 @@ import numpy as np
 from ..numerics.rotations import QMUL, QMUL_CONJ
 from .bilinear import Bilinear, Term, cross, cross_terms
 from .kinematics import FA, FQ, FT, FV, FW, ROWS, ROWS_ANIMATED
+from .limits import LimitConstants, add_limit_torques
 from .pivots import AffineMaps, Round, rounds
 
 # A bone never turns more than this (radians) in one step. Motion that fast cannot be
@@ -42,6 +43,7 @@ _SMALL_ANGLE = 1e-8
 PU, Q, W, FREE = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
 MAT, SPIN, ALPHA, ONE = slice(13, 22), slice(22, 26), slice(26, 29), 29
 STAGE_ROWS = 30
+AXIS = slice(MAT.start + 3, MAT.start + 6)  # the bone's Y axis, column 1 of the matrix
 STATE, DERIVATIVE = slice(Q.start, W.stop), slice(SPIN.start, ALPHA.stop)
 # The packed kinematic rows as the integrator keeps them: kinematics' rows, a row of ones,
 # then with keyed settings twice the spring constant, the damper and the gravity factor.
@@ -131,6 +133,8 @@ class GroupParams:
     levels: tuple[slice, ...]
     dt: float
     steps: int
+    angle_limit: np.ndarray | None = None  # [D] radians, 0 = off (limits.py)
+    drag: np.ndarray | None = None  # [D] 1/s, 0 = off
 
     @property
     def count(self) -> int:
@@ -158,6 +162,7 @@ class KernelConstants:
     gravity: np.ndarray  # [3, D + 1, 1]
     driver: np.ndarray  # [D + 1], the world column its own driver
     rounds: tuple[Round, ...]
+    limits: LimitConstants | None = None
 
     @staticmethod
     def of(p: GroupParams) -> KernelConstants:
@@ -174,6 +179,11 @@ class KernelConstants:
             gravity=padded(p.gravity, 1),
             driver=driver,
             rounds=rounds(driver),
+            limits=LimitConstants.of(
+                np.zeros(p.count) if p.angle_limit is None else p.angle_limit,
+                np.zeros(p.count) if p.drag is None else p.drag,
+                p.stiffness,
+            ),
         )
 
 
@@ -218,6 +228,10 @@ def derivative(
         head = maps.solve(keyed[OFFSET], drivers[PU], c.rounds)
     tilt = cross(stage[PU], head)
     np.subtract(free, tilt, out=stage[ALPHA])
+    if c.limits is not None:
+        add_limit_torques(
+            c.limits, stage[AXIS], stage[W], keyed[TARGET], keyed[TARGET_W], stage[ALPHA]
+        )
     return stage[DERIVATIVE]
 
 

@@ -44,6 +44,8 @@ class Rig:
     gravity: np.ndarray = field(default_factory=lambda: np.array(STANDARD_GRAVITY))
     rod_length: np.ndarray | None = None
     keyed_range: np.ndarray | None = None
+    angle_limit: np.ndarray | float = 0.0  # radians around the keyed direction, 0 = off
+    drag: np.ndarray | float = 0.0  # 1/s relative to the world, 0 = off
 
     def __post_init__(self) -> None:
         n = len(self.names)
@@ -56,7 +58,7 @@ class Rig:
         self.length = np.asarray(self.length, dtype=float).reshape(n)
         self.dynamic = np.asarray(self.dynamic, dtype=bool).reshape(n)
         self.keyed = np.asarray(self.keyed, dtype=bool).reshape(n)
-        for name in ("frequency", "damping_ratio", "gravity_factor"):
+        for name in ("frequency", "damping_ratio", "gravity_factor", "angle_limit", "drag"):
             setattr(self, name, np.broadcast_to(np.asarray(getattr(self, name), float), n).copy())
         self.world_rotation = np.asarray(self.world_rotation, dtype=float).reshape(4)
         self.world_translation = np.asarray(self.world_translation, dtype=float).reshape(3)
@@ -91,6 +93,8 @@ class Rig:
             self.frequency,
             self.damping_ratio,
             self.gravity_factor,
+            self.angle_limit,
+            self.drag,
             self.world_rotation,
             self.world_translation,
             self.gravity,
@@ -109,6 +113,10 @@ class Rig:
         if np.any(self.damping_ratio[dyn] < 0.0):
             bad = self.names[int(np.flatnonzero(dyn & (self.damping_ratio < 0.0))[0])]
             raise RigError(f"Dynamic bone '{bad}' has a negative damping ratio")
+        for name, value in (("angle limit", self.angle_limit), ("drag", self.drag)):
+            if np.any(value[dyn] < 0.0):
+                bad = self.names[int(np.flatnonzero(dyn & (value < 0.0))[0])]
+                raise RigError(f"Dynamic bone '{bad}' has a negative {name}")
         if self.keyed_range is not None:
             check_keyed_settings(self, self.keyed_range[None, :, [0, 2, 2]])
             check_keyed_settings(self, self.keyed_range[None, :, [1, 2, 2]])

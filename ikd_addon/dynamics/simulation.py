@@ -261,6 +261,8 @@ def _group_params(
         levels=tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(edges)),
         dt=dt,
         steps=steps,
+        angle_limit=rig.angle_limit[bones],
+        drag=rig.drag[bones],
     )
 
 
