@@ -131,6 +131,8 @@ class IKD_PT_dynamics(_IKDPanel, bpy.types.Panel):
         col.prop(pb.ikd, "frequency")
         col.prop(pb.ikd, "damping_ratio")
         col.prop(pb.ikd, "gravity_factor")
+        col.prop(pb.ikd, "angle_limit")
+        col.prop(pb.ikd, "drag")
         layout.operator("ikd.apply_dynamics")
 
 

@@ -44,7 +44,9 @@ class LimitConstants:
     dragged: bool
 
     @staticmethod
-    def of(angle_limit: np.ndarray, drag: np.ndarray, stiffness: np.ndarray) -> LimitConstants | None:
+    def of(
+        angle_limit: np.ndarray, drag: np.ndarray, stiffness: np.ndarray
+    ) -> LimitConstants | None:
         """From per-bone limits, drags and spring constants ``w0^2`` [D] (None when all off)."""
         angle_limit = np.asarray(angle_limit, float).reshape(-1)
         drag = np.asarray(drag, float).reshape(-1)

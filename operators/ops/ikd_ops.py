@@ -100,6 +100,10 @@ class IKD_OT_constraint_remove(_IKDOperator, bpy.types.Operator):
         return {"FINISHED"}
 
 
+# The dynamics settings "Apply to Selected" copies.
+BONE_DYNAMICS = ("dynamic", "frequency", "damping_ratio", "gravity_factor", "angle_limit", "drag")
+
+
 class IKD_OT_apply_dynamics(_IKDOperator, bpy.types.Operator):
     """Copy the active bone's dynamics settings to every selected bone"""
 
@@ -114,7 +118,7 @@ class IKD_OT_apply_dynamics(_IKDOperator, bpy.types.Operator):
         count = 0
         for pb in context.selected_pose_bones or []:
             if pb != source:
-                for name in ("dynamic", "frequency", "damping_ratio", "gravity_factor"):
+                for name in BONE_DYNAMICS:
                     setattr(pb.ikd, name, getattr(source.ikd, name))
                 count += 1
         self.report({"INFO"}, f"Dynamics copied to {plural(count, 'bone')}")

@@ -231,6 +231,8 @@ def build_rig(
         frequency=[s.frequency for s in settings],
         damping_ratio=[s.damping_ratio for s in settings],
         gravity_factor=[s.gravity_factor for s in settings],
+        angle_limit=[s.angle_limit for s in settings],
+        drag=[s.drag for s in settings],
         world_rotation=np.array(rot),
         world_translation=np.array(loc),
         world_scale=float(sum(scale) / 3.0),

@@ -108,6 +108,25 @@ class IKD_PG_bone(bpy.types.PropertyGroup):
     static_rotation: FloatVectorProperty(name="Static Rotation", size=4, options={"HIDDEN"})
     shown_kept: BoolProperty(name="Shown Pose Kept", default=False, options={"HIDDEN"})
     shown_rotation: FloatVectorProperty(name="Shown Rotation", size=4, options={"HIDDEN"})
+    angle_limit: FloatProperty(
+        name="Angle Limit",
+        description="How far the bone may swing from its keyed direction (a cone; it stiffens"
+        " smoothly from half this angle on). 0 = no limit",
+        default=0.0,
+        min=0.0,
+        max=3.14159,
+        subtype="ANGLE",
+        update=_settings_changed,
+    )
+    drag: FloatProperty(
+        name="Drag",
+        description="Air drag on the bone's swing relative to the world (per second): calms"
+        " long hair and tail chains. 0 = none",
+        default=0.0,
+        min=0.0,
+        soft_max=60.0,
+        update=_settings_changed,
+    )
 
 
 class IKD_PG_constraint(bpy.types.PropertyGroup):
