@@ -17,7 +17,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from bench import engine_bench, limits_bench  # noqa: E402
+from bench import conditioning_bench, engine_bench, limits_bench  # noqa: E402
 from bench.timing import best_of  # noqa: E402
 from ikd_addon.dynamics.simulation import KDSettings, KDSimulator  # noqa: E402
 from ikd_addon.solver.constraints import Constraint  # noqa: E402
@@ -184,6 +184,7 @@ def main() -> None:
     solve_times()
     hard_punches()
     engine_bench.main(hair=not args.no_hair)
+    conditioning_bench.conditioning_table()
     limits_bench.estimate_table()
     if not args.core_only:
         try:
