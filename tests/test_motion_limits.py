@@ -13,6 +13,8 @@ from ikd_addon.dynamics.rig import RigError
 from ikd_addon.dynamics.simulation import KDSettings, KDSimulator, make_plan
 from ikd_addon.motion.trajectory import FunctionTrajectory
 from ikd_addon.numerics.rotations import quat_rotate
+from ikd_addon.solver.constraints import Constraint
+from ikd_addon.solver.solve import SolverSettings, solve
 from scripts.demo_rigs import chain_rig
 
 pytestmark = pytest.mark.core
@@ -132,3 +134,17 @@ def test_negative_limits_are_refused() -> None:
         make_plan(dataclasses.replace(rig, drag=-1.0), KDSettings(0.5))
     with pytest.raises(RigError, match="negative angle limit"):
         make_plan(dataclasses.replace(rig, angle_limit=-0.1), KDSettings(0.5))
+
+
+def test_a_six_bone_gravity_chain_solves_with_hair_limits() -> None:
+    """The tip of a 6-bone chain under gravity led to its keyed place: CONVERGED with hair drag
+    and cone (without them the solve stops UNREACHABLE, measured 4.5 mm off; drag alone 150 mm)."""
+    rig, trajectory = chain_rig(1, 6, frequency=3.0, damping_ratio=0.3)
+    rig = dataclasses.replace(rig, keyed=np.ones(rig.bone_count, bool), **HAIR)
+    sim = KDSimulator(rig, KDSettings(0.0, auto_window=True, frame_rate=FPS))
+    target = sim.kinematic().evaluate(trajectory, [2.0]).world_tail[0, -1]
+    con = Constraint("Chain0.5", "LOCATION", 2.0, 12 / FPS, chain_length=6, target=target)
+    report = solve(sim, trajectory, [con], SolverSettings(tolerance_location=1e-3))
+    assert report.results[0].initial_error > 0.1
+    assert report.status == "CONVERGED"
+    assert report.results[0].error < 1e-3
