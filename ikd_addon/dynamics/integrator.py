@@ -135,6 +135,7 @@ class GroupParams:
     steps: int
     angle_limit: np.ndarray | None = None  # [D] radians, 0 = off (limits.py)
     drag: np.ndarray | None = None  # [D] 1/s, 0 = off
+    wind_factor: np.ndarray | None = None  # [D]: with it, the kinematic rows end in the air
 
     @property
     def count(self) -> int:
@@ -183,6 +184,7 @@ class KernelConstants:
                 np.zeros(p.count) if p.angle_limit is None else p.angle_limit,
                 np.zeros(p.count) if p.drag is None else p.drag,
                 p.stiffness,
+                p.wind_factor,
             ),
         )
 
@@ -230,7 +232,7 @@ def derivative(
     np.subtract(free, tilt, out=stage[ALPHA])
     if c.limits is not None:
         add_limit_torques(
-            c.limits, stage[AXIS], stage[W], keyed[TARGET], keyed[TARGET_W], stage[ALPHA]
+            c.limits, stage, keyed[TARGET], keyed[TARGET_W], kin[-3:], AXIS, W, ALPHA, PU
         )
     return stage[DERIVATIVE]
 
@@ -252,18 +254,22 @@ def _half_log(q: np.ndarray) -> np.ndarray:
 BLOCK_ELEMENTS = 32768
 
 
-def pack_rows(rows: np.ndarray) -> np.ndarray:
-    """Kinematic rows [..., ROWS (+ 3), N, D] (sample-major, as kinematics.py makes them) in the
-    integrator's layout [..., ROWS + 1 (+ 3), D + 1, N]: bone-major, a row of ones after the
-    frame rows, and the world column (identity frame, no motion, zero settings) last."""
+def pack_rows(rows: np.ndarray, animated: bool | None = None) -> np.ndarray:
+    """Kinematic rows [..., ROWS (+ 3) (+ 3), N, D] (sample-major, as kinematics.py makes
+    them, with the air last when fields act) in the integrator's layout [..., ROWS + 1 (+ 3)
+    (+ 3), D + 1, N]: bone-major, a row of ones after the frame rows, and the world column
+    (identity frame, no motion, zero settings and air) last."""
     lead = rows.shape[:-3]
     count, samples, bones = rows.shape[-3:]
     out = np.zeros((*lead, count + 1, bones + 1, samples))
     out[..., :ROWS, :bones, :] = np.swapaxes(rows[..., :ROWS, :, :], -1, -2)
     out[..., KIN_ONE, :, :] = 1.0
     out[..., FQ.start, bones, :] = 1.0
-    if count == ROWS_ANIMATED:
-        out[..., SETTINGS, :bones, :] = np.swapaxes(rows[..., ROWS:, :, :], -1, -2)
+    if count > ROWS:
+        out[..., ROWS + 1 :, :bones, :] = np.swapaxes(rows[..., ROWS:, :, :], -1, -2)
+    if animated is None:
+        animated = count == ROWS_ANIMATED
+    if animated:
         out[..., SETTINGS.start, :, :] *= 2.0
     return out
 
@@ -283,13 +289,14 @@ def integrate(
     makes them), ``flat`` [S, 2n + 1] the sample of each half step of each window; ``q0``
     [4, S, D] and ``w0`` [3, S, D] the starting state.
     """
-    assert kin.shape[0] in (ROWS, ROWS_ANIMATED)
-    animated = kin.shape[0] == ROWS_ANIMATED
+    air = 3 if p.wind_factor is not None else 0
+    assert kin.shape[0] - air in (ROWS, ROWS_ANIMATED)
+    animated = kin.shape[0] - air == ROWS_ANIMATED
     n0 = p.tops
     moving = bool(
         np.any(kin[FV.start : FA.stop, :, n0:]) or np.any(edges[:, FV.start : FA.stop, :, n0:])
     )
-    packed, packed_edges = pack_rows(kin), pack_rows(edges)
+    packed, packed_edges = pack_rows(kin, animated), pack_rows(edges, animated)
     s_count = flat.shape[0]
     d_count = p.count
     state = np.zeros((7, d_count + 1, s_count))

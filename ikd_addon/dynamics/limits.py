@@ -42,16 +42,21 @@ class LimitConstants:
     drag: np.ndarray
     limited: bool
     dragged: bool
+    wind: np.ndarray | None = None  # the wind factor per column: the air rows are there
 
     @staticmethod
     def of(
-        angle_limit: np.ndarray, drag: np.ndarray, stiffness: np.ndarray
+        angle_limit: np.ndarray,
+        drag: np.ndarray,
+        stiffness: np.ndarray,
+        wind_factor: np.ndarray | None = None,
     ) -> LimitConstants | None:
-        """From per-bone limits, drags and spring constants ``w0^2`` [D] (None when all off)."""
+        """From per-bone limits, drags, spring constants ``w0^2`` and wind factors [D] (None
+        when all are off and no air is given)."""
         angle_limit = np.asarray(angle_limit, float).reshape(-1)
         drag = np.asarray(drag, float).reshape(-1)
         limited, dragged = bool(np.any(angle_limit > 0.0)), bool(np.any(drag > 0.0))
-        if not (limited or dragged):
+        if not (limited or dragged or wind_factor is not None):
             return None
         on = angle_limit > 0.0
         band = np.where(on, angle_limit * (1.0 - WALL_START), 1.0)
@@ -68,6 +73,7 @@ class LimitConstants:
             drag=column(drag),
             limited=limited,
             dragged=dragged,
+            wind=None if wind_factor is None else column(np.asarray(wind_factor, float)),
         )
 
 
@@ -89,15 +95,23 @@ def target_axis(q: np.ndarray) -> np.ndarray:
 
 def add_limit_torques(
     c: LimitConstants,
-    axis: np.ndarray,
-    w: np.ndarray,
+    stage: np.ndarray,
     target_q: np.ndarray,
     target_w: np.ndarray,
-    alpha: np.ndarray,
+    air: np.ndarray,
+    axis_rows: slice,
+    w_rows: slice,
+    alpha_rows: slice,
+    pivot_rows: slice,
 ) -> None:
-    """Add the angle limit's wall and the drag to ``alpha`` [3, D + 1, S] in place, from the
-    bone axis ``axis``, the angular velocity ``w``, the spring target ``target_q`` and its
-    angular velocity ``target_w``."""
+    """Add the angle limit's wall, the drag and the push of the air to the stage's angular
+    acceleration in place. ``stage`` holds the bone axis, angular velocity, angular
+    acceleration and axis times the pivot constant at the given rows; ``target_q`` and
+    ``target_w`` are the spring target and its angular velocity; ``air`` [3, D + 1, S] the air
+    acceleration at each bone (read only when the constants have a wind factor)."""
+    axis, w, alpha = stage[axis_rows], stage[w_rows], stage[alpha_rows]
+    if c.wind is not None:
+        alpha += c.wind * np.cross(stage[pivot_rows], air, axis=0)
     if c.dragged:
         along = np.add.reduce(axis * w, axis=0)
         alpha -= c.drag * (w - along * axis)

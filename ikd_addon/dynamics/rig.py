@@ -46,6 +46,8 @@ class Rig:
     keyed_range: np.ndarray | None = None
     angle_limit: np.ndarray | float = 0.0  # radians around the keyed direction, 0 = off
     drag: np.ndarray | float = 0.0  # 1/s relative to the world, 0 = off
+    wind_factor: np.ndarray | float = 1.0  # how much the force fields push the bone
+    force_fields: tuple = ()  # fields.ForceField: the air the dynamic bones feel
 
     def __post_init__(self) -> None:
         n = len(self.names)
@@ -58,12 +60,20 @@ class Rig:
         self.length = np.asarray(self.length, dtype=float).reshape(n)
         self.dynamic = np.asarray(self.dynamic, dtype=bool).reshape(n)
         self.keyed = np.asarray(self.keyed, dtype=bool).reshape(n)
-        for name in ("frequency", "damping_ratio", "gravity_factor", "angle_limit", "drag"):
+        for name in (
+            "frequency",
+            "damping_ratio",
+            "gravity_factor",
+            "angle_limit",
+            "drag",
+            "wind_factor",
+        ):
             setattr(self, name, np.broadcast_to(np.asarray(getattr(self, name), float), n).copy())
         self.world_rotation = np.asarray(self.world_rotation, dtype=float).reshape(4)
         self.world_translation = np.asarray(self.world_translation, dtype=float).reshape(3)
         self.world_scale = float(self.world_scale)
         self.gravity = np.asarray(self.gravity, dtype=float).reshape(3)
+        self.force_fields = tuple(self.force_fields)
 
     @property
     def bone_count(self) -> int:
@@ -95,6 +105,7 @@ class Rig:
             self.gravity_factor,
             self.angle_limit,
             self.drag,
+            self.wind_factor,
             self.world_rotation,
             self.world_translation,
             self.gravity,

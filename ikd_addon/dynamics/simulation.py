@@ -27,6 +27,7 @@ from ..numerics.stencils import MIN_SAMPLES
 from . import kinematics
 from .chains import ChainStructure, chain_structure
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
+from .fields import air_acceleration
 from .integrator import GroupParams, integrate
 from .rig import Rig, RigError, check_keyed_settings
 
@@ -263,6 +264,7 @@ def _group_params(
         steps=steps,
         angle_limit=rig.angle_limit[bones],
         drag=rig.drag[bones],
+        wind_factor=rig.wind_factor[bones] if rig.force_fields else None,
     )
 
 
@@ -352,7 +354,7 @@ def evaluate_plan(
             flat = flat_all[:, column : column + grid.shape[1]]
             column += grid.shape[1]
             state[:, :, group.members] = _simulate_group(
-                plan, group, world_q, world_p, flat, keyed_settings
+                plan, group, world_q, world_p, flat, keyed_settings, np.tile(unique, variants)
             )
     return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times, placement)
 
@@ -423,8 +425,10 @@ def _simulate_group(
     world_p: np.ndarray,
     flat: np.ndarray,
     keyed_settings: np.ndarray | None,
+    sample_times: np.ndarray,
 ) -> np.ndarray:
-    """World rotations [4, S, D] of the group's bones at the end of each window."""
+    """World rotations [4, S, D] of the group's bones at the end of each window (the force
+    fields' air, when any, at each bone's keyed midpoint and each sample's time)."""
     used, local = np.unique(flat, return_inverse=True)
     local = local.reshape(flat.shape)
     half = 0.5 * group.params.dt
@@ -435,6 +439,8 @@ def _simulate_group(
         world_p.take(used, axis=1),
         None if keyed_settings is None else keyed_settings.take(used, axis=1),
     )
+    if group.params.wind_factor is not None:
+        kin = np.concatenate([kin, _air(plan, group, world_q, world_p, used, sample_times)])
     kinematics.central_rates(kin, _neighbours(local, used.size), half)
     edges = kinematics.edge_rates(kin, local, half)
     bones = plan.structure.bones[group.members]
@@ -442,6 +448,22 @@ def _simulate_group(
     q0 = bone_q.take(local[:, 0], axis=1)
     w0 = kinematics.start_velocity(bone_q, local, half)
     return integrate(group.params, kin, edges, local, q0, w0)
+
+
+def _air(
+    plan: KDPlan,
+    group: GroupPlan,
+    world_q: np.ndarray,
+    world_p: np.ndarray,
+    used: np.ndarray,
+    sample_times: np.ndarray,
+) -> np.ndarray:
+    """The fields' air acceleration [3, N, D] at the keyed midpoints of the group's bones."""
+    bones = plan.structure.bones[group.members]
+    half_rod = 0.5 * plan.rig.rod_length[bones] * plan.rig.world_scale
+    q = world_q.take(used, axis=1).take(bones, axis=2)
+    mid = world_p.take(used, axis=1).take(bones, axis=2) + qaxis_y(q) * half_rod
+    return air_acceleration(plan.rig.force_fields, mid, sample_times.take(used))
 
 
 def _final_pose(
