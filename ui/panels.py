@@ -133,6 +133,7 @@ class IKD_PT_dynamics(_IKDPanel, bpy.types.Panel):
         col.prop(pb.ikd, "gravity_factor")
         col.prop(pb.ikd, "angle_limit")
         col.prop(pb.ikd, "drag")
+        col.prop(pb.ikd, "wind_factor")
         layout.operator("ikd.apply_dynamics")
 
 
@@ -152,6 +153,7 @@ class IKD_PT_solver(_IKDPanel, bpy.types.Panel):
             col.prop(settings, "window")
         for name in ("substep_hz", "tolerance", "max_iterations", "step_damping", "time_budget"):
             col.prop(settings, name)
+        col.prop(settings, "use_force_fields")
         _draw_chains(col.box(), obj, context.scene)
 
 

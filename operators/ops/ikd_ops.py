@@ -101,7 +101,15 @@ class IKD_OT_constraint_remove(_IKDOperator, bpy.types.Operator):
 
 
 # The dynamics settings "Apply to Selected" copies.
-BONE_DYNAMICS = ("dynamic", "frequency", "damping_ratio", "gravity_factor", "angle_limit", "drag")
+BONE_DYNAMICS = (
+    "dynamic",
+    "frequency",
+    "damping_ratio",
+    "gravity_factor",
+    "angle_limit",
+    "drag",
+    "wind_factor",
+)
 
 
 class IKD_OT_apply_dynamics(_IKDOperator, bpy.types.Operator):

@@ -9,6 +9,7 @@ import bpy
 
 from ...ikd_addon.dynamics.simulation import KDPlan, KDSettings, KDSimulator, make_plan
 from ...ikd_addon.solver.solve import SolverSettings
+from .fields import scene_fields
 from .scene_data import ActionTrajectory, build_rig, ordered_bones, scene_fps
 
 
@@ -100,4 +101,8 @@ def simulator(
     key can move them, so it corrects the next keyed bone up the chain instead); ``dynamic``:
     only these bones swing (None: every dynamic bone)."""
     rig = build_rig(obj, trajectory, uncorrectable, dynamic)
+    if obj.ikd.use_force_fields:
+        scene = bpy.context.scene
+        reach = longest_window(obj, trajectory.fps) * trajectory.fps
+        rig.force_fields = scene_fields(obj, scene.frame_start - reach, scene.frame_end + 1)
     return KDSimulator(rig, kd_settings(obj, trajectory.fps))

@@ -233,6 +233,7 @@ def build_rig(
         gravity_factor=[s.gravity_factor for s in settings],
         angle_limit=[s.angle_limit for s in settings],
         drag=[s.drag for s in settings],
+        wind_factor=[s.wind_factor for s in settings],
         world_rotation=np.array(rot),
         world_translation=np.array(loc),
         world_scale=float(sum(scale) / 3.0),

@@ -127,6 +127,15 @@ class IKD_PG_bone(bpy.types.PropertyGroup):
         soft_max=60.0,
         update=_settings_changed,
     )
+    wind_factor: FloatProperty(
+        name="Wind Factor",
+        description="How much the scene's force fields push this bone (with Force Fields on"
+        " for the armature)",
+        default=1.0,
+        soft_min=0.0,
+        soft_max=2.0,
+        update=_settings_changed,
+    )
 
 
 class IKD_PG_constraint(bpy.types.PropertyGroup):
@@ -328,6 +337,13 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
     active_constraint_index: IntProperty(name="Active Constraint", default=0)
     shape_keys: CollectionProperty(type=IKD_PG_shape_key)
     active_shape_key_index: IntProperty(name="Active Dynamic Shape Key", default=0)
+    use_force_fields: BoolProperty(
+        name="Force Fields",
+        description="The dynamic bones feel the scene's Wind, Force, Turbulence and Vortex"
+        " fields as moving air",
+        default=False,
+        update=_settings_changed,
+    )
 
 
 class IKD_PG_action(bpy.types.PropertyGroup):
