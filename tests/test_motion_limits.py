@@ -80,15 +80,22 @@ def test_the_angle_limit_holds_its_cone() -> None:
     assert held.max() > 0.5 * limit  # the bones still swing inside it
 
 
-def test_hair_chains_stay_near_their_cone() -> None:
-    """On a 10-bone chain the wall is soft enough for the automatic step: every bone stays
-    within 1.7 times its limit (measured 1.66 at the tip, 1.15 below it); with drag alone the
-    tip swings 2.2 times as far."""
+def test_hair_chains_stay_in_their_cone() -> None:
     limit = HAIR["angle_limit"]
-    held = _cone_angles(10, **HAIR)
-    assert held.max() <= 1.7 * limit
-    assert held[:-1].max() <= 1.2 * limit
+    assert _cone_angles(10, **HAIR).max() <= limit
     assert _cone_angles(10, drag=HAIR["drag"]).max() > 2.0 * limit
+
+
+def test_a_limited_chain_steps_fast_enough_for_its_wall() -> None:
+    rig, _ = chain_rig(1, 3, frequency=3.0)
+    free = make_plan(rig, KDSettings(0.0, auto_window=True, frame_rate=FPS))
+    limited = make_plan(
+        dataclasses.replace(rig, angle_limit=0.5), KDSettings(0.0, auto_window=True, frame_rate=FPS)
+    )
+    assert 1.0 / free.chains[0].dt == pytest.approx(48.0)
+    assert 1.0 / limited.chains[0].dt == pytest.approx(96.0)
+    with pytest.raises(RigError, match="angle limit of bone 'Chain0.0' needs at least"):
+        make_plan(dataclasses.replace(rig, angle_limit=0.5), KDSettings(1.0, substep_hz=40.0))
 
 
 def test_a_held_pose_stays_put_with_limits_and_drag() -> None:
@@ -138,7 +145,8 @@ def test_negative_limits_are_refused() -> None:
 
 def test_a_six_bone_gravity_chain_solves_with_hair_limits() -> None:
     """The tip of a 6-bone chain under gravity led to its keyed place: CONVERGED with hair drag
-    and cone (without them the solve stops UNREACHABLE, measured 4.5 mm off; drag alone 150 mm)."""
+    and cone (measured 0.44 mm; without them the solve stops UNREACHABLE 4.5 mm off, with drag
+    alone 150 mm off)."""
     rig, trajectory = chain_rig(1, 6, frequency=3.0, damping_ratio=0.3)
     rig = dataclasses.replace(rig, keyed=np.ones(rig.bone_count, bool), **HAIR)
     sim = KDSimulator(rig, KDSettings(0.0, auto_window=True, frame_rate=FPS))

@@ -1,17 +1,21 @@
 """Motion limits of hair and tails: a smooth angle limit around the keyed direction and drag
-relative to the world (docs/physics.md, "Deep chains").
+relative to the world (docs/physics.md, "Deep chains"), and the push of the force fields' air
+(fields.py).
 
-Both are torques added to the integrator's angular acceleration, elementwise over every window,
+All are torques added to the integrator's angular acceleration, elementwise over every window,
 so they keep the kernel history-free and bitwise identical alone or in a batch.
 
 - **Angle limit** ``phi_L`` (radians, 0 = off): the bone's axis may leave the keyed direction
   (the spring target's axis) by up to ``phi_L``. From ``phi_L / 2`` on, a wall torque stiffens
   smoothly (C2 in the angle) until, past the limit, it adds ``WALL_STIFFNESS`` times the bone's
-  own spring stiffness, with a wall damper that grows the same way. A cone like Source 2's
-  jiggle bones, but smooth, so the solver's linearisation stays usable.
+  own spring stiffness, with a wall damper that grows the same way; its chain steps fast enough
+  for the wall (``wall_mode``). A cone like Source 2's jiggle bones, but smooth, so the
+  solver's linearisation stays usable.
 - **Drag** ``c`` (1/s, 0 = off): a uniform rod turning through still air, linear drag along its
   length, about its head: ``alpha = -c (omega - (u . omega) u)``. Unlike the joint damper it
   acts on the world spin, so a chain cannot pile up motion level by level.
+- **Air** ``a_air`` at the bone (force fields): a uniform push along the rod, like gravity,
+  ``alpha += wind_factor 3 / (2 l) u x a_air``.
 """
 
 from __future__ import annotations
@@ -20,10 +24,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Past the limit the wall adds this many times the bone's spring stiffness (the wall's own
-# frequency is sqrt(1 + WALL_STIFFNESS) times the bone's: 4.1x, inside RK4's stability region
-# at the automatic substep rate).
-WALL_STIFFNESS = 16.0
+# Past the limit the wall adds this many times the bone's spring stiffness: its own frequency
+# is sqrt(1 + WALL_STIFFNESS) = 7 times the bone's. Chains with an angle limit step fast enough
+# for it: |lambda| h at most WALL_STEP for the wall's mode (measured on the bench's 10-bone
+# chains: the cone then holds; at 48 Hz a wall 16 times the spring let the tip reach 1.66
+# times its limit).
+WALL_STIFFNESS = 48.0
+WALL_STEP = 1.4
 # The wall starts at this fraction of the limit.
 WALL_START = 0.5
 # The wall damper's ratio at the limit (relative to the wall's own frequency).
@@ -75,6 +82,14 @@ class LimitConstants:
             dragged=dragged,
             wind=None if wind_factor is None else column(np.asarray(wind_factor, float)),
         )
+
+
+def wall_mode(frequency: np.ndarray, angle_limit: np.ndarray) -> float:
+    """The fastest wall's angular frequency (rad/s) among bones with an angle limit (0: none)."""
+    on = np.asarray(angle_limit) > 0.0
+    if not on.any():
+        return 0.0
+    return float(np.sqrt(1.0 + WALL_STIFFNESS) * 2.0 * np.pi * np.max(np.asarray(frequency)[on]))
 
 
 def wall_ramp(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

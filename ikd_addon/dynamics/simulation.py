@@ -29,6 +29,7 @@ from .chains import ChainStructure, chain_structure
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
 from .fields import air_acceleration
 from .integrator import GroupParams, integrate
+from .limits import WALL_STEP, wall_mode
 from .rig import Rig, RigError, check_keyed_settings
 
 # RK4 is stable for |lambda| h below about 2.8 on the oscillatory modes of a spring-damper;
@@ -224,10 +225,21 @@ def _chain_plan(
     if window == 0.0 or dynamics is None:
         return ChainPlan(members, 0.0, 0, 0.0, dynamics)
     fastest = dynamics.fastest_mode
-    rate = settings.substep_hz or max(MIN_RATE_HZ, RATE_PER_MODE_HZ * fastest / (2.0 * math.pi))
+    bones = structure.bones[members]
+    wall = wall_mode(rig.stiffest().frequency[bones], rig.angle_limit[bones])
+    rate = settings.substep_hz or max(
+        MIN_RATE_HZ, RATE_PER_MODE_HZ * fastest / (2.0 * math.pi), wall / WALL_STEP
+    )
     steps, dt = window_steps(window, rate, settings.frame_rate)
+    if wall * dt > STABILITY_LIMIT:
+        limited = bones[rig.angle_limit[bones] > 0.0]
+        bone = int(limited[int(np.argmax(rig.stiffest().frequency[limited]))])
+        raise RigError(
+            f"The angle limit of bone '{rig.names[bone]}' needs at least "
+            f"{wall / STABILITY_LIMIT:.0f} substeps per second, not {1.0 / dt:.0f} (raise the "
+            "substep rate, or set it to 0 for automatic)"
+        )
     if fastest * dt > STABILITY_LIMIT:
-        bones = structure.bones[members]
         stiff = int(bones[int(np.argmax(rig.stiffest().frequency[bones]))])
         needed = fastest / STABILITY_LIMIT
         raise RigError(
