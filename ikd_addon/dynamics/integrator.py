@@ -26,6 +26,7 @@ import numpy as np
 from ..numerics.rotations import QMUL, QMUL_CONJ
 from .bilinear import Bilinear, Term, cross, cross_terms
 from .kinematics import FA, FQ, FT, FV, FW, ROWS, ROWS_ANIMATED
+from .limits import LimitConstants, add_limit_torques
 from .pivots import AffineMaps, Round, rounds
 
 # A bone never turns more than this (radians) in one step. Motion that fast cannot be
@@ -44,6 +45,7 @@ _SMALL_ANGLE = 1e-8
 PU, Q, W, FREE = slice(0, 3), slice(3, 7), slice(7, 10), slice(10, 13)
 MAT, SPIN, ALPHA, ONE = slice(13, 22), slice(22, 26), slice(26, 29), 29
 STAGE_ROWS = 30
+AXIS = slice(MAT.start + 3, MAT.start + 6)  # the bone's Y axis, column 1 of the matrix
 STATE, DERIVATIVE = slice(Q.start, W.stop), slice(SPIN.start, ALPHA.stop)
 # The packed kinematic rows as the integrator keeps them: kinematics' rows, a row of ones,
 # then with keyed settings twice the spring constant, the damper and the gravity factor.
@@ -149,6 +151,9 @@ class GroupParams:
     dt: float
     steps: int
     scheme: str = "rk4"  # or "etdrk4" (exponential.py), chosen by the plan
+    angle_limit: np.ndarray | None = None  # [D] radians, 0 = off (limits.py)
+    drag: np.ndarray | None = None  # [D] 1/s, 0 = off
+    wind_factor: np.ndarray | None = None  # [D]: with it, the kinematic rows end in the air
 
     @property
     def count(self) -> int:
@@ -176,6 +181,7 @@ class KernelConstants:
     gravity: np.ndarray  # [3, D + 1, 1]
     driver: np.ndarray  # [D + 1], the world column its own driver
     rounds: tuple[Round, ...]
+    limits: LimitConstants | None = None
 
     @staticmethod
     def of(p: GroupParams) -> KernelConstants:
@@ -192,6 +198,12 @@ class KernelConstants:
             gravity=padded(p.gravity, 1),
             driver=driver,
             rounds=rounds(driver),
+            limits=LimitConstants.of(
+                np.zeros(p.count) if p.angle_limit is None else p.angle_limit,
+                np.zeros(p.count) if p.drag is None else p.drag,
+                p.stiffness,
+                p.wind_factor,
+            ),
         )
 
 
@@ -240,6 +252,10 @@ def derivative(
     np.subtract(free, tilt, out=stage[ALPHA])
     if touch is not None:
         touch.add(stage, keyed, kin, stage[ALPHA])
+    if c.limits is not None:
+        add_limit_torques(
+            c.limits, stage, keyed[TARGET], keyed[TARGET_W], kin[-3:], AXIS, W, ALPHA, PU
+        )
     return stage[DERIVATIVE]
 
 
@@ -267,18 +283,22 @@ state [7, D + 1, S] after steps first..last."""
 BLOCK_ELEMENTS = 32768
 
 
-def pack_rows(rows: np.ndarray) -> np.ndarray:
-    """Kinematic rows [..., ROWS (+ 3), N, D] (sample-major, as kinematics.py makes them) in the
-    integrator's layout [..., ROWS + 1 (+ 3), D + 1, N]: bone-major, a row of ones after the
-    frame rows, and the world column (identity frame, no motion, zero settings) last."""
+def pack_rows(rows: np.ndarray, animated: bool | None = None) -> np.ndarray:
+    """Kinematic rows [..., ROWS (+ 3) (+ 3), N, D] (sample-major, as kinematics.py makes
+    them, with the air last when fields act) in the integrator's layout [..., ROWS + 1 (+ 3)
+    (+ 3), D + 1, N]: bone-major, a row of ones after the frame rows, and the world column
+    (identity frame, no motion, zero settings and air) last."""
     lead = rows.shape[:-3]
     count, samples, bones = rows.shape[-3:]
     out = np.zeros((*lead, count + 1, bones + 1, samples))
     out[..., :ROWS, :bones, :] = np.swapaxes(rows[..., :ROWS, :, :], -1, -2)
     out[..., KIN_ONE, :, :] = 1.0
     out[..., FQ.start, bones, :] = 1.0
-    if count == ROWS_ANIMATED:
-        out[..., SETTINGS, :bones, :] = np.swapaxes(rows[..., ROWS:, :, :], -1, -2)
+    if count > ROWS:
+        out[..., ROWS + 1 :, :bones, :] = np.swapaxes(rows[..., ROWS:, :, :], -1, -2)
+    if animated is None:
+        animated = count == ROWS_ANIMATED
+    if animated:
         out[..., SETTINGS.start, :, :] *= 2.0
     return out
 
@@ -311,12 +331,13 @@ def integrate(
     and velocities [6, C, N].
     """
     block_integrator = block_integrator or _integrate_block
-    assert kin.shape[0] in (ROWS, ROWS_ANIMATED)
-    animated = kin.shape[0] == ROWS_ANIMATED
+    air = 3 if p.wind_factor is not None else 0
+    assert kin.shape[0] - air in (ROWS, ROWS_ANIMATED)
+    animated = kin.shape[0] - air == ROWS_ANIMATED
     if moving is None:
         moving = moving_heads(p, kin, edges)
     first_step, last_step = (0, p.steps) if steps is None else steps
-    packed, packed_edges = pack_rows(kin), pack_rows(edges)
+    packed, packed_edges = pack_rows(kin, animated), pack_rows(edges, animated)
     s_count = flat.shape[0]
     d_count = p.count
     state = np.zeros((7, d_count + 1, s_count))

@@ -29,7 +29,9 @@ from . import exponential, kinematics
 from .chains import ChainStructure, chain_structure
 from .contacts import ContactSetup, GroupContacts, contact_rate_hz
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
+from .fields import air_acceleration
 from .integrator import BlockIntegrator, GroupParams, integrate, moving_heads
+from .limits import WALL_STEP, wall_mode
 from .rig import Rig, RigError, check_keyed_settings
 
 # RK4 is stable for |lambda| h below about 2.8 on the oscillatory modes of a spring-damper;
@@ -248,15 +250,25 @@ def _chain_plan(
     if window == 0.0 or dynamics is None:
         return ChainPlan(members, 0.0, 0, 0.0, dynamics)
     fastest = dynamics.fastest_mode
+    bones = structure.bones[members]
+    wall = wall_mode(rig.stiffest().frequency[bones], rig.angle_limit[bones])
     scheme, steps, dt = _rate_and_scheme(
         window,
         fastest,
         settings,
         keyed_settings=rig.keyed_range is not None,
-        floor_hz=_contact_rate(rig, structure.bones[members], contact),
+        floor_hz=_contact_rate(rig, bones, contact),
+        automatic_floor_hz=wall / WALL_STEP,
     )
+    if wall * dt > STABILITY_LIMIT:
+        limited = bones[rig.angle_limit[bones] > 0.0]
+        bone = int(limited[int(np.argmax(rig.stiffest().frequency[limited]))])
+        raise RigError(
+            f"The angle limit of bone '{rig.names[bone]}' needs at least "
+            f"{wall / STABILITY_LIMIT:.0f} substeps per second, not {1.0 / dt:.0f} (raise the "
+            "substep rate, or set it to 0 for automatic)"
+        )
     if fastest * dt > STABILITY_LIMIT:
-        bones = structure.bones[members]
         stiff = int(bones[int(np.argmax(rig.stiffest().frequency[bones]))])
         needed = fastest / STABILITY_LIMIT
         raise RigError(
@@ -274,9 +286,11 @@ def _rate_and_scheme(
     settings: KDSettings,
     keyed_settings: bool,
     floor_hz: float = 0.0,
+    automatic_floor_hz: float = 0.0,
 ) -> tuple[str, int, float]:
     """The integrator, step count and step of a chain whose fastest linear mode is ``fastest``
-    (rad/s), at ``floor_hz`` at least (what its contacts need): a fixed substep rate is RK4's
+    (rad/s), at ``floor_hz`` at least (what its contacts need; ``automatic_floor_hz`` only
+    where the rate is automatic: what its angle limits' wall needs): a fixed substep rate is RK4's
     unless the settings force the integrator; the automatic rate takes the exponential
     integrator where it needs at most half RK4's steps (one of its steps costs about 1.4 of
     RK4's), not with keyed settings (its linear part is the rig's constant spring-damper,
@@ -286,6 +300,7 @@ def _rate_and_scheme(
     if settings.substep_hz:
         rate = max(settings.substep_hz, floor_hz)
         return (forced or RK4, *window_steps(window, rate, settings.frame_rate))
+    floor_hz = max(floor_hz, automatic_floor_hz)
     rk4_rate = max(MIN_RATE_HZ, RATE_PER_MODE_HZ * mode_hz, floor_hz)
     rk4 = window_steps(window, rk4_rate, settings.frame_rate)
     rate = max(MIN_RATE_HZ, EXPONENTIAL_RATE_PER_MODE_HZ * mode_hz, floor_hz)
@@ -355,6 +370,9 @@ def _group_params(
         dt=dt,
         steps=steps,
         scheme=scheme,
+        angle_limit=rig.angle_limit[bones],
+        drag=rig.drag[bones],
+        wind_factor=rig.wind_factor[bones] if rig.force_fields else None,
     )
 
 
@@ -484,7 +502,16 @@ def evaluate_plan(
                 if count > 0:
                     shared = (prefix, index, count, times)
             state[:, :, group.members] = _simulate_group(
-                plan, group, world_q, world_p, flat, keyed_settings, colliders, unique.size, shared
+                plan,
+                group,
+                world_q,
+                world_p,
+                flat,
+                keyed_settings,
+                colliders,
+                unique.size,
+                shared,
+                np.tile(unique, variants),
             )
     return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times, placement)
 
@@ -558,12 +585,14 @@ def _simulate_group(
     colliders: tuple[np.ndarray, np.ndarray] | None = None,
     times: int = 0,
     shared: tuple[SharedPrefix, int, int, np.ndarray] | None = None,
+    sample_times: np.ndarray | None = None,
 ) -> np.ndarray:
     """World rotations [4, S, D] of the group's bones at the end of each window
-    (``colliders``: their features and velocities at each of the ``times`` sample times); with
-    ``shared`` (the prefix, the group's index, the steps shared, the query times) the first
-    steps come from the prefix's states, integrated on a miss for the first window of each
-    query time."""
+    (``colliders``: their features and velocities at each of the ``times`` sample times; the
+    force fields' air, when any, at each bone's keyed midpoint and each of the
+    ``sample_times``); with ``shared`` (the prefix, the group's index, the steps shared, the
+    query times) the first steps come from the prefix's states, integrated on a miss for the
+    first window of each query time."""
     used, local = np.unique(flat, return_inverse=True)
     local = local.reshape(flat.shape)
     half = 0.5 * group.params.dt
@@ -574,6 +603,8 @@ def _simulate_group(
         world_p.take(used, axis=1),
         None if keyed_settings is None else keyed_settings.take(used, axis=1),
     )
+    if group.params.wind_factor is not None:
+        kin = np.concatenate([kin, _air(plan, group, world_q, world_p, used, sample_times)])
     kinematics.central_rates(kin, _neighbours(local, used.size), half)
     edges = kinematics.edge_rates(kin, local, half)
     bones = plan.structure.bones[group.members]
@@ -623,6 +654,22 @@ def _simulate_group(
         (count, group.params.steps),
         moving,
     )[0:4]
+
+
+def _air(
+    plan: KDPlan,
+    group: GroupPlan,
+    world_q: np.ndarray,
+    world_p: np.ndarray,
+    used: np.ndarray,
+    sample_times: np.ndarray,
+) -> np.ndarray:
+    """The fields' air acceleration [3, N, D] at the keyed midpoints of the group's bones."""
+    bones = plan.structure.bones[group.members]
+    half_rod = 0.5 * plan.rig.rod_length[bones] * plan.rig.world_scale
+    q = world_q.take(used, axis=1).take(bones, axis=2)
+    mid = world_p.take(used, axis=1).take(bones, axis=2) + qaxis_y(q) * half_rod
+    return air_acceleration(plan.rig.force_fields, mid, sample_times.take(used))
 
 
 def _final_pose(

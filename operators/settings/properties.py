@@ -143,6 +143,34 @@ class IKD_PG_bone(bpy.types.PropertyGroup):
         unit="LENGTH",
         update=_settings_changed,
     )
+    angle_limit: FloatProperty(
+        name="Angle Limit",
+        description="How far the bone may swing from its keyed direction (a cone; it stiffens"
+        " smoothly from half this angle on). 0 = no limit",
+        default=0.0,
+        min=0.0,
+        max=3.14159,
+        subtype="ANGLE",
+        update=_settings_changed,
+    )
+    drag: FloatProperty(
+        name="Drag",
+        description="Air drag on the bone's swing relative to the world (per second): calms"
+        " long hair and tail chains. 0 = none",
+        default=0.0,
+        min=0.0,
+        soft_max=60.0,
+        update=_settings_changed,
+    )
+    wind_factor: FloatProperty(
+        name="Wind Factor",
+        description="How much the scene's force fields push this bone (with Force Fields on"
+        " for the armature)",
+        default=1.0,
+        soft_min=0.0,
+        soft_max=2.0,
+        update=_settings_changed,
+    )
 
 
 class IKD_PG_constraint(bpy.types.PropertyGroup):
@@ -419,6 +447,13 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
         default=0.0,
         min=0.0,
         soft_max=1.0,
+        update=_settings_changed,
+    )
+    use_force_fields: BoolProperty(
+        name="Force Fields",
+        description="The dynamic bones feel the scene's Wind, Force, Turbulence and Vortex"
+        " fields as moving air",
+        default=False,
         update=_settings_changed,
     )
 
