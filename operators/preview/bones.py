@@ -5,7 +5,8 @@ What the engine caches are the rotation channels of the dynamic bones, computed 
 frames an edit reaches), IKD settings, the object's placement (moved by hand), gravity, the
 frame rate, the frame range, the rest pose, a rotation mode, the parenting, a constraint (its
 kind, switch, influence or target), a driver, the NLA or the static pose of an unkeyed
-dynamic bone change; a solve's own frame changes neither show nor rebuild it.
+dynamic bone change, or a collider is edited (``collider_inputs``); a solve's own frame
+changes neither show nor rebuild it.
 
 Where no key sets a rotation channel (a tail, hair) the value the preview writes would be the
 bone's static pose, so IKD keeps the animator's static rotation (``reading.static_pose``)
@@ -28,6 +29,8 @@ from ..reading.kd_pose import kd_frames, kd_trajectory
 from ..reading.kd_setup import simulator
 from ..reading.scene_data import read_trajectory
 from . import engine, refill
+from .collider_inputs import ColliderInputs, collider_inputs
+from .collider_inputs import edited as collider_edited
 from .engine import REFILL_CHUNK, Cache, Frames
 
 
@@ -43,6 +46,7 @@ class BoneContext:
     parents: tuple = ()  # the parent of each watched bone when the cache was made
     groups: list[_Channels] | None = None  # the bones per rotation property, made on first show
     layer: LayerFrames | None = None  # the bones shown through the IKD layer, their deltas
+    colliders: ColliderInputs | None = None  # what the colliders were read from
 
 
 @dataclass
@@ -199,6 +203,7 @@ class BoneAdapter:
             watched,
             _parents(obj, watched),
             layer=result.layer,
+            colliders=collider_inputs(obj),
         )
         return Cache(
             0,
@@ -306,6 +311,17 @@ class BoneAdapter:
     def forget_written(self) -> None:
         static_pose.forget()
         self.written.clear()
+
+    def dependents(self, update: bpy.types.DepsgraphUpdate, caches: dict[str, Cache]) -> list[str]:
+        """The armatures whose colliders the update edits (their keys, placement, shape,
+        parent, constraints, the collection's members): rebuilt whole."""
+        found = []
+        for name, cache in caches.items():
+            inputs = cache.frames.context.colliders
+            obj = bpy.data.objects.get(name)
+            if inputs is not None and obj is not None and collider_edited(inputs, obj, update):
+                found.append(name)
+        return found
 
     def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
         if isinstance(update.id, bpy.types.Armature):

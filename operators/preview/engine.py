@@ -123,6 +123,9 @@ class Adapter(Protocol):
     def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
         """A datablock other than an action changed (for inputs too dear to read each show)."""
 
+    def dependents(self, update: bpy.types.DepsgraphUpdate, caches: dict[str, Cache]) -> list[str]:
+        """The cached objects whose values another datablock's edit changes (colliders)."""
+
 
 class Preview:
     """The cache and the show of one adapter's objects."""
@@ -369,6 +372,10 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
         return
     edited = False
     for update in depsgraph.updates:
+        for preview in _previews:
+            for name in preview.adapter.dependents(update, preview.caches):
+                preview.invalidate(name)
+                edited = True
         if isinstance(update.id, bpy.types.Action):
             name = getattr(update.id, "original", update.id).name
             for preview in _previews:

@@ -140,6 +140,10 @@ class ShapeAdapter:
     def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
         pass
 
+    def dependents(self, update: bpy.types.DepsgraphUpdate, caches: dict[str, Cache]) -> list[str]:
+        """A shape key's KD reads no other object."""
+        return []
+
 
 PREVIEW = engine.engine(ShapeAdapter())
 # The shape-key preview's handles, for the operators and the tests.
