@@ -320,3 +320,39 @@ def _tail_depth(obj, collection) -> float:
             for k in range(len(frames))
         )
     )
+
+
+def _carried_ball(obj: bpy.types.Object, bone: str, location) -> None:
+    """The ball, parented to ``bone`` (at ``location`` from its tail, in its frame) or, with
+    no bone, left in the world at ``location``."""
+    ball = _ball()
+    ball.empty_display_size = 0.06
+    if bone:
+        ball.parent = obj
+        ball.parent_type = "BONE"
+        ball.parent_bone = bone
+        ball.matrix_parent_inverse.identity()
+    ball.location = location
+    bpy.context.view_layer.update()
+
+
+def _chain_tails(obj: bpy.types.Object) -> np.ndarray:
+    _, pose = kd_pose(obj, EVERY)
+    names = [b.name for b in ordered(obj)]
+    return pose.world_tail[:, [names.index(b) for b in CHAIN]]
+
+
+def test_a_collider_on_a_dynamic_bone_leaves_its_own_chain_alone(ikd):
+    obj = swing_scene()
+    _carried_ball(obj, "", (0.0, 0.45, 1.0))  # around the middle of Hair.3
+    pushed = _chain_tails(obj)
+    obj.ikd.collision_collection = None
+    assert np.abs(_chain_tails(obj) - pushed).max() > 0.01  # teeth: the ball in place pushes
+    obj.ikd.collision_collection = bpy.data.collections["Colliders"]
+    # On the keyed root, on the far side: the same speed (the same substeps), never touching.
+    _carried_ball(obj, "Root", (0.0, -0.55, 0.0))
+    apart = _chain_tails(obj)
+    # On the dynamic Hair.1, around Hair.3: its keyed ghost is where the chain is, it must not
+    # push its own chain.
+    _carried_ball(obj, "Hair.1", (0.0, 0.15, 0.0))
+    np.testing.assert_allclose(_chain_tails(obj), apart, atol=1e-9)

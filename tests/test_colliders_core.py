@@ -240,6 +240,30 @@ def test_a_collider_far_away_changes_nothing_but_the_rate():
     )
 
 
+def test_an_ignored_pair_changes_nothing_but_the_rate():
+    ball = colliders([SPHERE], BALL)
+    ignored = np.zeros((1, BONES), bool)
+    ignored[0, 1:] = True  # as if the ball hung from the chain's own first bone
+    sim = KDSimulator(swing_rig(), SETTINGS, ContactSetup(ball, RADIUS, ignored=ignored))
+    fixed = KDSettings(
+        0.0, auto_window=True, frame_rate=FPS, substep_hz=1.0 / sim.plan.chains[0].dt
+    )
+    plain = KDSimulator(swing_rig(), fixed)
+    frames = np.arange(20, 48) / FPS
+    np.testing.assert_array_equal(
+        sim.evaluate(TRAJECTORY, frames).rotation, plain.evaluate(TRAJECTORY, frames).rotation
+    )
+    ignored[0, 3:] = False  # the bones that pass it meet it again: they are pushed
+    pushed = KDSimulator(swing_rig(), SETTINGS, ContactSetup(ball, RADIUS, ignored=ignored))
+    assert (
+        np.abs(
+            pushed.evaluate(TRAJECTORY, frames).rotation
+            - plain.evaluate(TRAJECTORY, frames).rotation
+        ).max()
+        > 1e-3
+    )
+
+
 def test_friction_holds_a_sliding_bone_back():
     """A bone falls onto a floor tilted sideways and slides down it: friction slows the slide,
     and the floor holds the bone out as well with friction as without."""

@@ -45,11 +45,19 @@ class ContactSetup:
     """What collides: the colliders as Blender plays them, each rig bone's capsule radius
     (world metres, 0: it does not collide) and the fastest the bones come at a collider
     besides the colliders' own motion (metres per second), from which the barrier's
-    stiffness and the substeps follow."""
+    stiffness and the substeps follow. An ignored pair has no barrier (a collider carried
+    by a dynamic bone and the bones of that bone's chain)."""
 
     colliders: Colliders
     radius: np.ndarray  # [B]
     speed: float = 2.0
+    ignored: np.ndarray | None = None  # [C, B]: collider c never touches rig bone b
+
+    def pair_mask(self, bones: np.ndarray) -> np.ndarray:
+        """[C, K] 1 where a collider touches the rig ``bones``, 0 where it is ignored."""
+        if self.ignored is None:
+            return np.ones((self.colliders.count, len(bones)))
+        return (~np.asarray(self.ignored, bool)[:, bones]).astype(float)
 
     @property
     def contact_speed(self) -> float:
@@ -123,7 +131,10 @@ class GroupContacts:
             radius[columns][:, None],
             length[columns][:, None],
             (3.0 / (rod[columns] ** 2))[:, None],
-            setup.stiffness(gravity, rod[columns], w0[columns])[:, :, None],
+            (
+                setup.stiffness(gravity, rod[columns], w0[columns])
+                * setup.pair_mask(np.asarray(bones)[columns])
+            )[:, :, None],
             np.asarray(c.thickness, float)[:, None, None],
             np.asarray(c.friction, float)[:, None, None],
             np.asarray(driver, int),

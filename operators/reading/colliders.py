@@ -150,7 +150,57 @@ def contact_setup(
     colliders = read_colliders(armature, first, last, fps)
     if colliders is None:
         return None
-    return ContactSetup(colliders, radius, armature.ikd.collision_speed)
+    return ContactSetup(
+        colliders, radius, armature.ikd.collision_speed, ignored_pairs(armature, colliders)
+    )
+
+
+def _carrier(obj: bpy.types.Object, armature: bpy.types.Object) -> str:
+    """The bone of ``armature`` that ``obj`` is parented to, itself or through its parents
+    ("" if none)."""
+    while obj is not None:
+        if obj.parent == armature and obj.parent_type == "BONE":
+            return obj.parent_bone
+        obj = obj.parent
+    return ""
+
+
+def _dynamic_chain(armature: bpy.types.Object, bone: str) -> set[str]:
+    """The dynamic bones of the chain that moves ``bone`` (empty if no dynamic bone does):
+    from the top of the dynamic run above it, every dynamic bone hanging from it."""
+    pose = armature.pose.bones
+    top = None
+    pb = pose.get(bone)
+    while pb is not None:
+        if pb.ikd.dynamic:
+            top = pb
+        elif top is not None:
+            break
+        pb = pb.parent
+    if top is None:
+        return set()
+    chain, todo = set(), [top]
+    while todo:
+        pb = todo.pop()
+        chain.add(pb.name)
+        todo += [c for c in pb.children if c.ikd.dynamic]
+    return chain
+
+
+def ignored_pairs(armature: bpy.types.Object, colliders: Colliders) -> np.ndarray | None:
+    """[C, B] (bones parents first): a collider carried by a dynamic bone of ``armature``
+    never touches the bones of that bone's chain. The colliders are read from the keyed pose,
+    so it would push its own chain from where the keys alone put it (a ghost); other chains
+    meet it where the keys put it."""
+    order = [b.name for b in ordered_bones(armature)]
+    ignored = np.zeros((colliders.count, len(order)), bool)
+    for c, name in enumerate(colliders.names):
+        obj = bpy.data.objects.get(name) or bpy.data.objects.get(name.rsplit(":", 1)[0])
+        if obj is None or obj == armature:
+            continue
+        chain = _dynamic_chain(armature, _carrier(obj, armature))
+        ignored[c] = [b in chain for b in order]
+    return ignored if ignored.any() else None
 
 
 def body_radii(armature: bpy.types.Object) -> dict[str, tuple[float, float]]:
