@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from collider_rig import CHAIN, swing_scene
 
-from scripts.scenes import add_empty
+from scripts.scenes import add_armature, add_empty
 
 pytestmark = pytest.mark.blender
 
@@ -112,3 +112,18 @@ def test_a_frame_change_keeps_the_cache(previewed):
         bpy.context.scene.frame_set(frame)
         bpy.context.view_layer.update()
     assert preview._caches[obj.name] is cache
+
+
+def test_an_unkeyed_body_posed_by_hand(previewed):
+    obj, ball, before = previewed
+    body = add_armature("Body", [("Spine", None, (0.0, 0.45, 0.8), (0.0, 0.45, 1.3))])
+    body.data.bones["Spine"].head_radius = body.data.bones["Spine"].tail_radius = 0.05
+    bpy.context.view_layer.objects.active = obj
+    bpy.context.scene.frame_set(FRAME)  # adding an armature changed IKD settings: shown anew
+    before = shown(obj)
+    bpy.data.collections["Colliders"].objects.unlink(ball)
+    bpy.data.collections["Colliders"].objects.link(body)
+    check(obj, before)
+    before = shown(obj)
+    body.pose.bones["Spine"].location = (0.0, 0.0, 0.08)  # bone-space z: toward the chain
+    check(obj, before)

@@ -4,8 +4,9 @@ colliders, their parents and constraint targets, up the chain) with its edit sta
 actions that move them.
 
 The check runs only when Blender reports an edit (a depsgraph update), never on a frame
-change. An animated object's placement comes from its keys (an edit of its action), so only
-an unanimated object's placement counts; what a frame change does to it never does.
+change. An animated object's placement (and an animated armature's pose) comes from its keys
+(an edit of its action), so only an unanimated object's placement and an unanimated armature's
+pose count; what a frame change does to them never does.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import bpy
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -55,8 +57,12 @@ def edit_state(obj: bpy.types.Object) -> tuple:
     collider settings: any IKD setting drops every cache already)."""
     anim = obj.animation_data
     animated = anim is not None and (anim.action is not None or len(anim.nla_tracks))
-    bones = ()
+    bones, posed = (), None
     if obj.pose is not None:
+        if not animated:  # an unanimated armature's pose is where its capsules are
+            basis = np.empty(len(obj.pose.bones) * 16, np.float32)
+            obj.pose.bones.foreach_get("matrix_basis", basis)
+            posed = basis.tobytes()
         bones = tuple(
             (pb.name, tuple(_constraint_state(c) for c in pb.constraints))
             for pb in obj.pose.bones
@@ -73,6 +79,7 @@ def edit_state(obj: bpy.types.Object) -> tuple:
         obj.empty_display_size,
         tuple(_constraint_state(c) for c in obj.constraints),
         bones,
+        posed,
         tuple(sorted(_actions(obj))),
         tuple((d.data_path, d.array_index, d.driver.expression) for d in anim.drivers)
         if anim is not None
