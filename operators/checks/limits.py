@@ -19,6 +19,7 @@ from ...ikd_addon.dynamics.budget import Budget
 from ...ikd_addon.dynamics.simulation import KDPlan, KDSimulator
 from ...ikd_addon.errors import IKDError
 from ...ikd_addon.motion.trajectory import Trajectory
+from ...ikd_addon.wording import plural
 from ..curves import channels
 from ..writing.bake_record import has_bake
 from .context import animated_action
@@ -140,7 +141,7 @@ def frame_batches(
     estimate = costs.frames_estimate(plan, count, fps, limit)
     size = costs.chunk_size(plan, count, fps, limit)
     if size == 0 or not limit.allows_frames(estimate, count):
-        task = f"Computing {count} frame{'s' if count != 1 else ''} of '{obj.name}'"
+        task = f"Computing {plural(count, 'frame')} of '{obj.name}'"
         raise IKDError(
             costs.refusal(
                 task,
@@ -206,7 +207,7 @@ def check_solve(
     limit = current_budget(obj)
     if not limit.allows(estimate):
         task = (
-            f"Solving {len(cons)} constraint{'s' if len(cons) != 1 else ''} of"
+            f"Solving {plural(len(cons), 'constraint')} of"
             f" '{obj.name}' (up to {max_iterations} iterations)"
         )
         raise IKDError(

@@ -24,6 +24,7 @@ import numpy as np
 
 from ...ikd_addon.errors import IKDError
 from ...ikd_addon.solver import status as st
+from ...ikd_addon.wording import plural
 from ..checks.context import animated_action
 from ..layer import carriers
 from ..preview.engine import visiting_frames
@@ -222,13 +223,13 @@ def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Cal
         item.status = st.from_error(misses[k], tolerance)
         via = f"through its control '{control}'" if control != item.bone else "at its scale"
         item.message = (
-            f"solved {via}, measured on '{item.bone}' as Blender shows it ({rounds}"
-            f" round{'s' if rounds != 1 else ''})"
+            f"solved {via}, measured on '{item.bone}' as Blender shows it"
+            f" ({plural(rounds, 'round')})"
         )
         if item.status != st.CONVERGED:
             item.message = (
                 f"'{item.bone}' stays {misses[k] * 1e3:.3g} mm from the target as Blender shows"
-                f" it after {rounds} round{'s' if rounds != 1 else ''} through its control"
+                f" it after {plural(rounds, 'round')} through its control"
                 f" '{control}': the rig moves it with that control only in part there (an"
                 " IK/FK blend); constrain it where the limb follows one control, or key the"
                 " switch"
@@ -236,7 +237,7 @@ def solve_as_shown(obj: bpy.types.Object, context: bpy.types.Context, solve: Cal
             if control == item.bone:
                 item.message = (
                     f"'{item.bone}' stays {misses[k] * 1e3:.3g} mm from the target as Blender"
-                    f" shows it at its scale after {rounds} round{'s' if rounds != 1 else ''}"
+                    f" shows it at its scale after {plural(rounds, 'round')}"
                 )
     outcome.status = st.combined(item.status for item in items)
     outcome.message = next(

@@ -120,10 +120,13 @@ def baked_bones(
         raise IKDError("No bone is selected: select the dynamic bones to bake")
     missing = [b for b in bones if b not in dynamic]
     if missing:
-        raise IKDError(
-            f"Bone(s) {', '.join(repr(b) for b in missing)} of '{obj.name}' are not"
-            " dynamic: only dynamic bones can be baked"
+        names = ", ".join(repr(b) for b in missing)
+        which = (
+            f"Bone {names} of '{obj.name}' is"
+            if len(missing) == 1
+            else (f"Bones {names} of '{obj.name}' are")
         )
+        raise IKDError(f"{which} not dynamic: only dynamic bones can be baked")
     return list(bones)
 
 
