@@ -66,6 +66,64 @@ def test_a_played_bake_does_not_become_the_static_pose(tail_rig, tmp_path, playe
         assert np.linalg.norm(shown - bake_tip) < 1e-5
 
 
+@pytest.mark.parametrize("on_screen", [3, 20])
+def test_render_animation_of_the_preview_equals_the_bakes_render(tail_rig, tmp_path, on_screen):
+    """Render Animation of the passive tail, preview on, no bake: whatever frame was on
+    screen before (the render's depsgraph copies the armature's keyed channels from what the
+    view layer last played; 26 / 21 / 6 / 0 of 3,072 pixels off at frames 18-21 from frame 3,
+    52 / 29 / 0 / 2 from frame 20, before the view layer was brought up to each frame)."""
+    obj = tail_rig
+    scene = bpy.context.scene
+    add_camera(scene)
+    static = tail_static(obj)
+    keys = _keys(obj.animation_data.action)
+    names = (set(bpy.data.objects.keys()), set(bpy.data.actions.keys()))
+    scene.frame_start, scene.frame_end = 18, 21
+    obj.ikd.live_preview = True
+    scene.frame_set(on_screen)
+    scene.render.filepath = str(tmp_path / "preview_")
+    bpy.ops.render.render(animation=True)
+    obj.ikd.live_preview = False
+    assert (set(bpy.data.objects.keys()), set(bpy.data.actions.keys())) == names
+    assert _keys(obj.animation_data.action) == keys
+    assert tail_static(obj) == static
+    source = obj.animation_data.action
+    assert bpy.ops.ikd.bake(assign=True) == {"FINISHED"}
+    for tag in ("bake_", "again_"):
+        scene.render.filepath = str(tmp_path / tag)
+        bpy.ops.render.render(animation=True)
+    assign_action(obj, source)
+    scene.render.filepath = str(tmp_path / "keyed_")
+    bpy.ops.render.render(animation=True)
+    for frame in range(18, 22):
+        baked = _pixels(tmp_path / f"bake_{frame:04d}.png")
+        np.testing.assert_array_equal(_pixels(tmp_path / f"again_{frame:04d}.png"), baked)
+        shown = _pixels(tmp_path / f"preview_{frame:04d}.png")
+        off = int(np.count_nonzero((shown != baked).any(axis=1)))
+        assert off == 0, f"frame {frame}: {off} of {len(baked)} pixels off the bake's render"
+    keyed = [_pixels(tmp_path / f"keyed_{f:04d}.png") for f in range(18, 22)]
+    baked = [_pixels(tmp_path / f"bake_{f:04d}.png") for f in range(18, 22)]
+    assert any(not np.array_equal(a, b) for a, b in zip(keyed, baked, strict=True))
+
+
+def _pixels(path) -> np.ndarray:
+    """A rendered PNG as ``[pixels, 4]``."""
+    image = bpy.data.images.load(str(path))
+    try:
+        return np.array(image.pixels[:]).reshape(-1, 4)
+    finally:
+        bpy.data.images.remove(image)
+
+
+def _keys(action) -> list:
+    from ikd.operators.curves import channels
+
+    return sorted(
+        (fc.data_path, fc.array_index, tuple(tuple(k.co) for k in fc.keyframe_points))
+        for fc in channels.fcurve_collection(action, bpy.data.objects["ArmRig"])
+    )
+
+
 def add_camera(scene) -> None:
     """A tiny Workbench render of the arm from the side, boxes on the tail bones."""
     import bmesh  # importable once bpy is

@@ -364,11 +364,27 @@ def on_frame_change(scene: bpy.types.Scene, depsgraph=None) -> None:
         return
     _applying = True
     try:
+        rendered = _rendered_view_layer(scene, depsgraph)
+        if rendered is not None:
+            rendered.update()
         for preview in _previews:
             preview.adapter.settle(scene, list(scene.objects), frame_change=True)
             preview.show(scene)
     finally:
         _applying = False
+
+
+def _rendered_view_layer(scene: bpy.types.Scene, depsgraph) -> bpy.types.ViewLayer | None:
+    """In a render's frame with something previewed: the view layer it renders, to bring up
+    to the frame before the preview writes. A render's depsgraph does not copy what it
+    animates back to the original data, and a write makes it copy the written objects again:
+    their keyed channels would be what the view layer last played (the frame on screen before
+    Render Animation started), see docs/blender_api.md."""
+    if depsgraph is None or depsgraph.mode != "RENDER":
+        return None
+    if not any(preview.adapter.previewed(scene) for preview in _previews):
+        return None
+    return scene.view_layers.get(depsgraph.view_layer.name)
 
 
 @persistent
