@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 
 from ikd_addon.dynamics.fields import ForceField, air_acceleration
+from ikd_addon.dynamics.integrator import ALPHA, AXIS, PU, STAGE_ROWS, W
+from ikd_addon.dynamics.limits import LimitConstants, add_limit_torques
 from ikd_addon.dynamics.simulation import KDSettings, KDSimulator
 from scripts.demo_rigs import chain_rig
 
@@ -73,7 +75,7 @@ def test_a_keyed_strength_shows_later_in_the_motion() -> None:
 
 @pytest.mark.parametrize("kind", ["WIND", "FORCE", "VORTEX", "TURBULENCE"])
 def test_frames_in_random_order_equal_frames_in_order_with_fields(kind: str) -> None:
-    fields = (wind(6.0, kind, noise=0.3, seed=4, size=0.5),)
+    fields = (wind(6.0, kind, noise=0.3, seed=4, size=0.5, flow=1.5),)
     order = np.random.default_rng(7).permutation(TIMES.size)
     in_order = _pose(fields).local_rotation
     shuffled = _pose(fields, TIMES[order]).local_rotation
@@ -121,3 +123,55 @@ def test_noise_is_seeded_from_the_field() -> None:
     near = turbulence.acceleration(_points([0.0, 0.0, 0.0], [0.001, 0.0, 0.0]), np.array([1.0]))
     assert np.abs(near[:, 0, 0] - near[:, 0, 1]).max() < 0.01  # smooth in space
     assert np.abs(near).max() > 0.0
+
+
+def test_flow_is_blenders_drag_on_the_velocity() -> None:
+    """As Blender's particles feel it: the push does not depend on flow, and flow adds a drag
+    of rate ``flow falloff`` (the air then moves at push / rate)."""
+    p, t = _points([0.5, 0.0, 1.0]), np.array([1.0])
+    plain = wind(3.0, power=2.0).air(p, t)
+    flowing = wind(3.0, power=2.0, flow=2.0).air(p, t)
+    assert np.array_equal(plain[0], flowing[0])
+    assert np.all(plain[1] == 0.0)
+    falloff = (1.0 + 0.5) ** -2.0  # PLANE shape: the distance along the wind's axis
+    assert flowing[1][0, 0] == pytest.approx(2.0 * falloff)
+
+
+def _drag_torque(u, w, head_velocity, push, rate, length=0.3) -> np.ndarray:
+    """``add_limit_torques`` on one bone with the given axis, spin, head velocity and air."""
+    c = LimitConstants.of(
+        np.zeros(1), np.zeros(1), np.ones(1), np.ones(1), np.array([1]), (slice(0, 1),)
+    )
+    stage = np.zeros((STAGE_ROWS, 2, 1))
+    stage[AXIS][:, 0, 0] = u
+    stage[PU][:, 0, 0] = np.asarray(u) * 1.5 / length
+    stage[W][:, 0, 0] = w
+    air = np.zeros((4, 2, 1))
+    air[:3, 0, 0], air[3, 0, 0] = push, rate
+    heads = np.zeros((3, 2, 1))
+    heads[:, 0, 0] = head_velocity
+    add_limit_torques(
+        c, stage, np.zeros((4, 2, 1)), np.zeros((3, 2, 1)), air, heads, AXIS, W, ALPHA, PU
+    )
+    return stage[ALPHA][:, 0, 0]
+
+
+def test_the_air_drags_the_rod_relative_to_its_own_velocity() -> None:
+    u = np.array([0.0, 0.6, 0.8])
+    w = np.array([1.5, -0.4, 0.3])
+    v_head, v_air, rate, length = np.array([0.4, -0.2, 0.1]), np.array([2.0, 0.5, 0.0]), 3.0, 0.3
+    alpha = _drag_torque(u, w, v_head, rate * v_air, rate, length)
+    # The drag c (v_air - v(s)) integrated along a uniform rod, about its head, over its inertia.
+    s = (np.arange(20000) + 0.5) / 20000 * length
+    v = v_head[:, None] + s * np.cross(w, u)[:, None]
+    torque = np.cross(s * u[:, None], rate * (v_air[:, None] - v), axis=0).mean(axis=1) * length
+    assert np.allclose(alpha, torque / (length**3 / 3.0), atol=1e-6)
+    # A rod carried along with the air, not turning, feels nothing.
+    assert np.allclose(_drag_torque(u, np.zeros(3), v_air, rate * v_air, rate, length), 0.0)
+
+
+def test_still_air_with_flow_drags_the_chains() -> None:
+    """Strength 0 with flow is still air: the chains' own motion through it is dragged."""
+    still = _pose(())
+    dragged = _pose((wind(0.0, flow=4.0),))
+    assert np.abs(dragged.world_tail - still.world_tail).max() > 0.005

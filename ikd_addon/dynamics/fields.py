@@ -5,8 +5,10 @@ fields").
 Every field is a pure function of position and time: its placement and strength are sampled by
 the Blender side (keyed strength works) and interpolated here, and its noise is seeded from the
 field, so a frame's window sees the same air however the frame was reached (history-free).
-A bone feels the air at its keyed midpoint as a uniform push along its rod, like gravity:
-``alpha += wind_factor 3 / (2 l) u x a_air``.
+As Blender's particles feel a field, a point of velocity ``v`` is accelerated by
+``a - c v``: the field's push ``a`` (strength, direction, falloff, noise) and, with ``flow``,
+a drag of rate ``c = flow falloff``, that is ``c (v_air - v)`` with the air moving at
+``v_air = a / c``. The bones feel it as a drag along the rod relative to the air (limits.py).
 """
 
 from __future__ import annotations
@@ -28,10 +30,10 @@ class ForceField:
     [T, 3] and strength [T]; the rest as Blender's field settings name them. ``shape`` PLANE
     measures distance along the axis (Blender's Wind default), POINT from the origin;
     ``falloff`` TUBE measures it from the axis line. The falloff is ``(1 + max(d - min, 0))^-power``
-    (``min_distance`` 0 when unused), and 0 beyond ``max_distance`` (None: unbounded). With
-    ``flow`` above 0 the field's value is an air velocity (m/s) pulling at that rate (1/s), so
-    the acceleration is ``flow`` times it; otherwise it is an acceleration, as particles of
-    mass 1 feel it."""
+    (``min_distance`` 0 when unused), and 0 beyond ``max_distance`` (None: unbounded). The
+    field's value is an acceleration, as particles of mass 1 feel it; ``flow`` (1/s) adds
+    Blender's drag ``-flow falloff v`` on a point's velocity, so the air moves at the value
+    divided by ``flow``."""
 
     kind: str
     times: np.ndarray
@@ -83,7 +85,12 @@ class ForceField:
         return 1.0 + self.noise * wave
 
     def acceleration(self, points: np.ndarray, times: np.ndarray) -> np.ndarray:
-        """The air acceleration [3, N, D] at world points [3, N, D] and times [N]."""
+        """The field's push [3, N, D] at world points [3, N, D] and times [N]."""
+        return self.air(points, times)[0]
+
+    def air(self, points: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The push [3, N, D] and the drag rate ``flow falloff`` [N, D] (1/s) at world points
+        [3, N, D] and times [N]."""
         origin, axis, strength = self.at(times)
         rel = points - origin[:, :, None]
         along = np.sum(rel * axis[:, :, None], axis=0)
@@ -94,9 +101,8 @@ class ForceField:
             distance = np.abs(along)
         else:
             distance = np.linalg.norm(rel, axis=0)
-        scale = (strength * self.strength_noise(times))[:, None] * self._falloff(distance)
-        if self.flow > 0.0:
-            scale = scale * self.flow
+        falloff = self._falloff(distance)
+        scale = (strength * self.strength_noise(times))[:, None] * falloff
         if self.kind == "WIND":
             direction = np.broadcast_to(axis[:, :, None], rel.shape)
         elif self.kind == "FORCE":
@@ -106,7 +112,7 @@ class ForceField:
             direction = turn / np.maximum(np.linalg.norm(turn, axis=0), _TINY)
         else:
             direction = self._turbulence(points, np.asarray(times, float))
-        return direction * scale
+        return direction * scale, self.flow * falloff
 
     def _falloff(self, distance: np.ndarray) -> np.ndarray:
         factor = np.ones_like(distance)
@@ -130,8 +136,16 @@ class ForceField:
 def air_acceleration(
     fields: tuple[ForceField, ...], points: np.ndarray, times: np.ndarray
 ) -> np.ndarray:
-    """The sum of the fields' air accelerations [3, N, D] at world points [3, N, D], times [N]."""
-    total = np.zeros_like(points)
+    """The sum of the fields' pushes [3, N, D] at world points [3, N, D], times [N]."""
+    return air_rows(fields, points, times)[:3]
+
+
+def air_rows(fields: tuple[ForceField, ...], points: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The fields' summed push and drag rate [4, N, D] at world points [3, N, D], times [N]:
+    a point of velocity ``v`` feels ``push - rate v``."""
+    total = np.zeros((4, *points.shape[1:]))
     for f in fields:
-        total += f.acceleration(points, times)
+        push, rate = f.air(points, times)
+        total[:3] += push
+        total[3] += rate
     return total

@@ -26,7 +26,7 @@ import numpy as np
 from ..numerics.rotations import QMUL, QMUL_CONJ
 from .bilinear import Bilinear, Term, cross, cross_terms
 from .kinematics import FA, FQ, FT, FV, FW, ROWS, ROWS_ANIMATED
-from .limits import LimitConstants, add_limit_torques
+from .limits import LimitConstants, add_limit_torques, head_velocity
 from .pivots import AffineMaps, Round, rounds
 
 # A bone never turns more than this (radians) in one step. Motion that fast cannot be
@@ -63,6 +63,8 @@ TARGET, OFFSET, TARGET_W, VF, AF, V = (
     slice(16, 19),
 )
 KEYED_ROWS = 19
+# With force fields the packed kinematic rows end in the air: its push and drag rate.
+AIR_ROWS = 4
 
 
 def _rotation_table() -> list[list[Term]]:
@@ -203,6 +205,8 @@ class KernelConstants:
                 np.zeros(p.count) if p.drag is None else p.drag,
                 p.stiffness,
                 p.wind_factor,
+                p.driver,
+                p.levels,
             ),
         )
 
@@ -253,8 +257,20 @@ def derivative(
     if touch is not None:
         touch.add(stage, keyed, kin, stage[ALPHA])
     if c.limits is not None:
+        heads = None
+        if c.limits.wind is not None:
+            heads = head_velocity(c.limits, kin[FV], stage[W], keyed[OFFSET], keyed[VF], moving)
         add_limit_torques(
-            c.limits, stage, keyed[TARGET], keyed[TARGET_W], kin[-3:], AXIS, W, ALPHA, PU
+            c.limits,
+            stage,
+            keyed[TARGET],
+            keyed[TARGET_W],
+            kin[-AIR_ROWS:],
+            heads,
+            AXIS,
+            W,
+            ALPHA,
+            PU,
         )
     return stage[DERIVATIVE]
 
@@ -284,9 +300,9 @@ BLOCK_ELEMENTS = 32768
 
 
 def pack_rows(rows: np.ndarray, animated: bool | None = None) -> np.ndarray:
-    """Kinematic rows [..., ROWS (+ 3) (+ 3), N, D] (sample-major, as kinematics.py makes
+    """Kinematic rows [..., ROWS (+ 3) (+ 4), N, D] (sample-major, as kinematics.py makes
     them, with the air last when fields act) in the integrator's layout [..., ROWS + 1 (+ 3)
-    (+ 3), D + 1, N]: bone-major, a row of ones after the frame rows, and the world column
+    (+ 4), D + 1, N]: bone-major, a row of ones after the frame rows, and the world column
     (identity frame, no motion, zero settings and air) last."""
     lead = rows.shape[:-3]
     count, samples, bones = rows.shape[-3:]
@@ -331,7 +347,7 @@ def integrate(
     and velocities [6, C, N].
     """
     block_integrator = block_integrator or _integrate_block
-    air = 3 if p.wind_factor is not None else 0
+    air = AIR_ROWS if p.wind_factor is not None else 0
     assert kin.shape[0] - air in (ROWS, ROWS_ANIMATED)
     animated = kin.shape[0] - air == ROWS_ANIMATED
     if moving is None:

@@ -14,8 +14,11 @@ so they keep the kernel history-free and bitwise identical alone or in a batch.
 - **Drag** ``c`` (1/s, 0 = off): a uniform rod turning through still air, linear drag along its
   length, about its head: ``alpha = -c (omega - (u . omega) u)``. Unlike the joint damper it
   acts on the world spin, so a chain cannot pile up motion level by level.
-- **Air** ``a_air`` at the bone (force fields): a uniform push along the rod, like gravity,
-  ``alpha += wind_factor 3 / (2 l) u x a_air``.
+- **Air** (force fields): each point of the rod feels ``a - c v`` (fields.py: the push ``a``
+  and the drag rate ``c`` at the keyed midpoint, ``v = v_head + s omega x u`` its velocity),
+  that is a drag ``c (v_air - v)`` relative to air moving at ``a / c``. Integrated along the
+  rod about its head: ``alpha += wind_factor (3 / (2 l) u x (a - c v_head) - c (omega -
+  (u . omega) u))``, with the head's simulated velocity.
 """
 
 from __future__ import annotations
@@ -50,6 +53,8 @@ class LimitConstants:
     limited: bool
     dragged: bool
     wind: np.ndarray | None = None  # the wind factor per column: the air rows are there
+    driver: np.ndarray | None = None  # [D] each column's driver (D: the world), with the air
+    levels: tuple[slice, ...] = ()
 
     @staticmethod
     def of(
@@ -57,9 +62,12 @@ class LimitConstants:
         drag: np.ndarray,
         stiffness: np.ndarray,
         wind_factor: np.ndarray | None = None,
+        driver: np.ndarray | None = None,
+        levels: tuple[slice, ...] = (),
     ) -> LimitConstants | None:
         """From per-bone limits, drags, spring constants ``w0^2`` and wind factors [D] (None
-        when all are off and no air is given)."""
+        when all are off and no air is given), and the chains' ``driver`` and ``levels`` the
+        heads' velocities are summed along."""
         angle_limit = np.asarray(angle_limit, float).reshape(-1)
         drag = np.asarray(drag, float).reshape(-1)
         limited, dragged = bool(np.any(angle_limit > 0.0)), bool(np.any(drag > 0.0))
@@ -81,6 +89,8 @@ class LimitConstants:
             limited=limited,
             dragged=dragged,
             wind=None if wind_factor is None else column(np.asarray(wind_factor, float)),
+            driver=None if driver is None else np.asarray(driver, int),
+            levels=tuple(levels),
         )
 
 
@@ -108,12 +118,38 @@ def target_axis(q: np.ndarray) -> np.ndarray:
     return axis / (w * w + x * x + y * y + z * z)
 
 
+def head_velocity(
+    c: LimitConstants,
+    top_velocity: np.ndarray,
+    spin: np.ndarray,
+    offset: np.ndarray,
+    keyed_velocity: np.ndarray,
+    moving: bool,
+) -> np.ndarray:
+    """World velocities [3, D + 1, S] of the heads (the world column 0), summed down the
+    chains: a top's keyed ``top_velocity``, a driven head its driver's plus ``w_d x R_d F_t``
+    (``spin`` the stage's, ``offset`` R_d F_t) plus ``R_d v_F`` (``keyed_velocity``, when the
+    keys move heads)."""
+    velocity = np.zeros_like(spin)
+    for depth, level in enumerate(c.levels):
+        if depth == 0:
+            velocity[:, level] = top_velocity[:, level]
+            continue
+        d = c.driver[level]
+        velocity[:, level] = velocity.take(d, axis=1)
+        velocity[:, level] += np.cross(spin.take(d, axis=1), offset[:, level], axis=0)
+        if moving:
+            velocity[:, level] += keyed_velocity[:, level]
+    return velocity
+
+
 def add_limit_torques(
     c: LimitConstants,
     stage: np.ndarray,
     target_q: np.ndarray,
     target_w: np.ndarray,
     air: np.ndarray,
+    heads: np.ndarray | None,
     axis_rows: slice,
     w_rows: slice,
     alpha_rows: slice,
@@ -122,14 +158,19 @@ def add_limit_torques(
     """Add the angle limit's wall, the drag and the push of the air to the stage's angular
     acceleration in place. ``stage`` holds the bone axis, angular velocity, angular
     acceleration and axis times the pivot constant at the given rows; ``target_q`` and
-    ``target_w`` are the spring target and its angular velocity; ``air`` [3, D + 1, S] the air
-    acceleration at each bone (read only when the constants have a wind factor)."""
+    ``target_w`` are the spring target and its angular velocity; ``air`` [4, D + 1, S] the
+    push and drag rate at each bone and ``heads`` [3, D + 1, S] the heads' velocities (read
+    only when the constants have a wind factor)."""
     axis, w, alpha = stage[axis_rows], stage[w_rows], stage[alpha_rows]
+    across = None
+    if c.dragged or c.wind is not None:
+        across = w - np.add.reduce(axis * w, axis=0) * axis
     if c.wind is not None:
-        alpha += c.wind * np.cross(stage[pivot_rows], air, axis=0)
+        rate = air[3]
+        relative = air[:3] - rate * heads
+        alpha += c.wind * (np.cross(stage[pivot_rows], relative, axis=0) - rate * across)
     if c.dragged:
-        along = np.add.reduce(axis * w, axis=0)
-        alpha -= c.drag * (w - along * axis)
+        alpha -= c.drag * across
     if not c.limited:
         return
     keyed = target_axis(target_q)

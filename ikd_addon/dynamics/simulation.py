@@ -29,7 +29,7 @@ from . import exponential, kinematics
 from .chains import ChainStructure, chain_structure
 from .contacts import ContactSetup, GroupContacts, contact_rate_hz
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
-from .fields import air_acceleration
+from .fields import air_rows
 from .integrator import BlockIntegrator, GroupParams, integrate, moving_heads
 from .limits import WALL_STEP, wall_mode
 from .rig import Rig, RigError, check_keyed_settings
@@ -664,12 +664,12 @@ def _air(
     used: np.ndarray,
     sample_times: np.ndarray,
 ) -> np.ndarray:
-    """The fields' air acceleration [3, N, D] at the keyed midpoints of the group's bones."""
+    """The fields' push and drag rate [4, N, D] at the keyed midpoints of the group's bones."""
     bones = plan.structure.bones[group.members]
     half_rod = 0.5 * plan.rig.rod_length[bones] * plan.rig.world_scale
     q = world_q.take(used, axis=1).take(bones, axis=2)
     mid = world_p.take(used, axis=1).take(bones, axis=2) + qaxis_y(q) * half_rod
-    return air_acceleration(plan.rig.force_fields, mid, sample_times.take(used))
+    return air_rows(plan.rig.force_fields, mid, sample_times.take(used))
 
 
 def _final_pose(
