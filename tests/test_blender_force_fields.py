@@ -78,3 +78,57 @@ def test_wind_factor_zero_shelters_a_bone(breezy) -> None:
     obj.ikd.use_force_fields = True
     assert np.array_equal(_kd(obj), still)
     assert np.abs(blown - still).max() > 1e-3
+
+
+def _shown(obj: bpy.types.Object) -> np.ndarray:
+    return np.array([tuple(pb.rotation_euler) for pb in obj.pose.bones if pb.ikd.dynamic])
+
+
+def _fresh(obj: bpy.types.Object, frame: float) -> np.ndarray:
+    from ikd.operators.reading.kd_pose import kd_frames
+
+    return np.stack(kd_frames(obj, np.array([frame])).values, axis=1)[0]
+
+
+def test_the_preview_follows_the_fields_edits(breezy) -> None:
+    """Under the live preview, a field's strength, placement, keys, a new field and a removed
+    one each show at once: the shown pose is a fresh one-frame evaluation."""
+    obj, wind = breezy
+    wind.field.strength = 30.0
+    obj.ikd.use_force_fields = True
+    obj.ikd.live_preview = True
+    scene = bpy.context.scene
+    scene.frame_set(50)
+    np.testing.assert_allclose(_shown(obj), _fresh(obj, 50), atol=1e-6)
+    before = _shown(obj)
+
+    def edit(change) -> None:
+        nonlocal before
+        change()
+        bpy.context.view_layer.update()
+        now = _shown(obj)
+        assert np.abs(now - before).max() > 1e-4  # the edit has teeth
+        np.testing.assert_allclose(now, _fresh(obj, 50), atol=1e-6)
+        before = now
+
+    edit(lambda: setattr(wind.field, "strength", 90.0))
+    edit(lambda: setattr(wind, "rotation_euler", (-1.5708, 0.0, 0.8)))  # uniform: turned
+    edit(lambda: setattr(wind.field, "flow", 2.0))
+
+    def key_strength() -> None:
+        wind.field.keyframe_insert("strength", frame=30)
+        wind.field.strength = 0.0
+        wind.field.keyframe_insert("strength", frame=45)
+
+    edit(key_strength)
+
+    def add_field() -> None:
+        bpy.ops.object.effector_add(type="VORTEX", location=(0.3, 0.0, 1.5))
+        bpy.context.object.field.strength = 60.0
+        bpy.context.view_layer.objects.active = obj
+
+    edit(add_field)
+    edit(lambda: bpy.data.objects.remove(bpy.data.objects[wind.name]))
+    # Frames the edits reached show the new air too (the cache was made again).
+    scene.frame_set(58)
+    np.testing.assert_allclose(_shown(obj), _fresh(obj, 58), atol=1e-6)

@@ -170,8 +170,10 @@ def test_the_air_drags_the_rod_relative_to_its_own_velocity() -> None:
     assert np.allclose(_drag_torque(u, np.zeros(3), v_air, rate * v_air, rate, length), 0.0)
 
 
-def test_still_air_with_flow_drags_the_chains() -> None:
-    """Strength 0 with flow is still air: the chains' own motion through it is dragged."""
-    still = _pose(())
-    dragged = _pose((wind(0.0, flow=4.0),))
-    assert np.abs(dragged.world_tail - still.world_tail).max() > 0.005
+def test_flow_drags_the_chains_through_the_air() -> None:
+    """With flow the chains' own motion through the air is dragged; at strength 0 the field,
+    flow and all, is off."""
+    pushed = _pose((wind(0.5),))
+    dragged = _pose((wind(0.5, flow=4.0),))
+    assert np.abs(dragged.world_tail - pushed.world_tail).max() > 0.005
+    assert np.array_equal(_pose(()).local_rotation, _pose((wind(0.0, flow=4.0),)).local_rotation)

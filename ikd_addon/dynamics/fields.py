@@ -33,7 +33,7 @@ class ForceField:
     (``min_distance`` 0 when unused), and 0 beyond ``max_distance`` (None: unbounded). The
     field's value is an acceleration, as particles of mass 1 feel it; ``flow`` (1/s) adds
     Blender's drag ``-flow falloff v`` on a point's velocity, so the air moves at the value
-    divided by ``flow``."""
+    divided by ``flow``, except that at a strength of 0 the field is off (its drag too)."""
 
     kind: str
     times: np.ndarray
@@ -112,7 +112,8 @@ class ForceField:
             direction = turn / np.maximum(np.linalg.norm(turn, axis=0), _TINY)
         else:
             direction = self._turbulence(points, np.asarray(times, float))
-        return direction * scale, self.flow * falloff
+        # A field of strength 0 is off, its flow too: the still air is the bones' own drag.
+        return direction * scale, self.flow * falloff * (strength != 0.0)[:, None]
 
     def _falloff(self, distance: np.ndarray) -> np.ndarray:
         factor = np.ones_like(distance)

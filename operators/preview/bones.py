@@ -4,8 +4,9 @@ What the engine caches are the rotation channels of the dynamic bones, computed 
 ``ikd.bake`` computes them (``reading.kd_pose``). The cache is dropped when keys (only the
 frames an edit reaches), IKD settings, the object's placement (moved by hand), gravity, the
 frame rate, the frame range, the rest pose, a rotation mode, the parenting, a constraint (its
-kind, switch, influence or target), a driver, the NLA or the static pose of an unkeyed
-dynamic bone change; a solve's own frame changes neither show nor rebuild it.
+kind, switch, influence or target), a driver, the NLA, the static pose of an unkeyed
+dynamic bone or, for an armature that feels them, a force field (moved, edited, its keys,
+added or removed) change; a solve's own frame changes neither show nor rebuild it.
 
 Where no key sets a rotation channel (a tail, hair) the value the preview writes would be the
 bone's static pose, so IKD keeps the animator's static rotation (``reading.static_pose``)
@@ -23,7 +24,7 @@ from ...ikd_addon.dynamics.simulation import KDSimulator
 from ...ikd_addon.numerics.rotation_modes import data_path
 from ..layer import carriers
 from ..layer.deltas import LayerFrames, preview_layers_every_chain
-from ..reading import static_pose
+from ..reading import fields, static_pose
 from ..reading.kd_pose import kd_frames, kd_trajectory
 from ..reading.kd_setup import simulator
 from ..reading.scene_data import read_trajectory
@@ -142,6 +143,8 @@ class BoneAdapter:
         self.restructured: set[str] = set()
         # object -> every pose bone's rotation mode when the preview last wrote it
         self.modes: dict[str, bytes] = {}
+        # The force fields of the scene when a cache that feels them was last built.
+        self.fields: frozenset[str] = frozenset()
 
     def previewed(self, scene: bpy.types.Scene) -> list[bpy.types.Object]:
         return [o for o in scene.objects if o.type == "ARMATURE" and o.ikd.live_preview]
@@ -180,6 +183,8 @@ class BoneAdapter:
         return constraint_state(obj), animation_state(obj)
 
     def build(self, obj: bpy.types.Object, frames: np.ndarray) -> Cache:
+        if obj.ikd.use_force_fields:
+            self.fields = fields.field_names(bpy.context.scene)
         trajectory = kd_trajectory(obj, frames)
         sim = simulator(obj, trajectory)
         every_chain = preview_layers_every_chain(obj)
@@ -325,12 +330,29 @@ class BoneAdapter:
         self.written.clear()
         self.modes.clear()
 
-    def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
+    def data_updated(self, update: bpy.types.DepsgraphUpdate) -> bool:
         if isinstance(update.id, bpy.types.Armature):
             data = getattr(update.id, "original", update.id)
             self.restructured.update(
                 o.name for o in bpy.data.objects if o.type == "ARMATURE" and o.data == data
             )
+            return False
+        return self._air_changed(update)
+
+    def _air_changed(self, update: bpy.types.DepsgraphUpdate) -> bool:
+        """A force field moved, edited, added or removed: drop the caches of the armatures that
+        feel the fields (True: they are shown again)."""
+        feeling = [
+            name
+            for name in PREVIEW.caches
+            if (o := bpy.data.objects.get(name)) is None or o.ikd.use_force_fields
+        ]
+        if not feeling or not fields.touches_fields(update, self.fields):
+            return False
+        self.fields = fields.field_names(bpy.context.scene)
+        for name in feeling:
+            PREVIEW.invalidate(name)
+        return True
 
 
 def _modes(obj: bpy.types.Object) -> bytes:

@@ -129,8 +129,9 @@ class Adapter(Protocol):
 
     def forget_written(self) -> None: ...
 
-    def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
-        """A datablock other than an action changed (for inputs too dear to read each show)."""
+    def data_updated(self, update: bpy.types.DepsgraphUpdate) -> bool:
+        """A datablock changed (for inputs too dear to read each show); True when that dropped
+        a cache (the frame is shown again)."""
 
 
 class Preview:
@@ -410,13 +411,13 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
         if o is not None and o.name in p.caches
     )
     for update in depsgraph.updates:
+        for preview in _previews:
+            edited |= preview.adapter.data_updated(update)
         if isinstance(update.id, bpy.types.Action):
             name = getattr(update.id, "original", update.id).name
             for preview in _previews:
                 edited |= preview.keys_edited(name)
         else:
-            for preview in _previews:
-                preview.adapter.data_updated(update)
             if isinstance(update.id, bpy.types.Object) and update.is_updated_transform:
                 for preview in _previews:  # moved by hand: the placement drives the dynamics
                     preview.invalidate(update.id.name)

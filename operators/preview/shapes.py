@@ -148,8 +148,8 @@ class ShapeAdapter:
     def forget_written(self) -> None:
         self.written.clear()
 
-    def data_updated(self, update: bpy.types.DepsgraphUpdate) -> None:
-        pass
+    def data_updated(self, update: bpy.types.DepsgraphUpdate) -> bool:
+        return False
 
 
 PREVIEW = engine.engine(ShapeAdapter())

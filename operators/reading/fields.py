@@ -75,3 +75,28 @@ def _field(
         size=float(f.size),
         flow=float(f.flow),
     )
+
+
+def field_names(scene: bpy.types.Scene) -> frozenset[str]:
+    """The names of the fields the dynamic bones feel in ``scene`` (what adding, removing or
+    hiding one changes)."""
+    return frozenset(o.name for o in field_objects(scene))
+
+
+def touches_fields(update: bpy.types.DepsgraphUpdate, known: frozenset[str]) -> bool:
+    """Whether a depsgraph update can change the air: an edit of a field object or of one that
+    was a field (``known``: its transform, settings, keys through its object), of a field's
+    action, or a field added to or removed from the scene."""
+    ident = getattr(update.id, "original", update.id)
+    if isinstance(ident, bpy.types.Object):
+        return ident.name in known or ident.name in field_names(bpy.context.scene)
+    if isinstance(ident, bpy.types.Action):
+        return any(_plays(o, ident) for o in field_objects(bpy.context.scene))
+    if isinstance(ident, (bpy.types.Scene, bpy.types.Collection)):
+        return field_names(bpy.context.scene) != known
+    return False
+
+
+def _plays(obj: bpy.types.Object, action: bpy.types.Action) -> bool:
+    anim = obj.animation_data
+    return anim is not None and anim.action == action
