@@ -110,6 +110,21 @@ def test_falloff_and_max_distance() -> None:
     assert strength[2] == 0.0
 
 
+def test_tube_and_cone_falloff_as_blenders() -> None:
+    """Both take the falloff along the axis (+X here, origin (0, 0, 1)) times a radial one:
+    the distance from the axis (TUBE) or the angle from it in degrees (CONE)."""
+    t = np.array([1.0])
+    p = _points([2.0, 0.0, 1.0 + 2.0 * np.sqrt(3.0)], [2.0, 0.0, 1.5])  # 60 degrees; near
+    settings = dict(power=1.0, radial_power=2.0)
+    tube = wind(1.0, falloff="TUBE", **settings).acceleration(p, t)[0, 0]
+    assert tube[0] == pytest.approx((1.0 + 2.0) ** -1.0 * (1.0 + 2.0 * np.sqrt(3.0)) ** -2.0)
+    assert tube[1] == pytest.approx((1.0 + 2.0) ** -1.0 * (1.0 + 0.5) ** -2.0)
+    cone = wind(1.0, falloff="CONE", radial_max=45.0, **settings).acceleration(p, t)[0, 0]
+    assert cone[0] == 0.0  # beyond the cone's 45 degrees
+    angle = np.degrees(np.arctan2(0.5, 2.0))
+    assert cone[1] == pytest.approx((1.0 + 2.0) ** -1.0 * (1.0 + angle) ** -2.0)
+
+
 def test_noise_is_seeded_from_the_field() -> None:
     t = np.linspace(0.0, 4.0, 97)
     p = np.zeros((3, t.size, 1))

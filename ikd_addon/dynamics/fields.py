@@ -28,9 +28,11 @@ _TINY = 1e-9
 class ForceField:
     """One field sampled at ``times`` (seconds, increasing): its world origin [T, 3], Z axis
     [T, 3] and strength [T]; the rest as Blender's field settings name them. ``shape`` PLANE
-    measures distance along the axis (Blender's Wind default), POINT from the origin;
-    ``falloff`` TUBE measures it from the axis line. The falloff is ``(1 + max(d - min, 0))^-power``
-    (``min_distance`` 0 when unused), and 0 beyond ``max_distance`` (None: unbounded). The
+    measures distance along the axis (Blender's Wind default), POINT from the origin. The
+    falloff is ``(1 + max(d - min, 0))^-power`` (``min_distance`` 0 when unused), and 0 beyond
+    ``max_distance`` (None: unbounded); ``falloff`` TUBE and CONE, as Blender's, measure ``d``
+    along the axis and multiply by the same falloff of the distance from the axis (TUBE) or
+    the angle from it in degrees (CONE), with the ``radial_`` power, min and max. The
     field's value is an acceleration, as particles of mass 1 feel it; ``flow`` (1/s) adds
     Blender's drag ``-flow falloff v`` on a point's velocity, so the air moves at the value
     divided by ``flow``, except that at a strength of 0 the field is off (its drag too)."""
@@ -49,6 +51,9 @@ class ForceField:
     seed: int = 0
     size: float = 1.0
     flow: float = 0.0
+    radial_power: float = 0.0
+    radial_min: float = 0.0
+    radial_max: float | None = None
     _waves: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -95,13 +100,11 @@ class ForceField:
         rel = points - origin[:, :, None]
         along = np.sum(rel * axis[:, :, None], axis=0)
         radial = rel - along * axis[:, :, None]
-        if self.falloff == "TUBE":
-            distance = np.linalg.norm(radial, axis=0)
-        elif self.shape == "PLANE":
-            distance = np.abs(along)
+        if self.falloff == "SPHERE":
+            distance = np.abs(along) if self.shape == "PLANE" else np.linalg.norm(rel, axis=0)
+            falloff = self._falloff(distance)
         else:
-            distance = np.linalg.norm(rel, axis=0)
-        falloff = self._falloff(distance)
+            falloff = self._falloff(np.abs(along)) * self._radial_falloff(rel, along, radial)
         scale = (strength * self.strength_noise(times))[:, None] * falloff
         if self.kind == "WIND":
             direction = np.broadcast_to(axis[:, :, None], rel.shape)
@@ -116,12 +119,16 @@ class ForceField:
         return direction * scale, self.flow * falloff * (strength != 0.0)[:, None]
 
     def _falloff(self, distance: np.ndarray) -> np.ndarray:
-        factor = np.ones_like(distance)
-        if self.power != 0.0:
-            factor = (1.0 + np.maximum(distance - self.min_distance, 0.0)) ** -self.power
-        if self.max_distance is not None:
-            factor = np.where(distance <= self.max_distance, factor, 0.0)
-        return factor
+        return _fall(distance, self.power, self.min_distance, self.max_distance)
+
+    def _radial_falloff(self, rel: np.ndarray, along: np.ndarray, radial: np.ndarray) -> np.ndarray:
+        """TUBE: by the distance from the axis; CONE: by the angle from it in degrees."""
+        if self.falloff == "TUBE":
+            measure = np.linalg.norm(radial, axis=0)
+        else:
+            cosine = along / np.maximum(np.linalg.norm(rel, axis=0), _TINY)
+            measure = np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
+        return _fall(measure, self.radial_power, self.radial_min, self.radial_max)
 
     def _turbulence(self, points: np.ndarray, times: np.ndarray) -> np.ndarray:
         directions, pushes, phases = self._waves["space"]
@@ -132,6 +139,16 @@ class ForceField:
             arg = arg + 2.0 * np.pi * (0.5 + 0.25 * k) * times[:, None]
             out += pushes[k][:, None, None] * np.sin(arg)
         return out / np.sqrt(NOISE_TERMS)
+
+
+def _fall(distance: np.ndarray, power: float, least: float, most: float | None) -> np.ndarray:
+    """Blender's falloff: ``(1 + max(d - least, 0))^-power``, 0 beyond ``most`` (None: never)."""
+    factor = np.ones_like(distance)
+    if power != 0.0:
+        factor = (1.0 + np.maximum(distance - least, 0.0)) ** -power
+    if most is not None:
+        factor = np.where(distance <= most, factor, 0.0)
+    return factor
 
 
 def air_acceleration(

@@ -66,7 +66,7 @@ def _field(
         axis,
         strength,
         shape="PLANE" if f.shape == "PLANE" else "POINT",
-        falloff="TUBE" if f.falloff_type == "TUBE" else "SPHERE",
+        falloff=f.falloff_type if f.falloff_type in ("TUBE", "CONE") else "SPHERE",
         power=float(f.falloff_power) if f.falloff_type != "NONE" else 0.0,
         min_distance=float(f.distance_min) if f.use_min_distance else 0.0,
         max_distance=float(f.distance_max) if f.use_max_distance else None,
@@ -74,6 +74,9 @@ def _field(
         seed=int(f.seed),
         size=float(f.size),
         flow=float(f.flow),
+        radial_power=float(f.radial_falloff),
+        radial_min=float(f.radial_min) if f.use_radial_min else 0.0,
+        radial_max=float(f.radial_max) if f.use_radial_max else None,
     )
 
 
