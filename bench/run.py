@@ -185,6 +185,7 @@ def main() -> None:
     hard_punches()
     engine_bench.main(hair=not args.no_hair)
     conditioning_bench.conditioning_table()
+    conditioning_bench.fields_table()
     limits_bench.estimate_table()
     if not args.core_only:
         try:

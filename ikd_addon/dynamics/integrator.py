@@ -258,8 +258,11 @@ def derivative(
         touch.add(stage, keyed, kin, stage[ALPHA])
     if c.limits is not None:
         heads = None
-        if c.limits.wind is not None:
-            heads = head_velocity(c.limits, kin[FV], stage[W], keyed[OFFSET], keyed[VF], moving)
+        if c.limits.wind is not None:  # each head's velocity relative to its driver's is known
+            relative = None
+            if c.rounds:
+                relative = keyed[V] - keyed[VF] if moving else keyed[V]
+            heads = head_velocity(c.limits, kin[FV], relative)
         add_limit_torques(
             c.limits,
             stage,

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .bilinear import cross
+
 # Past the limit the wall adds this many times the bone's spring stiffness: its own frequency
 # is sqrt(1 + WALL_STIFFNESS) = 7 times the bone's. Chains with an angle limit step fast enough
 # for it: |lambda| h at most WALL_STEP for the wall's mode (measured on the bench's 10-bone
@@ -119,27 +121,19 @@ def target_axis(q: np.ndarray) -> np.ndarray:
 
 
 def head_velocity(
-    c: LimitConstants,
-    top_velocity: np.ndarray,
-    spin: np.ndarray,
-    offset: np.ndarray,
-    keyed_velocity: np.ndarray,
-    moving: bool,
+    c: LimitConstants, top_velocity: np.ndarray, relative: np.ndarray | None
 ) -> np.ndarray:
     """World velocities [3, D + 1, S] of the heads (the world column 0), summed down the
-    chains: a top's keyed ``top_velocity``, a driven head its driver's plus ``w_d x R_d F_t``
-    (``spin`` the stage's, ``offset`` R_d F_t) plus ``R_d v_F`` (``keyed_velocity``, when the
-    keys move heads)."""
-    velocity = np.zeros_like(spin)
+    chains: a top's keyed ``top_velocity``, a driven head its driver's plus ``relative``
+    (``w_d x R_d F_t + R_d v_F``; None when every bone is a top)."""
+    velocity = np.zeros_like(top_velocity)
     for depth, level in enumerate(c.levels):
         if depth == 0:
             velocity[:, level] = top_velocity[:, level]
-            continue
-        d = c.driver[level]
-        velocity[:, level] = velocity.take(d, axis=1)
-        velocity[:, level] += np.cross(spin.take(d, axis=1), offset[:, level], axis=0)
-        if moving:
-            velocity[:, level] += keyed_velocity[:, level]
+        else:
+            np.add(
+                velocity.take(c.driver[level], axis=1), relative[:, level], out=velocity[:, level]
+            )
     return velocity
 
 
@@ -168,7 +162,9 @@ def add_limit_torques(
     if c.wind is not None:
         rate = air[3]
         relative = air[:3] - rate * heads
-        alpha += c.wind * (np.cross(stage[pivot_rows], relative, axis=0) - rate * across)
+        push = cross(stage[pivot_rows], relative)
+        push -= rate * across
+        alpha += c.wind * push
     if c.dragged:
         alpha -= c.drag * across
     if not c.limited:
