@@ -5,8 +5,10 @@ fields").
 Every field is a pure function of position and time: its placement and strength are sampled by
 the Blender side (keyed strength works) and interpolated here, and its noise is seeded from the
 field, so a frame's window sees the same air however the frame was reached (history-free).
-A bone feels the air at its keyed midpoint as a uniform push along its rod, like gravity:
-``alpha += wind_factor 3 / (2 l) u x a_air``.
+As Blender's particles feel a field, a point of velocity ``v`` is accelerated by
+``a - c v``: the field's push ``a`` (strength, direction, falloff, noise) and, with ``flow``,
+a drag of rate ``c = flow falloff``, that is ``c (v_air - v)`` with the air moving at
+``v_air = a / c``. The bones feel it as a drag along the rod relative to the air (limits.py).
 """
 
 from __future__ import annotations
@@ -26,12 +28,14 @@ _TINY = 1e-9
 class ForceField:
     """One field sampled at ``times`` (seconds, increasing): its world origin [T, 3], Z axis
     [T, 3] and strength [T]; the rest as Blender's field settings name them. ``shape`` PLANE
-    measures distance along the axis (Blender's Wind default), POINT from the origin;
-    ``falloff`` TUBE measures it from the axis line. The falloff is ``(1 + max(d - min, 0))^-power``
-    (``min_distance`` 0 when unused), and 0 beyond ``max_distance`` (None: unbounded). With
-    ``flow`` above 0 the field's value is an air velocity (m/s) pulling at that rate (1/s), so
-    the acceleration is ``flow`` times it; otherwise it is an acceleration, as particles of
-    mass 1 feel it."""
+    measures distance along the axis (Blender's Wind default), POINT from the origin. The
+    falloff is ``(1 + max(d - min, 0))^-power`` (``min_distance`` 0 when unused), and 0 beyond
+    ``max_distance`` (None: unbounded); ``falloff`` TUBE and CONE, as Blender's, measure ``d``
+    along the axis and multiply by the same falloff of the distance from the axis (TUBE) or
+    the angle from it in degrees (CONE), with the ``radial_`` power, min and max. The
+    field's value is an acceleration, as particles of mass 1 feel it; ``flow`` (1/s) adds
+    Blender's drag ``-flow falloff v`` on a point's velocity, so the air moves at the value
+    divided by ``flow``, except that at a strength of 0 the field is off (its drag too)."""
 
     kind: str
     times: np.ndarray
@@ -47,6 +51,9 @@ class ForceField:
     seed: int = 0
     size: float = 1.0
     flow: float = 0.0
+    radial_power: float = 0.0
+    radial_min: float = 0.0
+    radial_max: float | None = None
     _waves: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -83,20 +90,22 @@ class ForceField:
         return 1.0 + self.noise * wave
 
     def acceleration(self, points: np.ndarray, times: np.ndarray) -> np.ndarray:
-        """The air acceleration [3, N, D] at world points [3, N, D] and times [N]."""
+        """The field's push [3, N, D] at world points [3, N, D] and times [N]."""
+        return self.air(points, times)[0]
+
+    def air(self, points: np.ndarray, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The push [3, N, D] and the drag rate ``flow falloff`` [N, D] (1/s) at world points
+        [3, N, D] and times [N]."""
         origin, axis, strength = self.at(times)
         rel = points - origin[:, :, None]
         along = np.sum(rel * axis[:, :, None], axis=0)
         radial = rel - along * axis[:, :, None]
-        if self.falloff == "TUBE":
-            distance = np.linalg.norm(radial, axis=0)
-        elif self.shape == "PLANE":
-            distance = np.abs(along)
+        if self.falloff == "SPHERE":
+            distance = np.abs(along) if self.shape == "PLANE" else np.linalg.norm(rel, axis=0)
+            falloff = self._falloff(distance)
         else:
-            distance = np.linalg.norm(rel, axis=0)
-        scale = (strength * self.strength_noise(times))[:, None] * self._falloff(distance)
-        if self.flow > 0.0:
-            scale = scale * self.flow
+            falloff = self._falloff(np.abs(along)) * self._radial_falloff(rel, along, radial)
+        scale = (strength * self.strength_noise(times))[:, None] * falloff
         if self.kind == "WIND":
             direction = np.broadcast_to(axis[:, :, None], rel.shape)
         elif self.kind == "FORCE":
@@ -106,15 +115,20 @@ class ForceField:
             direction = turn / np.maximum(np.linalg.norm(turn, axis=0), _TINY)
         else:
             direction = self._turbulence(points, np.asarray(times, float))
-        return direction * scale
+        # A field of strength 0 is off, its flow too: the still air is the bones' own drag.
+        return direction * scale, self.flow * falloff * (strength != 0.0)[:, None]
 
     def _falloff(self, distance: np.ndarray) -> np.ndarray:
-        factor = np.ones_like(distance)
-        if self.power != 0.0:
-            factor = (1.0 + np.maximum(distance - self.min_distance, 0.0)) ** -self.power
-        if self.max_distance is not None:
-            factor = np.where(distance <= self.max_distance, factor, 0.0)
-        return factor
+        return _fall(distance, self.power, self.min_distance, self.max_distance)
+
+    def _radial_falloff(self, rel: np.ndarray, along: np.ndarray, radial: np.ndarray) -> np.ndarray:
+        """TUBE: by the distance from the axis; CONE: by the angle from it in degrees."""
+        if self.falloff == "TUBE":
+            measure = np.linalg.norm(radial, axis=0)
+        else:
+            cosine = along / np.maximum(np.linalg.norm(rel, axis=0), _TINY)
+            measure = np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0)))
+        return _fall(measure, self.radial_power, self.radial_min, self.radial_max)
 
     def _turbulence(self, points: np.ndarray, times: np.ndarray) -> np.ndarray:
         directions, pushes, phases = self._waves["space"]
@@ -127,11 +141,29 @@ class ForceField:
         return out / np.sqrt(NOISE_TERMS)
 
 
+def _fall(distance: np.ndarray, power: float, least: float, most: float | None) -> np.ndarray:
+    """Blender's falloff: ``(1 + max(d - least, 0))^-power``, 0 beyond ``most`` (None: never)."""
+    factor = np.ones_like(distance)
+    if power != 0.0:
+        factor = (1.0 + np.maximum(distance - least, 0.0)) ** -power
+    if most is not None:
+        factor = np.where(distance <= most, factor, 0.0)
+    return factor
+
+
 def air_acceleration(
     fields: tuple[ForceField, ...], points: np.ndarray, times: np.ndarray
 ) -> np.ndarray:
-    """The sum of the fields' air accelerations [3, N, D] at world points [3, N, D], times [N]."""
-    total = np.zeros_like(points)
+    """The sum of the fields' pushes [3, N, D] at world points [3, N, D], times [N]."""
+    return air_rows(fields, points, times)[:3]
+
+
+def air_rows(fields: tuple[ForceField, ...], points: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The fields' summed push and drag rate [4, N, D] at world points [3, N, D], times [N]:
+    a point of velocity ``v`` feels ``push - rate v``."""
+    total = np.zeros((4, *points.shape[1:]))
     for f in fields:
-        total += f.acceleration(points, times)
+        push, rate = f.air(points, times)
+        total[:3] += push
+        total[3] += rate
     return total

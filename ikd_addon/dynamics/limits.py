@@ -14,8 +14,11 @@ so they keep the kernel history-free and bitwise identical alone or in a batch.
 - **Drag** ``c`` (1/s, 0 = off): a uniform rod turning through still air, linear drag along its
   length, about its head: ``alpha = -c (omega - (u . omega) u)``. Unlike the joint damper it
   acts on the world spin, so a chain cannot pile up motion level by level.
-- **Air** ``a_air`` at the bone (force fields): a uniform push along the rod, like gravity,
-  ``alpha += wind_factor 3 / (2 l) u x a_air``.
+- **Air** (force fields): each point of the rod feels ``a - c v`` (fields.py: the push ``a``
+  and the drag rate ``c`` at the keyed midpoint, ``v = v_head + s omega x u`` its velocity),
+  that is a drag ``c (v_air - v)`` relative to air moving at ``a / c``. Integrated along the
+  rod about its head: ``alpha += wind_factor (3 / (2 l) u x (a - c v_head) - c (omega -
+  (u . omega) u))``, with the head's simulated velocity.
 """
 
 from __future__ import annotations
@@ -23,6 +26,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from .bilinear import cross
 
 # Past the limit the wall adds this many times the bone's spring stiffness: its own frequency
 # is sqrt(1 + WALL_STIFFNESS) = 7 times the bone's. Chains with an angle limit step fast enough
@@ -50,6 +55,8 @@ class LimitConstants:
     limited: bool
     dragged: bool
     wind: np.ndarray | None = None  # the wind factor per column: the air rows are there
+    driver: np.ndarray | None = None  # [D] each column's driver (D: the world), with the air
+    levels: tuple[slice, ...] = ()
 
     @staticmethod
     def of(
@@ -57,9 +64,12 @@ class LimitConstants:
         drag: np.ndarray,
         stiffness: np.ndarray,
         wind_factor: np.ndarray | None = None,
+        driver: np.ndarray | None = None,
+        levels: tuple[slice, ...] = (),
     ) -> LimitConstants | None:
         """From per-bone limits, drags, spring constants ``w0^2`` and wind factors [D] (None
-        when all are off and no air is given)."""
+        when all are off and no air is given), and the chains' ``driver`` and ``levels`` the
+        heads' velocities are summed along."""
         angle_limit = np.asarray(angle_limit, float).reshape(-1)
         drag = np.asarray(drag, float).reshape(-1)
         limited, dragged = bool(np.any(angle_limit > 0.0)), bool(np.any(drag > 0.0))
@@ -81,6 +91,8 @@ class LimitConstants:
             limited=limited,
             dragged=dragged,
             wind=None if wind_factor is None else column(np.asarray(wind_factor, float)),
+            driver=None if driver is None else np.asarray(driver, int),
+            levels=tuple(levels),
         )
 
 
@@ -108,12 +120,30 @@ def target_axis(q: np.ndarray) -> np.ndarray:
     return axis / (w * w + x * x + y * y + z * z)
 
 
+def head_velocity(
+    c: LimitConstants, top_velocity: np.ndarray, relative: np.ndarray | None
+) -> np.ndarray:
+    """World velocities [3, D + 1, S] of the heads (the world column 0), summed down the
+    chains: a top's keyed ``top_velocity``, a driven head its driver's plus ``relative``
+    (``w_d x R_d F_t + R_d v_F``; None when every bone is a top)."""
+    velocity = np.zeros_like(top_velocity)
+    for depth, level in enumerate(c.levels):
+        if depth == 0:
+            velocity[:, level] = top_velocity[:, level]
+        else:
+            np.add(
+                velocity.take(c.driver[level], axis=1), relative[:, level], out=velocity[:, level]
+            )
+    return velocity
+
+
 def add_limit_torques(
     c: LimitConstants,
     stage: np.ndarray,
     target_q: np.ndarray,
     target_w: np.ndarray,
     air: np.ndarray,
+    heads: np.ndarray | None,
     axis_rows: slice,
     w_rows: slice,
     alpha_rows: slice,
@@ -122,14 +152,21 @@ def add_limit_torques(
     """Add the angle limit's wall, the drag and the push of the air to the stage's angular
     acceleration in place. ``stage`` holds the bone axis, angular velocity, angular
     acceleration and axis times the pivot constant at the given rows; ``target_q`` and
-    ``target_w`` are the spring target and its angular velocity; ``air`` [3, D + 1, S] the air
-    acceleration at each bone (read only when the constants have a wind factor)."""
+    ``target_w`` are the spring target and its angular velocity; ``air`` [4, D + 1, S] the
+    push and drag rate at each bone and ``heads`` [3, D + 1, S] the heads' velocities (read
+    only when the constants have a wind factor)."""
     axis, w, alpha = stage[axis_rows], stage[w_rows], stage[alpha_rows]
+    across = None
+    if c.dragged or c.wind is not None:
+        across = w - np.add.reduce(axis * w, axis=0) * axis
     if c.wind is not None:
-        alpha += c.wind * np.cross(stage[pivot_rows], air, axis=0)
+        rate = air[3]
+        relative = air[:3] - rate * heads
+        push = cross(stage[pivot_rows], relative)
+        push -= rate * across
+        alpha += c.wind * push
     if c.dragged:
-        along = np.add.reduce(axis * w, axis=0)
-        alpha -= c.drag * (w - along * axis)
+        alpha -= c.drag * across
     if not c.limited:
         return
     keyed = target_axis(target_q)
