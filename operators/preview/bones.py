@@ -31,7 +31,7 @@ from ..reading.scene_data import read_trajectory
 from . import engine, refill
 from .collider_inputs import ColliderInputs, collider_inputs
 from .collider_inputs import edited as collider_edited
-from .engine import REFILL_CHUNK, Cache, Frames
+from .engine import Cache, Frames
 
 
 @dataclass
@@ -144,6 +144,8 @@ class BoneAdapter:
         # Objects whose armature data changed since their parents were read: bones can only be
         # parented anew through the armature, so the parents are read again only then.
         self.restructured: set[str] = set()
+        # object -> every pose bone's rotation mode when the preview last wrote it
+        self.modes: dict[str, bytes] = {}
 
     def previewed(self, scene: bpy.types.Scene) -> list[bpy.types.Object]:
         return [o for o in scene.objects if o.type == "ARMATURE" and o.ikd.live_preview]
@@ -161,8 +163,6 @@ class BoneAdapter:
         bones = obj.data.bones
         rest = np.empty(len(bones) * 16, np.float32)
         bones.foreach_get("matrix_local", rest)
-        modes = np.empty(len(obj.pose.bones), np.int32)
-        obj.pose.bones.foreach_get("rotation_mode", modes)
         context: BoneContext = cache.frames.context
         parents = context.parents
         if obj.name in self.restructured:
@@ -174,7 +174,7 @@ class BoneAdapter:
             scene.render.fps,
             scene.render.fps_base,
             rest.tobytes(),
-            modes.tobytes(),
+            _modes(obj),
             parents,
         )
 
@@ -276,9 +276,26 @@ class BoneAdapter:
             static_pose.note_shown_rows(
                 obj.name, [frames.channels[k] for k in group.bones], values[group.rows]
             )
+        self.modes[obj.name] = _modes(obj)
         # A bulk write runs no property update: tag the pose, as a channel assignment would,
         # so that Blender evaluates it again after the frame-change handlers.
         obj.update_tag(refresh={"DATA"})
+        return False
+
+    def moved(self, obj: bpy.types.Object) -> bool:
+        last = self.written.get(obj.name)
+        pose = obj.pose.bones if obj.pose is not None else None
+        if not last or pose is None:
+            return False
+        if self.modes.get(obj.name) != _modes(obj):
+            return True
+        for prop, before in last.items():
+            if before.size != len(pose) * before.shape[-1]:
+                return True
+            values = np.empty(before.size, np.float32)
+            pose.foreach_get(prop, values)
+            if (values != before.ravel()).any():
+                return True
         return False
 
     def settle(
@@ -311,6 +328,7 @@ class BoneAdapter:
     def forget_written(self) -> None:
         static_pose.forget()
         self.written.clear()
+        self.modes.clear()
 
     def dependents(self, update: bpy.types.DepsgraphUpdate, caches: dict[str, Cache]) -> list[str]:
         """The armatures whose colliders the update edits (their keys, placement, shape,
@@ -329,6 +347,12 @@ class BoneAdapter:
             self.restructured.update(
                 o.name for o in bpy.data.objects if o.type == "ARMATURE" and o.data == data
             )
+
+
+def _modes(obj: bpy.types.Object) -> bytes:
+    modes = np.empty(len(obj.pose.bones), np.int32)
+    obj.pose.bones.foreach_get("rotation_mode", modes)
+    return modes.tobytes()
 
 
 def _parents(obj: bpy.types.Object, names: list[str]) -> tuple[str, ...]:
@@ -363,7 +387,7 @@ _caches = PREVIEW.caches
 apply, invalidate = PREVIEW.apply, PREVIEW.invalidate
 restore_static = PREVIEW.adapter.restore_static
 refresh, refill_step, on_frame_change = engine.refresh, engine.refill_step, engine.on_frame_change
-__all__ = ["REFILL_CHUNK", "apply", "invalidate", "refresh", "restore_static"]
+__all__ = ["apply", "invalidate", "refresh", "restore_static"]
 
 
 def on_toggle(obj: bpy.types.Object) -> None:

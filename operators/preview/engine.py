@@ -22,6 +22,7 @@ handlers, so the kinds cannot drift apart.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -31,11 +32,15 @@ import bpy
 import numpy as np
 from bpy.app.handlers import persistent
 
+from ...ikd_addon.motion.refill_batches import RefillCost
 from .. import app_handlers
+from ..checks.context import last_refusal
 
 log = logging.getLogger(__name__)
 
-REFILL_CHUNK = 16  # frames per timer call: a window simulation costs its steps, batched or not
+# Seconds a refill batch may hold the interface while not playing (an edit's refill in one
+# batch at 60 bones takes about 0.4 s); while playing, a frame's time (1 / fps).
+REFILL_BUDGET_S = 0.5
 
 
 @dataclass
@@ -59,6 +64,7 @@ class Cache:
     window_frames: float = 0.0
     edit_inputs: tuple = ()  # what Blender reports edits of (constraints, drivers, NLA)
     dirty: np.ndarray = field(default=None)  # per frame: an edit reached it
+    refill_cost: RefillCost = field(default_factory=RefillCost)  # what batches have cost
 
     def __post_init__(self) -> None:
         if self.dirty is None:
@@ -109,6 +115,9 @@ class Adapter(Protocol):
 
     def restore_static(self, obj: bpy.types.Object) -> bool: ...
 
+    def moved(self, obj: bpy.types.Object) -> bool:
+        """What ``obj`` shows is no longer what the preview last wrote (a value set by hand)."""
+
     def settle(
         self, scene: bpy.types.Scene, objects: list[bpy.types.Object], frame_change: bool
     ) -> None:
@@ -151,7 +160,9 @@ class Preview:
             or cache.inputs != self.adapter.inputs(obj, scene, cache)
         ):
             frames = np.arange(scene.frame_start, scene.frame_end + 1, dtype=float)
+            started = time.perf_counter()
             cache = self.adapter.build(obj, frames)
+            cache.refill_cost.record(len(frames), time.perf_counter() - started)
             cache.frame_start, cache.frame_end = scene.frame_start, scene.frame_end
             cache.action = action
             cache.inputs = self.adapter.inputs(obj, scene, cache)
@@ -168,7 +179,9 @@ class Preview:
 
     def fill(self, obj: bpy.types.Object, cache: Cache, rows: np.ndarray) -> bool:
         """Compute the cached ``rows`` again; False if the channels changed (cache dropped)."""
+        started = time.perf_counter()
         result = self.adapter.compute(obj, cache, cache.frame_start + rows.astype(float))
+        cache.refill_cost.record(rows.size, time.perf_counter() - started)
         if result.channels != cache.frames.channels:
             self.invalidate(obj.name)
             return False
@@ -239,10 +252,13 @@ class Preview:
         return touched
 
     def refill_chunk(self) -> bool:
-        """Compute one chunk of dirty frames of one object; False if none was dirty."""
+        """Compute one batch of dirty frames of one object, as many as its measured cost fits
+        in the budget (all of them, usually); False if none was dirty."""
+        budget = refill_budget(bpy.context)
         for name, cache in list(self.caches.items()):
             obj = bpy.data.objects.get(name)
-            rows = np.flatnonzero(cache.dirty)[:REFILL_CHUNK]
+            dirty = np.flatnonzero(cache.dirty)
+            rows = dirty[: cache.refill_cost.batch(dirty.size, budget)]
             if obj is None or not rows.size:
                 continue
             try:
@@ -267,6 +283,15 @@ class Preview:
         else:
             self.adapter.restore_static(obj)
             scene.frame_set(scene.frame_current, subframe=scene.frame_subframe)
+
+
+def refill_budget(context: bpy.types.Context) -> float:
+    """Seconds one refill batch may take: a frame's time while playing, else the budget."""
+    screen = getattr(context, "screen", None)
+    scene = getattr(context, "scene", None)
+    if screen is not None and scene is not None and screen.is_animation_playing:
+        return scene.render.fps_base / max(scene.render.fps, 1)
+    return REFILL_BUDGET_S
 
 
 _previews: list[Preview] = []
@@ -323,7 +348,7 @@ def refresh(scene: bpy.types.Scene | None = None) -> None:
 
 
 def refill_step() -> float | None:
-    """One chunk of dirty frames (a ``bpy.app.timers`` callback: 0.0 = call again soon)."""
+    """One batch of dirty frames (a ``bpy.app.timers`` callback: 0.0 = call again soon)."""
     for preview in _previews:
         if preview.refill_chunk():
             return 0.0
@@ -368,9 +393,25 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
                 )
         finally:
             _applying = False
-    if not any(p.caches for p in _previews):
+    # A previewed object without a cache (an operator dropped it) is shown again at once:
+    # what Blender evaluates meanwhile is the keyed pose (one stopped by an error: when edited).
+    names = {o.name for o in updated if o is not None}
+    unshown = [
+        o
+        for p in _previews
+        for o in p.adapter.previewed(scene)
+        if o.name not in p.caches and (o.name not in p.errors or o.name in names)
+    ]
+    if not unshown and not any(p.caches for p in _previews):
         return
-    edited = False
+    # A value set by hand in a previewed channel: the frame is shown again (an animator's
+    # static pose is an input, and a value put back as it was still shows the KD pose).
+    edited = any(
+        p.adapter.moved(o)
+        for p in _previews
+        for o in updated
+        if o is not None and o.name in p.caches
+    )
     for update in depsgraph.updates:
         for preview in _previews:
             for name in preview.adapter.dependents(update, preview.caches):
@@ -392,17 +433,20 @@ def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
                     if obj is not None and obj.name in preview.caches:
                         preview.edited(obj)
                         edited |= obj.name not in preview.caches
-    if edited:
+    if edited or unshown:
         _schedule_refill()
         on_frame_change(scene)
 
 
 @persistent
 def on_data_reloaded(*_args: object) -> None:
-    """Undo, redo and file loads replace the data wholesale: forget every cached value."""
+    """Undo, redo and file loads replace the data wholesale: forget every cached value, and
+    what the sidebar says by object name (another file's object may have the same name)."""
     for preview in _previews:
         preview.invalidate()
+        preview.errors.clear()
         preview.adapter.forget_written()
+    last_refusal.clear()
 
 
 @persistent
