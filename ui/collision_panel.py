@@ -22,6 +22,7 @@ class IKD_PT_collisions(_IKDPanel, bpy.types.Panel):
         layout = self.layout
         layout.prop(obj.ikd, "collision_collection")
         layout.prop(obj.ikd, "collision_speed")
+        layout.prop(obj.ikd, "show_colliders", toggle=True, icon="SHADING_WIRE")
         layout.operator("ikd.body_colliders")
         pb = context.active_pose_bone
         if pb is not None and pb.id_data == obj:

@@ -1,7 +1,8 @@
 """The viewport overlay of the active armature: each constrained bone's keyed path (grey), its
 KD path before the solve (orange) and after it (blue), the part under each bell (thick),
-the targets and the solved tail at each constraint frame; and a line of text while the
-live preview of the active armature is stopped by an error (``outcomes.stopped_preview``).
+the targets and the solved tail at each constraint frame; the armature's colliders, its bones'
+collision capsules and a cross at each contact at the current frame; and a line of text while
+the live preview of the active armature is stopped by an error (``outcomes.stopped_preview``).
 
 The geometry is computed once (``operators.overlay_data``) and kept as GPU batches until keys,
 settings or constraints change; a redraw only binds a shader and draws a few batches. No
@@ -22,6 +23,7 @@ from gpu_extras.batch import batch_for_shader
 from ..ikd_addon.overlay_geometry import OverlayGeometry
 from ..operators import app_handlers
 from ..operators.checks.context import armature_or_none
+from ..operators.preview.collider_overlay import collider_overlay
 from ..operators.preview.overlay_data import overlay_geometry
 from .outcomes import stopped_preview
 
@@ -34,6 +36,9 @@ COLOURS = {
     "span": (0.35, 0.75, 1.0, 1.0),
     "target": (1.0, 0.2, 0.2, 1.0),
     "contact": (0.2, 0.5, 1.0, 1.0),
+    "colliders": (0.3, 0.85, 0.45, 0.8),
+    "capsules": (0.95, 0.8, 0.3, 0.8),
+    "touching": (1.0, 0.15, 0.15, 1.0),
 }
 SPAN_WIDTH = 4.0
 POINT_SIZE = 8.0
@@ -48,6 +53,8 @@ class Batches:
 
 
 _cache: dict[str, Batches] = {}
+# The colliders' batch of an armature and the frame it shows (None: nothing to draw).
+_collider_cache: dict[str, tuple[float, object | None]] = {}
 _handle = None
 _text_handle = None
 NOTICE_COLOUR = (1.0, 0.45, 0.3, 1.0)
@@ -55,6 +62,7 @@ NOTICE_COLOUR = (1.0, 0.45, 0.3, 1.0)
 
 def invalidate() -> None:
     _cache.clear()
+    _collider_cache.clear()
 
 
 def path_shader():
@@ -71,6 +79,40 @@ def point_shader():
 
 
 _PATH_LAYERS = ("kinematic", "before", "after")
+_COLLIDER_LAYERS = ("colliders", "capsules", "touching")
+
+
+def _coloured_lines(lines: dict[str, np.ndarray], layers: tuple[str, ...]):
+    """One batch of one-pixel lines with a colour per vertex for ``layers`` (None: empty)."""
+    parts = [(lines[k], COLOURS[k]) for k in layers if len(lines.get(k, ()))]
+    if not parts:
+        return None
+    pos = np.concatenate([p for p, _ in parts]).astype("float32")
+    colour = np.concatenate([np.tile(np.array(c, "float32"), (len(p), 1)) for p, c in parts])
+    return batch_for_shader(path_shader(), "LINES", {"pos": pos, "color": colour})
+
+
+def make_collider_batch(geometry: OverlayGeometry):
+    """The colliders, capsules and contact crosses as one batch (None: nothing to draw)."""
+    return _coloured_lines(geometry.lines, _COLLIDER_LAYERS)
+
+
+def draw_collider_batch(batch) -> None:
+    gpu.state.blend_set("ALPHA")
+    gpu.state.depth_test_set("NONE")
+    shader = path_shader()
+    shader.bind()
+    batch.draw(shader)
+    gpu.state.blend_set("NONE")
+
+
+def collider_batch_for(obj: bpy.types.Object, scene: bpy.types.Scene):
+    frame = float(scene.frame_current)
+    cached = _collider_cache.get(obj.name)
+    if cached is None or cached[0] != frame:
+        cached = (frame, make_collider_batch(collider_overlay(obj, scene)))
+        _collider_cache[obj.name] = cached
+    return cached[1]
 
 
 def make_batches(geometry: OverlayGeometry) -> Batches:
@@ -78,13 +120,9 @@ def make_batches(geometry: OverlayGeometry) -> Batches:
     batch of one-pixel lines with a colour per vertex (one draw call; wide lines cost several
     times more to rasterise); the bell spans are wide lines of their own."""
     lines: dict[str, object] = {}
-    parts = [
-        (geometry.lines[k], COLOURS[k]) for k in _PATH_LAYERS if len(geometry.lines.get(k, ()))
-    ]
-    if parts:
-        pos = np.concatenate([p for p, _ in parts]).astype("float32")
-        colour = np.concatenate([np.tile(np.array(c, "float32"), (len(p), 1)) for p, c in parts])
-        lines["paths"] = batch_for_shader(path_shader(), "LINES", {"pos": pos, "color": colour})
+    paths = _coloured_lines(geometry.lines, _PATH_LAYERS)
+    if paths is not None:
+        lines["paths"] = paths
     if len(geometry.lines.get("span", ())):
         lines["span"] = batch_for_shader(
             line_shader(), "LINES", {"pos": geometry.lines["span"].astype("float32")}
@@ -139,7 +177,18 @@ def draw_viewport() -> None:
     """The draw handler of the 3D view (POST_VIEW)."""
     context = bpy.context
     obj = armature_or_none(context)
-    if obj is None or not obj.ikd.show_overlay:
+    if obj is None:
+        return
+    if obj.ikd.show_colliders:
+        try:
+            colliders = collider_batch_for(obj, context.scene)
+        except Exception as exc:  # a broken overlay must never break the viewport
+            log.warning("IKD collider overlay of %s: %s", obj.name, exc)
+            colliders = None
+            _collider_cache[obj.name] = (float(context.scene.frame_current), None)
+        if colliders is not None:
+            draw_collider_batch(colliders)
+    if not obj.ikd.show_overlay:
         return
     try:
         batches = batches_for(obj, context.scene)
@@ -168,7 +217,7 @@ def draw_notice() -> None:
 @persistent
 def on_depsgraph_update(scene: bpy.types.Scene, depsgraph) -> None:
     """Keys, settings, constraints or targets changed: rebuild the overlay at the next draw."""
-    if not _cache:
+    if not _cache and not _collider_cache:
         return
     for update in depsgraph.updates:
         if isinstance(update.id, bpy.types.Action | bpy.types.Object):

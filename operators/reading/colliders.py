@@ -79,10 +79,11 @@ def _moves(obj: bpy.types.Object) -> bool:
 
 
 def read_colliders(
-    armature: bpy.types.Object, first: float, last: float, fps: float
+    armature: bpy.types.Object, first: float, last: float, fps: float, now: bool = False
 ) -> Colliders | None:
     """The colliders of ``armature`` sampled on the whole frames from ``first`` to ``last``
-    (None: no collection, or nothing in it collides)."""
+    (None: no collection, or nothing in it collides); ``now``: only where they are at the
+    current frame, without changing it (what the overlay draws)."""
     collection = armature.ikd.collision_collection
     if collection is None:
         return None
@@ -108,7 +109,7 @@ def read_colliders(
             bone = obj.data.bones[name] if name else None
             r_head.append(bone.head_radius * scale if bone else 0.0)
             r_tail.append(bone.tail_radius * scale if bone else 0.0)
-    moving = any(_moves(obj) for obj, _, _ in found)
+    moving = not now and any(_moves(obj) for obj, _, _ in found)
     frames = np.arange(np.floor(first), np.ceil(last) + 1.0) if moving else np.array([first])
     values = np.empty((len(frames), len(names), FEATURES))
     scene = bpy.context.scene

@@ -384,6 +384,12 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
         " before the solve (orange) and after it (blue), the targets and each bell's span",
         default=False,
     )
+    show_colliders: BoolProperty(
+        name="Show Colliders",
+        description="Draw this armature's colliders and its bones' collision capsules in the"
+        " viewport, with a red cross where a bone is within a collider's thickness now",
+        default=True,
+    )
     constraints: CollectionProperty(
         type=IKD_PG_constraint, name="Constraints", description="The IKD targets of this armature"
     )
