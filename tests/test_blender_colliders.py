@@ -356,3 +356,34 @@ def test_a_collider_on_a_dynamic_bone_leaves_its_own_chain_alone(ikd):
     # push its own chain.
     _carried_ball(obj, "Hair.1", (0.0, 0.15, 0.0))
     np.testing.assert_allclose(_chain_tails(obj), apart, atol=1e-9)
+
+
+def test_a_fast_keyed_swing_raises_the_speed_and_stays_out(ikd):
+    """The root turns 2 rad in 8 frames: 2 m/s (the Collision Speed) is too low a stiffness
+    for it (the chain went 23 mm into the ball); the speed read from the keys holds it out."""
+    from ikd.operators.reading.colliders import contact_setup
+    from ikd.operators.reading.kd_pose import kd_trajectory
+    from ikd.operators.reading.scene_data import build_rig
+
+    def make():
+        obj = swing_scene()
+        for fc in _fcurves(obj):
+            fc.keyframe_points.clear()
+        root = obj.pose.bones["Root"]
+        for frame, angle in ((1, -1.0), (12, -1.0), (20, 1.0), (48, 1.0)):
+            root.rotation_euler = (0.0, 0.0, angle)
+            root.keyframe_insert("rotation_euler", frame=frame)
+        obj.ikd.collision_speed = 2.0
+        return obj
+
+    without, with_ball = both(make)
+    assert without < -30 * MM
+    assert with_ball > -1 * MM
+    obj = bpy.data.objects["Rig"]
+    trajectory = kd_trajectory(obj, EVERY)
+    keyed = contact_setup(obj, 1.0, 48.0, 24.0, (build_rig(obj, trajectory), trajectory))
+    assert contact_setup(obj, 1.0, 48.0, 24.0).speed == 2.0
+    assert keyed.speed > 5.0, "the keys move the chain faster than the Collision Speed"
+    obj.ikd.collision_speed_from_keys = False
+    rig = build_rig(obj, trajectory)
+    assert contact_setup(obj, 1.0, 48.0, 24.0, (rig, trajectory)).speed == 2.0

@@ -21,7 +21,9 @@ class IKD_PT_collisions(_IKDPanel, bpy.types.Panel):
         obj = armature_or_none(context)
         layout = self.layout
         layout.prop(obj.ikd, "collision_collection")
-        layout.prop(obj.ikd, "collision_speed")
+        row = layout.row(align=True)
+        row.prop(obj.ikd, "collision_speed")
+        row.prop(obj.ikd, "collision_speed_from_keys", text="", icon="ACTION")
         layout.prop(obj.ikd, "show_colliders", toggle=True, icon="SHADING_WIRE")
         layout.operator("ikd.body_colliders")
         pb = context.active_pose_bone

@@ -44,8 +44,9 @@ SLIP_SPEED = 0.02
 class ContactSetup:
     """What collides: the colliders as Blender plays them, each rig bone's capsule radius
     (world metres, 0: it does not collide) and the fastest the bones come at a collider
-    besides the colliders' own motion (metres per second), from which the barrier's
-    stiffness and the substeps follow. An ignored pair has no barrier (a collider carried
+    besides the colliders' own motion (metres per second: the larger of the armature's
+    Collision Speed and ``keyed_speed``), from which the barrier's stiffness and the
+    substeps follow. An ignored pair has no barrier (a collider carried
     by a dynamic bone and the bones of that bone's chain)."""
 
     colliders: Colliders
@@ -263,6 +264,38 @@ def _heads(
         turn = shapes.cross(stage[W].take(d, axis=1), offset[:, level])
         velocity[:, level] = velocity.take(d, axis=1) + turn + keyed[VF][:, level]
     return head, velocity
+
+
+def chain_reach(parents: np.ndarray, dynamic: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """How far [B] each bone's tail is from the head of the top of its dynamic run, along the
+    bones (the lengths summed up the chain; a bone that is not dynamic: its own length)."""
+    parents, dynamic = np.asarray(parents, int), np.asarray(dynamic, bool)
+    out = np.asarray(length, float).copy()
+    for b in range(len(out)):  # parents come first
+        p = parents[b]
+        if dynamic[b] and p >= 0 and dynamic[p]:
+            out[b] += out[p]
+    return out
+
+
+def keyed_speed(heads: np.ndarray, tails: np.ndarray, reach: np.ndarray, fps: float) -> float:
+    """How fast (metres per second) bones whose keyed world ``heads``/``tails`` on whole
+    frames are ``[F, K, 3]`` can come at a collider: the fastest a keyed end moves, plus the
+    most the swing can add on top of the keys, the chain's ``reach [K]`` times the fastest
+    keyed turn of the bone (a chain left behind by a sudden turn moves that fast against its
+    keys)."""
+    heads, tails = np.asarray(heads, float), np.asarray(tails, float)
+    if len(heads) < 2 or not heads.shape[1]:
+        return 0.0
+    moved = max(
+        float(np.max(np.linalg.norm(np.diff(heads, axis=0), axis=-1))),
+        float(np.max(np.linalg.norm(np.diff(tails, axis=0), axis=-1))),
+    )
+    direction = tails - heads
+    direction = direction / np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-12)
+    cos = np.clip(np.sum(direction[1:] * direction[:-1], axis=-1), -1.0, 1.0)
+    turn = np.max(np.arccos(cos), axis=0)  # [K] radians a frame
+    return (moved + float(np.max(np.asarray(reach, float) * turn))) * fps
 
 
 def contact_rate_hz(

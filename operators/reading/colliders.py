@@ -14,9 +14,11 @@ import bpy
 import numpy as np
 
 from ...ikd_addon.dynamics.colliders import CAPSULE, FEATURES, PLANE, SPHERE, Colliders, fit_radii
-from ...ikd_addon.dynamics.contacts import ContactSetup
+from ...ikd_addon.dynamics.contacts import ContactSetup, chain_reach, keyed_speed
+from ...ikd_addon.dynamics.rig import Rig
+from ...ikd_addon.dynamics.simulation import KDSettings, KDSimulator
 from ..preview.engine import visiting_frames
-from .scene_data import ordered_bones
+from .scene_data import ActionTrajectory, ordered_bones
 
 _PLANE_EMPTIES = {"PLAIN_AXES", "ARROWS", "SINGLE_ARROW", "CIRCLE"}
 
@@ -138,22 +140,46 @@ def read_colliders(
     )
 
 
+def bones_keyed_speed(
+    rig: Rig,
+    trajectory: ActionTrajectory,
+    names: list[str],
+    first: float,
+    last: float,
+) -> float:
+    """``keyed_speed`` of the bones ``names`` of ``rig``, from their keyed pose on the whole
+    frames from ``first`` to ``last``."""
+    frames = np.arange(np.floor(first), np.ceil(last) + 1.0)
+    pose = KDSimulator(rig, KDSettings(0.0)).evaluate(trajectory, frames / trajectory.fps)
+    rows = [rig.index(n) for n in names]
+    reach = chain_reach(rig.parents, rig.dynamic, rig.length * rig.world_scale)[rows]
+    heads, tails = pose.world_head[:, rows], pose.world_tail[:, rows]
+    return keyed_speed(heads, tails, reach, trajectory.fps)
+
+
 def contact_setup(
-    armature: bpy.types.Object, first: float, last: float, fps: float
+    armature: bpy.types.Object,
+    first: float,
+    last: float,
+    fps: float,
+    keyed: tuple[Rig, ActionTrajectory] | None = None,
 ) -> ContactSetup | None:
     """What collides with ``armature``'s dynamic bones over frames ``first`` to ``last``
-    (None: nothing)."""
-    radius = np.array(
-        [armature.pose.bones[b.name].ikd.collision_radius for b in ordered_bones(armature)]
-    )
+    (None: nothing). With the ``keyed`` rig and its keys (and Speed from Keys on), the bones'
+    speed is the larger of the armature's Collision Speed and how fast the keys move them
+    (``bones_keyed_speed``); else the Collision Speed."""
+    bones = ordered_bones(armature)
+    radius = np.array([armature.pose.bones[b.name].ikd.collision_radius for b in bones])
     if not np.any(radius > 0.0):
         return None
     colliders = read_colliders(armature, first, last, fps)
     if colliders is None:
         return None
-    return ContactSetup(
-        colliders, radius, armature.ikd.collision_speed, ignored_pairs(armature, colliders)
-    )
+    speed = armature.ikd.collision_speed
+    if keyed is not None and armature.ikd.collision_speed_from_keys:
+        names = [b.name for b, r in zip(bones, radius, strict=True) if r > 0.0]
+        speed = max(speed, bones_keyed_speed(*keyed, names, first, last))
+    return ContactSetup(colliders, radius, speed, ignored_pairs(armature, colliders))
 
 
 def _carrier(obj: bpy.types.Object, armature: bpy.types.Object) -> str:

@@ -110,7 +110,7 @@ def simulator(
     contact = None
     if obj.ikd.collision_collection is not None:
         first, last = collision_span(obj, trajectory, make_plan(rig, settings).max_window)
-        contact = contact_setup(obj, first, last, trajectory.fps)
+        contact = contact_setup(obj, first, last, trajectory.fps, (rig, trajectory))
     return KDSimulator(rig, settings, contact)
 
 

@@ -417,12 +417,21 @@ class IKD_PG_settings(bpy.types.PropertyGroup):
     collision_speed: FloatProperty(
         name="Collision Speed",
         description="The fastest the dynamic bones come at a collider on their own (metres per"
-        " second; the colliders' own motion is added): substeps are raised so that nothing"
-        " passes through between two of them",
+        " second; the colliders' own motion is added), at least: with Speed from Keys, the"
+        " keys' speed when higher. Substeps are raised so that nothing passes through between"
+        " two of them",
         default=2.0,
         min=0.01,
         soft_max=20.0,
         unit="VELOCITY",
+        update=_settings_changed,
+    )
+    collision_speed_from_keys: BoolProperty(
+        name="Speed from Keys",
+        description="Raise the Collision Speed to how fast the keys move the colliding bones"
+        " (their ends, plus their chain's length times their fastest keyed turn): fast keyed"
+        " motion stays out of the colliders, at the cost of more substeps",
+        default=True,
         update=_settings_changed,
     )
     collision_kind: EnumProperty(
