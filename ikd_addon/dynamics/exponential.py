@@ -38,6 +38,7 @@ from .integrator import (
     W,
     _limit_spin,
     derivative,
+    stage_rows,
     stage_torque,
 )
 from .pivots import AffineMaps
@@ -197,7 +198,6 @@ def integrate_block(
     """integrator._integrate_block's contract, stepped by ETDRK4: the state [7, D + 1, S]
     after steps ``first`` to ``last`` (all by default) from the state ``y0``; the group's
     ``coefficients`` are made here unless given (the plan keeps them per group)."""
-    m = flat.shape[1]
     h = p.dt
     c = p.kernel
     k = coefficients if coefficients is not None else EtdCoefficients.of(c.spring, c.damping, h)
@@ -215,11 +215,7 @@ def integrate_block(
     twice = np.empty((7, *shape))
 
     def rows(j: int) -> np.ndarray:
-        if j < 2:
-            return edges[j]
-        if j >= m - 2:
-            return edges[j - m + 4]
-        return kin.take(columns[j], axis=2)
+        return stage_rows(kin, edges, columns, j)
 
     def nonlinear_part(
         kin_rows: np.ndarray, state: np.ndarray, out: np.ndarray, at: StageTorque | None

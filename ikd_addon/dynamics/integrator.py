@@ -391,6 +391,18 @@ def moving_heads(p: GroupParams, kin: np.ndarray, edges: np.ndarray) -> bool:
     )
 
 
+def stage_rows(kin: np.ndarray, edges: np.ndarray, columns: np.ndarray, k: int) -> np.ndarray:
+    """The packed kinematic rows at half step ``k`` of the windows whose samples are ``columns``
+    [2n + 1, S]: the first two and last two from ``edges`` (one-sided rates), the others
+    gathered from ``kin``."""
+    m = columns.shape[0]
+    if k < 2:
+        return edges[k]
+    if k >= m - 2:
+        return edges[k - m + 4]
+    return kin.take(columns[k], axis=2)
+
+
 def stage_torque(
     touch: tuple[Touch, np.ndarray, np.ndarray] | None, columns: np.ndarray, k: int
 ) -> StageTorque | None:
@@ -417,7 +429,6 @@ def _integrate_block(
 ) -> np.ndarray:
     """Steps ``first`` to ``last`` (all by default) of RK4 from the state ``y0``; the state
     [7, D + 1, S] after them."""
-    m = flat.shape[1]
     h = p.dt
     c = p.kernel
     columns = flat.T.copy()
@@ -431,11 +442,7 @@ def _integrate_block(
     y[...] = y0
 
     def rows(k: int) -> np.ndarray:
-        if k < 2:
-            return edges[k]
-        if k >= m - 2:
-            return edges[k - m + 4]
-        return kin.take(columns[k], axis=2)
+        return stage_rows(kin, edges, columns, k)
 
     def torque(k: int) -> StageTorque | None:
         return stage_torque(touch, columns, k)
