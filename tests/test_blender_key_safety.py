@@ -5,10 +5,8 @@ are asserted; the benchmark runs it longer and prints them)."""
 from __future__ import annotations
 
 import pytest
-from hypothesis import HealthCheck, settings
-from hypothesis import seed as fixed_seed
-from hypothesis.stateful import run_state_machine_as_test
 from key_safety_machine import KeySafety
+from seeded_machine import run_seeded
 
 pytestmark = pytest.mark.blender
 
@@ -25,19 +23,7 @@ def run_machine(steps: int, seed: int) -> tuple[int, dict]:
     before = KeySafety.checked
     runs_before = dict(KeySafety.runs)
     examples = max(1, steps // STEPS_PER_EXAMPLE)
-    # Hypothesis reads the seed from the machine's factory, not from a wrapping function.
-    factory = fixed_seed(seed)(lambda: KeySafety())
-    run_state_machine_as_test(
-        factory,
-        settings=settings(
-            max_examples=examples,
-            stateful_step_count=STEPS_PER_EXAMPLE,
-            deadline=None,
-            derandomize=False,
-            database=None,
-            suppress_health_check=list(HealthCheck),
-        ),
-    )
+    run_seeded(KeySafety, examples, STEPS_PER_EXAMPLE, seed)
     runs = {k: v - runs_before.get(k, 0) for k, v in KeySafety.runs.items()}
     return KeySafety.checked - before - examples, runs
 

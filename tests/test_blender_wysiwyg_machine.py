@@ -5,9 +5,7 @@ benchmark runs it longer and prints them)."""
 from __future__ import annotations
 
 import pytest
-from hypothesis import HealthCheck, settings
-from hypothesis import seed as fixed_seed
-from hypothesis.stateful import run_state_machine_as_test
+from seeded_machine import run_seeded
 from wysiwyg_machine import STEPS as KINDS
 from wysiwyg_machine import Wysiwyg
 
@@ -24,19 +22,7 @@ def run_machine(steps: int, seed: int) -> tuple[int, int, dict]:
     checked = Wysiwyg.checked
     runs_before = dict(Wysiwyg.runs)
     examples = max(1, steps // STEPS_PER_EXAMPLE)
-    # Hypothesis reads the seed from the machine's factory, not from a wrapping function.
-    factory = fixed_seed(seed)(lambda: Wysiwyg())
-    run_state_machine_as_test(
-        factory,
-        settings=settings(
-            max_examples=examples,
-            stateful_step_count=STEPS_PER_EXAMPLE,
-            deadline=None,
-            derandomize=False,
-            database=None,
-            suppress_health_check=list(HealthCheck),
-        ),
-    )
+    run_seeded(Wysiwyg, examples, STEPS_PER_EXAMPLE, seed)
     runs = {k: v - runs_before.get(k, 0) for k, v in Wysiwyg.runs.items()}
     kinds = sum(runs.get(name, 0) for name, *_ in KINDS)
     return kinds, Wysiwyg.checked - checked, runs
