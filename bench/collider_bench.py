@@ -19,7 +19,12 @@ sys.path.insert(0, str(ROOT))
 from bench.timing import best_time  # noqa: E402
 
 
-def _colliders(obj, thickness: float) -> None:
+# Where the spheres sit (metres from the root's rest place, in the chains' plane): the
+# chains sweep through them, their tips reach them now and then, or nothing reaches them.
+RINGS = {0.6: "swept (0.6 m)", 1.5: "at the tips (1.5 m)", 2.2: "out of reach (2.2 m)"}
+
+
+def _colliders(obj, thickness: float, ring: float = 0.6) -> None:
     import bpy
 
     from scripts.scenes import add_empty
@@ -28,7 +33,7 @@ def _colliders(obj, thickness: float) -> None:
     bpy.context.scene.collection.children.link(collection)
     for k in range(4):
         angle = 2.0 * np.pi * (k + 0.5) / 4
-        ball = add_empty(f"Ball{k}", (0.6 * np.cos(angle), 0.6 * np.sin(angle), 0.95))
+        ball = add_empty(f"Ball{k}", (ring * np.cos(angle), ring * np.sin(angle), 0.95))
         ball.empty_display_type = "SPHERE"
         ball.empty_display_size = 0.15
         ball.ikd.collision_thickness = thickness
@@ -62,14 +67,17 @@ def main() -> None:
     obj = chain_scene(6, 10)
     plain = _preview(obj)
     rows.append(("no colliders", plain))
-    for thickness in (0.05, 0.02):
+    for ring, thickness in ((0.6, 0.05), (0.6, 0.02), (1.5, 0.02), (2.2, 0.02)):
         obj = chain_scene(6, 10)
-        _colliders(obj, thickness)
+        _colliders(obj, thickness, ring)
         rows.append(
-            (f"4 spheres, thickness {thickness * 100:.0f} cm, capsules 2 cm", _preview(obj))
+            (
+                f"4 spheres {RINGS[ring]}, {thickness * 100:.0f} cm thick",
+                _preview(obj),
+            )
         )
     print("\n## Live preview with colliders (60 dynamic bones x 250 frames, bpy)")
-    print(f"{'colliders':<44} {'switch on ms':>13} {'x':>5} {'frame_set ms':>13}")
+    print(f"{'colliders (capsules 2 cm)':<44} {'switch on ms':>13} {'x':>5} {'frame_set ms':>13}")
     for what, (first, frame, _) in rows:
         print(f"{what:<44} {first * 1e3:>13.1f} {first / plain[0]:>5.2f} {frame * 1e3:>13.2f}")
 

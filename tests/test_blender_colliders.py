@@ -347,15 +347,13 @@ def test_a_collider_on_a_dynamic_bone_leaves_its_own_chain_alone(ikd):
     _carried_ball(obj, "", (0.0, 0.45, 1.0))  # around the middle of Hair.3
     pushed = _chain_tails(obj)
     obj.ikd.collision_collection = None
-    assert np.abs(_chain_tails(obj) - pushed).max() > 0.01  # teeth: the ball in place pushes
+    alone = _chain_tails(obj)
+    assert np.abs(alone - pushed).max() > 0.01  # teeth: the ball in place pushes
     obj.ikd.collision_collection = bpy.data.collections["Colliders"]
-    # On the keyed root, on the far side: the same speed (the same substeps), never touching.
-    _carried_ball(obj, "Root", (0.0, -0.55, 0.0))
-    apart = _chain_tails(obj)
     # On the dynamic Hair.1, around Hair.3: its keyed ghost is where the chain is, it must not
-    # push its own chain.
+    # push its own chain (never near it: the chain moves as with no collider at all).
     _carried_ball(obj, "Hair.1", (0.0, 0.15, 0.0))
-    np.testing.assert_allclose(_chain_tails(obj), apart, atol=1e-9)
+    np.testing.assert_array_equal(_chain_tails(obj), alone)
 
 
 def test_a_fast_keyed_swing_raises_the_speed_and_stays_out(ikd):

@@ -40,5 +40,5 @@ def test_variants_sharing_the_steps_before_the_bells_give_the_bits_of_whole_wind
         shared = sim.evaluate_variants(sampler, variant, times, group.prefix).rotation
         assert np.array_equal(shared, whole)
     assert group.prefix.states, "the windows start well before the bells: steps were shared"
-    (index, steps, _), state = next(iter(group.prefix.states.items()))
+    (index, steps, _), (state, _) = next(iter(group.prefix.states.items()))
     assert steps > 10 and state.shape[:2] == (7, len(np.unique(group.query_times)))

@@ -20,6 +20,7 @@ factor of about two, which is what a refusal needs.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -134,9 +135,14 @@ def unique_samples(plan: KDPlan, queries: int, span: float) -> float:
 
 def batch_estimate(plan: KDPlan, queries: int, span: float = 0.0, variants: int = 1) -> Estimate:
     """One ``evaluate`` call: ``queries`` times spread over ``span`` seconds, on each of
-    ``variants`` trajectory variants (the solver's finite differences)."""
+    ``variants`` trajectory variants (the solver's finite differences); with colliders, as if
+    every window came near one (the collider-free pass and then the contacts)."""
     if queries <= 0 or variants <= 0:
         return NOTHING
+    if plan.touching is not None:
+        free = batch_estimate(dataclasses.replace(plan, touching=None), queries, span, variants)
+        both = free.then(batch_estimate(plan.touching.worst, queries, span, variants))
+        return Estimate(both.memory, both.seconds, free.windows)
     windows = queries * variants
     bones = plan.rig.bone_count
     dynamic = int(sum(g.members.size for g in plan.groups))

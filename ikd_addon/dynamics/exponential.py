@@ -243,7 +243,7 @@ def integrate_block(
         # The step's frame: the spring target at its start (after the first right-hand side,
         # which reads only the state), signed so that the deviation's scalar part is positive.
         d = derivative(
-            c, start, stage, keyed, maps, moving, animated, stage_torque(touch, columns, j)
+            c, start, stage, keyed, maps, moving, animated, stage_torque(touch, columns, j, True)
         )
         target[...] = keyed[TARGET]
         _TO_DEVIATION(y, target, out=u[D_ROWS])

@@ -131,8 +131,18 @@ class StageTorque(Protocol):
 class Touch(Protocol):
     """Extra torques of a group: ``at`` gives the one of a stage time from its columns."""
 
-    def at(self, features: np.ndarray, velocity: np.ndarray, share: float) -> StageTorque:
-        """The torque at a stage ``share`` (0 to 1) of the way through the window."""
+    def at(
+        self,
+        features: np.ndarray,
+        velocity: np.ndarray,
+        share: float,
+        starts: np.ndarray,
+        step_start: bool,
+    ) -> StageTorque | None:
+        """The torque at a stage ``share`` (0 to 1) of the way through the windows whose first
+        samples are ``starts`` [S] (what names a window: windows of a group that start on the
+        same sample are the same window); ``step_start``: the stage is a step's first, whose
+        state is the motion's (the others are the scheme's trial states)."""
 
 
 @dataclass(frozen=True)
@@ -404,15 +414,18 @@ def stage_rows(kin: np.ndarray, edges: np.ndarray, columns: np.ndarray, k: int) 
 
 
 def stage_torque(
-    touch: tuple[Touch, np.ndarray, np.ndarray] | None, columns: np.ndarray, k: int
+    touch: tuple[Touch, np.ndarray, np.ndarray] | None,
+    columns: np.ndarray,
+    k: int,
+    step_start: bool = False,
 ) -> StageTorque | None:
     """The extra torque at half step ``k`` of the windows whose samples are ``columns``
-    [2n + 1, S] (None without ``touch``)."""
+    [2n + 1, S] (None without ``touch``); ``step_start``: see Touch.at."""
     if touch is None:
         return None
     model, features, velocity = touch
     at = (features.take(columns[k], axis=2), velocity.take(columns[k], axis=2))
-    return model.at(*at, k / (columns.shape[0] - 1))
+    return model.at(*at, k / (columns.shape[0] - 1), columns[0], step_start)
 
 
 def _integrate_block(
@@ -455,16 +468,17 @@ def _integrate_block(
         stage[STATE] += y
         return stage
 
-    start, touch_start = rows(2 * first), torque(2 * first)
+    start = rows(2 * first)
     for step in range(first, p.steps if last is None else last):
         k = 2 * step
         mid, end = rows(k + 1), rows(k + 2)
+        touch_start = stage_torque(touch, columns, k, True)
         touch_mid, touch_end = torque(k + 1), torque(k + 2)
         d1 = rate(start, stages[0], touch_start)
         d2 = rate(mid, advanced(d1, 0.5 * h, stages[1]), touch_mid)
         d3 = rate(mid, advanced(d2, 0.5 * h, stages[2]), touch_mid)
         d4 = rate(end, advanced(d3, h, stages[3]), touch_end)
-        start, touch_start = end, touch_end
+        start = end
         d2 += d3
         d2 *= 2.0
         d2 += d1

@@ -11,6 +11,7 @@ share a step, all windows of a call in one batch. Physics: docs/physics.md.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 import math
@@ -27,7 +28,7 @@ from ..numerics.rotations import qaxis_y, qconj, qmul, qnormalize, qrot, quat_ro
 from ..numerics.stencils import MIN_SAMPLES
 from . import exponential, kinematics
 from .chains import ChainStructure, chain_structure
-from .contacts import ContactSetup, GroupContacts, contact_rate_hz
+from .contacts import ContactSetup, GroupContacts, Screen, contact_rate_hz
 from .echo import ChainDynamics, chain_dynamics, rest_geometry
 from .fields import air_rows
 from .integrator import BlockIntegrator, GroupParams, integrate, moving_heads
@@ -144,6 +145,7 @@ class GroupPlan:
     members: np.ndarray
     params: GroupParams
     contacts: GroupContacts | None = None
+    screen: GroupContacts | None = None  # what marks the windows near a collider (Screen)
 
     @property
     def window(self) -> float:
@@ -171,6 +173,9 @@ class KDPlan:
     levels: tuple[np.ndarray, ...]
     needed: np.ndarray  # bones whose keyed world frames the simulation reads
     contact: ContactSetup | None = None  # what collides (None: nothing)
+    # With colliders: the plans that integrate the contacts, for the windows this plan's
+    # collider-free pass marks as near a collider (its groups screen, they do not push).
+    touching: TouchingPlans | None = None
 
     @property
     def max_window(self) -> float:
@@ -378,14 +383,73 @@ def _group_params(
 
 def make_plan(rig: Rig, settings: KDSettings, contact: ContactSetup | None = None) -> KDPlan:
     """Chains, windows, rates and constants of a rig (checked: refuses what would not run);
-    ``contact``: what collides with its bones (it raises the substeps where it must)."""
+    ``contact``: what collides with its bones. With colliders, the plan steps every window
+    collider-free at the chains' own rates and screens it, and its ``touching`` plan (the
+    substeps the contacts need) integrates again the windows that come near a collider."""
     rig.validate()
     if contact is not None and (not contact.colliders.count or not contact.colliding().any()):
         contact = None
+    if contact is None:
+        return _plan(rig, settings, None, screened=False)
+    touching = TouchingPlans(rig, settings, contact)
+    return dataclasses.replace(_plan(rig, settings, contact, screened=True), touching=touching)
+
+
+class TouchingPlans:
+    """The plans that integrate the contacts, one per rung of the setup's speed ladder
+    (``ContactSetup.speed_level``), each made when a window first needs it; the last rung's
+    (the fastest the bones can come) is made at once: it refuses what would not run."""
+
+    def __init__(self, rig: Rig, settings: KDSettings, contact: ContactSetup) -> None:
+        self._made = (rig, settings, contact)
+        self._plans: dict[int, KDPlan] = {}
+        self._subsets: dict[tuple[int, tuple[int, ...]], KDPlan] = {}
+        self._lock = threading.Lock()
+        self.worst = self.at(contact.top_level)
+
+    def at(self, level: int) -> KDPlan:
+        with self._lock:
+            return self._at(level)
+
+    def of_chains(self, level: int, chains: tuple[int, ...]) -> KDPlan:
+        """Rung ``level``'s plan stepping only ``chains`` (the chains are independent: the
+        others' windows need not run again)."""
+        with self._lock:
+            plan = self._subsets.get((level, chains))
+            if plan is None:
+                whole = self._at(level)
+                groups = []
+                for g in whole.groups:
+                    members = g.members[np.isin(whole.structure.chain[g.members], chains)]
+                    if not members.size:
+                        continue
+                    p = g.params
+                    params = _group_params(
+                        whole.rig, whole.structure, members, p.dt, p.steps, p.scheme
+                    )
+                    bones = whole.structure.bones[members]
+                    touch = _group_contacts(whole.rig, whole.contact, bones, params)
+                    groups.append(GroupPlan(members, params, touch))
+                plan = dataclasses.replace(whole, groups=tuple(groups))
+                self._subsets[(level, chains)] = plan
+            return plan
+
+    def _at(self, level: int) -> KDPlan:
+        plan = self._plans.get(level)
+        if plan is None:
+            rig, settings, contact = self._made
+            speed = contact.level_speed(level)
+            rung = dataclasses.replace(contact, speed=speed, floor=0.0)
+            plan = self._plans[level] = _plan(rig, settings, rung, screened=False)
+        return plan
+
+
+def _plan(rig: Rig, settings: KDSettings, contact: ContactSetup | None, screened: bool) -> KDPlan:
+    """``make_plan``'s plan with the contacts integrated, or (``screened``) only screened."""
     structure = chain_structure(rig)
     geometry = rest_geometry(rig)
     chains = tuple(
-        _chain_plan(rig, structure, c, settings, geometry, contact)
+        _chain_plan(rig, structure, c, settings, geometry, None if screened else contact)
         for c in range(structure.chain_count)
     )
     by_step: dict[tuple[int, float, str], list[np.ndarray]] = {}
@@ -398,7 +462,10 @@ def make_plan(rig: Rig, settings: KDSettings, contact: ContactSetup | None = Non
         members = members[np.argsort(structure.level[members], kind="stable")]
         params = _group_params(rig, structure, members, dt, steps, scheme)
         touch = _group_contacts(rig, contact, structure.bones[members], params)
-        groups.append(GroupPlan(members, params, touch))
+        if screened:
+            groups.append(GroupPlan(members, params, None, touch))
+        else:
+            groups.append(GroupPlan(members, params, touch))
     levels = tuple(kinematics.bone_levels(rig))
     needed = kinematics.ancestors_mask(rig, structure.bones)
     return KDPlan(rig, settings, structure, chains, tuple(groups), levels, needed, contact)
@@ -446,7 +513,11 @@ class SharedPrefix:
     """
 
     until: float
-    states: dict[tuple[int, int, bytes], np.ndarray] = field(default_factory=dict)
+    # per (group, steps shared, query times): the state after them and, for a screening group,
+    # which windows came near a collider in them
+    states: dict[tuple[int, int, bytes], tuple[np.ndarray, np.ndarray | None]] = field(
+        default_factory=dict
+    )
 
     def steps(self, grid: np.ndarray, steps: int) -> int:
         """Steps every window of ``grid`` [S, 2 steps + 1] (sample times) can share: rows
@@ -463,11 +534,65 @@ def evaluate_plan(
     prefix: SharedPrefix | None = None,
 ) -> KDPose:
     """KD poses for query ``s`` at ``times[s]`` on trajectory variant ``variant[s]``; with a
-    ``prefix``, the variants are the same before its time (see SharedPrefix)."""
+    ``prefix``, the variants are the same before its time (see SharedPrefix). With colliders,
+    the chains whose collider-free windows come near one are integrated again with them."""
     times = np.asarray(times, dtype=float)
     variant = np.asarray(variant, dtype=int)
     if not np.all(np.isfinite(times)):
         raise RigError("Query times must be finite")
+    run = _run(plan, sampler, variant, times, prefix)
+    if run.near is not None and run.near.any():
+        _integrate_near(plan, sampler, variant, times, run)
+    return _final_pose(plan, run.local_q, run.local_t, run.sample, run.state, times, run.placement)
+
+
+@dataclass
+class _Run:
+    """One pass over a batch of windows: the keyed local pose of every sample, each query's
+    own sample, the placement, the simulated world rotations [4, S, count] and, when screened,
+    which chains [S, chains] came near a collider."""
+
+    local_q: np.ndarray
+    local_t: np.ndarray
+    sample: np.ndarray
+    placement: Placement
+    state: np.ndarray
+    near: np.ndarray | None
+    speed: np.ndarray | None = None  # [S, chains]: the fastest a tip moved while near
+
+
+def _integrate_near(
+    plan: KDPlan, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray, run: _Run
+) -> None:
+    """Replace, in ``run``, the chains of the windows that came near a collider by their
+    motion with the contacts, each integrated for the speed its bones came near at (the
+    plan of its rung of the speed ladder)."""
+    assert plan.touching is not None and plan.contact is not None and run.near is not None
+    assert run.speed is not None
+    level = np.where(run.near, plan.contact.speed_level(run.speed), -1)
+    quaternion = np.arange(4)
+    for rung in np.unique(level[level >= 0]):
+        # One pass a rung, of the chains on it, for every window with one of them on it:
+        # an integration's cost is its steps' fixed overhead and its windows' bones.
+        rows = np.flatnonzero(np.any(level == rung, axis=1))
+        chains = np.flatnonzero(np.any(level[rows] == rung, axis=0))
+        touching = plan.touching.of_chains(int(rung), tuple(int(c) for c in chains))
+        again = _run(touching, sampler, variant[rows], times[rows], None).state
+        for chain in chains:
+            hit = np.flatnonzero(level[rows, chain] == rung)
+            members = plan.structure.members(int(chain))
+            run.state[np.ix_(quaternion, rows[hit], members)] = again[
+                np.ix_(quaternion, hit, members)
+            ]
+
+
+def _run(
+    plan: KDPlan,
+    sampler: VariantSampler,
+    variant: np.ndarray,
+    times: np.ndarray,
+    prefix: SharedPrefix | None,
+) -> _Run:
     grids = [window_times(times, g.params.steps, g.params.dt) for g in plan.groups]
     every = np.concatenate([times[:, None], *grids], axis=1)
     unique, inverse = np.unique(every, return_inverse=True)
@@ -484,6 +609,9 @@ def evaluate_plan(
     keyed_settings = _keyed_settings(plan.rig, samples, variants, j_count)
     flat_all = variant[:, None] * j_count + inverse
     state = np.empty((4, len(times), plan.structure.count))
+    screened = any(g.screen is not None for g in plan.groups)
+    near = np.zeros((len(times), plan.structure.chain_count), bool) if screened else None
+    speed = np.zeros((len(times), plan.structure.chain_count)) if screened else None
     if plan.groups:
         arm_q, arm_p = kinematics.forward_kinematics(
             plan.rig, list(plan.levels), local_q, local_t, plan.needed
@@ -501,7 +629,7 @@ def evaluate_plan(
                 count = prefix.steps(grid, group.params.steps)
                 if count > 0:
                     shared = (prefix, index, count, times)
-            state[:, :, group.members] = _simulate_group(
+            rotations, marked = _simulate_group(
                 plan,
                 group,
                 world_q,
@@ -513,7 +641,13 @@ def evaluate_plan(
                 shared,
                 np.tile(unique, variants),
             )
-    return _final_pose(plan, local_q, local_t, flat_all[:, 0], state, times, placement)
+            state[:, :, group.members] = rotations
+            if marked is not None and near is not None and speed is not None:
+                chain = plan.structure.chain[group.members[group.screen.columns]]
+                for c in np.unique(chain):
+                    near[:, c] |= np.any(marked[0][chain == c], axis=0)
+                    speed[:, c] = np.max(marked[1][chain == c], axis=0)
+    return _Run(local_q, local_t, flat_all[:, 0], placement, state, near, speed)
 
 
 @dataclass(frozen=True)
@@ -586,8 +720,10 @@ def _simulate_group(
     times: int = 0,
     shared: tuple[SharedPrefix, int, int, np.ndarray] | None = None,
     sample_times: np.ndarray | None = None,
-) -> np.ndarray:
-    """World rotations [4, S, D] of the group's bones at the end of each window
+) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+    """World rotations [4, S, D] of the group's bones at the end of each window and, when the
+    group screens, which windows each colliding column [K, S] came near a collider in (and
+    the fastest its tip moved while near)
     (``colliders``: their features and velocities at each of the ``times`` sample times; the
     force fields' air, when any, at each bone's keyed midpoint and each of the
     ``sample_times``); with ``shared`` (the prefix, the group's index, the steps shared, the
@@ -611,23 +747,37 @@ def _simulate_group(
     bone_q = world_q.take(used, axis=1).take(bones, axis=2)
     q0 = bone_q.take(local[:, 0], axis=1)
     w0 = kinematics.start_velocity(bone_q, local, half)
-    touch = None
-    if group.contacts is not None and colliders is not None:
+    model = group.contacts if group.screen is None else group.screen
+    at = None
+    if model is not None and colliders is not None:
         at_time = used % times
-        touch = (
-            group.contacts,
-            colliders[0].take(at_time, axis=2),
-            colliders[1].take(at_time, axis=2),
-        )
+        at = (colliders[0].take(at_time, axis=2), colliders[1].take(at_time, axis=2))
+
+    def touch() -> tuple[GroupContacts | Screen, np.ndarray, np.ndarray] | None:
+        if at is None or model is None:
+            return None
+        if group.screen is None:
+            return (model, *at)
+        assert plan.contact is not None
+        return (Screen(model, used.size, plan.contact.speed), *at)
+
+    def marked(touched: tuple | None, starts: np.ndarray) -> tuple[np.ndarray, ...] | None:
+        if touched is None or group.screen is None:
+            return None
+        return touched[0].windows(starts)
+
     block = group.block_integrator
     if shared is None:
-        return integrate(group.params, kin, edges, local, q0, w0, touch, block)
+        whole = touch()
+        rotations = integrate(group.params, kin, edges, local, q0, w0, whole, block)
+        return rotations, marked(whole, local[:, 0])
     prefix, index, count, query_times = shared
     unique, first, query = np.unique(query_times, return_index=True, return_inverse=True)
     key = (index, count, unique.tobytes())
     moving = moving_heads(group.params, kin, edges)
-    start = prefix.states.get(key)
-    if start is None:
+    kept = prefix.states.get(key)
+    if kept is None:
+        early = touch()
         start = integrate(
             group.params,
             kin,
@@ -635,25 +785,33 @@ def _simulate_group(
             local[first],
             q0[:, first],
             w0[:, first],
-            touch,
+            early,
             block,
             (0, count),
             moving,
         )
-        prefix.states[key] = start
+        kept = (start, marked(early, local[first, 0]))
+        prefix.states[key] = kept
+    start, early_near = kept
     start = start[:, query.ravel()]
-    return integrate(
+    late = touch()
+    rotations = integrate(
         group.params,
         kin,
         edges,
         local,
         start[0:4],
         start[4:7],
-        touch,
+        late,
         block,
         (count, group.params.steps),
         moving,
     )[0:4]
+    near = marked(late, local[:, 0])
+    if near is not None and early_near is not None:
+        rows = query.ravel()
+        near = (near[0] | early_near[0][:, rows], np.maximum(near[1], early_near[1][:, rows]))
+    return rotations, near
 
 
 def _air(
@@ -771,19 +929,21 @@ class KDSimulator:
         Long batches are split over ``workers`` threads (default: one per core, two at most):
         numpy releases the GIL in its loops, and every window is independent, so the result is
         bitwise the same as one batch. The keys are sampled in the calling thread, once, unless
-        the trajectory says it is ``thread_safe``.
+        the trajectory says it is ``thread_safe`` (with colliders, one thread unless it is).
         """
         times = np.atleast_1d(np.asarray(times, dtype=float))
         if workers is None:
             workers = min(2, os.cpu_count() or 1) if len(times) >= PARALLEL_MIN_TIMES else 1
         workers = max(1, min(workers, len(times)))
+        thread_safe = getattr(trajectory, "thread_safe", False)
+        if self.plan.touching is not None and not thread_safe:
+            workers = 1  # a window near a collider samples the keys again, at its own rate
         if workers == 1:
             return self.evaluate_variants(_single(trajectory), np.zeros(len(times), int), times)
-        if getattr(trajectory, "thread_safe", False):
+        if thread_safe:
             sampler = _single(trajectory)
         else:
-            grids = [window_times(times, g.params.steps, g.params.dt) for g in self.plan.groups]
-            needed = np.unique(np.concatenate([times[:, None], *grids], axis=1))
+            needed = _sample_times(self.plan, times)
             samples = trajectory.sample(needed)
 
             def sampler(t: np.ndarray) -> PoseSamples:
@@ -834,6 +994,12 @@ class KDSimulator:
         with self._count_lock:
             self.simulations_run += len(np.atleast_1d(times))
         return evaluate_plan(self.plan, sampler, variant, times, prefix)
+
+
+def _sample_times(plan: KDPlan, times: np.ndarray) -> np.ndarray:
+    """Every sample time a batch at ``times`` reads (without colliders)."""
+    grids = [window_times(times, g.params.steps, g.params.dt) for g in plan.groups]
+    return np.unique(np.concatenate([times[:, None], *grids], axis=1))
 
 
 def _single(trajectory: Trajectory) -> VariantSampler:

@@ -125,6 +125,8 @@ def read_colliders(
                 scene.frame_set(int(frame))
                 read(k)
     else:
+        if not now:
+            bpy.context.view_layer.update()  # a collider placed by a script since the last one
         read(0)
     return Colliders(
         tuple(names),
@@ -175,11 +177,11 @@ def contact_setup(
     colliders = read_colliders(armature, first, last, fps)
     if colliders is None:
         return None
-    speed = armature.ikd.collision_speed
+    speed = floor = armature.ikd.collision_speed
     if keyed is not None and armature.ikd.collision_speed_from_keys:
         names = [b.name for b, r in zip(bones, radius, strict=True) if r > 0.0]
         speed = max(speed, bones_keyed_speed(*keyed, names, first, last))
-    return ContactSetup(colliders, radius, speed, ignored_pairs(armature, colliders))
+    return ContactSetup(colliders, radius, speed, ignored_pairs(armature, colliders), floor)
 
 
 def _carrier(obj: bpy.types.Object, armature: bpy.types.Object) -> str:
