@@ -18,6 +18,7 @@ from ...ikd_addon.dynamics.contacts import ContactSetup, chain_reach, keyed_spee
 from ...ikd_addon.dynamics.rig import Rig
 from ...ikd_addon.dynamics.simulation import KDSettings, KDSimulator
 from ..preview.engine import visiting_frames
+from .rig_words import control_of, is_rigify
 from .scene_data import ActionTrajectory, ordered_bones
 
 _PLANE_EMPTIES = {"PLAIN_AXES", "ARROWS", "SINGLE_ARROW", "CIRCLE"}
@@ -37,13 +38,20 @@ def _shape(obj: bpy.types.Object) -> str | None:
 
 def _capsule_bones(collider: bpy.types.Object, armature: bpy.types.Object) -> list[str]:
     """The bones of ``collider`` that collide: its deform bones (a rig's controls and
-    mechanism bones do not), except on the simulated armature itself its dynamic bones and the
-    bones a dynamic bone hangs from (its head is in them)."""
+    mechanism bones do not), except on the simulated armature itself its dynamic bones (on a
+    Rigify rig, the deform bones whose control is dynamic: they follow it) and the bones a
+    dynamic bone hangs from (its head is in them)."""
     names = [b.name for b in ordered_bones(collider) if b.use_deform]
     if collider != armature:
         return names
     pose = collider.pose.bones
-    skip = {n for n in names if pose[n].ikd.dynamic}
+    rigify = is_rigify(collider)
+    skip = {
+        n
+        for n in names
+        if pose[n].ikd.dynamic
+        or (rigify and (c := control_of(collider, n)) is not None and pose[c].ikd.dynamic)
+    }
     skip |= {pose[n].parent.name for n in list(skip) if pose[n].parent is not None}
     return [n for n in names if n not in skip]
 
