@@ -42,7 +42,8 @@ README_IMAGES = (
     "grasp_still.png",
     "robot_punch_still.png",
 )
-ANIMATED = ("punch_widths", "hat", "braid")  # scenes that also get a GIF (and the face)
+# scenes that also get a GIF (and the face)
+ANIMATED = ("punch_widths", "hat", "braid", "collisions")
 PICTURED_ONLY = ("braid",)  # scenes the demo solves and pictures but does not save
 
 
@@ -123,11 +124,11 @@ def main() -> None:
 
     from scripts import pictures
     from scripts.batch import armature_report, ensure_extension
-    from scripts.showcase import SCENES, braid
+    from scripts.showcase import SCENES, braid, collisions
     from scripts.showcase.common import TABLE_HEADER, solve_shot, table_row
 
     ensure_extension()
-    builders = {**SCENES, "braid": braid.build}
+    builders = {**SCENES, "braid": braid.build, "collisions": collisions.build}
     names = args.scenes or list(builders)
     unknown = sorted(set(names) - set(builders))
     if unknown:

@@ -61,9 +61,17 @@ def kd_pose(obj: bpy.types.Object, frames):
     return sim, sim.evaluate(trajectory, frames / trajectory.fps)
 
 
-def deepest(obj: bpy.types.Object, frames, heads=None, tails=None) -> float:
-    """How far (metres) the chain's capsules go into the scene's colliders at ``frames``, at
-    most: below zero is inside. ``heads``/``tails`` [F, 5, 3] (world): given, else simulated."""
+def deepest(
+    obj: bpy.types.Object,
+    frames,
+    heads=None,
+    tails=None,
+    bones: tuple[str, ...] = CHAIN,
+    collection: str = "Colliders",
+) -> float:
+    """How far (metres) the capsules of ``bones`` (their collision radii) go into the colliders
+    of ``collection`` at ``frames``, at most: below zero is inside. ``heads``/``tails``
+    [F, len(bones), 3] (world): given, else simulated."""
     from ikd.ikd_addon.dynamics.colliders import distances
     from ikd.operators.reading.colliders import read_colliders
 
@@ -71,9 +79,10 @@ def deepest(obj: bpy.types.Object, frames, heads=None, tails=None) -> float:
     if heads is None:
         _, pose = kd_pose(obj, frames)
         names = [b.name for b in ordered(obj)]
-        rows = [names.index(b) for b in CHAIN]
+        rows = [names.index(b) for b in bones]
         heads, tails = pose.world_head[:, rows], pose.world_tail[:, rows]
-    collection = bpy.data.collections["Colliders"]
+    radii = np.array([obj.pose.bones[b].ikd.collision_radius for b in bones])
+    collection = bpy.data.collections[collection]
     saved = obj.ikd.collision_collection
     obj.ikd.collision_collection = collection
     colliders = read_colliders(
@@ -82,7 +91,7 @@ def deepest(obj: bpy.types.Object, frames, heads=None, tails=None) -> float:
     obj.ikd.collision_collection = saved
     features, _ = colliders.at(frames / 24.0)
     gaps = [
-        distances(colliders, features[:, :, k].T, heads[k], tails[k], np.full(len(CHAIN), RADIUS))
+        distances(colliders, features[:, :, k].T, heads[k], tails[k], radii)
         for k in range(len(frames))
     ]
     return float(np.min(gaps))
