@@ -60,14 +60,16 @@ SKIN = {
     "DEF-foot": 0.04,
     "DEF-toe": 0.03,
 }
-STICKS = ("DEF-spine", "DEF-shoulder", "DEF-upper_arm", "DEF-thigh", "DEF-shin")
+# The deform bones drawn besides the skin: the ponytail and the skirt.
+STICKS = ("DEF-ponytail", "DEF-skirt")
+# The bones the pictures are framed on: the head, the shoulders, the knees, the ponytail.
 FOCUS = (
     "DEF-spine",
     "DEF-spine.006",
     "DEF-shoulder.L",
     "DEF-shoulder.R",
-    "DEF-shin.L",
-    "DEF-shin.R",
+    "DEF-thigh.L.001",
+    "DEF-thigh.R.001",
     *(f"DEF-{name}" for name in PONYTAIL),
 )
 
@@ -219,7 +221,7 @@ def build(small: bool = False) -> Shot:
         for name in names:
             rig.pose.bones[name].ikd.collision_radius = SKIRT_RADIUS
     rig.ikd.auto_window = False
-    rig.ikd.window = 16
+    rig.ikd.window = 12
     rig.ikd.use_force_fields = True
     add_breeze()
     bpy.context.view_layer.objects.active = rig
@@ -231,11 +233,7 @@ def build(small: bool = False) -> Shot:
     )
     add_sticks(
         rig,
-        [
-            b.name
-            for b in rig.data.bones
-            if b.name.startswith(STICKS) or b.name.startswith(("DEF-ponytail", "DEF-skirt"))
-        ],
+        [b.name for b in rig.data.bones if b.name.startswith(STICKS)],
         radius=0.02,
     )
     return Shot(
@@ -244,6 +242,6 @@ def build(small: bool = False) -> Shot:
         [rig],
         ("CollisionsRig", PONYTAIL[-1]),
         CONTACT,
-        view=(1.0, 0.9, 0.25),
+        view=(1.0, 0.2, 0.1),  # from the side: the ponytail against the back, the skirt
         focus=FOCUS,
     )
