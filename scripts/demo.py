@@ -7,8 +7,8 @@ Each scene of ``scripts/showcase`` is built procedurally, its uncorrected KD mot
 it), and the pictures: ``convergence.png`` (the paper's performance figure), and per scene
 ``<scene>_path.png`` (end effector over time) and ``<scene>_still.png`` (960 x 540 Workbench
 still of the contact frame: keyed, KD without IKD and KD with IKD side by side, with a legend).
-``punch_widths``, ``hat``, the Rigify ``braid`` (pictured only, no blend) and the face get an
-animated GIF of the whole shot (``<name>.gif``). Prints one summary table. ``--images DIR``
+``punch_widths``, ``hat``, the Rigify ``braid`` (pictured only, no blend), the Rigify
+``collisions`` scene and the face get an animated GIF of the whole shot (``<name>.gif``). Prints one summary table. ``--images DIR``
 also copies the README's pictures there (``docs/images``).
 Without ``--scenes``, also ``face.blend`` and ``tension.blend`` (``scripts/face_scenes.py``:
 shape keys and keyed dynamics settings).
@@ -34,6 +34,7 @@ README_IMAGES = (
     "punch_widths_path.png",
     "hat.gif",
     "braid.gif",
+    "collisions.gif",
     "face.gif",
     "punch_widths_still.png",
     "hat_still.png",

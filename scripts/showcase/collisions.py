@@ -116,10 +116,11 @@ def generated_rig() -> bpy.types.Object:
 
 
 def _skin_radius(name: str) -> float | None:
-    base = name.rsplit(".", 1)[0] if name.endswith((".L", ".R", ".001")) else name
-    for suffix in (".L", ".R"):
-        base = base.removesuffix(suffix)
-    return SKIN.get(base, SKIN.get(name))
+    """The skin's radius around deform bone ``name`` (None: no skin): its own entry, else its
+    limb's (``DEF-thigh.L.001`` has ``DEF-thigh``'s)."""
+    if name in SKIN:
+        return SKIN[name]
+    return SKIN.get(name.removesuffix(".001").removesuffix(".L").removesuffix(".R"))
 
 
 def add_skin(rig: bpy.types.Object, segments: int = 12, rings: int = 4) -> bpy.types.Object:
@@ -206,6 +207,7 @@ def add_breeze(strength: float = 0.15) -> bpy.types.Object:
 
 
 def build(small: bool = False) -> Shot:
+    """The scene, its rig active; ``small``: frames 0 to 36 instead of 48."""
     scene = empty_scene()
     rig = generated_rig()
     add_skin(rig)
@@ -225,7 +227,8 @@ def build(small: bool = False) -> Shot:
     rig.ikd.use_force_fields = True
     add_breeze()
     bpy.context.view_layer.objects.active = rig
-    bpy.ops.ikd.body_colliders()
+    if bpy.ops.ikd.body_colliders() != {"FINISHED"}:
+        raise RuntimeError("Body Colliders found no skin on the rig")
     rig.ikd.collision_thickness = 0.03
     scene.frame_start, scene.frame_end = 0, CONTACT + 6 if small else END
     add_constraint(
