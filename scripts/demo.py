@@ -8,8 +8,9 @@ it), and the pictures: ``convergence.png`` (the paper's performance figure), and
 ``<scene>_path.png`` (end effector over time) and ``<scene>_still.png`` (960 x 540 Workbench
 still of the contact frame: keyed, KD without IKD and KD with IKD side by side, with a legend).
 ``punch_widths``, ``hat``, the Rigify ``braid`` (pictured only, no blend), the Rigify
-``collisions`` scene and the face get an animated GIF of the whole shot (``<name>.gif``). Prints one summary table. ``--images DIR``
-also copies the README's pictures there (``docs/images``).
+``collisions`` scene and the face get an animated GIF of the whole shot (``<name>.gif``).
+Prints one summary table. ``--images DIR`` also copies the README's pictures there
+(``docs/images``).
 Without ``--scenes``, also ``face.blend`` and ``tension.blend`` (``scripts/face_scenes.py``:
 shape keys and keyed dynamics settings).
 """
