@@ -39,7 +39,7 @@ def _depths(rig, frames) -> dict[str, float]:
     """How deep each group's capsules go into the body at ``frames``, simulated once."""
     _, pose = kd_pose(rig, frames)
     names = [b.name for b in ordered(rig)]
-    collection = bpy.data.collections[f"{rig.name} Colliders"].name
+    collection = f"{rig.name} Colliders"  # what Body Colliders made (unset here or not)
     out = {}
     for group, bones in _groups().items():
         rows = [names.index(b) for b in bones]
