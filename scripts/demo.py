@@ -7,9 +7,10 @@ Each scene of ``scripts/showcase`` is built procedurally, its uncorrected KD mot
 it), and the pictures: ``convergence.png`` (the paper's performance figure), and per scene
 ``<scene>_path.png`` (end effector over time) and ``<scene>_still.png`` (960 x 540 Workbench
 still of the contact frame: keyed, KD without IKD and KD with IKD side by side, with a legend).
-``punch_widths``, ``hat``, the Rigify ``braid`` (pictured only, no blend) and the face get an
-animated GIF of the whole shot (``<name>.gif``). Prints one summary table. ``--images DIR``
-also copies the README's pictures there (``docs/images``).
+``punch_widths``, ``hat``, the Rigify ``braid`` (pictured only, no blend), the Rigify
+``collisions`` scene and the face get an animated GIF of the whole shot (``<name>.gif``).
+Prints one summary table. ``--images DIR`` also copies the README's pictures there
+(``docs/images``).
 Without ``--scenes``, also ``face.blend`` and ``tension.blend`` (``scripts/face_scenes.py``:
 shape keys and keyed dynamics settings).
 """
@@ -34,6 +35,7 @@ README_IMAGES = (
     "punch_widths_path.png",
     "hat.gif",
     "braid.gif",
+    "collisions.gif",
     "face.gif",
     "punch_widths_still.png",
     "hat_still.png",
@@ -42,7 +44,8 @@ README_IMAGES = (
     "grasp_still.png",
     "robot_punch_still.png",
 )
-ANIMATED = ("punch_widths", "hat", "braid")  # scenes that also get a GIF (and the face)
+# scenes that also get a GIF (and the face)
+ANIMATED = ("punch_widths", "hat", "braid", "collisions")
 PICTURED_ONLY = ("braid",)  # scenes the demo solves and pictures but does not save
 
 
@@ -123,11 +126,11 @@ def main() -> None:
 
     from scripts import pictures
     from scripts.batch import armature_report, ensure_extension
-    from scripts.showcase import SCENES, braid
+    from scripts.showcase import SCENES, braid, collisions
     from scripts.showcase.common import TABLE_HEADER, solve_shot, table_row
 
     ensure_extension()
-    builders = {**SCENES, "braid": braid.build}
+    builders = {**SCENES, "braid": braid.build, "collisions": collisions.build}
     names = args.scenes or list(builders)
     unknown = sorted(set(names) - set(builders))
     if unknown:
