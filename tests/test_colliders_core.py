@@ -210,7 +210,7 @@ def test_a_swung_chain_stays_out_of_the_ball_to_a_millimetre():
     assert deepest(without, ball, times) < -0.05
     sim = KDSimulator(swing_rig(), SETTINGS, ContactSetup(ball, RADIUS))
     assert deepest(sim, ball, times) > -1 * MM
-    assert sim.plan.touching.worst.chains[0].dt < without.plan.chains[0].dt  # contact substeps
+    assert sim.plan.touching.chains[0].dt < without.plan.chains[0].dt  # contact substeps
 
 
 def test_windows_that_never_come_near_move_as_without_colliders():
@@ -224,20 +224,6 @@ def test_windows_that_never_come_near_move_as_without_colliders():
     same = np.all(touched == free, axis=(1, 2))
     assert same[:12].all()
     assert not same[24:].any()
-
-
-def test_the_speed_ladder_integrates_a_slow_approach_for_its_speed():
-    """With a floor of 0.5 m/s under a 20 m/s bound, the swing's windows are integrated for
-    the speed they come at the ball with (fewer substeps than the bound needs), and stay out."""
-    ladder = ContactSetup(colliders([SPHERE], BALL), RADIUS, speed=20.0, floor=0.5)
-    assert ladder.speed_level(np.array([0.0, 0.3, 1.0, 10.0, 50.0])).tolist() == [0, 0, 4, 10, 11]
-    assert ladder.level_speed(0) == 0.5 and ladder.level_speed(ladder.top_level) == 20.0
-    times = np.arange(0, 48 * 4) / (4 * FPS)
-    sim = KDSimulator(swing_rig(), SETTINGS, ladder)
-    assert deepest(sim, ladder.colliders, times) > -1 * MM
-    used = sim.plan.touching._plans
-    assert min(used) < ladder.top_level
-    assert used[min(used)].chains[0].steps < sim.plan.touching.worst.chains[0].steps
 
 
 def test_contacts_are_history_free_to_the_bit():

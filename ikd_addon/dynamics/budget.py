@@ -141,7 +141,7 @@ def batch_estimate(plan: KDPlan, queries: int, span: float = 0.0, variants: int 
         return NOTHING
     if plan.touching is not None:
         free = batch_estimate(dataclasses.replace(plan, touching=None), queries, span, variants)
-        both = free.then(batch_estimate(plan.touching.worst, queries, span, variants))
+        both = free.then(batch_estimate(plan.touching, queries, span, variants))
         return Estimate(both.memory, both.seconds, free.windows)
     windows = queries * variants
     bones = plan.rig.bone_count

@@ -42,9 +42,6 @@ SLIP_SPEED = 0.02
 # collider than its reach and thickness, plus this many times what the two move in a step,
 # has no contact (Screen).
 SCREEN_SAFETY = 1.5
-# A window's contacts are integrated for this many times the fastest its bones' tips move
-# while near a collider in its collider-free pass (ContactSetup.speed_level).
-SPEED_SAFETY = 1.5
 
 
 @dataclass(frozen=True)
@@ -60,32 +57,6 @@ class ContactSetup:
     radius: np.ndarray  # [B]
     speed: float = 2.0
     ignored: np.ndarray | None = None  # [C, B]: collider c never touches rig bone b
-    # The slowest a window's contacts are integrated for (metres per second; 0: always at
-    # ``speed``): a window is integrated for the speed its bones come near a collider at
-    # (``speed_level``), between this and ``speed``.
-    floor: float = 0.0
-
-    def speed_level(self, measured: np.ndarray) -> np.ndarray:
-        """The rung [...] of the speed ladder (``level_speed``) that covers ``measured``
-        tip speeds (metres per second) with ``SPEED_SAFETY``: 0 without a ladder."""
-        measured = np.asarray(measured, float)
-        if not 0.0 < self.floor < self.speed:
-            return np.zeros(measured.shape, int)
-        wanted = np.maximum(SPEED_SAFETY * measured, self.floor) / self.floor
-        top = math.ceil(2.0 * math.log2(self.speed / self.floor) - 1e-9)
-        rung = np.ceil(2.0 * np.log2(wanted) - 1e-9).astype(int)
-        return np.clip(rung, 0, top)
-
-    @property
-    def top_level(self) -> int:
-        """The ladder's last rung: the bones at ``speed``."""
-        return int(self.speed_level(np.array(self.speed / SPEED_SAFETY)))
-
-    def level_speed(self, level: int) -> float:
-        """The bones' speed of rung ``level``: the floor times sqrt(2) a rung, at most ``speed``."""
-        if not 0.0 < self.floor < self.speed:
-            return float(self.speed)
-        return float(min(self.floor * 2.0 ** (0.5 * level), self.speed))
 
     def pair_mask(self, bones: np.ndarray) -> np.ndarray:
         """[C, K] 1 where a collider touches the rig ``bones``, 0 where it is ignored."""
@@ -213,9 +184,8 @@ class Screen:
 
     def __init__(self, model: GroupContacts, samples: int, bound: float) -> None:
         self.model = model
-        self.bound = bound  # the fastest the bones can come (ContactSetup.speed)
+        self.bound = bound  # the fastest the bones can come (ContactSetup.contact_speed)
         self.near = np.zeros((model.columns.size, samples), bool)
-        self.speed = np.zeros((model.columns.size, samples))
         c = model.colliders
         reach = np.where(np.isinf(c.reach), 0.0, c.reach) + np.asarray(c.thickness, float)
         self.reach = tuple(reach[k.pick][:, None, None] for k in model.kinds)
@@ -232,10 +202,9 @@ class Screen:
         of the other stages are not (at a coarse step a whipping tip's can be far off)."""
         return StageScreen(self, features, velocity, starts) if step_start else None
 
-    def windows(self, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """[K, S] whether the windows whose first samples are ``starts`` came near, and the
-        fastest their bones' tips moved while near (metres per second)."""
-        return self.near[:, starts], self.speed[:, starts]
+    def windows(self, starts: np.ndarray) -> np.ndarray:
+        """[K, S] whether the windows whose first samples are ``starts`` came near."""
+        return self.near[:, starts]
 
 
 @dataclass(frozen=True)
@@ -255,8 +224,6 @@ class StageScreen:
         moving = velocity.take(cols, axis=1) + shapes.cross(stage[W].take(cols, axis=1), half)
         # No bone comes faster than the setup's bound.
         travel = np.minimum(np.sqrt(shapes.dot(moving, moving)), self.screen.bound)  # [K, S]
-        turning = shapes.cross(stage[W].take(cols, axis=1), half)
-        tip = np.minimum(travel + np.sqrt(shapes.dot(turning, turning)), self.screen.bound)
         ends = np.maximum(
             shapes.dot(self.velocity[0:3], self.velocity[0:3]),
             shapes.dot(self.velocity[3:6], self.velocity[3:6]),
@@ -270,8 +237,6 @@ class StageScreen:
             hit &= m.stiffness[kind.pick] > 0.0  # an ignored pair never touches
             near |= np.any(hit, axis=0)
         self.screen.near[:, self.starts] |= near
-        fast = np.where(near, tip, 0.0)
-        self.screen.speed[:, self.starts] = np.maximum(self.screen.speed[:, self.starts], fast)
 
 
 def _damping(

@@ -173,9 +173,9 @@ class KDPlan:
     levels: tuple[np.ndarray, ...]
     needed: np.ndarray  # bones whose keyed world frames the simulation reads
     contact: ContactSetup | None = None  # what collides (None: nothing)
-    # With colliders: the plans that integrate the contacts, for the windows this plan's
+    # With colliders: the plan that integrates the contacts, for the windows this plan's
     # collider-free pass marks as near a collider (its groups screen, they do not push).
-    touching: TouchingPlans | None = None
+    touching: KDPlan | None = None
 
     @property
     def max_window(self) -> float:
@@ -391,57 +391,8 @@ def make_plan(rig: Rig, settings: KDSettings, contact: ContactSetup | None = Non
         contact = None
     if contact is None:
         return _plan(rig, settings, None, screened=False)
-    touching = TouchingPlans(rig, settings, contact)
+    touching = _plan(rig, settings, contact, screened=False)
     return dataclasses.replace(_plan(rig, settings, contact, screened=True), touching=touching)
-
-
-class TouchingPlans:
-    """The plans that integrate the contacts, one per rung of the setup's speed ladder
-    (``ContactSetup.speed_level``), each made when a window first needs it; the last rung's
-    (the fastest the bones can come) is made at once: it refuses what would not run."""
-
-    def __init__(self, rig: Rig, settings: KDSettings, contact: ContactSetup) -> None:
-        self._made = (rig, settings, contact)
-        self._plans: dict[int, KDPlan] = {}
-        self._subsets: dict[tuple[int, tuple[int, ...]], KDPlan] = {}
-        self._lock = threading.Lock()
-        self.worst = self.at(contact.top_level)
-
-    def at(self, level: int) -> KDPlan:
-        with self._lock:
-            return self._at(level)
-
-    def of_chains(self, level: int, chains: tuple[int, ...]) -> KDPlan:
-        """Rung ``level``'s plan stepping only ``chains`` (the chains are independent: the
-        others' windows need not run again)."""
-        with self._lock:
-            plan = self._subsets.get((level, chains))
-            if plan is None:
-                whole = self._at(level)
-                groups = []
-                for g in whole.groups:
-                    members = g.members[np.isin(whole.structure.chain[g.members], chains)]
-                    if not members.size:
-                        continue
-                    p = g.params
-                    params = _group_params(
-                        whole.rig, whole.structure, members, p.dt, p.steps, p.scheme
-                    )
-                    bones = whole.structure.bones[members]
-                    touch = _group_contacts(whole.rig, whole.contact, bones, params)
-                    groups.append(GroupPlan(members, params, touch))
-                plan = dataclasses.replace(whole, groups=tuple(groups))
-                self._subsets[(level, chains)] = plan
-            return plan
-
-    def _at(self, level: int) -> KDPlan:
-        plan = self._plans.get(level)
-        if plan is None:
-            rig, settings, contact = self._made
-            speed = contact.level_speed(level)
-            rung = dataclasses.replace(contact, speed=speed, floor=0.0)
-            plan = self._plans[level] = _plan(rig, settings, rung, screened=False)
-        return plan
 
 
 def _plan(rig: Rig, settings: KDSettings, contact: ContactSetup | None, screened: bool) -> KDPlan:
@@ -558,32 +509,43 @@ class _Run:
     placement: Placement
     state: np.ndarray
     near: np.ndarray | None
-    speed: np.ndarray | None = None  # [S, chains]: the fastest a tip moved while near
 
 
 def _integrate_near(
     plan: KDPlan, sampler: VariantSampler, variant: np.ndarray, times: np.ndarray, run: _Run
 ) -> None:
     """Replace, in ``run``, the chains of the windows that came near a collider by their
-    motion with the contacts, each integrated for the speed its bones came near at (the
-    plan of its rung of the speed ladder)."""
-    assert plan.touching is not None and plan.contact is not None and run.near is not None
-    assert run.speed is not None
-    level = np.where(run.near, plan.contact.speed_level(run.speed), -1)
+    motion with the contacts (``plan.touching``): one pass, of those chains, for every window
+    with one of them near (an integration's cost is its steps' fixed overhead and its windows'
+    bones)."""
+    assert plan.touching is not None and run.near is not None
+    rows = np.flatnonzero(run.near.any(axis=1))
+    chains = np.flatnonzero(run.near[rows].any(axis=0))
+    touching = _chains_only(plan.touching, chains)
+    again = _run(touching, sampler, variant[rows], times[rows], None).state
     quaternion = np.arange(4)
-    for rung in np.unique(level[level >= 0]):
-        # One pass a rung, of the chains on it, for every window with one of them on it:
-        # an integration's cost is its steps' fixed overhead and its windows' bones.
-        rows = np.flatnonzero(np.any(level == rung, axis=1))
-        chains = np.flatnonzero(np.any(level[rows] == rung, axis=0))
-        touching = plan.touching.of_chains(int(rung), tuple(int(c) for c in chains))
-        again = _run(touching, sampler, variant[rows], times[rows], None).state
-        for chain in chains:
-            hit = np.flatnonzero(level[rows, chain] == rung)
-            members = plan.structure.members(int(chain))
-            run.state[np.ix_(quaternion, rows[hit], members)] = again[
-                np.ix_(quaternion, hit, members)
-            ]
+    for chain in chains:
+        hit = np.flatnonzero(run.near[rows, chain])
+        members = plan.structure.members(int(chain))
+        run.state[np.ix_(quaternion, rows[hit], members)] = again[np.ix_(quaternion, hit, members)]
+
+
+def _chains_only(plan: KDPlan, chains: np.ndarray) -> KDPlan:
+    """``plan`` stepping only ``chains`` (the chains are independent: the others' windows need
+    not run again; each chain's columns are elementwise, so its bits are the same)."""
+    if len(chains) == plan.structure.chain_count:
+        return plan
+    groups = []
+    for g in plan.groups:
+        members = g.members[np.isin(plan.structure.chain[g.members], chains)]
+        if not members.size:
+            continue
+        p = g.params
+        params = _group_params(plan.rig, plan.structure, members, p.dt, p.steps, p.scheme)
+        bones = plan.structure.bones[members]
+        touch = _group_contacts(plan.rig, plan.contact, bones, params)
+        groups.append(GroupPlan(members, params, touch))
+    return dataclasses.replace(plan, groups=tuple(groups))
 
 
 def _run(
@@ -611,7 +573,6 @@ def _run(
     state = np.empty((4, len(times), plan.structure.count))
     screened = any(g.screen is not None for g in plan.groups)
     near = np.zeros((len(times), plan.structure.chain_count), bool) if screened else None
-    speed = np.zeros((len(times), plan.structure.chain_count)) if screened else None
     if plan.groups:
         arm_q, arm_p = kinematics.forward_kinematics(
             plan.rig, list(plan.levels), local_q, local_t, plan.needed
@@ -642,12 +603,11 @@ def _run(
                 np.tile(unique, variants),
             )
             state[:, :, group.members] = rotations
-            if marked is not None and near is not None and speed is not None:
+            if marked is not None and near is not None:
                 chain = plan.structure.chain[group.members[group.screen.columns]]
                 for c in np.unique(chain):
-                    near[:, c] |= np.any(marked[0][chain == c], axis=0)
-                    speed[:, c] = np.max(marked[1][chain == c], axis=0)
-    return _Run(local_q, local_t, flat_all[:, 0], placement, state, near, speed)
+                    near[:, c] |= np.any(marked[chain == c], axis=0)
+    return _Run(local_q, local_t, flat_all[:, 0], placement, state, near)
 
 
 @dataclass(frozen=True)
@@ -720,10 +680,9 @@ def _simulate_group(
     times: int = 0,
     shared: tuple[SharedPrefix, int, int, np.ndarray] | None = None,
     sample_times: np.ndarray | None = None,
-) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+) -> tuple[np.ndarray, np.ndarray | None]:
     """World rotations [4, S, D] of the group's bones at the end of each window and, when the
-    group screens, which windows each colliding column [K, S] came near a collider in (and
-    the fastest its tip moved while near)
+    group screens, which windows each colliding column [K, S] came near a collider in
     (``colliders``: their features and velocities at each of the ``times`` sample times; the
     force fields' air, when any, at each bone's keyed midpoint and each of the
     ``sample_times``); with ``shared`` (the prefix, the group's index, the steps shared, the
@@ -759,9 +718,9 @@ def _simulate_group(
         if group.screen is None:
             return (model, *at)
         assert plan.contact is not None
-        return (Screen(model, used.size, plan.contact.speed), *at)
+        return (Screen(model, used.size, plan.contact.contact_speed), *at)
 
-    def marked(touched: tuple | None, starts: np.ndarray) -> tuple[np.ndarray, ...] | None:
+    def marked(touched: tuple | None, starts: np.ndarray) -> np.ndarray | None:
         if touched is None or group.screen is None:
             return None
         return touched[0].windows(starts)
@@ -809,8 +768,7 @@ def _simulate_group(
     )[0:4]
     near = marked(late, local[:, 0])
     if near is not None and early_near is not None:
-        rows = query.ravel()
-        near = (near[0] | early_near[0][:, rows], np.maximum(near[1], early_near[1][:, rows]))
+        near |= early_near[:, query.ravel()]
     return rotations, near
 
 
@@ -937,7 +895,7 @@ class KDSimulator:
         workers = max(1, min(workers, len(times)))
         thread_safe = getattr(trajectory, "thread_safe", False)
         if self.plan.touching is not None and not thread_safe:
-            workers = 1  # a window near a collider samples the keys again, at its own rate
+            workers = 1  # a window near a collider samples the keys again, at the contacts' rate
         if workers == 1:
             return self.evaluate_variants(_single(trajectory), np.zeros(len(times), int), times)
         if thread_safe:

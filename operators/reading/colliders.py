@@ -185,11 +185,11 @@ def contact_setup(
     colliders = read_colliders(armature, first, last, fps)
     if colliders is None:
         return None
-    speed = floor = armature.ikd.collision_speed
+    speed = armature.ikd.collision_speed
     if keyed is not None and armature.ikd.collision_speed_from_keys:
         names = [b.name for b, r in zip(bones, radius, strict=True) if r > 0.0]
         speed = max(speed, bones_keyed_speed(*keyed, names, first, last))
-    return ContactSetup(colliders, radius, speed, ignored_pairs(armature, colliders), floor)
+    return ContactSetup(colliders, radius, speed, ignored_pairs(armature, colliders))
 
 
 def _carrier(obj: bpy.types.Object, armature: bpy.types.Object) -> str:
