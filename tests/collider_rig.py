@@ -92,3 +92,47 @@ def ordered(obj):
     from ikd.operators.reading.scene_data import ordered_bones
 
     return ordered_bones(obj)
+
+
+POST = ("Post.0", "Post.1")
+
+
+def carried_scene(post_radius: float = 0.0) -> bpy.types.Object:
+    """``swing_scene`` with a second chain (IKD issue 21, a collider on a dynamic bone): a
+    keyed Mast along x, 0.5 m left of the ball, turning over frames 16 to 32 so that the
+    ball's keyed place goes down 0.15 m through the hair's path; two dynamic Post bones (2 Hz,
+    half damped) hang from it and lag (the ball is shown up to 5 cm above its keyed place),
+    and the ball sits 0.2 m beyond Post.1's tail, parented to it. The hair chain swings into
+    the ball as it comes down. ``post_radius``: the Post
+    bones' own collision radius (0: they do not collide)."""
+    obj = swing_scene()
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.mode_set(mode="EDIT")
+    bones = obj.data.edit_bones
+    spec = [
+        ("Mast", None, (-0.5, 0.45, 1.08), (-0.4, 0.45, 1.08)),
+        (POST[0], "Mast", (-0.4, 0.45, 1.08), (-0.3, 0.45, 1.08)),
+        (POST[1], POST[0], (-0.3, 0.45, 1.08), (-0.2, 0.45, 1.08)),
+    ]
+    for name, parent, head, tail in spec:
+        eb = bones.new(name)
+        eb.head, eb.tail, eb.roll = head, tail, 0.0
+        if parent:
+            eb.parent, eb.use_connect = bones[parent], True
+    bpy.ops.object.mode_set(mode="OBJECT")
+    mast = obj.pose.bones["Mast"]
+    mast.rotation_mode = "XYZ"
+    for frame, angle in ((1, 0.15), (16, 0.15), (32, -0.15), (48, -0.15)):
+        mast.rotation_euler = (angle, 0.0, 0.0)  # about the bone's x: world -y
+        mast.keyframe_insert("rotation_euler", frame=frame)
+    for name in POST:
+        s = obj.pose.bones[name].ikd
+        s.dynamic, s.frequency, s.damping_ratio, s.gravity_factor = True, 2.0, 0.5, 0.0
+        s.collision_radius = post_radius
+    ball = bpy.data.objects["Ball"]
+    ball.parent, ball.parent_type, ball.parent_bone = obj, "BONE", POST[1]
+    ball.matrix_parent_inverse.identity()
+    ball.location = (0.0, 0.2, 0.0)  # from Post.1's tail, along the bone
+    bpy.context.scene.frame_set(FRAMES[0])
+    bpy.context.view_layer.update()
+    return obj

@@ -214,19 +214,28 @@ def _dynamic_chain(armature: bpy.types.Object, bone: str) -> set[str]:
     return chain
 
 
+def carriers(armature: bpy.types.Object, colliders: Colliders) -> list[str]:
+    """The bone of ``armature`` that carries each collider where a dynamic bone moves it
+    (itself or one above it; "" where none does): the collider is read where the keys put
+    that bone, and ``kd_setup`` moves it to where the dynamics put it."""
+    out = []
+    for name in colliders.names:
+        obj = bpy.data.objects.get(name) or bpy.data.objects.get(name.rsplit(":", 1)[0])
+        carrier = "" if obj is None or obj == armature else _carrier(obj, armature)
+        out.append(carrier if _dynamic_chain(armature, carrier) else "")
+    return out
+
+
 def ignored_pairs(armature: bpy.types.Object, colliders: Colliders) -> np.ndarray | None:
     """[C, B] (bones parents first): a collider carried by a dynamic bone of ``armature``
-    never touches the bones of that bone's chain. The colliders are read from the keyed pose,
-    so it would push its own chain from where the keys alone put it (a ghost); other chains
-    meet it where the keys put it."""
+    never touches the bones of that bone's chain (its own chain would otherwise push it, and
+    be pushed by it, at every step); other chains meet it where its carrier is shown."""
     order = [b.name for b in ordered_bones(armature)]
     ignored = np.zeros((colliders.count, len(order)), bool)
-    for c, name in enumerate(colliders.names):
-        obj = bpy.data.objects.get(name) or bpy.data.objects.get(name.rsplit(":", 1)[0])
-        if obj is None or obj == armature:
-            continue
-        chain = _dynamic_chain(armature, _carrier(obj, armature))
-        ignored[c] = [b in chain for b in order]
+    for c, carrier in enumerate(carriers(armature, colliders)):
+        if carrier:
+            chain = _dynamic_chain(armature, carrier)
+            ignored[c] = [b in chain for b in order]
     return ignored if ignored.any() else None
 
 

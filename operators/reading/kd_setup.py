@@ -3,13 +3,17 @@ rates), the simulator and the solver settings. Everything that simulates a rig b
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import bpy
+import numpy as np
 
+from ...ikd_addon.dynamics.carried import carried_features, carrier_motion, without
+from ...ikd_addon.dynamics.contacts import ContactSetup
+from ...ikd_addon.dynamics.rig import Rig
 from ...ikd_addon.dynamics.simulation import KDPlan, KDSettings, KDSimulator, make_plan
 from ...ikd_addon.solver.solve import SolverSettings
-from .colliders import contact_setup
+from .colliders import carriers, contact_setup
 from .fields import scene_fields
 from .scene_data import ActionTrajectory, build_rig, ordered_bones, scene_fps
 
@@ -92,6 +96,20 @@ def solver_settings(obj: bpy.types.Object) -> SolverSettings:
     )
 
 
+def _rig(
+    obj: bpy.types.Object,
+    trajectory: ActionTrajectory,
+    uncorrectable: set[str] | None = None,
+    dynamic: set[str] | None = None,
+) -> Rig:
+    rig = build_rig(obj, trajectory, uncorrectable, dynamic)
+    if obj.ikd.use_force_fields:
+        scene = bpy.context.scene
+        reach = longest_window(obj, trajectory.fps) * trajectory.fps
+        rig.force_fields = scene_fields(obj, scene.frame_start - reach, scene.frame_end + 1)
+    return rig
+
+
 def simulator(
     obj: bpy.types.Object,
     trajectory: ActionTrajectory,
@@ -101,17 +119,42 @@ def simulator(
     """The simulator of ``obj``; ``uncorrectable`` bones count as unkeyed for the solver (no
     key can move them, so it corrects the next keyed bone up the chain instead); ``dynamic``:
     only these bones swing (None: every dynamic bone)."""
-    rig = build_rig(obj, trajectory, uncorrectable, dynamic)
-    if obj.ikd.use_force_fields:
-        scene = bpy.context.scene
-        reach = longest_window(obj, trajectory.fps) * trajectory.fps
-        rig.force_fields = scene_fields(obj, scene.frame_start - reach, scene.frame_end + 1)
+    rig = _rig(obj, trajectory, uncorrectable, dynamic)
     settings = kd_settings(obj, trajectory.fps)
     contact = None
     if obj.ikd.collision_collection is not None:
         first, last = collision_span(obj, trajectory, make_plan(rig, settings).max_window)
         contact = contact_setup(obj, first, last, trajectory.fps, (rig, trajectory))
+    if contact is not None:
+        contact = carried_as_shown(obj, trajectory, settings, contact)
     return KDSimulator(rig, settings, contact)
+
+
+def carried_as_shown(
+    obj: bpy.types.Object,
+    trajectory: ActionTrajectory,
+    settings: KDSettings,
+    contact: ContactSetup,
+) -> ContactSetup:
+    """``contact`` with each collider a dynamic bone carries moved from where the keys put
+    its carrier to where the dynamics do, frame by frame: a first simulation of the carriers'
+    chains (whatever a solve restricts) among the other colliders gives their KD pose. Exact
+    when no carried collider pushes a carrier's chain (docs/limits.md, "Colliders")."""
+    bones = carriers(obj, contact.colliders)
+    rows = np.array([c for c, bone in enumerate(bones) if bone], int)
+    if not rows.size:
+        return contact
+    carrying = [bones[c] for c in rows]
+    rig = _rig(obj, trajectory, dynamic=reached_dynamic(obj, carrying))
+    others = without(contact.colliders, rows)
+    alone = replace(contact, colliders=others, ignored=None) if others.count else None
+    first_pass = KDSimulator(rig, settings, alone)
+    frames = contact.colliders.first_frame + np.arange(len(contact.colliders.values))
+    times = frames / contact.colliders.fps
+    kd = first_pass.evaluate(trajectory, times)
+    keyed = first_pass.kinematic().evaluate(trajectory, times)
+    motion = carrier_motion(kd, keyed, np.array([rig.index(b) for b in carrying]))
+    return replace(contact, colliders=carried_features(contact.colliders, rows, *motion))
 
 
 def collision_span(
