@@ -81,3 +81,24 @@ def test_the_collider_overlay_draws_into_an_offscreen_buffer(ikd):
     around = rgb[max(row - 2, 0) : row + 3, max(col - 2, 0) : col + 3]
     assert ((around[..., 0] > 200) & (around[..., 1] < 100)).any(), "the contact's red cross"
     assert overlay.make_collider_batch(_overlay(swing_scene(collide=False))) is not None
+
+
+def test_a_collider_on_a_dynamic_bone_is_drawn_where_the_simulation_meets_it(ikd):
+    """With the preview on, the ball riding on the dynamic Post chain is drawn where its
+    carrier is shown: where the simulation has it, not where the keys put it."""
+    from collider_rig import carried_scene, kd_pose
+
+    obj = carried_scene()
+    scene = bpy.context.scene
+    frame = 22
+    scene.frame_set(frame)
+    ghost = np.array(bpy.data.objects["Ball"].matrix_world.translation)
+    sim, _ = kd_pose(obj, [float(frame)])
+    used = sim.plan.contact.colliders
+    centre = used.values[int(frame - used.first_frame), 0, 0:3]
+    assert np.linalg.norm(centre - ghost) > 0.03  # teeth: 5 cm apart at this frame
+    obj.ikd.live_preview = True
+    scene.frame_set(frame)
+    bpy.context.view_layer.update()
+    outline = _overlay(obj).lines["colliders"]
+    np.testing.assert_allclose(np.linalg.norm(outline - centre, axis=1), 0.12, atol=1e-5)

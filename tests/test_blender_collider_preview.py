@@ -127,3 +127,41 @@ def test_an_unkeyed_body_posed_by_hand(previewed):
     before = shown(obj)
     body.pose.bones["Spine"].location = (0.0, 0.0, 0.08)  # bone-space z: toward the chain
     check(obj, before)
+
+
+def test_a_key_edit_of_the_carrier_chain_moves_its_collider_for_the_other(ikd):
+    """(d) The ball rides on the dynamic Post chain: an edit of the Mast's keys moves where
+    it is shown, so the hair's frames that meet it are computed again (equal to a fresh
+    evaluation, and changed)."""
+    from ikd.operators.curves import channels
+
+    from collider_rig import carried_scene
+
+    obj = carried_scene()
+    obj.ikd.live_preview = True
+    scene = bpy.context.scene
+    scene.frame_set(FRAME)
+    scene.frame_set(24)
+    before = shown(obj)
+    np.testing.assert_allclose(before, fresh_at(obj, 24), atol=1e-6)
+    action = obj.animation_data.action
+    fc = channels.find_fcurve(action, obj, 'pose.bones["Mast"].rotation_euler', 0)
+    for point in fc.keyframe_points:  # the Mast turns 0.1 rad less: the ball comes lower
+        for attr in ("co", "handle_left", "handle_right"):
+            getattr(point, attr)[1] -= 0.1 if getattr(point, attr)[1] > 0.0 else 0.0
+    fc.update()
+    bpy.context.view_layer.update()
+    after = shown(obj)
+    np.testing.assert_allclose(after, fresh_at(obj, 24), atol=1e-6)
+    assert np.abs(after - before).max() > 1e-3
+    scene.frame_set(FRAME)
+    np.testing.assert_allclose(shown(obj), fresh_at(obj, FRAME), atol=1e-6)
+
+
+def fresh_at(obj, frame: int) -> np.ndarray:
+    from ikd.operators.preview import bones as preview
+    from ikd.operators.reading.kd_pose import kd_frames
+
+    result = kd_frames(obj, np.array([float(frame)]))
+    preview.refresh()
+    return np.array([result.values[result.bones.index(b)][0] for b in CHAIN])

@@ -9,7 +9,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 import pytest
-from collider_rig import CHAIN, FRAMES, deepest, kd_pose, ordered, swing_scene
+from collider_rig import CHAIN, FRAMES, POST, carried_scene, deepest, kd_pose, ordered, swing_scene
 
 from scripts.scenes import add_armature
 
@@ -387,3 +387,98 @@ def test_a_fast_keyed_swing_raises_the_speed_and_stays_out(ikd):
     obj.ikd.collision_speed_from_keys = False
     rig = build_rig(obj, trajectory)
     assert contact_setup(obj, 1.0, 48.0, 24.0, (rig, trajectory)).speed == 2.0
+
+
+def _used_and_ghost(obj):
+    """The simulator, the ball's samples it uses and the ones Blender reads (the keyed pose)."""
+    from ikd.operators.reading.colliders import read_colliders
+
+    sim, pose = kd_pose(obj, EVERY)
+    used = sim.plan.contact.colliders
+    last = used.first_frame + len(used.values) - 1
+    ghost = read_colliders(obj, used.first_frame, last, used.fps)
+    return sim, pose, used, ghost
+
+
+def test_a_collider_on_a_dynamic_bone_is_where_its_carrier_is_shown(ikd):
+    """(a) The ball's centre the simulation uses at each frame is the point 0.2 m beyond
+    Post.1's tail under the chain's KD pose, not where the keys put it."""
+    from ikd.ikd_addon.numerics.rotations import quat_rotate
+
+    obj = carried_scene()
+    _, _, used, ghost = _used_and_ghost(obj)
+    frames = np.arange(FRAMES[0], FRAMES[1] + 1.0)
+    sim, pose = kd_pose(obj, frames)
+    bone = sim.rig.index(POST[1])
+    along = np.array([0.0, 0.1 + 0.2, 0.0])  # the bone's length, then the ball's offset
+    carried = pose.world_head[:, bone] + quat_rotate(pose.rotation[:, bone], along)
+    rows = (frames - used.first_frame).astype(int)
+    np.testing.assert_allclose(used.values[rows, 0, 0:3], carried, atol=1e-6)
+    apart = np.linalg.norm(ghost.values[rows, 0, 0:3] - carried, axis=1)
+    assert apart.max() > 0.04  # teeth: the keyed place is up to 5 cm off
+    # the ball keeps its size (it turns with its carrier)
+    size = 1.0 / np.linalg.svd(used.values[rows, 0, 3:12].reshape(-1, 3, 3), compute_uv=False)
+    np.testing.assert_allclose(size, 0.12, atol=1e-6)
+
+
+def test_the_other_chain_meets_the_carried_collider_where_it_is_shown(ikd):
+    """(b) The hair stays out of the ball where it is shown; measured against the keyed place
+    it is deep inside, and without the ball it would go into the shown one."""
+    from ikd.ikd_addon.dynamics.colliders import distances
+
+    obj = carried_scene()
+    _, pose, used, ghost = _used_and_ghost(obj)
+    names = [b.name for b in ordered(obj)]
+    rows = [names.index(b) for b in CHAIN]
+    heads, tails = pose.world_head[:, rows], pose.world_tail[:, rows]
+
+    def depth(colliders, heads, tails):
+        features, _ = colliders.at(EVERY / 24.0)
+        radius = np.full(len(CHAIN), 0.02)
+        return min(
+            distances(colliders, features[:, :, k].T, heads[k], tails[k], radius).min()
+            for k in range(len(EVERY))
+        )
+
+    assert depth(used, heads, tails) > -1 * MM
+    assert depth(ghost, heads, tails) < -20 * MM
+    obj.ikd.collision_collection = None
+    _, free = kd_pose(obj, EVERY)
+    assert depth(used, free.world_head[:, rows], free.world_tail[:, rows]) < -20 * MM
+
+
+def test_a_carried_collider_frames_in_any_order_and_the_bake(ikd):
+    """(c) Frames in random order equal frames in order, one alone too; the bake plays what
+    the preview shows, both chains."""
+    from ikd.operators.reading.kd_pose import kd_frames
+
+    obj = carried_scene()
+    frames = np.arange(FRAMES[0], FRAMES[1] + 1, dtype=float)
+    in_order = kd_frames(obj, frames)
+    order = np.random.default_rng(7).permutation(len(frames))
+    shuffled = kd_frames(obj, frames[order])
+    for a, b in zip(in_order.values, shuffled.values, strict=True):
+        np.testing.assert_array_equal(a[order], b)
+    for k in order[:2]:
+        alone = kd_frames(obj, frames[k : k + 1])
+        for a, b in zip(in_order.values, alone.values, strict=True):
+            np.testing.assert_array_equal(a[k : k + 1], b)
+    scene = bpy.context.scene
+    shown_frames = (18, 22, 25, 30)
+    obj.ikd.live_preview = True
+    shown = []
+    for frame in shown_frames:
+        scene.frame_set(frame)
+        shown.append(_tails_of(obj, CHAIN + POST))
+    obj.ikd.live_preview = False
+    assert bpy.ops.ikd.bake(assign=True) == {"FINISHED"}
+    played = []
+    for frame in shown_frames:
+        scene.frame_set(frame)
+        played.append(_tails_of(obj, CHAIN + POST))
+    np.testing.assert_allclose(played, shown, atol=1e-5)
+
+
+def _tails_of(obj, bones) -> np.ndarray:
+    bpy.context.view_layer.update()
+    return np.array([np.array(obj.matrix_world @ obj.pose.bones[b].tail) for b in bones])
