@@ -8,7 +8,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 import pytest
-from collider_rig import CHAIN, swing_scene
+from collider_rig import CHAIN, carried_scene, swing_scene
 
 from scripts.scenes import add_armature, add_empty
 
@@ -134,8 +134,6 @@ def test_a_key_edit_of_the_carrier_chain_moves_its_collider_for_the_other(ikd):
     it is shown, so the hair's frames that meet it are computed again (equal to a fresh
     evaluation, and changed)."""
     from ikd.operators.curves import channels
-
-    from collider_rig import carried_scene
 
     obj = carried_scene()
     obj.ikd.live_preview = True

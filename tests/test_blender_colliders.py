@@ -344,16 +344,18 @@ def _chain_tails(obj: bpy.types.Object) -> np.ndarray:
 
 def test_a_collider_on_a_dynamic_bone_leaves_its_own_chain_alone(ikd):
     obj = swing_scene()
+    # A fixed substep rate above what the contacts need: the ball carried by Hair.1 moves as
+    # the chain is shown, faster than the one on Root, and would raise the rate itself.
+    obj.ikd.substep_hz = 600.0
     _carried_ball(obj, "", (0.0, 0.45, 1.0))  # around the middle of Hair.3
     pushed = _chain_tails(obj)
     obj.ikd.collision_collection = None
     assert np.abs(_chain_tails(obj) - pushed).max() > 0.01  # teeth: the ball in place pushes
     obj.ikd.collision_collection = bpy.data.collections["Colliders"]
-    # On the keyed root, on the far side: the same speed (the same substeps), never touching.
+    # On the keyed root, on the far side: never touching.
     _carried_ball(obj, "Root", (0.0, -0.55, 0.0))
     apart = _chain_tails(obj)
-    # On the dynamic Hair.1, around Hair.3: its keyed ghost is where the chain is, it must not
-    # push its own chain.
+    # On the dynamic Hair.1, around Hair.3, where the chain is: it must not push its own chain.
     _carried_ball(obj, "Hair.1", (0.0, 0.15, 0.0))
     np.testing.assert_allclose(_chain_tails(obj), apart, atol=1e-9)
 
