@@ -6,7 +6,9 @@ actions that move them.
 The check runs only when Blender reports an edit (a depsgraph update), never on a frame
 change. An animated object's placement (and an animated armature's pose) comes from its keys
 (an edit of its action), so only an unanimated object's placement and an unanimated armature's
-pose count; what a frame change does to them never does.
+pose count; what a frame change does to them never does. A collider parented to the armature
+itself puts the armature's own action among them: on a dynamic bone, where it is shown follows
+the KD pose of its carrier's whole chain, so an edit of any key drops the cache.
 """
 
 from __future__ import annotations
