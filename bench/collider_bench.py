@@ -3,6 +3,8 @@
 The bench's preview rig (6 chains of 10 dynamic bones on a swinging, travelling root) with a
 capsule radius on every dynamic bone, and 4 Empty spheres around the root that the chains swing
 into; the preview's first fill of the scene range, and a whole frame_set with the preview on.
+A last row parents one of the spheres to a dynamic bone (the top of the first chain): its
+place comes from a first simulation of that chain (docs/physics.md, "Contacts").
 """
 
 from __future__ import annotations
@@ -39,6 +41,19 @@ def _colliders(obj, thickness: float) -> None:
     obj.ikd.collision_collection = collection
 
 
+def _carry(obj, ball_name: str, bone: str) -> None:
+    """Parent the ball to ``bone``, kept where it is at the current frame."""
+    import bpy
+
+    ball = bpy.data.objects[ball_name]
+    bpy.context.view_layer.update()
+    world = ball.matrix_world.copy()
+    ball.parent, ball.parent_type, ball.parent_bone = obj, "BONE", bone
+    bpy.context.view_layer.update()
+    ball.matrix_world = world
+    bpy.context.view_layer.update()
+
+
 def _preview(obj) -> tuple[float, float, float]:
     """Seconds: switching the preview on (the scene range computed), a frame_set with it."""
     import bpy
@@ -68,6 +83,10 @@ def main() -> None:
         rows.append(
             (f"4 spheres, thickness {thickness * 100:.0f} cm, capsules 2 cm", _preview(obj))
         )
+    obj = chain_scene(6, 10)
+    _colliders(obj, 0.05)
+    _carry(obj, "Ball0", "Chain0.0")
+    rows.append(("as 5 cm, one sphere on dynamic Chain0.0", _preview(obj)))
     print("\n## Live preview with colliders (60 dynamic bones x 250 frames, bpy)")
     print(f"{'colliders':<44} {'switch on ms':>13} {'x':>5} {'frame_set ms':>13}")
     for what, (first, frame, _) in rows:

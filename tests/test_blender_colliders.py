@@ -484,3 +484,26 @@ def test_a_carried_collider_frames_in_any_order_and_the_bake(ikd):
 def _tails_of(obj, bones) -> np.ndarray:
     bpy.context.view_layer.update()
     return np.array([np.array(obj.matrix_world @ obj.pose.bones[b].tail) for b in bones])
+
+
+def test_a_solve_of_the_other_chain_still_carries_the_collider_as_shown(ikd):
+    """A solve simulates only the chains its constraints feel (the hair): the ball on the
+    Post chain is still placed from the Post chain's KD pose, as the preview and bake place it."""
+    from ikd.operators.reading.kd_pose import kd_trajectory
+    from ikd.operators.reading.kd_setup import reached_dynamic, simulator
+
+    obj = carried_scene()
+    frames = np.arange(FRAMES[0], FRAMES[1] + 1.0)
+    trajectory = kd_trajectory(obj, frames)
+    everything = simulator(obj, trajectory).plan.contact.colliders
+    hair = reached_dynamic(obj, [CHAIN[-1]])
+    assert hair == set(CHAIN)
+    solving = simulator(obj, trajectory, dynamic=hair)
+    assert not solving.rig.dynamic[solving.rig.index(POST[1])]
+    used = solving.plan.contact.colliders
+    rows = (frames - used.first_frame).astype(int)
+    same = (frames - everything.first_frame).astype(int)
+    np.testing.assert_allclose(used.values[rows], everything.values[same], atol=1e-9)
+    _, _, _, ghost = _used_and_ghost(obj)
+    keyed = (frames - ghost.first_frame).astype(int)
+    assert np.abs(ghost.values[keyed, 0, 0:3] - used.values[rows, 0, 0:3]).max() > 0.04
