@@ -507,3 +507,34 @@ def test_a_solve_of_the_other_chain_still_carries_the_collider_as_shown(ikd):
     _, _, _, ghost = _used_and_ghost(obj)
     keyed = (frames - ghost.first_frame).astype(int)
     assert np.abs(ghost.values[keyed, 0, 0:3] - used.values[rows, 0, 0:3]).max() > 0.04
+
+
+def test_a_solve_reads_the_keys_that_carry_the_collider(ikd, monkeypatch):
+    """The solve reads only the keys its constraints depend on, and the ones that place the
+    carried ball (the Mast's): its simulator has the ball where the preview has it over the
+    constraint's windows, and the hair's tip meets its target (3 cm below, at frame 30)."""
+    from ikd.operators.sides import armature
+
+    from scripts.scenes import add_empty
+
+    obj = carried_scene()
+    frames = np.arange(14.0, 39.0)
+    preview_sim, pose = kd_pose(obj, [30.0])
+    names = [b.name for b in ordered(obj)]
+    tip = pose.world_tail[0, names.index(CHAIN[-1])]
+    target = add_empty("Below", tuple(tip + np.array([0.0, 0.0, -0.03])))
+    item = _constrain(obj, target)
+    built, real = [], armature.simulator
+
+    def recorded(*args, **kwargs):  # the real simulator, kept to compare
+        built.append(real(*args, **kwargs))
+        return built[-1]
+
+    monkeypatch.setattr(armature, "simulator", recorded)
+    bpy.context.view_layer.objects.active = obj
+    armature.solve_armature(obj, bpy.context)
+    monkeypatch.undo()
+    shown_ball = preview_sim.plan.contact.colliders.at(frames / 24.0)[0][:3, 0]
+    solved_ball = built[0].plan.contact.colliders.at(frames / 24.0)[0][:3, 0]
+    np.testing.assert_allclose(solved_ball, shown_ball, atol=1e-6)
+    assert item.status == "CONVERGED", item.message

@@ -226,6 +226,20 @@ def carriers(armature: bpy.types.Object, colliders: Colliders) -> list[str]:
     return out
 
 
+def carrier_bones(armature: bpy.types.Object) -> list[str]:
+    """The bones of ``armature`` that carry a collider of its collection where a dynamic bone
+    moves it (``carriers``, read without a frame change: what a solve must read the keys of)."""
+    collection = armature.ikd.collision_collection
+    if collection is None:
+        return []
+    found = {
+        _carrier(obj, armature)
+        for obj in collection.all_objects
+        if obj != armature and _shape(obj) is not None
+    }
+    return sorted(b for b in found if b and _dynamic_chain(armature, b))
+
+
 def ignored_pairs(armature: bpy.types.Object, colliders: Colliders) -> np.ndarray | None:
     """[C, B] (bones parents first): a collider carried by a dynamic bone of ``armature``
     never touches the bones of that bone's chain (its own chain would otherwise push it, and

@@ -13,9 +13,9 @@ from ...ikd_addon.dynamics.contacts import ContactSetup
 from ...ikd_addon.dynamics.rig import Rig
 from ...ikd_addon.dynamics.simulation import KDPlan, KDSettings, KDSimulator, make_plan
 from ...ikd_addon.solver.solve import SolverSettings
-from .colliders import carriers, contact_setup
+from .colliders import carrier_bones, carriers, contact_setup
 from .fields import scene_fields
-from .scene_data import ActionTrajectory, build_rig, ordered_bones, scene_fps
+from .scene_data import ActionTrajectory, build_rig, influencing_bones, ordered_bones, scene_fps
 
 
 @dataclass
@@ -65,6 +65,16 @@ def reached_dynamic(obj: bpy.types.Object, bones: list[str]) -> set[str]:
                 tops.add(top[bone.name])
             bone = bone.parent
     return {name for name, chain in top.items() if chain in tops}
+
+
+def carried_keys(obj: bpy.types.Object, fps: float) -> tuple[set[str], float]:
+    """What places the colliders ``obj``'s dynamic bones carry: the bones whose keys move
+    their carriers, and the longest window of the carriers' chains (seconds); none: (), 0."""
+    carrying = carrier_bones(obj)
+    if not carrying:
+        return set(), 0.0
+    dynamic = reached_dynamic(obj, carrying)
+    return influencing_bones(obj, carrying, dynamic), rig_plan(obj, fps, dynamic).max_window
 
 
 def longest_window(obj: bpy.types.Object, fps: float) -> float:

@@ -34,7 +34,13 @@ from ..preview import bones as preview
 from ..preview import engine
 from ..preview.engine import visiting_frames
 from ..reading import rig_words
-from ..reading.kd_setup import reached_dynamic, rig_plan, simulator, solver_settings
+from ..reading.kd_setup import (
+    carried_keys,
+    reached_dynamic,
+    rig_plan,
+    simulator,
+    solver_settings,
+)
 from ..reading.played import (
     PlayReport,
     check_followers,
@@ -196,12 +202,14 @@ def _solve(
     plan = rig_plan(obj, fps, dynamic)
     limits.check_solve(obj, action, items, cons, plan, obj.ikd.max_iterations, bones, fps)
     first, last = sample_span(cons, plan.max_window)
-    span = (first * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
+    # A collider a dynamic bone carries is placed from its chain's KD pose: its keys too.
+    carrying, carried_window = carried_keys(obj, fps)
+    span = ((first - carried_window) * fps - _SPAN_MARGIN, last * fps + _SPAN_MARGIN)
     playing = played(
         obj,
-        keys.animator_trajectory(obj, action, bones, span, book),
+        keys.animator_trajectory(obj, action, bones | carrying, span, book),
         *span,
-        bones=bones,
+        bones=bones | carrying,
         report=report_play,
     )
     if not as_shown:
