@@ -43,6 +43,7 @@ def _colliders(obj, thickness: float, ring: float = 0.6) -> None:
     for pb in obj.pose.bones[1:]:
         pb.ikd.collision_radius = 0.02
     obj.ikd.collision_collection = collection
+    bpy.context.view_layer.update()  # the spheres' world matrices, as the colliders are read
 
 
 def _carry(obj, ball_name: str, bone: str) -> None:

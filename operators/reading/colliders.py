@@ -133,8 +133,6 @@ def read_colliders(
                 scene.frame_set(int(frame))
                 read(k)
     else:
-        if not now:
-            bpy.context.view_layer.update()  # a collider placed by a script since the last one
         read(0)
     return Colliders(
         tuple(names),
