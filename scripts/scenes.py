@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+
 import bpy
 import numpy as np
 
@@ -12,6 +14,9 @@ PUNCH_BONES = (("UpperArm", 0.30), ("Forearm", 0.28), ("Hand", 0.09))
 
 
 def empty_scene() -> bpy.types.Scene:
+    """A new empty file at 24 fps. Python's cyclic garbage is collected first, while the data
+    its Blender structs point to still exists (docs/blender_api.md, "Garbage and a new file")."""
+    gc.collect()
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     scene.render.fps = 24
