@@ -14,7 +14,7 @@ from mathutils import Vector
 
 from scripts.scenes import empty_scene
 
-from .common import Shot, add_constraint, add_sticks, key_pose, make_dynamic
+from .common import Shot, add_constraint, add_sticks, key_pose, make_dynamic, rigify_generated
 
 CONTACT = 24
 BRAID = tuple("braid" if k == 0 else f"braid.{k:03d}" for k in range(4))
@@ -61,14 +61,7 @@ def _metarig_with_braid() -> bpy.types.Object:
 def generated_rig() -> bpy.types.Object:
     """The rig Rigify generates from the metarig with the braid (the metarig is removed)."""
     metarig = _metarig_with_braid()
-    bpy.ops.pose.rigify_generate()
-    rig = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o is not metarig)
-    bpy.data.objects.remove(metarig)
-    bpy.ops.object.select_all(action="DESELECT")
-    bpy.context.view_layer.objects.active = rig
-    rig.select_set(True)
-    rig.name = "BraidRig"
-    return rig
+    return rigify_generated(metarig, "BraidRig")
 
 
 def add_head_ball(rig: bpy.types.Object, radius: float = 0.1) -> None:

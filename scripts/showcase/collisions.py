@@ -17,7 +17,7 @@ from mathutils import Vector
 
 from scripts.scenes import empty_scene
 
-from .common import Shot, add_constraint, add_sticks, key_pose, make_dynamic
+from .common import Shot, add_constraint, add_sticks, key_pose, make_dynamic, rigify_generated
 
 CONTACT = 30
 END = 48
@@ -105,14 +105,7 @@ def generated_rig() -> bpy.types.Object:
     bpy.ops.object.mode_set(mode="OBJECT")
     for names in (PONYTAIL, *SKIRT):
         metarig.pose.bones[names[0]].rigify_type = "basic.copy_chain"
-    bpy.ops.pose.rigify_generate()
-    rig = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o is not metarig)
-    bpy.data.objects.remove(metarig)
-    bpy.ops.object.select_all(action="DESELECT")
-    bpy.context.view_layer.objects.active = rig
-    rig.select_set(True)
-    rig.name = "CollisionsRig"
-    return rig
+    return rigify_generated(metarig, "CollisionsRig")
 
 
 def _skin_radius(name: str) -> float | None:

@@ -157,6 +157,19 @@ def add_box(name: str, location, size) -> bpy.types.Object:
     return obj
 
 
+def rigify_generated(metarig: bpy.types.Object, name: str) -> bpy.types.Object:
+    """The rig Rigify generates from ``metarig``, named ``name``, active and alone selected
+    (the metarig is removed)."""
+    bpy.ops.pose.rigify_generate()
+    rig = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o is not metarig)
+    bpy.data.objects.remove(metarig)
+    bpy.ops.object.select_all(action="DESELECT")
+    bpy.context.view_layer.objects.active = rig
+    rig.select_set(True)
+    rig.name = name
+    return rig
+
+
 def tail_at(obj: bpy.types.Object, bone: str, frame: int) -> np.ndarray:
     bpy.context.scene.frame_set(frame)
     return world_tail(obj, bone)

@@ -12,7 +12,7 @@ import bpy
 
 from scripts.scenes import empty_scene
 
-from .common import Shot, add_constraint, add_sticks, key_pose, make_dynamic
+from .common import Shot, add_constraint, add_sticks, key_pose, make_dynamic, rigify_generated
 
 HOLD = 20
 SIDES = ("L", "R")
@@ -40,14 +40,7 @@ def generated_rig() -> bpy.types.Object:
     addon_utils.enable("rigify", default_set=True)
     bpy.ops.object.armature_basic_human_metarig_add()
     metarig = bpy.context.active_object
-    bpy.ops.pose.rigify_generate()
-    rig = next(o for o in bpy.data.objects if o.type == "ARMATURE" and o is not metarig)
-    bpy.data.objects.remove(metarig)
-    bpy.ops.object.select_all(action="DESELECT")
-    bpy.context.view_layer.objects.active = rig
-    rig.select_set(True)
-    rig.name = "YMCARig"
-    return rig
+    return rigify_generated(metarig, "YMCARig")
 
 
 def build(small: bool = False) -> Shot:
